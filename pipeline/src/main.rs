@@ -1,0 +1,90 @@
+//! contactforge: staged, resumable generation of contact-synthesis training data.
+
+mod atomic;
+mod cache;
+mod inspect;
+mod manifest;
+mod objects;
+mod python;
+mod recipe;
+mod run;
+mod sources;
+mod worker;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "contactforge",
+    version,
+    about = "Generate contact-synthesis training data (ManiFoundation-style) as MCAP shards.",
+    long_about = "Generate contact-synthesis training data (ManiFoundation-style) as MCAP shards.\n\n\
+        A recipe (TOML, see manifests/demo.toml) names the objects and the stage parameters. \
+        `run` processes every object (load, remesh watertight, mass properties, convex \
+        decomposition, oriented point cloud), caches each stage's output under <out>/cache, \
+        records per-object status in <out>/run.json and writes <out>/shards/shard-*.mcap.\n\n\
+        Runs are resumable: kill one at any moment and run the same command again; finished \
+        work is reused and the shards come out byte-identical.",
+    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a recipe: process all objects and write shards (resumes a killed run).
+    Run {
+        /// Recipe file, e.g. manifests/demo.toml.
+        recipe: PathBuf,
+        /// Run directory (default: the recipe's `output`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Summarize a run directory: objects done / failed per stage, failures with reasons.
+    Status {
+        run_dir: PathBuf,
+    },
+    /// Print a shard's summary and one record as text.
+    Inspect {
+        shard: PathBuf,
+        /// Record to print (index within the shard).
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        /// Print the record as JSON (all values) instead of a summary.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Internal: convex decomposition worker (mesh JSON on stdin, pieces JSON on stdout).
+    #[command(name = "__decompose", hide = true)]
+    Decompose { library: PathBuf, params: String },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    python::init();
+    let result = match cli.command {
+        Command::Run { recipe, out, threads } => run::run(&recipe, &run::RunOptions { out, threads }).map(|s| {
+            println!(
+                "{} objects done, {} failed; {} records in {} shards under {}",
+                s.ok, s.failed, s.records, s.shards, s.run_dir.join("shards").display()
+            );
+        }),
+        Command::Status { run_dir } => inspect::status(&run_dir),
+        Command::Inspect { shard, index, json } => inspect::inspect(&shard, index, json),
+        Command::Decompose { library, params } => worker::serve(&library, &params),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

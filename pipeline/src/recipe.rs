@@ -1,0 +1,211 @@
+//! Dataset recipes: TOML files under `manifests/`. Unknown keys and bad values are refused with
+//! the key path and the reason.
+
+use anyhow::{bail, Context};
+use contactforge_stages::decompose::CoacdParams;
+use contactforge_stages::remesh::RemeshParams;
+use contactforge_stages::surface::CloudParams;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Recipe {
+    /// Short name, used in shard metadata.
+    pub name: String,
+    /// Master seed: every random draw derives from it and the object id.
+    #[serde(default)]
+    pub seed: u64,
+    /// Output (run) directory, relative to the working directory unless absolute.
+    #[serde(default = "default_output")]
+    pub output: PathBuf,
+    /// Object records per shard file.
+    #[serde(default = "default_shard_size")]
+    pub shard_size: usize,
+    pub sources: Vec<Source>,
+    #[serde(default)]
+    pub scales: Scales,
+    #[serde(default)]
+    pub objects: ObjectParams,
+    #[serde(default)]
+    pub remesh: RemeshParams,
+    #[serde(default)]
+    pub decompose: DecomposeParams,
+    #[serde(default)]
+    pub cloud: CloudParams,
+    /// Folder the recipe was read from; relative source paths start here.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+fn default_output() -> PathBuf {
+    PathBuf::from("runs/out")
+}
+fn default_shard_size() -> usize {
+    64
+}
+
+/// Where objects come from: exactly one of `glob`, `files` or `procedural`.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Source {
+    /// Glob of mesh files, relative to the recipe's folder.
+    pub glob: Option<String>,
+    /// Explicit mesh files, relative to the recipe's folder; a missing one is reported.
+    pub files: Option<Vec<String>>,
+    /// Built-in procedural shapes.
+    pub procedural: Option<ProceduralSource>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProceduralSource {
+    /// How many shapes to draw from the built-in family (boxes, spheres, superquadrics, ...).
+    pub count: usize,
+}
+
+/// Object sizes (longest bounding-box edge, metres): a fixed list, or `count` draws in [min, max].
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scales {
+    pub values: Option<Vec<f64>>,
+    pub count: usize,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Default for Scales {
+    fn default() -> Self {
+        Self { values: None, count: 4, min: 0.05, max: 0.4 }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObjectParams {
+    /// Larger inputs are refused before any work.
+    pub max_input_faces: usize,
+    /// Objects whose remeshed volume in the unit box is below this are dropped.
+    pub min_volume: f64,
+    /// kg / m^3, for mass and inertia.
+    pub density: f64,
+    /// Seconds one object may spend in convex decomposition before it is failed.
+    pub timeout_s: f64,
+}
+
+impl Default for ObjectParams {
+    fn default() -> Self {
+        Self { max_input_faces: 2_000_000, min_volume: 0.01, density: 1000.0, timeout_s: 600.0 }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DecomposeParams {
+    pub enabled: bool,
+    pub coacd: CoacdParams,
+}
+
+impl Default for DecomposeParams {
+    fn default() -> Self {
+        Self { enabled: true, coacd: CoacdParams::default() }
+    }
+}
+
+impl Recipe {
+    pub fn load(path: &Path) -> anyhow::Result<Recipe> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read recipe {}", path.display()))?;
+        let mut recipe = Recipe::parse(&text).with_context(|| format!("invalid recipe {}", path.display()))?;
+        recipe.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Ok(recipe)
+    }
+
+    pub fn parse(text: &str) -> anyhow::Result<Recipe> {
+        let de = toml::Deserializer::new(text);
+        let recipe: Recipe = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            anyhow::anyhow!("at `{path}`: {}", e.into_inner().message())
+        })?;
+        recipe.check()?;
+        Ok(recipe)
+    }
+
+    /// Value checks that types alone cannot express, each naming its key.
+    fn check(&self) -> anyhow::Result<()> {
+        let fail = |key: &str, why: String| -> anyhow::Result<()> { bail!("at `{key}`: {why}") };
+        if self.sources.is_empty() {
+            fail("sources", "at least one source is needed".into())?;
+        }
+        for (i, s) in self.sources.iter().enumerate() {
+            let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some()].iter().filter(|&&b| b).count();
+            if set != 1 {
+                fail(&format!("sources[{i}]"), format!("give exactly one of glob, files, procedural (found {set})"))?;
+            }
+        }
+        if self.shard_size == 0 {
+            fail("shard_size", "must be at least 1".into())?;
+        }
+        let sc = &self.scales;
+        match &sc.values {
+            Some(v) if v.is_empty() || v.iter().any(|x| !(x.is_finite() && *x > 0.0)) => {
+                fail("scales.values", "must be a non-empty list of positive sizes in metres".into())?
+            }
+            None if !(sc.min > 0.0 && sc.max >= sc.min && sc.count > 0) => {
+                fail("scales", format!("need count >= 1 and 0 < min <= max (got count {}, min {}, max {})", sc.count, sc.min, sc.max))?
+            }
+            _ => {}
+        }
+        if !(self.objects.density > 0.0) {
+            fail("objects.density", "must be positive".into())?;
+        }
+        if !(self.objects.timeout_s > 0.0) {
+            fail("objects.timeout_s", "must be positive".into())?;
+        }
+        if !(0.0..1.0).contains(&self.objects.min_volume) {
+            fail("objects.min_volume", "must be in [0, 1) (a fraction of the unit box)".into())?;
+        }
+        if !(8..=512).contains(&self.remesh.resolution) {
+            fail("remesh.resolution", format!("must be in 8..=512, got {}", self.remesh.resolution))?;
+        }
+        if !(self.remesh.offset_cells >= 0.5) {
+            fail("remesh.offset_cells", "must be >= 0.5 or closed inputs may leak".into())?;
+        }
+        if self.remesh.face_budget < 100 {
+            fail("remesh.face_budget", "must be at least 100".into())?;
+        }
+        if !["auto", "on", "off"].contains(&self.decompose.coacd.preprocess_mode.as_str()) {
+            fail("decompose.coacd.preprocess_mode", "must be auto, on or off".into())?;
+        }
+        if self.cloud.points == 0 || self.cloud.regions == 0 {
+            fail("cloud", "points and regions must be at least 1".into())?;
+        }
+        Ok(())
+    }
+
+    /// Hash of everything that shapes the output (the canonical JSON of the parsed recipe).
+    pub fn hash(&self) -> String {
+        let json = serde_json::to_vec(self).expect("recipes serialize");
+        hex::encode(Sha256::digest(json))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_keys_name_their_path() {
+        let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[remesh]\nresolutin=3\n").unwrap_err();
+        let text = format!("{err:#}");
+        assert!(text.contains("remesh") && text.contains("resolutin"), "{text}");
+    }
+
+    #[test]
+    fn bad_values_name_their_key() {
+        let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[scales]\nmin=0.5\nmax=0.1\n").unwrap_err();
+        assert!(format!("{err:#}").contains("at `scales`"), "{err:#}");
+        let err = Recipe::parse("name='x'\n[[sources]]\nglob='*.obj'\nfiles=['a.obj']\n").unwrap_err();
+        assert!(format!("{err:#}").contains("sources[0]"), "{err:#}");
+    }
+}

@@ -1,0 +1,257 @@
+//! `contactforge run`: expand the recipe, run every object through the stage graph in
+//! parallel, then write the shards in a fixed order from the results.
+
+use crate::atomic::RunLock;
+use crate::cache::{Cache, CODE_VERSION};
+use crate::manifest::{ObjectEntry, RunManifest, ShardEntry};
+use crate::objects::{run_object, Finished, Status};
+use crate::recipe::Recipe;
+use crate::sources::{self, ObjectSpec};
+use anyhow::Context;
+use contactforge_shards::{ObjectRecord, ShardMeta, ShardWriter};
+use contactforge_stages::seed;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::Rng;
+use rayon::prelude::*;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+pub struct RunOptions {
+    pub out: Option<PathBuf>,
+    pub threads: usize,
+}
+
+pub struct RunSummary {
+    pub run_dir: PathBuf,
+    pub ok: usize,
+    pub failed: usize,
+    pub records: usize,
+    pub shards: usize,
+}
+
+pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> {
+    let recipe = Recipe::load(recipe_path)?;
+    let run_dir = opts.out.clone().unwrap_or_else(|| recipe.output.clone());
+    let _lock = RunLock::acquire(&run_dir)?;
+    let specs = sources::expand(&recipe)?;
+    anyhow::ensure!(!specs.is_empty(), "the recipe's sources match no objects");
+    let cache = Cache::new(run_dir.join("cache"));
+    let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
+
+    let manifest = Mutex::new(RunManifest {
+        recipe: recipe_path.to_string_lossy().into_owned(),
+        recipe_name: recipe.name.clone(),
+        recipe_hash: recipe.hash(),
+        code_version: CODE_VERSION.into(),
+        seed: recipe.seed,
+        threads,
+        objects: specs.iter().map(|s| (s.id.clone(), ObjectEntry { source: s.source.clone(), status: "pending".into(), ..Default::default() })).collect(),
+        ..Default::default()
+    });
+    manifest.lock().unwrap().save(&run_dir)?;
+
+    let progress = Progress::new(specs.len());
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let results: Vec<Option<Finished>> = pool.install(|| {
+        specs
+            .par_iter()
+            .map(|spec| {
+                let outcome = run_object(spec, &recipe, &cache);
+                let mut m = manifest.lock().unwrap();
+                let entry = m.objects.get_mut(&spec.id).expect("every spec has an entry");
+                entry.stages = outcome.stages.iter().map(|(n, r)| (n.to_string(), r.clone())).collect();
+                let finished = match outcome.result {
+                    Ok(f) => {
+                        entry.status = "done".into();
+                        entry.notes = f.prepared.notes.clone();
+                        let cached = outcome.stages.iter().all(|(_, r)| r.status != Status::Done);
+                        progress.finished(spec, if cached { "cached" } else { "done" }, None);
+                        Some(f)
+                    }
+                    Err(reason) => {
+                        entry.status = "failed".into();
+                        entry.reason = Some(reason.clone());
+                        progress.finished(spec, "failed", Some(&reason));
+                        None
+                    }
+                };
+                if let Err(e) = m.save(&run_dir) {
+                    progress.line(&format!("warning: cannot update the run manifest: {e:#}"));
+                }
+                finished
+            })
+            .collect()
+    });
+    progress.done();
+
+    let ok: Vec<(&ObjectSpec, Finished)> = specs.iter().zip(results).filter_map(|(s, r)| r.map(|f| (s, f))).collect();
+    let mut manifest = manifest.into_inner().unwrap();
+    let failed = specs.len() - ok.len();
+    let (records, shard_entries) = write_shards(&recipe, &run_dir, &ok, specs.len(), failed)?;
+    manifest.shards = shard_entries;
+    manifest.complete = true;
+    manifest.save(&run_dir)?;
+    let summary = RunSummary { run_dir, ok: ok.len(), failed, records, shards: manifest.shards.len() };
+    if summary.ok == 0 {
+        anyhow::bail!("all {} objects failed; see {}", specs.len(), RunManifest::path(&summary.run_dir).display());
+    }
+    Ok(summary)
+}
+
+/// Sizes for one object: the recipe's list, or sorted uniform draws from the object's seed.
+pub fn scales_for(recipe: &Recipe, object_id: &str) -> Vec<f64> {
+    if let Some(v) = &recipe.scales.values {
+        return v.clone();
+    }
+    let mut rng = seed::rng(seed::derive(recipe.seed, &[object_id, "scales"]));
+    let mut s: Vec<f64> = (0..recipe.scales.count).map(|_| rng.random_range(recipe.scales.min..=recipe.scales.max)).collect();
+    s.sort_by(f64::total_cmp);
+    s
+}
+
+fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<ObjectRecord> {
+    let p = &f.prepared;
+    let object_seed = seed::derive(recipe.seed, &[&spec.id]);
+    let mut piece_vertex_start = vec![0u32];
+    let mut piece_face_start = vec![0u32];
+    for piece in &f.pieces {
+        piece_vertex_start.push(piece_vertex_start.last().unwrap() + piece.vertices.len() as u32);
+        piece_face_start.push(piece_face_start.last().unwrap() + piece.faces.len() as u32);
+    }
+    scales_for(recipe, &spec.id)
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mass = p.mass_unit.scaled(s);
+            let f32s = |v: &[[f64; 3]]| v.iter().map(|q| q.map(|c| (c * s) as f32)).collect::<Vec<_>>();
+            ObjectRecord {
+                object_id: spec.id.clone(),
+                source: spec.source.clone(),
+                source_hash: f.source_hash.clone(),
+                mesh_hash: p.mesh_hash.clone(),
+                remesh_route: serde_json::to_value(p.route).unwrap().as_str().unwrap().to_string(),
+                seed: object_seed,
+                scale_index: i as u32,
+                scale_m: s,
+                density: recipe.objects.density,
+                mass_kg: mass.volume * recipe.objects.density,
+                volume_m3: mass.volume,
+                inertia: std::array::from_fn(|k| mass.inertia_unit_density[k / 3][k % 3] * recipe.objects.density),
+                norm_center: p.similarity.center,
+                norm_factor: p.similarity.factor,
+                com_unit: p.com_unit,
+                points: f32s(&f.cloud.cloud.points),
+                normals: f.cloud.cloud.normals.iter().map(|n| n.map(|c| c as f32)).collect(),
+                region_ids: f.cloud.regions.clone(),
+                mesh_vertices: f32s(&p.mesh.vertices),
+                mesh_faces: p.mesh.faces.clone(),
+                piece_vertices: f.pieces.iter().flat_map(|m| f32s(&m.vertices)).collect(),
+                piece_faces: f.pieces.iter().flat_map(|m| m.faces.clone()).collect(),
+                piece_vertex_start: piece_vertex_start.clone(),
+                piece_face_start: piece_face_start.clone(),
+            }
+        })
+        .collect()
+}
+
+fn write_shards(
+    recipe: &Recipe,
+    run_dir: &Path,
+    ok: &[(&ObjectSpec, Finished)],
+    objects_total: usize,
+    objects_failed: usize,
+) -> anyhow::Result<(usize, Vec<ShardEntry>)> {
+    let records: Vec<_> = ok.iter().flat_map(|(spec, f)| object_records(recipe, spec, f)).map(|r| r.to_record()).collect();
+    let dir = run_dir.join("shards");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let shard_count = records.len().div_ceil(recipe.shard_size);
+    let mut entries = Vec::new();
+    for (k, chunk) in records.chunks(recipe.shard_size).enumerate() {
+        let name = format!("shard-{k:05}.mcap");
+        let first = (k * recipe.shard_size) as u64;
+        let mut meta = ShardMeta::default();
+        let mut put = |key: &str, v: String| {
+            meta.entries.insert(key.into(), v);
+        };
+        put("recipe_name", recipe.name.clone());
+        put("recipe_hash", recipe.hash());
+        put("code_version", CODE_VERSION.into());
+        put("seed", recipe.seed.to_string());
+        put("shard_index", k.to_string());
+        put("shard_count", shard_count.to_string());
+        put("records", chunk.len().to_string());
+        put("first_index", first.to_string());
+        put("records_total", records.len().to_string());
+        put("objects_total", objects_total.to_string());
+        put("objects_ok", ok.len().to_string());
+        put("objects_failed", objects_failed.to_string());
+        ShardWriter::write(&dir.join(&name), &meta, first, chunk)?;
+        entries.push(ShardEntry { file: format!("shards/{name}"), records: chunk.len() });
+    }
+    // Shards left from an earlier, larger run of this directory would mix into readers' globs.
+    for entry in std::fs::read_dir(&dir)?.filter_map(Result::ok) {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let wanted = entries.iter().any(|e| e.file == format!("shards/{name}"));
+        if name.starts_with("shard-") && !wanted {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+    Ok((records.len(), entries))
+}
+
+/// Progress with rate and ETA: a bar on a terminal, one line per object otherwise.
+struct Progress {
+    bar: Option<ProgressBar>,
+    total: usize,
+    done: Mutex<usize>,
+    start: Instant,
+}
+
+impl Progress {
+    fn new(total: usize) -> Progress {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = ProgressBar::new(total as u64);
+            b.set_style(
+                ProgressStyle::with_template("{spinner} objects [{bar:30}] {pos}/{len}  {per_sec}  elapsed {elapsed}  ETA {eta}  {msg}")
+                    .unwrap()
+                    .progress_chars("=> "),
+            );
+            b
+        });
+        Progress { bar, total, done: Mutex::new(0), start: Instant::now() }
+    }
+
+    fn line(&self, text: &str) {
+        match &self.bar {
+            Some(b) => b.println(text),
+            None => eprintln!("{text}"),
+        }
+    }
+
+    fn finished(&self, spec: &ObjectSpec, status: &str, reason: Option<&str>) {
+        let mut done = self.done.lock().unwrap();
+        *done += 1;
+        if let Some(reason) = reason {
+            self.line(&format!("FAILED {}: {reason}", spec.source));
+        }
+        match &self.bar {
+            Some(b) => {
+                b.set_message(spec.id.clone());
+                b.inc(1);
+            }
+            None => {
+                let elapsed = self.start.elapsed().as_secs_f64();
+                let eta = elapsed / *done as f64 * (self.total - *done) as f64;
+                eprintln!("[{}/{}] {} {status}  ({:.2} objects/s, ETA {:.0} s)", *done, self.total, spec.id, *done as f64 / elapsed.max(1e-9), eta);
+            }
+        }
+    }
+
+    fn done(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}

@@ -1,0 +1,123 @@
+//! Writing and reading shard files.
+
+use crate::tensors::Record;
+use crate::{MESSAGE_ENCODING, METADATA_NAME, OBJECT_SCHEMA, OBJECT_TOPIC};
+use anyhow::{bail, Context};
+use mcap::records::{MessageHeader, MessageIndexEntry, Metadata};
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Target uncompressed chunk size. Records are larger than this, so each record gets its own
+/// chunk and random access decompresses only the record asked for.
+const CHUNK_BYTES: u64 = 32 * 1024;
+
+/// What every shard's metadata record says about the shard.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ShardMeta {
+    pub entries: BTreeMap<String, String>,
+}
+
+/// Field description stored as the schema record's data (informative; SCHEMA.md is normative).
+const OBJECT_SCHEMA_TEXT: &str = include_str!("../SCHEMA.md");
+
+pub struct ShardWriter;
+
+impl ShardWriter {
+    /// Write a complete shard atomically: into `<path>.tmp-<pid>`, fsync, then rename.
+    /// `first_index` is the global index of the first record (its MCAP log time).
+    pub fn write(path: &Path, meta: &ShardMeta, first_index: u64, records: &[Record]) -> anyhow::Result<()> {
+        let tmp = temp_path(path);
+        let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(3)
+            .chunk_size(Some(CHUNK_BYTES))
+            .library(format!("contactforge {}", env!("CARGO_PKG_VERSION")))
+            .profile("")
+            .create(BufWriter::new(file))?;
+        let schema = writer.add_schema(OBJECT_SCHEMA, "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
+        let channel = writer.add_channel(schema, OBJECT_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())?;
+        for (i, record) in records.iter().enumerate() {
+            let t = first_index + i as u64;
+            let header = MessageHeader { channel_id: channel, sequence: i as u32, log_time: t, publish_time: t };
+            writer.write_to_known_channel(&header, &record.encode())?;
+        }
+        writer.write_metadata(&Metadata { name: METADATA_NAME.into(), metadata: meta.entries.clone() })?;
+        writer.finish()?;
+        let mut inner = writer.into_inner();
+        inner.flush()?;
+        inner.get_ref().sync_all()?;
+        drop(inner);
+        std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} into place", tmp.display()))?;
+        Ok(())
+    }
+}
+
+fn temp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".tmp-{}", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Random access to the records of one shard.
+pub struct ShardReader {
+    bytes: Vec<u8>,
+    summary: mcap::Summary,
+    /// (chunk index position, message index entry), in record order.
+    index: Vec<(usize, MessageIndexEntry)>,
+}
+
+impl ShardReader {
+    pub fn open(path: &Path) -> anyhow::Result<ShardReader> {
+        let bytes = std::fs::read(path).with_context(|| format!("cannot read shard {}", path.display()))?;
+        let summary = mcap::Summary::read(&bytes)
+            .with_context(|| format!("{} is not a readable MCAP file", path.display()))?
+            .with_context(|| format!("{} has no summary section (was it finished?)", path.display()))?;
+        let mut index = Vec::new();
+        for (ci, chunk) in summary.chunk_indexes.iter().enumerate() {
+            for (channel, entries) in summary.read_message_indexes(&bytes, chunk)? {
+                if channel.topic == OBJECT_TOPIC {
+                    index.extend(entries.into_iter().map(|e| (ci, e)));
+                }
+            }
+        }
+        index.sort_by_key(|(_, e)| e.log_time);
+        Ok(ShardReader { bytes, summary, index })
+    }
+
+    pub fn len(&self) -> usize {
+        self.index.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+
+    /// The raw payload of record `i` (in shard order).
+    pub fn payload(&self, i: usize) -> anyhow::Result<Vec<u8>> {
+        let Some((ci, entry)) = self.index.get(i) else {
+            bail!("record {i} out of range: the shard has {} records", self.len());
+        };
+        let msg = self.summary.seek_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry)?;
+        Ok(msg.data.into_owned())
+    }
+
+    pub fn record(&self, i: usize) -> anyhow::Result<Record> {
+        Record::decode(&self.payload(i)?).with_context(|| format!("record {i}"))
+    }
+
+    /// Global index (MCAP log time) of record `i`.
+    pub fn global_index(&self, i: usize) -> Option<u64> {
+        self.index.get(i).map(|(_, e)| e.log_time)
+    }
+
+    pub fn meta(&self) -> anyhow::Result<ShardMeta> {
+        for idx in &self.summary.metadata_indexes {
+            if idx.name == METADATA_NAME {
+                let m = mcap::read::metadata(&self.bytes, idx)?;
+                return Ok(ShardMeta { entries: m.metadata });
+            }
+        }
+        bail!("shard has no {METADATA_NAME} metadata record")
+    }
+}

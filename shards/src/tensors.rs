@@ -1,0 +1,151 @@
+//! Records as safetensors buffers: an 8-byte little-endian header length, a JSON header
+//! (`{name: {dtype, shape, data_offsets}, "__metadata__": {key: value}}`, padded with spaces to a
+//! multiple of 8 bytes), then the raw little-endian tensor bytes. Names are written sorted, so a
+//! record always encodes to the same bytes.
+
+use anyhow::{bail, Context};
+use serde_json::{json, Map, Value};
+use std::collections::BTreeMap;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tensor {
+    /// safetensors dtype name: F32, F64, U16, U32, I64, U8.
+    pub dtype: &'static str,
+    pub shape: Vec<usize>,
+    pub data: Vec<u8>,
+}
+
+fn dtype_size(dtype: &str) -> Option<usize> {
+    Some(match dtype {
+        "F64" | "I64" | "U64" => 8,
+        "F32" | "I32" | "U32" => 4,
+        "U16" | "I16" | "F16" => 2,
+        "U8" | "I8" | "BOOL" => 1,
+        _ => return None,
+    })
+}
+
+fn static_dtype(dtype: &str) -> Option<&'static str> {
+    ["F64", "I64", "U64", "F32", "I32", "U32", "U16", "I16", "F16", "U8", "I8", "BOOL"].into_iter().find(|d| *d == dtype)
+}
+
+impl Tensor {
+    pub fn f32(shape: Vec<usize>, values: impl IntoIterator<Item = f32>) -> Tensor {
+        Tensor { dtype: "F32", shape, data: values.into_iter().flat_map(f32::to_le_bytes).collect() }
+    }
+    pub fn f64(shape: Vec<usize>, values: impl IntoIterator<Item = f64>) -> Tensor {
+        Tensor { dtype: "F64", shape, data: values.into_iter().flat_map(f64::to_le_bytes).collect() }
+    }
+    pub fn u32(shape: Vec<usize>, values: impl IntoIterator<Item = u32>) -> Tensor {
+        Tensor { dtype: "U32", shape, data: values.into_iter().flat_map(u32::to_le_bytes).collect() }
+    }
+    pub fn u16(shape: Vec<usize>, values: impl IntoIterator<Item = u16>) -> Tensor {
+        Tensor { dtype: "U16", shape, data: values.into_iter().flat_map(u16::to_le_bytes).collect() }
+    }
+    pub fn as_f32(&self) -> anyhow::Result<Vec<f32>> {
+        self.expect("F32")?;
+        Ok(self.data.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())
+    }
+    pub fn as_f64(&self) -> anyhow::Result<Vec<f64>> {
+        self.expect("F64")?;
+        Ok(self.data.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect())
+    }
+    pub fn as_u32(&self) -> anyhow::Result<Vec<u32>> {
+        self.expect("U32")?;
+        Ok(self.data.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect())
+    }
+    pub fn as_u16(&self) -> anyhow::Result<Vec<u16>> {
+        self.expect("U16")?;
+        Ok(self.data.chunks_exact(2).map(|c| u16::from_le_bytes(c.try_into().unwrap())).collect())
+    }
+    fn expect(&self, dtype: &str) -> anyhow::Result<()> {
+        if self.dtype != dtype {
+            bail!("tensor has dtype {}, expected {dtype}", self.dtype);
+        }
+        Ok(())
+    }
+}
+
+/// A record: string metadata plus named tensors.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Record {
+    pub meta: BTreeMap<String, String>,
+    pub tensors: BTreeMap<String, Tensor>,
+}
+
+impl Record {
+    pub fn encode(&self) -> Vec<u8> {
+        let mut header = Map::new();
+        let mut offset = 0usize;
+        for (name, t) in &self.tensors {
+            header.insert(
+                name.clone(),
+                json!({"dtype": t.dtype, "shape": t.shape, "data_offsets": [offset, offset + t.data.len()]}),
+            );
+            offset += t.data.len();
+        }
+        if !self.meta.is_empty() {
+            header.insert("__metadata__".into(), json!(self.meta));
+        }
+        let mut text = serde_json::to_vec(&Value::Object(header)).expect("json");
+        while (8 + text.len()) % 8 != 0 {
+            text.push(b' ');
+        }
+        let mut out = Vec::with_capacity(8 + text.len() + offset);
+        out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+        out.extend_from_slice(&text);
+        for t in self.tensors.values() {
+            out.extend_from_slice(&t.data);
+        }
+        out
+    }
+
+    pub fn decode(bytes: &[u8]) -> anyhow::Result<Record> {
+        if bytes.len() < 8 {
+            bail!("record is {} bytes, shorter than its header length", bytes.len());
+        }
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let body = bytes.get(8 + n..).context("record header runs past its end")?;
+        let header: Map<String, Value> = serde_json::from_slice(&bytes[8..8 + n]).context("record header is not JSON")?;
+        let mut record = Record::default();
+        for (name, v) in header {
+            if name == "__metadata__" {
+                record.meta = serde_json::from_value(v).context("__metadata__ must map strings to strings")?;
+                continue;
+            }
+            let dtype = v["dtype"].as_str().and_then(static_dtype).with_context(|| format!("tensor {name}: bad dtype"))?;
+            let shape: Vec<usize> = serde_json::from_value(v["shape"].clone()).with_context(|| format!("tensor {name}: bad shape"))?;
+            let [a, b]: [usize; 2] = serde_json::from_value(v["data_offsets"].clone()).with_context(|| format!("tensor {name}: bad offsets"))?;
+            let data = body.get(a..b).with_context(|| format!("tensor {name}: offsets outside the record"))?.to_vec();
+            if shape.iter().product::<usize>() * dtype_size(dtype).unwrap() != data.len() {
+                bail!("tensor {name}: shape {shape:?} does not match {} bytes", data.len());
+            }
+            record.tensors.insert(name, Tensor { dtype, shape, data });
+        }
+        Ok(record)
+    }
+
+    pub fn tensor(&self, name: &str) -> anyhow::Result<&Tensor> {
+        self.tensors.get(name).with_context(|| format!("record has no tensor {name:?}"))
+    }
+    pub fn text(&self, key: &str) -> anyhow::Result<&str> {
+        self.meta.get(key).map(String::as_str).with_context(|| format!("record has no metadata {key:?}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_is_exact() {
+        let mut r = Record::default();
+        r.meta.insert("object_id".into(), "box-000".into());
+        r.tensors.insert("points".into(), Tensor::f32(vec![2, 3], [1.0, 2.0, 3.0, 4.0, 5.0, f32::MIN_POSITIVE]));
+        r.tensors.insert("ids".into(), Tensor::u16(vec![3], [1, 2, 3]));
+        let bytes = r.encode();
+        assert_eq!(bytes.len() % 2, 0);
+        assert_eq!(Record::decode(&bytes).unwrap(), r);
+        assert_eq!(r.encode(), bytes);
+    }
+}

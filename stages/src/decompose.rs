@@ -1,0 +1,113 @@
+//! Convex decomposition with CoACD through the C ABI of its Python wheel.
+//!
+//! Calling the shared library directly keeps the GIL out of the way, so several objects can be
+//! decomposed at once. The signature matches the `coacd` wheel pinned in requirements.txt.
+
+use crate::mesh::TriMesh;
+use serde::{Deserialize, Serialize};
+use std::ffi::{c_char, c_double, c_int, c_uint};
+use std::path::Path;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CoacdParams {
+    pub threshold: f64,
+    /// -1: no limit.
+    pub max_convex_hull: i32,
+    /// "auto", "on" or "off".
+    pub preprocess_mode: String,
+    pub preprocess_resolution: i32,
+    pub resolution: i32,
+    pub mcts_nodes: i32,
+    pub mcts_iterations: i32,
+    pub mcts_max_depth: i32,
+    pub pca: bool,
+    pub merge: bool,
+    pub max_ch_vertex: i32,
+    pub seed: u32,
+}
+
+impl Default for CoacdParams {
+    /// CoACD's own Python defaults.
+    fn default() -> Self {
+        Self {
+            threshold: 0.05,
+            max_convex_hull: -1,
+            preprocess_mode: "auto".into(),
+            preprocess_resolution: 50,
+            resolution: 2000,
+            mcts_nodes: 20,
+            mcts_iterations: 150,
+            mcts_max_depth: 3,
+            pca: false,
+            merge: true,
+            max_ch_vertex: 256,
+            seed: 0,
+        }
+    }
+}
+
+#[repr(C)]
+struct CoacdMesh {
+    vertices: *mut c_double,
+    vertices_count: u64,
+    triangles: *mut c_int,
+    triangles_count: u64,
+}
+
+#[repr(C)]
+struct CoacdMeshArray {
+    meshes: *mut CoacdMesh,
+    meshes_count: u64,
+}
+
+type RunFn = unsafe extern "C" fn(
+    *const CoacdMesh, c_double, c_int, c_int, c_int, c_int, c_int, c_int, c_int,
+    bool, bool, bool, c_int, bool, c_double, c_int, c_uint,
+) -> CoacdMeshArray;
+type FreeFn = unsafe extern "C" fn(CoacdMeshArray);
+type LogFn = unsafe extern "C" fn(*const c_char);
+
+/// Decompose a closed mesh into convex pieces. `library` is the wheel's `lib_coacd.so`.
+pub fn decompose(mesh: &TriMesh, params: &CoacdParams, library: &Path) -> anyhow::Result<Vec<TriMesh>> {
+    let preprocess = match params.preprocess_mode.as_str() {
+        "auto" => 0,
+        "on" => 1,
+        "off" => 2,
+        other => anyhow::bail!("coacd preprocess_mode must be auto, on or off, not {other:?}"),
+    };
+    let mut vertices: Vec<f64> = mesh.vertices.iter().flatten().copied().collect();
+    let mut triangles: Vec<c_int> = mesh.faces.iter().flatten().map(|&i| i as c_int).collect();
+    let input = CoacdMesh {
+        vertices: vertices.as_mut_ptr(),
+        vertices_count: mesh.vertices.len() as u64,
+        triangles: triangles.as_mut_ptr(),
+        triangles_count: mesh.faces.len() as u64,
+    };
+    // SAFETY: the symbols and their signatures are those of the pinned coacd wheel; the input
+    // buffers outlive the call and the returned array is freed by the library's own function.
+    unsafe {
+        let lib = libloading::Library::new(library)
+            .map_err(|e| anyhow::anyhow!("cannot load CoACD from {}: {e}", library.display()))?;
+        let run: libloading::Symbol<RunFn> = lib.get(b"CoACD_run")?;
+        let free: libloading::Symbol<FreeFn> = lib.get(b"CoACD_freeMeshArray")?;
+        let log: libloading::Symbol<LogFn> = lib.get(b"CoACD_setLogLevel")?;
+        log(c"off".as_ptr());
+        let out = run(
+            &input, params.threshold, params.max_convex_hull, preprocess, params.preprocess_resolution,
+            params.resolution, params.mcts_nodes, params.mcts_iterations, params.mcts_max_depth,
+            params.pca, params.merge, false, params.max_ch_vertex, false, 0.01, 0, params.seed,
+        );
+        let mut pieces = Vec::with_capacity(out.meshes_count as usize);
+        for m in std::slice::from_raw_parts(out.meshes, out.meshes_count as usize) {
+            let v = std::slice::from_raw_parts(m.vertices, 3 * m.vertices_count as usize);
+            let t = std::slice::from_raw_parts(m.triangles, 3 * m.triangles_count as usize);
+            pieces.push(TriMesh {
+                vertices: v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+                faces: t.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect(),
+            });
+        }
+        free(out);
+        Ok(pieces)
+    }
+}

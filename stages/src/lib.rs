@@ -1,0 +1,19 @@
+//! Pure computation stages of contactforge.
+//!
+//! Every stage is a function from typed inputs to typed outputs with an explicit seed where it
+//! draws random numbers. Stages never decide where data lives: reading source files, caching and
+//! scheduling belong to the `contactforge` pipeline crate.
+
+pub mod decompose;
+pub mod mass;
+pub mod mesh;
+pub mod normalize;
+pub mod procedural;
+pub mod py;
+pub mod regions;
+pub mod remesh;
+pub mod seed;
+pub mod surface;
+pub mod validate;
+
+pub use mesh::TriMesh;

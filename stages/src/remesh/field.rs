@@ -1,0 +1,190 @@
+//! A sampled scalar field on a regular grid, and the field that turns any triangle soup into a
+//! solid: the outer offset surface of the input, found by flood-filling the outside.
+
+use crate::mesh::{add, dot, scale, sub, TriMesh, Vec3};
+use rayon::prelude::*;
+use std::collections::VecDeque;
+
+/// Values at the points `origin + h * (i, j, k)`; negative inside, positive outside.
+#[derive(Clone, Debug)]
+pub struct Grid {
+    pub origin: Vec3,
+    pub h: f64,
+    pub dims: [usize; 3],
+    pub values: Vec<f32>,
+}
+
+impl Grid {
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        (k * self.dims[1] + j) * self.dims[0] + i
+    }
+    pub fn point(&self, i: usize, j: usize, k: usize) -> Vec3 {
+        add(self.origin, [i as f64 * self.h, j as f64 * self.h, k as f64 * self.h])
+    }
+    fn coords(&self, idx: usize) -> (usize, usize, usize) {
+        let i = idx % self.dims[0];
+        let j = (idx / self.dims[0]) % self.dims[1];
+        (i, j, idx / (self.dims[0] * self.dims[1]))
+    }
+
+    /// A grid covering `[lo, hi]` plus `pad` cells on every side.
+    pub fn covering(lo: Vec3, hi: Vec3, h: f64, pad: usize) -> Grid {
+        let dims = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / h).ceil() as usize + 1 + 2 * pad);
+        let origin = [0, 1, 2].map(|k| lo[k] - pad as f64 * h);
+        Grid { origin, h, dims, values: vec![0.0; dims[0] * dims[1] * dims[2]] }
+    }
+
+    /// Sample an analytic signed distance (negative inside).
+    pub fn sample(lo: Vec3, hi: Vec3, h: f64, sdf: impl Fn(Vec3) -> f64 + Sync) -> Grid {
+        let mut g = Grid::covering(lo, hi, h, 2);
+        let template = g.clone_shape();
+        g.values.par_iter_mut().enumerate().for_each(|(idx, v)| {
+            let (i, j, k) = template.coords(idx);
+            *v = sdf(template.point(i, j, k)) as f32;
+        });
+        g
+    }
+
+    fn clone_shape(&self) -> Grid {
+        Grid { origin: self.origin, h: self.h, dims: self.dims, values: Vec::new() }
+    }
+}
+
+/// Distance from `p` to the triangle `(a, b, c)` (Ericson, Real-Time Collision Detection 5.1.5).
+pub fn point_triangle_distance(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> f64 {
+    let ab = sub(b, a);
+    let ac = sub(c, a);
+    let ap = sub(p, a);
+    let d1 = dot(ab, ap);
+    let d2 = dot(ac, ap);
+    let closest = if d1 <= 0.0 && d2 <= 0.0 {
+        a
+    } else {
+        let bp = sub(p, b);
+        let d3 = dot(ab, bp);
+        let d4 = dot(ac, bp);
+        if d3 >= 0.0 && d4 <= d3 {
+            b
+        } else {
+            let vc = d1 * d4 - d3 * d2;
+            if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+                add(a, scale(ab, d1 / (d1 - d3)))
+            } else {
+                let cp = sub(p, c);
+                let d5 = dot(ab, cp);
+                let d6 = dot(ac, cp);
+                if d6 >= 0.0 && d5 <= d6 {
+                    c
+                } else {
+                    let vb = d5 * d2 - d1 * d6;
+                    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+                        add(a, scale(ac, d2 / (d2 - d6)))
+                    } else {
+                        let va = d3 * d6 - d5 * d4;
+                        if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+                            add(b, scale(sub(c, b), (d4 - d3) / ((d4 - d3) + (d5 - d6))))
+                        } else {
+                            let denom = 1.0 / (va + vb + vc);
+                            add(a, add(scale(ab, vb * denom), scale(ac, vc * denom)))
+                        }
+                    }
+                }
+            }
+        }
+    };
+    let d = sub(p, closest);
+    dot(d, d).sqrt()
+}
+
+/// Build the solid field of an arbitrary mesh in the unit box.
+///
+/// 1. Unsigned distance to the triangles, exact within a narrow band of `band` cells.
+/// 2. Flood fill from the grid boundary through points farther than `offset` from the input:
+///    everything reached is outside. A surface crossing between two neighbouring points is at
+///    most h/2 from one of them, so any `offset >= h/2` seals closed inputs, and holes narrower
+///    than about `2 * offset` close up.
+/// 3. Field = distance - offset where reached (positive), negative elsewhere, so its zero set is
+///    the outer `offset`-surface of the input: closed and oriented by construction.
+pub fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
+    let (lo, hi) = mesh.bounds().expect("validated meshes have vertices");
+    let band = offset + 2.0 * h;
+    let pad = (band / h).ceil() as usize + 1;
+    let mut grid = Grid::covering(lo, hi, h, pad);
+    let [nx, ny, nz] = grid.dims;
+    let far = band as f32;
+
+    // Exact distances in the band, computed slab by slab (z) in parallel: each slab only looks
+    // at triangles whose padded bounds reach it, so the result does not depend on threads.
+    let tri_bounds: Vec<(Vec3, Vec3)> = (0..mesh.faces.len())
+        .map(|f| {
+            let [a, b, c] = mesh.triangle(f);
+            let lo = [0, 1, 2].map(|k| a[k].min(b[k]).min(c[k]) - band);
+            let hi = [0, 1, 2].map(|k| a[k].max(b[k]).max(c[k]) + band);
+            (lo, hi)
+        })
+        .collect();
+    let mut by_slab: Vec<Vec<u32>> = vec![Vec::new(); nz];
+    for (f, (tlo, thi)) in tri_bounds.iter().enumerate() {
+        let k0 = (((tlo[2] - grid.origin[2]) / h).floor().max(0.0)) as usize;
+        let k1 = ((((thi[2] - grid.origin[2]) / h).ceil()) as usize).min(nz - 1);
+        for slab in &mut by_slab[k0..=k1] {
+            slab.push(f as u32);
+        }
+    }
+    let origin = grid.origin;
+    grid.values.par_chunks_mut(nx * ny).enumerate().for_each(|(k, slab)| {
+        slab.fill(far);
+        let z = origin[2] + k as f64 * h;
+        for &f in &by_slab[k] {
+            let (tlo, thi) = tri_bounds[f as usize];
+            let [a, b, c] = mesh.triangle(f as usize);
+            let i0 = ((tlo[0] - origin[0]) / h).floor().max(0.0) as usize;
+            let i1 = (((thi[0] - origin[0]) / h).ceil() as usize).min(nx - 1);
+            let j0 = ((tlo[1] - origin[1]) / h).floor().max(0.0) as usize;
+            let j1 = (((thi[1] - origin[1]) / h).ceil() as usize).min(ny - 1);
+            for j in j0..=j1 {
+                let y = origin[1] + j as f64 * h;
+                for i in i0..=i1 {
+                    let p = [origin[0] + i as f64 * h, y, z];
+                    let d = point_triangle_distance(p, a, b, c) as f32;
+                    let v = &mut slab[j * nx + i];
+                    if d < *v {
+                        *v = d;
+                    }
+                }
+            }
+        }
+    });
+
+    // Flood fill the outside (6-connected) from the whole boundary of the grid.
+    let off = offset as f32;
+    let mut outside = vec![false; grid.values.len()];
+    let mut queue = VecDeque::new();
+    for idx in 0..grid.values.len() {
+        let (i, j, k) = grid.coords(idx);
+        let on_boundary = i == 0 || j == 0 || k == 0 || i == nx - 1 || j == ny - 1 || k == nz - 1;
+        if on_boundary && grid.values[idx] > off {
+            outside[idx] = true;
+            queue.push_back(idx);
+        }
+    }
+    while let Some(idx) = queue.pop_front() {
+        let (i, j, k) = grid.coords(idx);
+        let mut visit = |n: usize| {
+            if !outside[n] && grid.values[n] > off {
+                outside[n] = true;
+                queue.push_back(n);
+            }
+        };
+        if i > 0 { visit(idx - 1); }
+        if i + 1 < nx { visit(idx + 1); }
+        if j > 0 { visit(idx - nx); }
+        if j + 1 < ny { visit(idx + nx); }
+        if k > 0 { visit(idx - nx * ny); }
+        if k + 1 < nz { visit(idx + nx * ny); }
+    }
+    for (v, &out) in grid.values.iter_mut().zip(&outside) {
+        *v = if out { *v - off } else if *v <= off { *v - off } else { -*v };
+    }
+    grid
+}

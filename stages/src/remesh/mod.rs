@@ -1,0 +1,118 @@
+//! Watertight manifold remesh: any input mesh in the unit box becomes one closed, oriented
+//! 2-manifold within a face budget.
+//!
+//! Two routes, chosen per mesh:
+//! - the input already is an oriented closed manifold (manifold3d accepts it): keep its exact
+//!   geometry, union overlapping pieces, drop negligible ones, simplify to the budget;
+//! - anything else (open, soup, non-manifold): rebuild it as the outer offset surface of a
+//!   flood-filled distance field ([`field`]) with marching tetrahedra ([`tetra`]), then the same
+//!   union / budget steps.
+
+pub mod field;
+pub mod tetra;
+
+use crate::mesh::TriMesh;
+use crate::py;
+use pyo3::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RemeshParams {
+    /// Grid cells across the unit box for rebuilt meshes.
+    pub resolution: usize,
+    /// Offset of the rebuilt surface, in grid cells (>= 0.5 seals closed inputs).
+    pub offset_cells: f64,
+    /// Most faces an output may have.
+    pub face_budget: usize,
+    /// Pieces with less than this fraction of the total volume are dropped.
+    pub min_piece_volume_fraction: f64,
+    /// First simplification tolerance tried when over budget (unit-box units; doubled as needed).
+    pub simplify_tolerance: f64,
+}
+
+impl Default for RemeshParams {
+    fn default() -> Self {
+        Self {
+            resolution: 96,
+            offset_cells: 0.6,
+            face_budget: 20_000,
+            min_piece_volume_fraction: 0.01,
+            simplify_tolerance: 2e-4,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Route {
+    /// The input was already a closed oriented manifold; its geometry is kept.
+    Kept,
+    /// The input was rebuilt from a distance field.
+    Rebuilt,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Remeshed {
+    pub mesh: TriMesh,
+    pub route: Route,
+    /// Connected pieces after overlapping ones were united.
+    pub pieces_in: usize,
+    /// Pieces kept (the others held less than `min_piece_volume_fraction` of the volume).
+    pub pieces_out: usize,
+    /// Simplification tolerance that met the face budget (0 when none was needed).
+    pub simplify_tolerance: f64,
+}
+
+type Finished = (Vec<u8>, Vec<u8>, usize, usize, f64);
+
+/// Call one of the Python finishing helpers (`repair_if_manifold`, `finish_level_set`).
+fn finish(helper: &'static str, m: &TriMesh, params: &RemeshParams) -> anyhow::Result<Option<Finished>> {
+    py::with_helpers(|py, helpers| {
+        helpers
+            .getattr(helper)?
+            .call1((
+                py::bytes(py, &m.vertex_bytes()),
+                py::bytes(py, &m.face_bytes()),
+                params.face_budget,
+                params.min_piece_volume_fraction,
+                params.simplify_tolerance,
+            ))?
+            .extract()
+    })
+}
+
+fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> anyhow::Result<Finished> {
+    finish("finish_level_set", surface, params)?
+        .ok_or_else(|| anyhow::anyhow!("level-set mesh could not be finished"))
+}
+
+pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> anyhow::Result<Remeshed> {
+    let (route, finished) = match finish("repair_if_manifold", mesh, params)? {
+        Some(done) => (Route::Kept, done),
+        None => (Route::Rebuilt, finish_rebuilt(&rebuild_surface(mesh, params), params)?),
+    };
+    let (vb, fb, pieces_in, pieces_out, simplify_tolerance) = finished;
+    Ok(Remeshed { mesh: TriMesh::from_bytes(&vb, &fb), route, pieces_in, pieces_out, simplify_tolerance })
+}
+
+/// The rebuilt route without the Python finishing steps: a closed surface from a field.
+pub fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
+    let h = 1.0 / params.resolution as f64;
+    let grid = field::solid_field(mesh, h, params.offset_cells * h);
+    tetra::extract(&grid)
+}
+
+/// Mesh an analytic signed distance (negative inside) over `[lo, hi]`, then finish it like a
+/// rebuilt mesh. Used for procedural objects.
+pub fn mesh_sdf(
+    lo: [f64; 3],
+    hi: [f64; 3],
+    sdf: impl Fn([f64; 3]) -> f64 + Sync,
+    params: &RemeshParams,
+) -> anyhow::Result<TriMesh> {
+    let h = 1.0 / params.resolution as f64;
+    let surface = tetra::extract(&field::Grid::sample(lo, hi, h, sdf));
+    let (vb, fb, ..) = finish_rebuilt(&surface, params)?;
+    Ok(TriMesh::from_bytes(&vb, &fb))
+}

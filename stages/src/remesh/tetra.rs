@@ -1,0 +1,117 @@
+//! Marching tetrahedra on the Freudenthal (Kuhn) split of each grid cube.
+//!
+//! Each cube is cut into six tetrahedra along its main diagonal, the same way in every cube, so
+//! neighbouring cubes agree on the shared face diagonals. Surface vertices live on grid edges
+//! and are shared through an edge map: the output is closed and 2-manifold whenever no sample
+//! is exactly zero, which we guarantee by nudging zeros to the positive side.
+
+use super::field::Grid;
+use crate::mesh::{cross, dot, sub, TriMesh};
+use std::collections::HashMap;
+
+/// Corner offsets of the six tetrahedra: paths 000 -> 111 through each axis permutation.
+const PERMUTATIONS: [[usize; 3]; 6] = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
+
+pub fn extract(grid: &Grid) -> TriMesh {
+    let [nx, ny, nz] = grid.dims;
+    let tiny = (grid.h * 1e-6) as f32;
+    let value = |idx: usize| {
+        let v = grid.values[idx];
+        if v.abs() < tiny {
+            if v < 0.0 { -tiny } else { tiny }
+        } else {
+            v
+        }
+    };
+    let mut vertices = Vec::new();
+    let mut faces: Vec<[u32; 3]> = Vec::new();
+    let mut edge_vertex: HashMap<(usize, usize), u32> = HashMap::new();
+    let mut vertex_on = |a: usize, b: usize, vertices: &mut Vec<[f64; 3]>| -> u32 {
+        let key = if a < b { (a, b) } else { (b, a) };
+        *edge_vertex.entry(key).or_insert_with(|| {
+            let (fa, fb) = (value(key.0) as f64, value(key.1) as f64);
+            let pa = point_of(grid, key.0);
+            let pb = point_of(grid, key.1);
+            let t = fa / (fa - fb);
+            vertices.push([0, 1, 2].map(|k| pa[k] + t * (pb[k] - pa[k])));
+            (vertices.len() - 1) as u32
+        })
+    };
+
+    for k in 0..nz - 1 {
+        for j in 0..ny - 1 {
+            for i in 0..nx - 1 {
+                let corner = |d: [usize; 3]| grid.index(i + d[0], j + d[1], k + d[2]);
+                let corners: [usize; 8] = std::array::from_fn(|c| corner([c & 1, (c >> 1) & 1, c >> 2]));
+                let inside = corners.map(|c| value(c) < 0.0);
+                if inside.iter().all(|&x| x) || inside.iter().all(|&x| !x) {
+                    continue;
+                }
+                for perm in PERMUTATIONS {
+                    let mut d = [0usize; 3];
+                    let mut tet = [corner(d); 4];
+                    for (step, &axis) in perm.iter().enumerate() {
+                        d[axis] = 1;
+                        tet[step + 1] = corner(d);
+                    }
+                    polygonize(grid, &tet, &value, &mut vertices, &mut faces, &mut vertex_on);
+                }
+            }
+        }
+    }
+    TriMesh { vertices, faces }
+}
+
+fn point_of(grid: &Grid, idx: usize) -> [f64; 3] {
+    let i = idx % grid.dims[0];
+    let j = (idx / grid.dims[0]) % grid.dims[1];
+    let k = idx / (grid.dims[0] * grid.dims[1]);
+    grid.point(i, j, k)
+}
+
+fn polygonize(
+    grid: &Grid,
+    tet: &[usize; 4],
+    value: &impl Fn(usize) -> f32,
+    vertices: &mut Vec<[f64; 3]>,
+    faces: &mut Vec<[u32; 3]>,
+    vertex_on: &mut impl FnMut(usize, usize, &mut Vec<[f64; 3]>) -> u32,
+) {
+    let ins: Vec<usize> = tet.iter().copied().filter(|&c| value(c) < 0.0).collect();
+    let outs: Vec<usize> = tet.iter().copied().filter(|&c| value(c) >= 0.0).collect();
+    // Orientation reference: the outward direction runs from inside corners to outside ones.
+    let centroid = |set: &[usize]| {
+        let mut c = [0.0; 3];
+        for &s in set {
+            let p = point_of(grid, s);
+            (0..3).for_each(|k| c[k] += p[k] / set.len() as f64);
+        }
+        c
+    };
+    let mut emit = |tri: [u32; 3], vertices: &Vec<[f64; 3]>, outward: [f64; 3]| {
+        let [a, b, c] = tri.map(|v| vertices[v as usize]);
+        let n = cross(sub(b, a), sub(c, a));
+        faces.push(if dot(n, outward) >= 0.0 { tri } else { [tri[0], tri[2], tri[1]] });
+    };
+    match ins.len() {
+        1 | 3 => {
+            let (apex, others) = if ins.len() == 1 { (ins[0], &outs) } else { (outs[0], &ins) };
+            let tri = [0, 1, 2].map(|n| vertex_on(apex, others[n], vertices));
+            let outward = sub(centroid(&outs), centroid(&ins));
+            emit(tri, vertices, outward);
+        }
+        2 => {
+            // The cut is a quad: in0-out0, in0-out1, in1-out1, in1-out0, split along one diagonal.
+            let q = [
+                vertex_on(ins[0], outs[0], vertices),
+                vertex_on(ins[0], outs[1], vertices),
+                vertex_on(ins[1], outs[1], vertices),
+                vertex_on(ins[1], outs[0], vertices),
+            ];
+            let outward = sub(centroid(&outs), centroid(&ins));
+            emit([q[0], q[1], q[2]], vertices, outward);
+            emit([q[0], q[2], q[3]], vertices, outward);
+        }
+        _ => {}
+    }
+}
