@@ -1,6 +1,7 @@
 //! contactforge: staged, resumable generation of contact-synthesis training data.
 
 mod atomic;
+mod bench;
 mod cache;
 mod inspect;
 mod manifest;
@@ -61,6 +62,15 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Measure the object stages on a folder of meshes: remesh CPU-s, faces and Hausdorff per
+    /// object, CoACD CPU-s, and objects/hour end to end.
+    Bench {
+        /// Folder of meshes (e.g. ../shared/assets/meshes).
+        meshes: PathBuf,
+        /// How many meshes go through CoACD and the end-to-end run (CoACD is slow).
+        #[arg(long, default_value_t = 3)]
+        coacd_objects: usize,
+    },
     /// Internal: convex decomposition worker (mesh JSON on stdin, pieces JSON on stdout).
     #[command(name = "__decompose", hide = true)]
     Decompose { library: PathBuf, params: String },
@@ -78,6 +88,7 @@ fn main() -> ExitCode {
         }),
         Command::Status { run_dir } => inspect::status(&run_dir),
         Command::Inspect { shard, index, json } => inspect::inspect(&shard, index, json),
+        Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };
     match result {

@@ -78,7 +78,10 @@ fn report(status: Status, reason: Option<String>, t: Instant) -> StageReport {
 pub fn source_hash(spec: &ObjectSpec) -> anyhow::Result<String> {
     Ok(match &spec.origin {
         Origin::File(path) => {
-            let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read file: {e}"))?;
+            let bytes = std::fs::read(path).map_err(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => anyhow::anyhow!("file not found"),
+                _ => anyhow::anyhow!("cannot read file: {e}"),
+            })?;
             hex::encode(Sha256::digest(&bytes))
         }
         Origin::Procedural(shape) => hex::encode(Sha256::digest(serde_json::to_vec(shape)?)),

@@ -6,7 +6,7 @@ def load(path, ext):
     import trimesh
 
     try:
-        loaded = trimesh.load(path, file_type=ext, force="mesh", process=True)
+        loaded = trimesh.load(path, file_type=ext, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unreadable files
         raise ValueError(f"cannot parse as {ext}: {type(exc).__name__}: {exc}") from None
     if isinstance(loaded, trimesh.Scene):
@@ -16,6 +16,10 @@ def load(path, ext):
         loaded = trimesh.util.concatenate(geoms)
     if not isinstance(loaded, trimesh.Trimesh):
         raise ValueError(f"file holds a {type(loaded).__name__}, not a triangle mesh")
+    # Merge duplicate vertices (STL stores each triangle on its own) only when every coordinate
+    # is finite: trimesh's processing would silently drop NaN/inf vertices, and we report them.
+    if np.isfinite(loaded.vertices).all():
+        loaded.merge_vertices()
     v = np.ascontiguousarray(loaded.vertices, dtype="<f8")
     f = np.ascontiguousarray(loaded.faces, dtype="<u4")
     return v.tobytes(), f.tobytes()

@@ -106,6 +106,12 @@ pub fn point_triangle_distance(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> f64 {
 /// 3. Field = distance - offset where reached (positive), negative elsewhere, so its zero set is
 ///    the outer `offset`-surface of the input: closed and oriented by construction.
 pub fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
+    solid_field_counting(mesh, h, offset).0
+}
+
+/// [`solid_field`], also returning how many grid points lie deeper inside than the offset: zero
+/// means the input enclosed nothing (a sheet, a soup, or an open mesh the fill leaked into).
+pub fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
     let (lo, hi) = mesh.bounds().expect("validated meshes have vertices");
     let band = offset + 2.0 * h;
     let pad = (band / h).ceil() as usize + 1;
@@ -142,9 +148,25 @@ pub fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
             let i1 = (((thi[0] - origin[0]) / h).ceil() as usize).min(nx - 1);
             let j0 = ((tlo[1] - origin[1]) / h).floor().max(0.0) as usize;
             let j1 = (((thi[1] - origin[1]) / h).ceil() as usize).min(ny - 1);
+            // Only points within `band` of the triangle's plane can be within `band` of it:
+            // along x the plane distance is linear, so each row needs just an interval.
+            let n = crate::mesh::normalized(crate::mesh::cross(sub(b, a), sub(c, a)));
             for j in j0..=j1 {
                 let y = origin[1] + j as f64 * h;
-                for i in i0..=i1 {
+                let (mut r0, mut r1) = (i0, i1);
+                if n[0].abs() > 1e-9 {
+                    // n.(p - a) = n0 (x - a0) + rest; |.| <= band  =>  x in [xa, xb].
+                    let rest = n[1] * (y - a[1]) + n[2] * (z - a[2]);
+                    let xa = a[0] + (-band - rest) / n[0];
+                    let xb = a[0] + (band - rest) / n[0];
+                    let (xl, xh) = (xa.min(xb), xa.max(xb));
+                    r0 = r0.max(((xl - origin[0]) / h).floor().max(0.0) as usize);
+                    r1 = r1.min(((xh - origin[0]) / h).ceil().max(0.0) as usize);
+                }
+                if r0 > r1 {
+                    continue;
+                }
+                for i in r0..=r1 {
                     let p = [origin[0] + i as f64 * h, y, z];
                     let d = point_triangle_distance(p, a, b, c) as f32;
                     let v = &mut slab[j * nx + i];
@@ -183,8 +205,16 @@ pub fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
         if k > 0 { visit(idx - nx * ny); }
         if k + 1 < nz { visit(idx + nx * ny); }
     }
+    let mut interior = 0;
     for (v, &out) in grid.values.iter_mut().zip(&outside) {
-        *v = if out { *v - off } else if *v <= off { *v - off } else { -*v };
+        *v = if out {
+            *v - off
+        } else if *v <= off {
+            *v - off
+        } else {
+            interior += 1;
+            -*v
+        };
     }
-    grid
+    (grid, interior)
 }

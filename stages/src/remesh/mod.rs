@@ -23,6 +23,9 @@ pub struct RemeshParams {
     pub resolution: usize,
     /// Offset of the rebuilt surface, in grid cells (>= 0.5 seals closed inputs).
     pub offset_cells: f64,
+    /// Offset used instead when the input encloses nothing (sheets, soups, leaky open meshes):
+    /// the surface is thickened into a solid plate of twice this many cells.
+    pub shell_offset_cells: f64,
     /// Most faces an output may have.
     pub face_budget: usize,
     /// Pieces with less than this fraction of the total volume are dropped.
@@ -36,6 +39,7 @@ impl Default for RemeshParams {
         Self {
             resolution: 96,
             offset_cells: 0.6,
+            shell_offset_cells: 2.0,
             face_budget: 20_000,
             min_piece_volume_fraction: 0.01,
             simplify_tolerance: 2e-4,
@@ -99,8 +103,11 @@ pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> anyhow::Result<Remeshed>
 /// The rebuilt route without the Python finishing steps: a closed surface from a field.
 pub fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
     let h = 1.0 / params.resolution as f64;
-    let grid = field::solid_field(mesh, h, params.offset_cells * h);
-    tetra::extract(&grid)
+    let (grid, interior) = field::solid_field_counting(mesh, h, params.offset_cells * h);
+    if interior > 0 {
+        return tetra::extract(&grid);
+    }
+    tetra::extract(&field::solid_field(mesh, h, params.shell_offset_cells * h))
 }
 
 /// Mesh an analytic signed distance (negative inside) over `[lo, hi]`, then finish it like a

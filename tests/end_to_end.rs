@@ -1,0 +1,270 @@
+//! End-to-end tests: run the real `contactforge` binary on recipes written into temporary
+//! directories, then check the shards independently with tests/check_shards.py (Foxglove's
+//! `mcap` package, trimesh, manifold3d).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn exe() -> &'static str {
+    env!("CARGO_BIN_EXE_contactforge")
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+fn python() -> PathBuf {
+    repo().join(".venv/bin/python")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = repo().join("target").join("e2e").join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(exe()).args(args).output().expect("contactforge starts")
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn manifest(run_dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(run_dir.join("run.json")).unwrap()).unwrap()
+}
+
+/// Every record as `contactforge inspect --json` prints it, one JSON object per line.
+fn rust_dump(run_dir: &Path, into: &Path) {
+    let m = manifest(run_dir);
+    let mut lines = String::new();
+    for shard in m["shards"].as_array().unwrap() {
+        let file = shard["file"].as_str().unwrap();
+        for i in 0..shard["records"].as_u64().unwrap() {
+            let o = run(&["inspect", run_dir.join(file).to_str().unwrap(), "--index", &i.to_string(), "--json"]);
+            assert!(o.status.success(), "{}", text(&o));
+            let mut v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            v["shard"] = Path::new(file).file_name().unwrap().to_str().unwrap().into();
+            v["index"] = i.into();
+            lines.push_str(&serde_json::to_string(&v).unwrap());
+            lines.push('\n');
+        }
+    }
+    std::fs::write(into, lines).unwrap();
+}
+
+fn check_shards(run_dir: &Path, extra: &[&str]) {
+    let dump = run_dir.join("rust-dump.jsonl");
+    rust_dump(run_dir, &dump);
+    let o = Command::new(python())
+        .arg(repo().join("tests/check_shards.py"))
+        .arg(run_dir.join("shards"))
+        .arg("--rust-dump")
+        .arg(&dump)
+        .args(extra)
+        .output()
+        .expect("python runs");
+    let t = text(&o);
+    println!("{t}");
+    assert!(o.status.success(), "shard checks failed:\n{t}");
+}
+
+fn shard_bytes(run_dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(run_dir.join("shards"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
+
+const DEMO_LIKE: &str = r#"
+name = "e2e"
+seed = 11
+shard_size = 8
+[[sources]]
+procedural = { count = 8 }
+[scales]
+count = 2
+[decompose.coacd]
+threshold = 0.1
+preprocess_resolution = 30
+mcts_iterations = 60
+mcts_nodes = 10
+"#;
+
+#[test]
+fn shared_meshes_remesh_watertight_and_faithful() {
+    let meshes = repo().join("../shared/assets/meshes");
+    if !meshes.join("manifest.json").exists() {
+        eprintln!("skipped: ../shared/assets/meshes is not present");
+        return;
+    }
+    let dir = scratch("shared");
+    let m = meshes.canonicalize().unwrap();
+    let recipe = format!(
+        "name = \"shared\"\nseed = 3\n[[sources]]\nglob = \"{0}/*.obj\"\n[[sources]]\nglob = \"{0}/*.[sS][tT][lL]\"\n[decompose]\nenabled = false\n",
+        m.display()
+    );
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let man = manifest(&out);
+    assert_eq!(man["objects"].as_object().unwrap().len(), 24);
+    for (id, obj) in man["objects"].as_object().unwrap() {
+        assert_eq!(obj["status"], "done", "{id}: {obj}");
+    }
+    check_shards(&out, &["--source-manifest", m.join("manifest.json").to_str().unwrap(), "--normals"]);
+}
+
+#[test]
+fn kill_nine_resume_and_thread_count_give_identical_shards() {
+    let dir = scratch("resume");
+    std::fs::write(dir.join("recipe.toml"), DEMO_LIKE).unwrap();
+    let recipe = dir.join("recipe.toml");
+    let (a, b) = (dir.join("a"), dir.join("b"));
+
+    // Uninterrupted, one thread.
+    let o = run(&["run", recipe.to_str().unwrap(), "--out", a.to_str().unwrap(), "--threads", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+
+    // Two threads, killed with SIGKILL once some objects are finished.
+    let mut child = Command::new(exe())
+        .args(["run", recipe.to_str().unwrap(), "--out", b.to_str().unwrap(), "--threads", "2"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    loop {
+        let done = std::fs::read(b.join("run.json"))
+            .ok()
+            .and_then(|bytes| serde_json::from_slice::<serde_json::Value>(&bytes).ok())
+            .map(|m| m["objects"].as_object().unwrap().values().filter(|o| o["status"] == "done").count())
+            .unwrap_or(0);
+        if done >= 2 {
+            break;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "run finished before it could be killed");
+        assert!(start.elapsed() < Duration::from_secs(300), "no object finished in time");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // A second run on the same directory must refuse while the first holds it.
+    let second = run(&["run", recipe.to_str().unwrap(), "--out", b.to_str().unwrap()]);
+    assert!(!second.status.success());
+    assert!(text(&second).contains("another contactforge run"), "{}", text(&second));
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let killed = manifest(&b);
+    assert_eq!(killed["complete"], false, "the kill came after the run completed");
+
+    let o = run(&["run", recipe.to_str().unwrap(), "--out", b.to_str().unwrap(), "--threads", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let resumed = manifest(&b);
+    let reused = resumed["objects"].as_object().unwrap().values().filter(|o| o["stages"]["prepare"]["status"] == "cached").count();
+    assert!(reused >= 2, "finished objects were not reused ({reused})");
+    let (sa, sb) = (shard_bytes(&a), shard_bytes(&b));
+    assert!(!sa.is_empty());
+    assert_eq!(sa.len(), sb.len());
+    for ((na, ba), (nb, bb)) in sa.iter().zip(&sb) {
+        assert_eq!(na, nb);
+        assert!(ba == bb, "{na} differs between the uninterrupted 1-thread run and the killed 2-thread run");
+    }
+    check_shards(&a, &["--pieces", "--normals"]);
+}
+
+/// A UV sphere with `2 * n * 2n` triangles, as binary STL.
+fn write_big_sphere_stl(path: &Path, n: usize) {
+    let (nu, nv) = (n, 2 * n);
+    let p = |i: usize, j: usize| {
+        let th = std::f32::consts::PI * i as f32 / nu as f32;
+        let ph = 2.0 * std::f32::consts::PI * (j % nv) as f32 / nv as f32;
+        [th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()]
+    };
+    let mut tris = Vec::new();
+    for i in 0..nu {
+        for j in 0..nv {
+            let (a, b, c, d) = (p(i, j), p(i + 1, j), p(i + 1, j + 1), p(i, j + 1));
+            if i != nu - 1 { tris.push([a, b, c]); }
+            if i != 0 { tris.push([a, c, d]); }
+        }
+    }
+    let mut bytes = vec![0u8; 80];
+    bytes.extend((tris.len() as u32).to_le_bytes());
+    for t in &tris {
+        bytes.extend([0u8; 12]);
+        for v in t {
+            for c in v {
+                bytes.extend(c.to_le_bytes());
+            }
+        }
+        bytes.extend([0u8; 2]);
+    }
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
+    let dir = scratch("bad");
+    let inp = dir.join("in");
+    std::fs::create_dir_all(&inp).unwrap();
+    std::fs::write(inp.join("empty.obj"), "").unwrap();
+    std::fs::write(inp.join("garbage.stl"), (0..4000u32).map(|i| (i * 2654435761u32 >> 13) as u8).collect::<Vec<_>>()).unwrap();
+    std::fs::write(inp.join("nan.obj"), "v 0 0 0\nv 1 0 0\nv 0 nan 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n").unwrap();
+    std::fs::write(inp.join("zero_area.obj"), "v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nf 1 2 3\nf 2 3 4\n").unwrap();
+    std::fs::write(inp.join("flat.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n").unwrap();
+    std::fs::write(inp.join("points.xyz"), "0 0 0\n").unwrap();
+    write_big_sphere_stl(&inp.join("million.stl"), 708); // 2 * 708 * 1416 - 2 * 1416 ≈ 1.0 M faces
+    let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[decompose]\nenabled = false\n";
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let console = text(&o);
+    assert!(o.status.success(), "a run with good objects must succeed:\n{console}");
+    let m = manifest(&out);
+    let objects = m["objects"].as_object().unwrap();
+    let expect = [
+        ("empty_obj", "file is empty"),
+        ("garbage_stl", "cannot parse"),
+        ("nan_obj", "non-finite"),
+        ("zero_area_obj", "zero area"),
+        ("flat_obj", "flat"),
+        ("points_xyz", "unsupported file extension"),
+        ("missing_obj", "not found"),
+    ];
+    for (id, why) in expect {
+        let o = &objects[id];
+        assert_eq!(o["status"], "failed", "{id}: {o}");
+        let reason = o["reason"].as_str().unwrap();
+        assert!(reason.contains(why), "{id}: reason {reason:?} should mention {why:?}");
+        assert!(!reason.contains('\n'), "{id}: reason spans lines");
+        let file = o["source"].as_str().unwrap();
+        let lines: Vec<_> = console.lines().filter(|l| l.starts_with("FAILED") && l.contains(file)).collect();
+        assert_eq!(lines.len(), 1, "{id}: expected one console line naming {file}:\n{console}");
+    }
+    let big = &objects["million_stl"];
+    assert_eq!(big["status"], "done", "{big}");
+    assert!(big["notes"].to_string().contains("simplified"), "{big}");
+    assert_eq!(objects["box-000"]["status"], "done");
+
+    // A run where every object fails exits non-zero and says so.
+    std::fs::write(dir.join("all_bad.toml"), "name = \"allbad\"\n[[sources]]\nfiles = [\"in/empty.obj\", \"in/nan.obj\"]\n").unwrap();
+    let o = run(&["run", dir.join("all_bad.toml").to_str().unwrap(), "--out", dir.join("run2").to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("all 2 objects failed"), "{}", text(&o));
+}
+
+#[test]
+fn recipe_errors_name_the_key() {
+    let dir = scratch("recipe");
+    std::fs::write(dir.join("r.toml"), "name = \"x\"\n[[sources]]\nprocedural = { count = 1 }\n[cloud]\npoints = 2048\nregion = 3\n").unwrap();
+    let o = run(&["run", dir.join("r.toml").to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
+    assert!(!o.status.success());
+    let t = text(&o);
+    assert!(t.contains("cloud") && t.contains("region") && t.contains("r.toml"), "{t}");
+}
