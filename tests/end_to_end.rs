@@ -219,7 +219,7 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     std::fs::write(inp.join("zero_area.obj"), "v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nf 1 2 3\nf 2 3 4\n").unwrap();
     std::fs::write(inp.join("flat.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n").unwrap();
     std::fs::write(inp.join("points.xyz"), "0 0 0\n").unwrap();
-    write_big_sphere_stl(&inp.join("million.stl"), 708); // 2 * 708 * 1416 - 2 * 1416 ≈ 1.0 M faces
+    write_big_sphere_stl(&inp.join("million.stl"), 500); // 2 * 500 * 1000 - 2 * 1000 = 998 k faces
     let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[decompose]\nenabled = false\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
     let out = dir.join("run");
@@ -250,7 +250,7 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     let big = &objects["million_stl"];
     assert_eq!(big["status"], "done", "{big}");
     assert!(big["notes"].to_string().contains("simplified"), "{big}");
-    assert_eq!(objects["box-000"]["status"], "done");
+    assert_eq!(objects["s2-box-000"]["status"], "done");
 
     // A run where every object fails exits non-zero and says so.
     std::fs::write(dir.join("all_bad.toml"), "name = \"allbad\"\n[[sources]]\nfiles = [\"in/empty.obj\", \"in/nan.obj\"]\n").unwrap();

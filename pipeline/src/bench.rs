@@ -45,7 +45,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     files.sort();
     anyhow::ensure!(!files.is_empty(), "no meshes in {}", meshes.display());
     let params = RemeshParams::default();
-    println!("remesh (one thread, defaults: resolution {}, budget {} faces)", params.resolution, params.face_budget);
+    println!("remesh (sequential, process CPU time, defaults: resolution {}, budget {} faces)", params.resolution, params.face_budget);
     println!("{:<32} {:>8} {:>8} {:>8} {:>10} {:>9}", "mesh", "route", "faces in", "out", "cpu s", "hausdorff");
     let (mut cpu, mut hd) = (Vec::new(), Vec::new());
     let mut units = Vec::new();
@@ -53,9 +53,9 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
         let raw = python::load_mesh(f)?;
         let (mesh, _) = validate::validate(raw, usize::MAX).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
         let (unit, _) = unit_box(&mesh);
-        let t0 = cpu_seconds(libc::RUSAGE_THREAD);
+        let t0 = cpu_seconds(libc::RUSAGE_SELF);
         let out = remesh(&unit, &params)?;
-        let dt = cpu_seconds(libc::RUSAGE_THREAD) - t0;
+        let dt = cpu_seconds(libc::RUSAGE_SELF) - t0;
         let h = hausdorff(&unit, &out.mesh) / diag(&unit);
         println!("{:<32} {:>8} {:>8} {:>8} {:>10.3} {:>8.3}%", f.file_name().unwrap().to_string_lossy(), format!("{:?}", out.route).to_lowercase(), unit.faces.len(), out.mesh.faces.len(), dt, 100.0 * h);
         cpu.push(dt);

@@ -50,8 +50,12 @@ def _union_significant(man, min_volume_fraction):
 
     pieces = man.decompose()
     if len(pieces) > 1:
-        man = m3d.Manifold.batch_boolean(pieces, m3d.OpType.Add)
-        pieces = man.decompose()
+        united = m3d.Manifold.batch_boolean(pieces, m3d.OpType.Add)
+        # Only overlapping pieces need the union; pieces that merely touch keep their exact
+        # faces (the union would delete the shared ones and move the surface).
+        if abs(united.volume() - sum(p.volume() for p in pieces)) > 1e-9 * max(united.volume(), 1e-300) + 1e-12:
+            man = united
+            pieces = man.decompose()
     n_in = len(pieces)
     total = sum(p.volume() for p in pieces)
     kept = [p for p in pieces if p.volume() >= min_volume_fraction * total]

@@ -28,7 +28,8 @@ pub struct RemeshParams {
     pub shell_offset_cells: f64,
     /// Most faces an output may have.
     pub face_budget: usize,
-    /// Pieces with less than this fraction of the total volume are dropped.
+    /// Disjoint pieces with less than this fraction of the total volume are dropped (0: keep
+    /// all; a positive value changes the object, so it is off by default).
     pub min_piece_volume_fraction: f64,
     /// First simplification tolerance tried when over budget (unit-box units; doubled as needed).
     pub simplify_tolerance: f64,
@@ -41,7 +42,7 @@ impl Default for RemeshParams {
             offset_cells: 0.6,
             shell_offset_cells: 2.0,
             face_budget: 20_000,
-            min_piece_volume_fraction: 0.01,
+            min_piece_volume_fraction: 0.0,
             simplify_tolerance: 2e-4,
         }
     }
