@@ -2,7 +2,6 @@
 //! side by side with the reference figures from DESIGN.md.
 
 use crate::python;
-use crate::recipe::Recipe;
 use crate::run::{run, RunOptions};
 use contactforge_stages::decompose::CoacdParams;
 use contactforge_stages::normalize::unit_box;
@@ -86,7 +85,6 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     let recipe_path = dir.join("bench.toml");
     std::fs::create_dir_all(&dir)?;
     std::fs::write(&recipe_path, recipe_text)?;
-    Recipe::load(&recipe_path)?;
     let t = std::time::Instant::now();
     let s = run(&recipe_path, &RunOptions { out: Some(dir.join("run")), threads: 0 })?;
     let wall = t.elapsed().as_secs_f64();

@@ -1,6 +1,7 @@
 //! `status` and `inspect`: reading run directories and shards for people.
 
 use crate::manifest::RunManifest;
+use crate::objects::Status;
 use contactforge_shards::{ObjectRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -16,15 +17,14 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
         m.count("pending"),
         if m.complete { format!("complete, {} shards", m.shards.len()) } else { "incomplete (rerun the same command to resume)".into() }
     );
-    let mut per_stage: BTreeMap<&str, BTreeMap<String, usize>> = BTreeMap::new();
+    let mut per_stage: BTreeMap<&str, BTreeMap<Status, usize>> = BTreeMap::new();
     for o in m.objects.values() {
         for (stage, r) in &o.stages {
-            let s = serde_json::to_value(&r.status).unwrap().as_str().unwrap_or("?").to_string();
-            *per_stage.entry(stage).or_default().entry(s).or_default() += 1;
+            *per_stage.entry(stage).or_default().entry(r.status).or_default() += 1;
         }
     }
     for (stage, counts) in per_stage {
-        let parts: Vec<String> = counts.iter().map(|(s, n)| format!("{n} {s}")).collect();
+        let parts: Vec<String> = counts.iter().map(|(s, n)| format!("{n} {}", s.as_str())).collect();
         println!("  {stage:<10} {}", parts.join(", "));
     }
     for (id, o) in &m.objects {

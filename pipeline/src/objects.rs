@@ -41,13 +41,24 @@ pub enum Outcome<T> {
     Failed(String),
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, PartialOrd, Ord)]
 #[serde(rename_all = "snake_case")]
 pub enum Status {
     Done,
     Cached,
     Failed,
     Skipped,
+}
+
+impl Status {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Done => "done",
+            Status::Cached => "cached",
+            Status::Failed => "failed",
+            Status::Skipped => "skipped",
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -71,8 +82,39 @@ pub struct ObjectRun {
     pub result: Result<Finished, String>,
 }
 
-fn report(status: Status, reason: Option<String>, t: Instant) -> StageReport {
-    StageReport { status, reason, seconds: t.elapsed().as_secs_f64() }
+/// Collects the per-stage reports of one object, in stage order.
+struct Recorder {
+    stages: Vec<(&'static str, StageReport)>,
+}
+
+const STAGE_ORDER: [&str; 4] = ["load", "prepare", "decompose", "cloud"];
+
+impl Recorder {
+    /// Record a stage's outcome (`bool`: it came from the cache). On failure the stages after
+    /// it are recorded as skipped and the reason is returned.
+    fn step<T>(&mut self, name: &'static str, started: Instant, outcome: anyhow::Result<(T, bool)>) -> Result<T, String> {
+        let seconds = started.elapsed().as_secs_f64();
+        match outcome {
+            Ok((value, cached)) => {
+                let status = if cached { Status::Cached } else { Status::Done };
+                self.stages.push((name, StageReport { status, reason: None, seconds }));
+                Ok(value)
+            }
+            Err(e) => {
+                let reason = format!("{e:#}");
+                self.stages.push((name, StageReport { status: Status::Failed, reason: Some(reason.clone()), seconds }));
+                let after = STAGE_ORDER.iter().position(|s| *s == name).map_or(STAGE_ORDER.len(), |i| i + 1);
+                for later in &STAGE_ORDER[after..] {
+                    self.stages.push((later, StageReport { status: Status::Skipped, reason: None, seconds: 0.0 }));
+                }
+                Err(reason)
+            }
+        }
+    }
+
+    fn skip(&mut self, name: &'static str, why: &str) {
+        self.stages.push((name, StageReport { status: Status::Skipped, reason: Some(why.into()), seconds: 0.0 }));
+    }
 }
 
 pub fn source_hash(spec: &ObjectSpec) -> anyhow::Result<String> {
@@ -88,98 +130,61 @@ pub fn source_hash(spec: &ObjectSpec) -> anyhow::Result<String> {
     })
 }
 
+/// Like [`Cache::get_or`], but a failure of `compute` is cached too: it is deterministic (bad
+/// input), so a rerun reports it again without redoing the work.
+fn get_or_remember_failure<T: Serialize + serde::de::DeserializeOwned>(
+    cache: &Cache,
+    stage: &str,
+    key: &str,
+    compute: impl FnOnce() -> anyhow::Result<T>,
+) -> anyhow::Result<(T, bool)> {
+    let (outcome, cached) = cache.get_or(stage, key, || {
+        Ok(match compute() {
+            Ok(v) => Outcome::Ok(v),
+            Err(e) => Outcome::Failed(format!("{e:#}")),
+        })
+    })?;
+    match outcome {
+        Outcome::Ok(v) => Ok((v, cached)),
+        Outcome::Failed(reason) => Err(anyhow::anyhow!(reason)),
+    }
+}
+
 pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache) -> ObjectRun {
-    let mut stages = Vec::new();
-    let order = ["load", "prepare", "decompose", "cloud"];
-    let fail = |mut stages: Vec<(&'static str, StageReport)>, at: usize, reason: String| {
-        for name in &order[at + 1..] {
-            stages.push((*name, StageReport { status: Status::Skipped, reason: None, seconds: 0.0 }));
-        }
-        ObjectRun { stages, result: Err(reason) }
-    };
+    let mut rec = Recorder { stages: Vec::new() };
+    let result = (|| -> Result<Finished, String> {
+        // load: read and hash the bytes; the mesh itself is parsed inside prepare, on a miss.
+        let t = Instant::now();
+        let source_hash = rec.step("load", t, source_hash(spec).map(|h| (h, false)))?;
 
-    // load: read bytes and hash them (meshes themselves are parsed inside prepare, on a miss).
-    let t = Instant::now();
-    let source_hash = match source_hash(spec) {
-        Ok(h) => h,
-        Err(e) => {
-            stages.push(("load", report(Status::Failed, Some(e.to_string()), t)));
-            return fail(stages, 0, e.to_string());
-        }
-    };
-    stages.push(("load", report(Status::Done, None, t)));
+        let t = Instant::now();
+        let prep_key = key("prepare", &[&source_hash, &json(&recipe.objects), &json(&recipe.remesh)]);
+        let prepared = rec.step("prepare", t, get_or_remember_failure(cache, "prepare", &prep_key, || prepare(spec, recipe)))?;
 
-    // prepare
-    let t = Instant::now();
-    let prep_key = key("prepare", &[&source_hash, &json(&recipe.objects), &json(&recipe.remesh)]);
-    let prepared = match cache.get::<Outcome<Prepared>>("prepare", &prep_key) {
-        Some(o) => (o, true),
-        None => {
-            let o = match prepare(spec, recipe) {
-                Ok(p) => Outcome::Ok(p),
-                Err(e) => Outcome::Failed(format!("{e:#}")),
-            };
-            if let Err(e) = cache.put("prepare", &prep_key, &o) {
-                return fail(stages, 1, format!("cannot write cache: {e:#}"));
-            }
-            (o, false)
-        }
-    };
-    let prepared = match prepared {
-        (Outcome::Ok(p), cached) => {
-            stages.push(("prepare", report(if cached { Status::Cached } else { Status::Done }, None, t)));
-            p
-        }
-        (Outcome::Failed(reason), _) => {
-            stages.push(("prepare", report(Status::Failed, Some(reason.clone()), t)));
-            return fail(stages, 1, reason);
-        }
-    };
+        let t = Instant::now();
+        let pieces = if recipe.decompose.enabled {
+            let dkey = key("decompose", &[&prepared.mesh_hash, &json(&recipe.decompose.coacd)]);
+            let computed = cache.get_or("decompose", &dkey, || {
+                let lib = python::coacd_library()?;
+                worker::decompose_with_timeout(&prepared.mesh, &recipe.decompose.coacd, &lib, recipe.objects.timeout_s)
+            });
+            rec.step("decompose", t, computed.map_err(|e| e.context("convex decomposition")))?
+        } else {
+            rec.skip("decompose", "disabled in recipe");
+            Vec::new()
+        };
 
-    // decompose
-    let t = Instant::now();
-    let pieces = if recipe.decompose.enabled {
-        let dkey = key("decompose", &[&prepared.mesh_hash, &json(&recipe.decompose.coacd)]);
-        let computed = cache.get_or("decompose", &dkey, || {
-            let lib = python::coacd_library()?;
-            worker::decompose_with_timeout(&prepared.mesh, &recipe.decompose.coacd, &lib, recipe.objects.timeout_s)
-        });
-        match computed {
-            Ok((p, cached)) => {
-                stages.push(("decompose", report(if cached { Status::Cached } else { Status::Done }, None, t)));
-                p
-            }
-            Err(e) => {
-                let reason = format!("convex decomposition: {e:#}");
-                stages.push(("decompose", report(Status::Failed, Some(reason.clone()), t)));
-                return fail(stages, 2, reason);
-            }
-        }
-    } else {
-        stages.push(("decompose", report(Status::Skipped, Some("disabled in recipe".into()), t)));
-        Vec::new()
-    };
-
-    // cloud
-    let t = Instant::now();
-    let object_seed = seed::derive(recipe.seed, &[&spec.id]);
-    let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string()]);
-    let cloud = cache.get_or("cloud", &ckey, || {
-        let cloud = surface::sample(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]));
-        let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
-        Ok(Cloud { cloud, regions })
-    });
-    let cloud = match cloud {
-        Ok((c, cached)) => {
-            stages.push(("cloud", report(if cached { Status::Cached } else { Status::Done }, None, t)));
-            c
-        }
-        Err(e) => {
-            stages.push(("cloud", report(Status::Failed, Some(format!("{e:#}")), t)));
-            return fail(stages, 3, format!("{e:#}"));
-        }
-    };
-    ObjectRun { stages, result: Ok(Finished { source_hash, prepared, pieces, cloud }) }
+        let t = Instant::now();
+        let object_seed = seed::derive(recipe.seed, &[&spec.id]);
+        let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string()]);
+        let cloud = rec.step("cloud", t, cache.get_or("cloud", &ckey, || {
+            let cloud = surface::sample(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]));
+            let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
+            Ok(Cloud { cloud, regions })
+        }))?;
+        Ok(Finished { source_hash, prepared, pieces, cloud })
+    })();
+    ObjectRun { stages: rec.stages, result }
 }
 
 fn json<T: Serialize>(v: &T) -> String {

@@ -4,7 +4,6 @@ use anyhow::Context;
 use contactforge_stages::{py, TriMesh};
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
-use std::ffi::CString;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -58,15 +57,7 @@ pub fn load_mesh(path: &Path) -> anyhow::Result<TriMesh> {
     anyhow::ensure!(meta.len() > 0, "file is empty");
     py::with_helpers(|py, _| {
         static LOADER: OnceLock<Py<PyModule>> = OnceLock::new();
-        let loader = match LOADER.get() {
-            Some(m) => m.bind(py).clone(),
-            None => {
-                let code = CString::new(include_str!("py/load.py")).expect("no NUL");
-                let m = PyModule::from_code(py, &code, c"contactforge_load.py", c"contactforge_load")?;
-                LOADER.get_or_init(|| m.clone().unbind());
-                m
-            }
-        };
+        let loader = py::module(py, &LOADER, include_str!("py/load.py"), c"contactforge_load")?;
         let (v, f): (Bound<PyBytes>, Bound<PyBytes>) =
             loader.getattr("load")?.call1((path.to_string_lossy().into_owned(), ext))?.extract()?;
         Ok(TriMesh::from_bytes(v.as_bytes(), f.as_bytes()))

@@ -131,7 +131,7 @@ fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<Objec
                 source: spec.source.clone(),
                 source_hash: f.source_hash.clone(),
                 mesh_hash: p.mesh_hash.clone(),
-                remesh_route: serde_json::to_value(p.route).unwrap().as_str().unwrap().to_string(),
+                remesh_route: p.route.as_str().to_string(),
                 seed: object_seed,
                 scale_index: i as u32,
                 scale_m: s,
@@ -167,6 +167,7 @@ fn write_shards(
     let dir = run_dir.join("shards");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let shard_count = records.len().div_ceil(recipe.shard_size);
+    let recipe_hash = recipe.hash();
     let mut entries = Vec::new();
     for (k, chunk) in records.chunks(recipe.shard_size).enumerate() {
         let name = format!("shard-{k:05}.mcap");
@@ -176,7 +177,7 @@ fn write_shards(
             meta.entries.insert(key.into(), v);
         };
         put("recipe_name", recipe.name.clone());
-        put("recipe_hash", recipe.hash());
+        put("recipe_hash", recipe_hash.clone());
         put("code_version", CODE_VERSION.into());
         put("seed", recipe.seed.to_string());
         put("shard_index", k.to_string());

@@ -6,7 +6,7 @@
 
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyModule};
-use std::ffi::CString;
+use std::ffi::{CStr, CString};
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
@@ -21,22 +21,31 @@ pub fn configure(site_packages: Option<PathBuf>) {
 pub fn with_helpers<R>(f: impl for<'py> FnOnce(Python<'py>, &Bound<'py, PyModule>) -> PyResult<R>) -> anyhow::Result<R> {
     Python::attach(|py| {
         let module = helpers(py).map_err(|e| describe(py, e))?;
-        f(py, module.bind(py)).map_err(|e| describe(py, e))
+        f(py, &module).map_err(|e| describe(py, e))
     })
 }
 
-fn helpers(py: Python<'_>) -> PyResult<&Py<PyModule>> {
+fn helpers(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
     static MODULE: OnceLock<Py<PyModule>> = OnceLock::new();
-    if let Some(m) = MODULE.get() {
-        return Ok(m);
+    module(py, &MODULE, include_str!("py/meshops.py"), c"contactforge_meshops")
+}
+
+/// Compile `source` as the module `name` on first use and keep it in `slot`. The first call of
+/// all also puts the configured site-packages on `sys.path`.
+pub fn module<'py>(py: Python<'py>, slot: &OnceLock<Py<PyModule>>, source: &str, name: &CStr) -> PyResult<Bound<'py, PyModule>> {
+    if let Some(m) = slot.get() {
+        return Ok(m.bind(py).clone());
     }
-    if let Some(Some(dir)) = SITE_PACKAGES.get() {
-        let site = py.import("site")?;
-        site.call_method1("addsitedir", (dir.to_string_lossy().into_owned(),))?;
+    static SITE_ADDED: OnceLock<()> = OnceLock::new();
+    if SITE_ADDED.get().is_none() {
+        if let Some(Some(dir)) = SITE_PACKAGES.get() {
+            py.import("site")?.call_method1("addsitedir", (dir.to_string_lossy().into_owned(),))?;
+        }
+        let _ = SITE_ADDED.set(());
     }
-    let code = CString::new(include_str!("py/meshops.py")).expect("no NUL in helper source");
-    let module = PyModule::from_code(py, &code, c"contactforge_meshops.py", c"contactforge_meshops")?;
-    Ok(MODULE.get_or_init(|| module.unbind()))
+    let code = CString::new(source).expect("no NUL in helper source");
+    let m = PyModule::from_code(py, &code, name, name)?;
+    Ok(slot.get_or_init(|| m.unbind()).bind(py).clone())
 }
 
 /// Turn a Python exception into a one-line reason, with a hint when packages are missing.
@@ -53,8 +62,4 @@ pub fn describe(py: Python<'_>, err: PyErr) -> anyhow::Error {
 
 pub fn bytes<'py>(py: Python<'py>, data: &[u8]) -> Bound<'py, PyBytes> {
     PyBytes::new(py, data)
-}
-
-pub fn f64s(b: &[u8]) -> Vec<f64> {
-    b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect()
 }

@@ -21,10 +21,13 @@ impl Grid {
     pub fn point(&self, i: usize, j: usize, k: usize) -> Vec3 {
         add(self.origin, [i as f64 * self.h, j as f64 * self.h, k as f64 * self.h])
     }
-    fn coords(&self, idx: usize) -> (usize, usize, usize) {
-        let i = idx % self.dims[0];
-        let j = (idx / self.dims[0]) % self.dims[1];
-        (i, j, idx / (self.dims[0] * self.dims[1]))
+    pub fn coords(&self, idx: usize) -> (usize, usize, usize) {
+        coords(self.dims, idx)
+    }
+    /// Position of the sample with flat index `idx`.
+    pub fn point_at(&self, idx: usize) -> Vec3 {
+        let (i, j, k) = self.coords(idx);
+        self.point(i, j, k)
     }
 
     /// A grid covering `[lo, hi]` plus `pad` cells on every side.
@@ -37,17 +40,17 @@ impl Grid {
     /// Sample an analytic signed distance (negative inside).
     pub fn sample(lo: Vec3, hi: Vec3, h: f64, sdf: impl Fn(Vec3) -> f64 + Sync) -> Grid {
         let mut g = Grid::covering(lo, hi, h, 2);
-        let template = g.clone_shape();
+        let (origin, dims) = (g.origin, g.dims);
         g.values.par_iter_mut().enumerate().for_each(|(idx, v)| {
-            let (i, j, k) = template.coords(idx);
-            *v = sdf(template.point(i, j, k)) as f32;
+            let (i, j, k) = coords(dims, idx);
+            *v = sdf(add(origin, [i as f64 * h, j as f64 * h, k as f64 * h])) as f32;
         });
         g
     }
+}
 
-    fn clone_shape(&self) -> Grid {
-        Grid { origin: self.origin, h: self.h, dims: self.dims, values: Vec::new() }
-    }
+fn coords(dims: [usize; 3], idx: usize) -> (usize, usize, usize) {
+    (idx % dims[0], (idx / dims[0]) % dims[1], idx / (dims[0] * dims[1]))
 }
 
 /// Distance from `p` to the triangle `(a, b, c)` (Ericson, Real-Time Collision Detection 5.1.5).

@@ -57,6 +57,16 @@ pub enum Route {
     Rebuilt,
 }
 
+impl Route {
+    /// The name used in manifests and shards (same as the serde name).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Route::Kept => "kept",
+            Route::Rebuilt => "rebuilt",
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Remeshed {
     pub mesh: TriMesh,

@@ -30,8 +30,8 @@ pub fn extract(grid: &Grid) -> TriMesh {
         let key = if a < b { (a, b) } else { (b, a) };
         *edge_vertex.entry(key).or_insert_with(|| {
             let (fa, fb) = (value(key.0) as f64, value(key.1) as f64);
-            let pa = point_of(grid, key.0);
-            let pb = point_of(grid, key.1);
+            let pa = grid.point_at(key.0);
+            let pb = grid.point_at(key.1);
             let t = fa / (fa - fb);
             vertices.push([0, 1, 2].map(|k| pa[k] + t * (pb[k] - pa[k])));
             (vertices.len() - 1) as u32
@@ -62,13 +62,6 @@ pub fn extract(grid: &Grid) -> TriMesh {
     TriMesh { vertices, faces }
 }
 
-fn point_of(grid: &Grid, idx: usize) -> [f64; 3] {
-    let i = idx % grid.dims[0];
-    let j = (idx / grid.dims[0]) % grid.dims[1];
-    let k = idx / (grid.dims[0] * grid.dims[1]);
-    grid.point(i, j, k)
-}
-
 fn polygonize(
     grid: &Grid,
     tet: &[usize; 4],
@@ -83,7 +76,7 @@ fn polygonize(
     let centroid = |set: &[usize]| {
         let mut c = [0.0; 3];
         for &s in set {
-            let p = point_of(grid, s);
+            let p = grid.point_at(s);
             (0..3).for_each(|k| c[k] += p[k] / set.len() as f64);
         }
         c
