@@ -160,10 +160,7 @@ def main():
             w = winding_numbers(v, f, pts + 1e-3 * nrm)
             inside = (w > 0.5).mean()
             worst_inside = min(worst_inside, inside)
-            # Rebuilt meshes of open inputs are shells whose walls can be thinner than 1 mm
-            # after simplification; the bound there is looser (see the closing note).
-            need = 0.99 if meta["remesh_route"] == "kept" else 0.80
-            if inside < need:
+            if inside < 0.99:
                 failures.append(f"{rid}: only {inside:.2%} of points moved 1 mm along their normal are inside")
         if args.pieces:
             starts_v, starts_f = t["piece_vertex_start"], t["piece_face_start"]

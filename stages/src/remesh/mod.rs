@@ -105,10 +105,28 @@ fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> anyhow::Result<Fi
 pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> anyhow::Result<Remeshed> {
     let (route, finished) = match finish("repair_if_manifold", mesh, params)? {
         Some(done) => (Route::Kept, done),
-        None => (Route::Rebuilt, finish_rebuilt(&rebuild_surface(mesh, params), params)?),
+        None => (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(mesh, params), params)?),
     };
     let (vb, fb, pieces_in, pieces_out, simplify_tolerance) = finished;
     Ok(Remeshed { mesh: TriMesh::from_bytes(&vb, &fb), route, pieces_in, pieces_out, simplify_tolerance })
+}
+
+/// Extraction makes about this many times more faces than simplification can remove cheaply
+/// and without eating thin walls; beyond it the grid is coarsened instead.
+const MAX_OVERSHOOT: f64 = 4.0;
+
+/// [`rebuild_surface`] at the recipe's resolution, or at a coarser one when that would make far
+/// more faces than the budget (large-area inputs such as triangle soups): triangle count grows
+/// with the square of the resolution, so one re-extraction lands near the target.
+pub fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
+    let surface = rebuild_surface(mesh, params);
+    let target = MAX_OVERSHOOT * params.face_budget as f64;
+    if (surface.faces.len() as f64) <= target {
+        return surface;
+    }
+    let ratio = (target / surface.faces.len() as f64).sqrt();
+    let coarser = RemeshParams { resolution: ((params.resolution as f64 * ratio) as usize).max(16), ..params.clone() };
+    rebuild_surface(mesh, &coarser)
 }
 
 /// The rebuilt route without the Python finishing steps: a closed surface from a field.
