@@ -142,10 +142,9 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
         .unwrap();
     let start = Instant::now();
     loop {
-        let done = std::fs::read(b.join("run.json"))
-            .ok()
-            .and_then(|bytes| serde_json::from_slice::<serde_json::Value>(&bytes).ok())
-            .map(|m| m["objects"].as_object().unwrap().values().filter(|o| o["status"] == "done").count())
+        // Finished objects are logged one line each while the run goes on.
+        let done = std::fs::read_to_string(b.join("objects.jsonl"))
+            .map(|log| log.lines().filter(|l| l.contains("\"status\":\"done\"")).count())
             .unwrap_or(0);
         if done >= 2 {
             break;
@@ -162,6 +161,10 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
     child.wait().unwrap();
     let killed = manifest(&b);
     assert_eq!(killed["complete"], false, "the kill came after the run completed");
+    // `status` on the killed run shows the objects it finished.
+    let st = run(&["status", b.to_str().unwrap()]);
+    assert!(st.status.success() && text(&st).contains("incomplete"), "{}", text(&st));
+    assert!(!text(&st).contains(" 0 done"), "{}", text(&st));
 
     let o = run(&["run", recipe.to_str().unwrap(), "--out", b.to_str().unwrap(), "--threads", "2"]);
     assert!(o.status.success(), "{}", text(&o));

@@ -32,6 +32,10 @@ impl Cache {
         self.root.join(stage).join(format!("{key}.json"))
     }
 
+    pub fn contains(&self, stage: &str, key: &str) -> bool {
+        self.path(stage, key).is_file()
+    }
+
     pub fn get<T: DeserializeOwned>(&self, stage: &str, key: &str) -> Option<T> {
         let bytes = std::fs::read(self.path(stage, key)).ok()?;
         serde_json::from_slice(&bytes).ok()

@@ -1,10 +1,16 @@
-//! The run manifest `<run>/run.json`: every object's status per stage, rewritten atomically
-//! after each object so a killed run still shows how far it got.
+//! The run manifest `<run>/run.json`: every object's status per stage.
+//!
+//! It is written whole (atomically) when a run starts, with every object pending, and when it
+//! ends. In between, each finished object appends one line to `<run>/objects.jsonl`, so the
+//! cost per object stays constant however large the run; [`RunManifest::load`] overlays those
+//! lines, which is how `status` shows a run in progress or one that was killed.
 
 use crate::atomic::write_atomic;
 use crate::objects::StageReport;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -47,12 +53,56 @@ impl RunManifest {
     pub fn load(run_dir: &Path) -> anyhow::Result<RunManifest> {
         let path = Self::path(run_dir);
         let bytes = std::fs::read(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e} (is this a run directory?)", path.display()))?;
-        serde_json::from_slice(&bytes).map_err(|e| anyhow::anyhow!("{} is not a run manifest: {e}", path.display()))
+        let mut m: RunManifest = serde_json::from_slice(&bytes).map_err(|e| anyhow::anyhow!("{} is not a run manifest: {e}", path.display()))?;
+        if !m.complete {
+            if let Ok(f) = File::open(EventLog::path(run_dir)) {
+                // A line torn by a kill does not parse and is skipped.
+                for line in BufReader::new(f).lines().map_while(Result::ok) {
+                    if let Ok(event) = serde_json::from_str::<ObjectEvent>(&line) {
+                        m.objects.insert(event.id, event.entry);
+                    }
+                }
+            }
+        }
+        Ok(m)
     }
     pub fn save(&self, run_dir: &Path) -> anyhow::Result<()> {
         write_atomic(&Self::path(run_dir), &serde_json::to_vec_pretty(self)?)
     }
     pub fn count(&self, status: &str) -> usize {
         self.objects.values().filter(|o| o.status == status).count()
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+struct ObjectEvent {
+    id: String,
+    #[serde(flatten)]
+    entry: ObjectEntry,
+}
+
+/// Append-only log of finished objects for the run in progress.
+pub struct EventLog {
+    file: File,
+}
+
+impl EventLog {
+    pub fn path(run_dir: &Path) -> PathBuf {
+        run_dir.join("objects.jsonl")
+    }
+
+    /// Start a fresh log (a new run reports its own objects, cached or not).
+    pub fn create(run_dir: &Path) -> anyhow::Result<EventLog> {
+        let path = Self::path(run_dir);
+        let file = File::create(&path).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
+        Ok(EventLog { file })
+    }
+
+    pub fn append(&mut self, id: &str, entry: &ObjectEntry) -> anyhow::Result<()> {
+        let mut line = serde_json::to_vec(&ObjectEvent { id: id.to_string(), entry: entry.clone() })?;
+        line.push(b'\n');
+        // One write per line: a kill can tear only the last line.
+        self.file.write_all(&line)?;
+        Ok(())
     }
 }

@@ -69,7 +69,7 @@ pub struct StageReport {
     pub seconds: f64,
 }
 
-/// Everything needed to write the object's records, plus the per-stage report.
+/// Everything needed to write the object's records.
 pub struct Finished {
     pub source_hash: String,
     pub prepared: Prepared,
@@ -77,9 +77,35 @@ pub struct Finished {
     pub cloud: Cloud,
 }
 
+/// Where a finished object's stage outputs sit in the cache. Runs keep only these small keys in
+/// memory and read the outputs back when they write shards, one object at a time.
+#[derive(Clone, Debug)]
+pub struct StageKeys {
+    pub source_hash: String,
+    pub prepare: String,
+    pub decompose: Option<String>,
+    pub cloud: String,
+}
+
 pub struct ObjectRun {
     pub stages: Vec<(&'static str, StageReport)>,
-    pub result: Result<Finished, String>,
+    /// The cache keys and the prepare notes, or the failure reason.
+    pub result: Result<(StageKeys, Vec<String>), String>,
+}
+
+/// Read a finished object's outputs back from the cache.
+pub fn load_finished(cache: &Cache, keys: &StageKeys) -> anyhow::Result<Finished> {
+    let missing = |stage: &str| anyhow::anyhow!("the cached {stage} output of this object is missing or unreadable; delete it under <run>/cache/{stage}/ and rerun");
+    let prepared = match cache.get::<Outcome<Prepared>>("prepare", &keys.prepare) {
+        Some(Outcome::Ok(p)) => p,
+        _ => return Err(missing("prepare")),
+    };
+    let pieces = match &keys.decompose {
+        Some(k) => cache.get("decompose", k).ok_or_else(|| missing("decompose"))?,
+        None => Vec::new(),
+    };
+    let cloud = cache.get("cloud", &keys.cloud).ok_or_else(|| missing("cloud"))?;
+    Ok(Finished { source_hash: keys.source_hash.clone(), prepared, pieces, cloud })
 }
 
 /// Collects the per-stage reports of one object, in stage order.
@@ -152,7 +178,7 @@ fn get_or_remember_failure<T: Serialize + serde::de::DeserializeOwned>(
 
 pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache) -> ObjectRun {
     let mut rec = Recorder { stages: Vec::new() };
-    let result = (|| -> Result<Finished, String> {
+    let result = (|| -> Result<(StageKeys, Vec<String>), String> {
         // load: read and hash the bytes; the mesh itself is parsed inside prepare, on a miss.
         let t = Instant::now();
         let source_hash = rec.step("load", t, source_hash(spec).map(|h| (h, false)))?;
@@ -162,27 +188,37 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache) -> ObjectRu
         let prepared = rec.step("prepare", t, get_or_remember_failure(cache, "prepare", &prep_key, || prepare(spec, recipe)))?;
 
         let t = Instant::now();
-        let pieces = if recipe.decompose.enabled {
+        let decompose = if recipe.decompose.enabled {
             let dkey = key("decompose", &[&prepared.mesh_hash, &json(&recipe.decompose.coacd)]);
-            let computed = cache.get_or("decompose", &dkey, || {
-                let lib = python::coacd_library()?;
-                worker::decompose_with_timeout(&prepared.mesh, &recipe.decompose.coacd, &lib, recipe.objects.timeout_s)
-            });
-            rec.step("decompose", t, computed.map_err(|e| e.context("convex decomposition")))?
+            // A cached entry is not even parsed: only its presence matters here.
+            let computed = if cache.contains("decompose", &dkey) {
+                Ok(((), true))
+            } else {
+                python::coacd_library()
+                    .and_then(|lib| worker::decompose_with_timeout(&prepared.mesh, &recipe.decompose.coacd, &lib, recipe.objects.timeout_s))
+                    .and_then(|pieces| cache.put("decompose", &dkey, &pieces))
+                    .map(|()| ((), false))
+            };
+            rec.step("decompose", t, computed.map_err(|e| e.context("convex decomposition")))?;
+            Some(dkey)
         } else {
             rec.skip("decompose", "disabled in recipe");
-            Vec::new()
+            None
         };
 
         let t = Instant::now();
         let object_seed = seed::derive(recipe.seed, &[&spec.id]);
         let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string()]);
-        let cloud = rec.step("cloud", t, cache.get_or("cloud", &ckey, || {
+        let computed = if cache.contains("cloud", &ckey) {
+            Ok(((), true))
+        } else {
             let cloud = surface::sample(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]));
             let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
-            Ok(Cloud { cloud, regions })
-        }))?;
-        Ok(Finished { source_hash, prepared, pieces, cloud })
+            cache.put("cloud", &ckey, &Cloud { cloud, regions }).map(|()| ((), false))
+        };
+        rec.step("cloud", t, computed)?;
+        let keys = StageKeys { source_hash, prepare: prep_key, decompose, cloud: ckey };
+        Ok((keys, prepared.notes))
     })();
     ObjectRun { stages: rec.stages, result }
 }

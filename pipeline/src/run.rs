@@ -3,8 +3,9 @@
 
 use crate::atomic::RunLock;
 use crate::cache::{Cache, CODE_VERSION};
-use crate::manifest::{ObjectEntry, RunManifest, ShardEntry};
-use crate::objects::{run_object, Finished, Status};
+use crate::manifest::{EventLog, ObjectEntry, RunManifest, ShardEntry};
+use crate::objects::{load_finished, run_object, Finished, StageKeys, Status};
+use contactforge_shards::Record;
 use crate::recipe::Recipe;
 use crate::sources::{self, ObjectSpec};
 use anyhow::Context;
@@ -40,7 +41,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     let cache = Cache::new(run_dir.join("cache"));
     let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
 
-    let manifest = Mutex::new(RunManifest {
+    let mut manifest = RunManifest {
         recipe: recipe_path.to_string_lossy().into_owned(),
         recipe_name: recipe.name.clone(),
         recipe_hash: recipe.hash(),
@@ -49,26 +50,29 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         threads,
         objects: specs.iter().map(|s| (s.id.clone(), ObjectEntry { source: s.source.clone(), status: "pending".into(), ..Default::default() })).collect(),
         ..Default::default()
-    });
-    manifest.lock().unwrap().save(&run_dir)?;
+    };
+    manifest.save(&run_dir)?;
+    let events = Mutex::new(EventLog::create(&run_dir)?);
 
     let progress = Progress::new(specs.len());
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-    let results: Vec<Option<Finished>> = pool.install(|| {
+    let results: Vec<(ObjectEntry, Option<StageKeys>)> = pool.install(|| {
         specs
             .par_iter()
             .map(|spec| {
                 let outcome = run_object(spec, &recipe, &cache);
-                let mut m = manifest.lock().unwrap();
-                let entry = m.objects.get_mut(&spec.id).expect("every spec has an entry");
-                entry.stages = outcome.stages.iter().map(|(n, r)| (n.to_string(), r.clone())).collect();
-                let finished = match outcome.result {
-                    Ok(f) => {
+                let mut entry = ObjectEntry {
+                    source: spec.source.clone(),
+                    stages: outcome.stages.iter().map(|(n, r)| (n.to_string(), r.clone())).collect(),
+                    ..Default::default()
+                };
+                let keys = match outcome.result {
+                    Ok((keys, notes)) => {
                         entry.status = "done".into();
-                        entry.notes = f.prepared.notes.clone();
+                        entry.notes = notes;
                         let cached = outcome.stages.iter().all(|(_, r)| r.status != Status::Done);
                         progress.finished(spec, if cached { "cached" } else { "done" }, None);
-                        Some(f)
+                        Some(keys)
                     }
                     Err(reason) => {
                         entry.status = "failed".into();
@@ -77,19 +81,22 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
                         None
                     }
                 };
-                if let Err(e) = m.save(&run_dir) {
-                    progress.line(&format!("warning: cannot update the run manifest: {e:#}"));
+                if let Err(e) = events.lock().unwrap().append(&spec.id, &entry) {
+                    progress.line(&format!("warning: cannot log progress: {e:#}"));
                 }
-                finished
+                (entry, keys)
             })
             .collect()
     });
     progress.done();
 
-    let ok: Vec<(&ObjectSpec, Finished)> = specs.iter().zip(results).filter_map(|(s, r)| r.map(|f| (s, f))).collect();
-    let mut manifest = manifest.into_inner().unwrap();
+    let mut ok: Vec<(&ObjectSpec, StageKeys)> = Vec::new();
+    for (spec, (entry, keys)) in specs.iter().zip(results) {
+        manifest.objects.insert(spec.id.clone(), entry);
+        ok.extend(keys.map(|k| (spec, k)));
+    }
     let failed = specs.len() - ok.len();
-    let (records, shard_entries) = write_shards(&recipe, &run_dir, &ok, specs.len(), failed)?;
+    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &ok, specs.len(), failed)?;
     manifest.shards = shard_entries;
     manifest.complete = true;
     manifest.save(&run_dir)?;
@@ -156,20 +163,32 @@ fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<Objec
         .collect()
 }
 
+/// Write the shards in object-id order, reading each object's outputs back from the cache, so
+/// memory holds one shard's records at a time.
 fn write_shards(
     recipe: &Recipe,
     run_dir: &Path,
-    ok: &[(&ObjectSpec, Finished)],
+    cache: &Cache,
+    ok: &[(&ObjectSpec, StageKeys)],
     objects_total: usize,
     objects_failed: usize,
 ) -> anyhow::Result<(usize, Vec<ShardEntry>)> {
-    let records: Vec<_> = ok.iter().flat_map(|(spec, f)| object_records(recipe, spec, f)).map(|r| r.to_record()).collect();
     let dir = run_dir.join("shards");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let shard_count = records.len().div_ceil(recipe.shard_size);
+    let records_total: usize = ok.iter().map(|(spec, _)| scales_for(recipe, &spec.id).len()).sum();
+    let shard_count = records_total.div_ceil(recipe.shard_size);
     let recipe_hash = recipe.hash();
     let mut entries = Vec::new();
-    for (k, chunk) in records.chunks(recipe.shard_size).enumerate() {
+    let mut pending: Vec<Record> = Vec::with_capacity(recipe.shard_size);
+    let mut objects = ok.iter();
+    for k in 0..shard_count {
+        while pending.len() < recipe.shard_size {
+            let Some((spec, keys)) = objects.next() else { break };
+            let f = load_finished(cache, keys).with_context(|| format!("object {}", spec.id))?;
+            pending.extend(object_records(recipe, spec, &f).iter().map(ObjectRecord::to_record));
+        }
+        let take = pending.len().min(recipe.shard_size);
+        let chunk: Vec<Record> = pending.drain(..take).collect();
         let name = format!("shard-{k:05}.mcap");
         let first = (k * recipe.shard_size) as u64;
         let mut meta = ShardMeta::default();
@@ -184,11 +203,11 @@ fn write_shards(
         put("shard_count", shard_count.to_string());
         put("records", chunk.len().to_string());
         put("first_index", first.to_string());
-        put("records_total", records.len().to_string());
+        put("records_total", records_total.to_string());
         put("objects_total", objects_total.to_string());
         put("objects_ok", ok.len().to_string());
         put("objects_failed", objects_failed.to_string());
-        ShardWriter::write(&dir.join(&name), &meta, first, chunk)?;
+        ShardWriter::write(&dir.join(&name), &meta, first, &chunk)?;
         entries.push(ShardEntry { file: format!("shards/{name}"), records: chunk.len() });
     }
     // Shards left from an earlier, larger run of this directory would mix into readers' globs.
@@ -199,7 +218,7 @@ fn write_shards(
             let _ = std::fs::remove_file(entry.path());
         }
     }
-    Ok((records.len(), entries))
+    Ok((records_total, entries))
 }
 
 /// Progress with rate and ETA: a bar on a terminal, one line per object otherwise.
