@@ -3,6 +3,7 @@
 mod atomic;
 mod bench;
 mod cache;
+mod hands;
 mod inspect;
 mod manifest;
 mod objects;
@@ -71,6 +72,11 @@ enum Command {
         #[arg(long, default_value_t = 3)]
         coacd_objects: usize,
     },
+    /// Load a hand config (manifests/hands/*.toml) and print its model: joints, limits, rest
+    /// pose, fingertips, finger groups, collision geometry.
+    Hand {
+        config: PathBuf,
+    },
     /// Internal: convex decomposition worker (mesh JSON on stdin, pieces JSON on stdout).
     #[command(name = "__decompose", hide = true)]
     Decompose { library: PathBuf, params: String },
@@ -89,6 +95,7 @@ fn main() -> ExitCode {
         Command::Status { run_dir } => inspect::status(&run_dir),
         Command::Inspect { shard, index, json } => inspect::inspect(&shard, index, json),
         Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
+        Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };
     match result {

@@ -5,6 +5,8 @@
 //! scheduling belong to the `contactforge` pipeline crate.
 
 pub mod decompose;
+pub mod grasp;
+pub mod hand;
 pub mod mass;
 pub mod mesh;
 pub mod normalize;

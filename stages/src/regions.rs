@@ -12,13 +12,18 @@ fn features(p: Vec3, n: Vec3) -> [f64; FEATURES] {
     [50.0 * p[0], 50.0 * p[1], 50.0 * p[2], n[0], n[1], n[2], 10.0 * t[0], 10.0 * t[1], 10.0 * t[2]]
 }
 
-fn dist2(a: &[f64; FEATURES], b: &[f64; FEATURES]) -> f64 {
+fn dist2<const D: usize>(a: &[f64; D], b: &[f64; D]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
-/// Region id per point (0..k), k-means++ seeded, Lloyd iterations until assignments settle.
+/// Region id per point (0..k).
 pub fn regions(points: &[Vec3], normals: &[Vec3], k: usize, seed_value: u64) -> Vec<u16> {
     let x: Vec<[f64; FEATURES]> = points.iter().zip(normals).map(|(&p, &n)| features(p, n)).collect();
+    kmeans(&x, k, seed_value)
+}
+
+/// Cluster id per row (0..k): k-means++ seeding, Lloyd iterations until assignments settle.
+pub fn kmeans<const D: usize>(x: &[[f64; D]], k: usize, seed_value: u64) -> Vec<u16> {
     let k = k.min(x.len()).max(1);
     let mut rng = seed::rng(seed_value);
     // k-means++: each next centre drawn with probability proportional to squared distance.
@@ -52,12 +57,12 @@ pub fn regions(points: &[Vec3], normals: &[Vec3], k: usize, seed_value: u64) -> 
                 changed = true;
             }
         }
-        let mut sums = vec![[0.0; FEATURES]; k];
+        let mut sums = vec![[0.0; D]; k];
         let mut counts = vec![0usize; k];
         for (i, p) in x.iter().enumerate() {
             let c = assign[i] as usize;
             counts[c] += 1;
-            (0..FEATURES).for_each(|f| sums[c][f] += p[f]);
+            (0..D).for_each(|f| sums[c][f] += p[f]);
         }
         for c in 0..k {
             if counts[c] > 0 {

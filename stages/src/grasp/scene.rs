@@ -1,0 +1,168 @@
+//! One object at one scale, prepared for label generation: exact signed distance to its
+//! surface (parry's BVH with pseudo-normals), a grid over its cloud for nearest-point lookups,
+//! and a k-nearest-neighbour graph over the cloud for geodesic distances.
+
+use crate::mesh::{TriMesh, Vec3};
+use nalgebra::{Matrix3, Point3, Vector3};
+use parry3d::math::Vector as PVec;
+use parry3d::query::PointQuery;
+use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
+
+pub struct Scene {
+    pub points: Vec<Point3<f64>>,
+    /// Unit normals pointing into the object.
+    pub normals: Vec<Vector3<f64>>,
+    pub regions: Vec<u16>,
+    pub mass: f64,
+    /// About the centre of mass, which is the origin of the object frame.
+    pub inertia: Matrix3<f64>,
+    /// Longest bounding-box edge of the cloud (m).
+    pub extent: f64,
+    surface: PMesh,
+    lo: Vector3<f64>,
+    hi: Vector3<f64>,
+    grid: PointGrid,
+    /// For each cloud point, its neighbours and the distances to them.
+    pub graph: Vec<Vec<(u32, f64)>>,
+}
+
+const GRAPH_NEIGHBOURS: usize = 8;
+
+impl Scene {
+    pub fn new(mesh: &TriMesh, points: &[Vec3], normals: &[Vec3], regions: &[u16], mass: f64, inertia: [[f64; 3]; 3], grid_cell: f64) -> Result<Scene, String> {
+        let vertices: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
+        let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED).map_err(|e| format!("object mesh unusable for distance queries: {e:?}"))?;
+        let (lo, hi) = mesh.bounds().ok_or("empty object mesh")?;
+        let points: Vec<Point3<f64>> = points.iter().map(|p| Point3::from(*p)).collect();
+        let (clo, chi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+        let extent = (chi - clo).max();
+        let grid = PointGrid::new(&points, grid_cell);
+        let graph = knn_graph(&points, GRAPH_NEIGHBOURS);
+        Ok(Scene {
+            normals: normals.iter().map(|n| Vector3::from(*n)).collect(),
+            regions: regions.to_vec(),
+            mass,
+            inertia: Matrix3::from_fn(|r, c| inertia[r][c]),
+            extent,
+            surface,
+            lo: Vector3::from(lo),
+            hi: Vector3::from(hi),
+            grid,
+            graph,
+            points,
+        })
+    }
+
+    /// Signed distance to the surface: negative inside the object.
+    pub fn signed_distance(&self, p: &Point3<f64>) -> f64 {
+        let q = PVec::new(p.x as f32, p.y as f32, p.z as f32);
+        let proj = self.surface.project_local_point(q, false);
+        let d = (proj.point - q).length() as f64;
+        if proj.is_inside {
+            -d
+        } else {
+            d
+        }
+    }
+
+    /// Depth of the deepest of `points` inside the object (0 when none is inside). Points
+    /// outside the bounding box by more than `margin` are skipped without a query.
+    pub fn penetration<'a>(&self, points: impl Iterator<Item = Point3<f64>>, margin: f64) -> f64 {
+        let mut deepest: f64 = 0.0;
+        for p in points {
+            let c = p.coords;
+            if (0..3).any(|k| c[k] < self.lo[k] - margin || c[k] > self.hi[k] + margin) {
+                continue;
+            }
+            deepest = deepest.max(-self.signed_distance(&p));
+        }
+        deepest
+    }
+
+    /// The cloud point nearest to `p` within the grid cell size, if any.
+    pub fn nearest_point(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
+        self.grid.nearest(&self.points, p)
+    }
+}
+
+/// Uniform hash grid over the cloud; lookups only search the 27 cells around the query.
+struct PointGrid {
+    cell: f64,
+    cells: std::collections::HashMap<[i32; 3], Vec<u32>>,
+}
+
+impl PointGrid {
+    fn new(points: &[Point3<f64>], cell: f64) -> PointGrid {
+        let mut cells: std::collections::HashMap<[i32; 3], Vec<u32>> = std::collections::HashMap::new();
+        for (i, p) in points.iter().enumerate() {
+            cells.entry(Self::key(p, cell)).or_default().push(i as u32);
+        }
+        PointGrid { cell, cells }
+    }
+
+    fn key(p: &Point3<f64>, cell: f64) -> [i32; 3] {
+        [(p.x / cell).floor() as i32, (p.y / cell).floor() as i32, (p.z / cell).floor() as i32]
+    }
+
+    fn nearest(&self, points: &[Point3<f64>], p: &Point3<f64>) -> Option<(usize, f64)> {
+        let k = Self::key(p, self.cell);
+        let mut best: Option<(usize, f64)> = None;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(ids) = self.cells.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) else { continue };
+                    for &i in ids {
+                        let d = (points[i as usize] - p).norm();
+                        // Ties go to the lower index so results never depend on hash order.
+                        if best.is_none_or(|(bi, bd)| d < bd || (d == bd && (i as usize) < bi)) {
+                            best = Some((i as usize, d));
+                        }
+                    }
+                }
+            }
+        }
+        best.filter(|&(_, d)| d <= self.cell)
+    }
+}
+
+/// Symmetric k-nearest-neighbour graph (brute force; clouds are a few thousand points).
+fn knn_graph(points: &[Point3<f64>], k: usize) -> Vec<Vec<(u32, f64)>> {
+    let n = points.len();
+    let mut graph: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
+    for i in 0..n {
+        let mut d: Vec<(f64, u32)> = (0..n).filter(|&j| j != i).map(|j| ((points[i] - points[j]).norm(), j as u32)).collect();
+        let kk = k.min(d.len());
+        if kk == 0 {
+            continue;
+        }
+        d.select_nth_unstable_by(kk - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for &(dist, j) in &d[..kk] {
+            graph[i].push((j, dist));
+            graph[j as usize].push((i as u32, dist));
+        }
+    }
+    for adj in &mut graph {
+        adj.sort_by(|a, b| a.0.cmp(&b.0));
+        adj.dedup_by_key(|e| e.0);
+    }
+    graph
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::procedural::box_mesh;
+
+    #[test]
+    fn signed_distance_of_a_box() {
+        let mesh = box_mesh([0.2, 0.2, 0.2]);
+        let pts = vec![[0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]];
+        let nrm = vec![[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        let scene = Scene::new(&mesh, &pts, &nrm, &[0, 0], 1.0, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], 0.05).unwrap();
+        assert!((scene.signed_distance(&Point3::new(0.0, 0.0, 0.05)) + 0.05).abs() < 1e-6);
+        assert!((scene.signed_distance(&Point3::new(0.0, 0.0, 0.15)) - 0.05).abs() < 1e-6);
+        assert!((scene.signed_distance(&Point3::new(0.13, 0.0, 0.0)) - 0.03).abs() < 1e-6);
+        let depth = scene.penetration([Point3::new(0.09, 0.0, 0.0), Point3::new(0.5, 0.0, 0.0)].into_iter(), 0.0);
+        assert!((depth - 0.01).abs() < 1e-6, "{depth}");
+    }
+}

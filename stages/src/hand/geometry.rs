@@ -1,0 +1,49 @@
+//! Every link's visual and collision geometry as meshes in the link frame. Primitives are
+//! meshed here; mesh files come from the caller's loader, which owns file access.
+
+use super::model::pose;
+use super::{shapes, HandGeometry, LinkMesh};
+use crate::mesh::TriMesh;
+use anyhow::Context;
+use nalgebra::Point3;
+
+pub type MeshLoader<'a> = dyn FnMut(&str) -> anyhow::Result<TriMesh> + 'a;
+
+pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> anyhow::Result<HandGeometry> {
+    let mut out = HandGeometry::default();
+    for link in &robot.links {
+        let mut place = |kind: &str, origin: &urdf_rs::Pose, geometry: &urdf_rs::Geometry| -> anyhow::Result<LinkMesh> {
+            let mesh = geometry_mesh(geometry, load).with_context(|| format!("{kind} geometry of link `{}`", link.name))?;
+            anyhow::ensure!(origin.xyz.iter().chain(origin.rpy.iter()).all(|x| x.is_finite()), "{kind} origin of link `{}` is not finite", link.name);
+            let iso = pose(origin.xyz.0, origin.rpy.0);
+            Ok(LinkMesh { link: link.name.clone(), mesh: mesh.transformed(|v| { let p = iso * Point3::from(v); [p.x, p.y, p.z] }) })
+        };
+        for v in &link.visual {
+            out.visual.push(place("visual", &v.origin, &v.geometry)?);
+        }
+        for c in &link.collision {
+            out.collision.push(place("collision", &c.origin, &c.geometry)?);
+        }
+    }
+    Ok(out)
+}
+
+fn geometry_mesh(geometry: &urdf_rs::Geometry, load: &mut MeshLoader) -> anyhow::Result<TriMesh> {
+    use urdf_rs::Geometry as G;
+    let positive = |what: &str, x: f64| -> anyhow::Result<f64> {
+        anyhow::ensure!(x.is_finite() && x > 0.0, "{what} must be positive and finite (got {x})");
+        Ok(x)
+    };
+    Ok(match geometry {
+        G::Box { size } => shapes::cuboid([positive("box size", size[0])?, positive("box size", size[1])?, positive("box size", size[2])?]),
+        G::Sphere { radius } => shapes::sphere(positive("sphere radius", *radius)?),
+        G::Cylinder { radius, length } => shapes::cylinder(positive("cylinder radius", *radius)?, positive("cylinder length", *length)?),
+        G::Capsule { radius, length } => shapes::capsule(positive("capsule radius", *radius)?, positive("capsule length", *length)?),
+        G::Mesh { filename, scale } => {
+            let mesh = load(filename)?;
+            let s = scale.map(|s| s.0).unwrap_or([1.0; 3]);
+            anyhow::ensure!(s.iter().all(|x| x.is_finite() && *x != 0.0), "mesh `{filename}` has a zero or non-finite scale");
+            mesh.transformed(|v| [v[0] * s[0], v[1] * s[1], v[2] * s[2]])
+        }
+    })
+}

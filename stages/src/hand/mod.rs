@@ -1,0 +1,258 @@
+//! Robot hands: the kinematic tree from a URDF ([`model`]), forward kinematics and Jacobians
+//! ([`kinematics`]), and the sampled geometry the label stage needs: collision points for
+//! penetration, spheres for self-collision, and the rest-pose point cloud stored with the data.
+
+pub mod geometry;
+pub mod ik;
+pub mod kinematics;
+pub mod model;
+pub mod shapes;
+pub mod spec;
+
+use crate::mesh::{TriMesh, Vec3};
+use crate::regions::kmeans;
+use crate::seed;
+use crate::surface::{self, CloudParams, PointCloud};
+use model::Kinematics;
+use nalgebra::{Isometry3, Point3, Unit, Vector3};
+use rand::Rng;
+use spec::HandSpec;
+
+/// One geometry element of a link, already placed in the link frame (URDF origin applied).
+#[derive(Clone, Debug)]
+pub struct LinkMesh {
+    pub link: String,
+    pub mesh: TriMesh,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct HandGeometry {
+    pub visual: Vec<LinkMesh>,
+    pub collision: Vec<LinkMesh>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Tip {
+    pub link: usize,
+    pub offset: Point3<f64>,
+    pub radius: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Sphere {
+    pub link: usize,
+    pub center: Point3<f64>,
+    pub radius: f64,
+}
+
+/// Fingertips that share actuated variables (a parallel gripper's two fingers) move together
+/// and are solved together.
+#[derive(Clone, Debug)]
+pub struct Group {
+    pub tips: Vec<usize>,
+    pub vars: Vec<usize>,
+}
+
+#[derive(Clone, Debug)]
+pub struct HandModel {
+    pub name: String,
+    pub kin: Kinematics,
+    pub palm: usize,
+    /// Maps the URDF root frame to the palm frame.
+    palm_from_root: Isometry3<f64>,
+    /// Direction the palm faces, palm frame.
+    pub approach: Unit<Vector3<f64>>,
+    pub tips: Vec<Tip>,
+    pub backoff: [f64; 2],
+    pub rest: Vec<f64>,
+    /// Collision samples per link, link frame.
+    pub link_points: Vec<Vec<Point3<f64>>>,
+    pub spheres: Vec<Sphere>,
+    /// Sphere pairs checked for self-collision (links that can move relative to each other and
+    /// do not already overlap at rest).
+    pub sphere_pairs: Vec<(usize, usize)>,
+    pub groups: Vec<Group>,
+    /// Rest-pose point cloud in the palm frame, normals pointing out of the hand.
+    pub cloud: PointCloud,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct HandError(pub String);
+
+impl HandModel {
+    pub fn build(spec: &HandSpec, mut robot: urdf_rs::Robot, geometry: &HandGeometry, seed_value: u64) -> Result<HandModel, HandError> {
+        spec.check().map_err(HandError)?;
+        for c in &spec.couplings {
+            let joint = robot.joints.iter_mut().find(|j| j.name == c.joint).ok_or_else(|| HandError(format!("at `couplings`: joint `{}` is not in the URDF", c.joint)))?;
+            joint.mimic = Some(urdf_rs::Mimic { joint: c.follows.clone(), multiplier: Some(c.multiplier), offset: Some(c.offset) });
+        }
+        let kin = Kinematics::from_urdf(&robot).map_err(|e| HandError(e.0))?;
+        let link = |name: &str, key: &str| kin.link(name).ok_or_else(|| HandError(format!("at `{key}`: link `{name}` is not in the URDF")));
+        let palm = link(&spec.palm_link, "palm_link")?;
+        if !kin.variables_of(palm).is_empty() {
+            return Err(HandError(format!("at `palm_link`: link `{}` moves with the joints; the palm must be fixed to the URDF root", spec.palm_link)));
+        }
+        let tips = spec
+            .fingertips
+            .iter()
+            .enumerate()
+            .map(|(i, t)| Ok(Tip { link: link(&t.link, &format!("fingertips[{i}].link"))?, offset: Point3::from(t.offset), radius: t.radius }))
+            .collect::<Result<Vec<_>, HandError>>()?;
+        for (i, t) in tips.iter().enumerate() {
+            if kin.variables_of(t.link).is_empty() {
+                return Err(HandError(format!("at `fingertips[{i}]`: link `{}` does not move with any joint", kin.links[t.link].name)));
+            }
+        }
+        let mut rest = kin.mid_pose();
+        for (name, value) in &spec.rest {
+            let v = kin.variables.iter().position(|v| &v.name == name).ok_or_else(|| HandError(format!("at `rest.{name}`: not an actuated joint of the URDF")))?;
+            rest[v] = *value;
+        }
+        kin.clamp(&mut rest);
+        let palm_from_root = kin.link_poses(&rest)[palm].inverse();
+
+        let mut rng = seed::rng(seed::derive(seed_value, &["hand", &spec.name, "collision"]));
+        let areas: Vec<f64> = geometry.collision.iter().map(|m| m.mesh.surface_area()).collect();
+        let total_area: f64 = areas.iter().sum();
+        let mut link_points = vec![Vec::new(); kin.links.len()];
+        for (m, area) in geometry.collision.iter().zip(&areas) {
+            let count = ((spec.collision_points as f64 * area / total_area.max(1e-300)).round() as usize).max(8);
+            let cloud = surface::sample(&m.mesh, &CloudParams { points: count, oversampling: 4, regions: 1 }, rng.random());
+            link_points[link_index(&kin, m)?].extend(cloud.points.iter().map(|p| Point3::from(*p)));
+        }
+        let spheres = fit_spheres(&link_points, spec.spheres_per_link, rng.random());
+        let mut hand = HandModel {
+            name: spec.name.clone(),
+            palm,
+            palm_from_root,
+            approach: Unit::new_normalize(Vector3::from(spec.approach)),
+            tips,
+            backoff: spec.backoff,
+            rest,
+            link_points,
+            spheres,
+            sphere_pairs: Vec::new(),
+            groups: Vec::new(),
+            cloud: PointCloud { points: Vec::new(), normals: Vec::new() },
+            kin,
+        };
+        hand.sphere_pairs = hand.movable_sphere_pairs();
+        hand.groups = hand.coupled_groups();
+
+        // The rest-pose cloud comes from the visual meshes (collision ones where a hand has none).
+        let source = if geometry.visual.is_empty() { &geometry.collision } else { &geometry.visual };
+        let poses = hand.poses(&hand.rest);
+        let mut merged = TriMesh::default();
+        for m in source {
+            let pose = poses[link_index(&hand.kin, m)?];
+            let base = merged.vertices.len() as u32;
+            merged.vertices.extend(m.mesh.vertices.iter().map(|v| { let p = pose * Point3::from(*v); [p.x, p.y, p.z] }));
+            merged.faces.extend(m.mesh.faces.iter().map(|f| f.map(|i| i + base)));
+        }
+        if merged.faces.is_empty() {
+            return Err(HandError("the hand has no visual or collision geometry".into()));
+        }
+        let mut cloud = surface::sample(&merged, &CloudParams::default(), seed::derive(seed_value, &["hand", &spec.name, "cloud"]));
+        for n in &mut cloud.normals {
+            *n = n.map(|c| -c);
+        }
+        hand.cloud = cloud;
+        Ok(hand)
+    }
+
+    /// Link poses in the palm frame.
+    pub fn poses(&self, q: &[f64]) -> Vec<Isometry3<f64>> {
+        let mut p = self.kin.link_poses(q);
+        for x in &mut p {
+            *x = self.palm_from_root * *x;
+        }
+        p
+    }
+
+    pub fn tip_position(&self, poses: &[Isometry3<f64>], tip: usize) -> Point3<f64> {
+        poses[self.tips[tip].link] * self.tips[tip].offset
+    }
+
+    /// Does any checked sphere pair overlap at `poses`?
+    pub fn self_collides(&self, poses: &[Isometry3<f64>]) -> bool {
+        self.sphere_pairs.iter().any(|&(a, b)| {
+            let (sa, sb) = (&self.spheres[a], &self.spheres[b]);
+            let d = (poses[sa.link] * sa.center - poses[sb.link] * sb.center).norm();
+            d < sa.radius + sb.radius
+        })
+    }
+
+    fn movable_sphere_pairs(&self) -> Vec<(usize, usize)> {
+        let vars: Vec<Vec<usize>> = (0..self.kin.links.len()).map(|l| self.kin.variables_of(l)).collect();
+        let adjacent = |a: usize, b: usize| {
+            let parent = |l: usize| self.kin.links[l].parent_joint.map(|j| self.kin.joints[j].parent);
+            parent(a) == Some(b) || parent(b) == Some(a)
+        };
+        let rest = self.poses(&self.rest);
+        let mid = self.poses(&self.kin.mid_pose());
+        let overlap = |poses: &[Isometry3<f64>], a: &Sphere, b: &Sphere| (poses[a.link] * a.center - poses[b.link] * b.center).norm() < a.radius + b.radius;
+        let mut pairs = Vec::new();
+        for i in 0..self.spheres.len() {
+            for j in i + 1..self.spheres.len() {
+                let (a, b) = (&self.spheres[i], &self.spheres[j]);
+                if a.link == b.link || vars[a.link] == vars[b.link] || adjacent(a.link, b.link) {
+                    continue;
+                }
+                if overlap(&rest, a, b) || overlap(&mid, a, b) {
+                    continue;
+                }
+                pairs.push((i, j));
+            }
+        }
+        pairs
+    }
+
+    fn coupled_groups(&self) -> Vec<Group> {
+        let tip_vars: Vec<Vec<usize>> = self.tips.iter().map(|t| self.kin.variables_of(t.link)).collect();
+        let mut groups: Vec<Group> = Vec::new();
+        for (t, vars) in tip_vars.iter().enumerate() {
+            let touching: Vec<usize> = (0..groups.len()).filter(|&g| groups[g].vars.iter().any(|v| vars.contains(v))).collect();
+            let mut merged = Group { tips: vec![t], vars: vars.clone() };
+            for &g in touching.iter().rev() {
+                let old = groups.remove(g);
+                merged.tips.extend(old.tips);
+                merged.vars.extend(old.vars);
+            }
+            merged.tips.sort();
+            merged.vars.sort();
+            merged.vars.dedup();
+            groups.push(merged);
+        }
+        groups.sort_by_key(|g| g.tips[0]);
+        groups
+    }
+}
+
+fn link_index(kin: &Kinematics, m: &LinkMesh) -> Result<usize, HandError> {
+    kin.link(&m.link).ok_or_else(|| HandError(format!("geometry for unknown link `{}`", m.link)))
+}
+
+/// `per_link` spheres per link from its collision samples: k-means centres, radius the mean
+/// distance of the cluster's samples (about the half-thickness of the link there).
+fn fit_spheres(link_points: &[Vec<Point3<f64>>], per_link: usize, seed_value: u64) -> Vec<Sphere> {
+    let mut spheres = Vec::new();
+    for (link, pts) in link_points.iter().enumerate() {
+        if pts.len() < 4 || per_link == 0 {
+            continue;
+        }
+        let raw: Vec<Vec3> = pts.iter().map(|p| [p.x, p.y, p.z]).collect();
+        let k = per_link.min(raw.len() / 4).max(1);
+        let labels = kmeans(&raw, k, seed::derive(seed_value, &[&link.to_string()]));
+        for c in 0..k {
+            let members: Vec<&Point3<f64>> = pts.iter().zip(&labels).filter(|(_, &l)| l as usize == c).map(|(p, _)| p).collect();
+            if members.is_empty() {
+                continue;
+            }
+            let center = Point3::from(members.iter().map(|p| p.coords).sum::<Vector3<f64>>() / members.len() as f64);
+            let radius = members.iter().map(|p| (*p - center).norm()).sum::<f64>() / members.len() as f64;
+            spheres.push(Sphere { link, center, radius });
+        }
+    }
+    spheres
+}

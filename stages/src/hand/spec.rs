@@ -1,0 +1,88 @@
+//! Hand configuration (`manifests/hands/<name>.toml`): which URDF, which link is the palm, where
+//! the fingertips touch, and how palm poses are drawn.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandSpec {
+    pub name: String,
+    /// URDF file, relative to the config file's folder.
+    pub urdf: String,
+    /// Link whose frame is the hand frame (palm poses are poses of this frame).
+    pub palm_link: String,
+    /// Direction the palm faces, in the palm frame: it is turned to point into the object.
+    pub approach: [f64; 3],
+    pub fingertips: Vec<Fingertip>,
+    /// Distance range (m) the palm backs off from the chosen surface point along its normal.
+    pub backoff: [f64; 2],
+    /// Joint values at rest, by joint name; joints not named rest mid-range.
+    #[serde(default)]
+    pub rest: BTreeMap<String, f64>,
+    /// Extra couplings the URDF does not declare: `joint` follows `follows` like a URDF mimic.
+    #[serde(default)]
+    pub couplings: Vec<Coupling>,
+    /// Points sampled over the collision geometry for penetration checks.
+    #[serde(default = "default_collision_points")]
+    pub collision_points: usize,
+    /// Spheres per link (generated from the collision geometry) for self-collision checks.
+    #[serde(default = "default_spheres_per_link")]
+    pub spheres_per_link: usize,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fingertip {
+    pub link: String,
+    /// Centre of the fingertip's contact sphere in the link frame.
+    #[serde(default)]
+    pub offset: [f64; 3],
+    /// Radius of the contact sphere (0: a point contact at `offset`).
+    #[serde(default)]
+    pub radius: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Coupling {
+    pub joint: String,
+    pub follows: String,
+    #[serde(default = "one")]
+    pub multiplier: f64,
+    #[serde(default)]
+    pub offset: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn default_collision_points() -> usize {
+    3000
+}
+fn default_spheres_per_link() -> usize {
+    4
+}
+
+impl HandSpec {
+    /// Value checks, each naming its key.
+    pub fn check(&self) -> Result<(), String> {
+        if self.fingertips.is_empty() {
+            return Err("at `fingertips`: a hand needs at least one fingertip".into());
+        }
+        let n = self.approach.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !(n.is_finite() && n > 1e-9) {
+            return Err("at `approach`: must be a non-zero direction".into());
+        }
+        let [lo, hi] = self.backoff;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+            return Err(format!("at `backoff`: need 0 <= min <= max (got {lo}, {hi})"));
+        }
+        for (i, t) in self.fingertips.iter().enumerate() {
+            if !(t.radius.is_finite() && t.radius >= 0.0) || t.offset.iter().any(|x| !x.is_finite()) {
+                return Err(format!("at `fingertips[{i}]`: radius must be >= 0 and the offset finite"));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,155 @@
+//! Hand kinematics and rigid labels on the built-in hand (primitives only, no external files).
+
+use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::grasp::{forces, generate, HandContext, LabelParams};
+use contactforge_stages::hand::spec::HandSpec;
+use contactforge_stages::hand::{geometry, ik, HandModel};
+use contactforge_stages::procedural::box_mesh;
+use contactforge_stages::surface::{self, CloudParams};
+use contactforge_stages::{mass, regions, seed};
+use nalgebra::{DMatrix, Point3, Vector3};
+use rand::Rng;
+
+const URDF: &str = include_str!("../../manifests/hands/forge_hand.urdf");
+const SPEC: &str = include_str!("../../manifests/hands/forge_hand.toml");
+
+fn forge_hand() -> HandModel {
+    let spec: HandSpec = toml::from_str(SPEC).unwrap();
+    let robot = urdf_rs::read_from_string(URDF).unwrap();
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| anyhow::bail!("no mesh files expected, got {f}")).unwrap();
+    HandModel::build(&spec, robot, &geometry, 7).unwrap()
+}
+
+fn random_q(hand: &HandModel, rng: &mut impl Rng) -> Vec<f64> {
+    hand.kin.variables.iter().map(|v| rng.random_range(v.lower..=v.upper)).collect()
+}
+
+#[test]
+fn jacobians_match_finite_differences() {
+    let hand = forge_hand();
+    let mut rng = seed::rng(1);
+    let h = 1e-6;
+    for _ in 0..50 {
+        let q = random_q(&hand, &mut rng);
+        let poses = hand.poses(&q);
+        for link in 0..hand.kin.links.len() {
+            let local = Point3::new(rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02));
+            let analytic = hand.kin.point_jacobian(&poses, link, &(poses[link] * local));
+            let mut numeric = DMatrix::zeros(3, hand.kin.dof());
+            for v in 0..hand.kin.dof() {
+                let (mut qp, mut qm) = (q.clone(), q.clone());
+                qp[v] += h;
+                qm[v] -= h;
+                let d = (hand.poses(&qp)[link] * local - hand.poses(&qm)[link] * local) / (2.0 * h);
+                numeric.set_column(v, &d);
+            }
+            let err = (&analytic - &numeric).amax();
+            assert!(err < 1e-7, "link {} jacobian error {err}", hand.kin.links[link].name);
+        }
+    }
+}
+
+#[test]
+fn mimic_joints_follow_their_leader() {
+    let hand = forge_hand();
+    // forge_hand's distal joints mimic the middle ones with multiplier 0.8.
+    let j = hand.kin.joints.iter().find(|j| j.name == "finger_a_joint_2").unwrap();
+    let d = j.drive.unwrap();
+    assert_eq!(hand.kin.variables[d.var].name, "finger_a_joint_1");
+    assert_eq!(d.multiplier, 0.8);
+    assert_eq!(hand.kin.dof(), 6);
+}
+
+#[test]
+fn ik_reaches_fk_reachable_targets() {
+    let hand = forge_hand();
+    let mut rng = seed::rng(2);
+    let params = ik::IkParams::default();
+    let (mut reached, mut total) = (0, 0);
+    for _ in 0..200 {
+        let goal = random_q(&hand, &mut rng);
+        let poses = hand.poses(&goal);
+        for g in &hand.groups {
+            let targets: Vec<_> = g.tips.iter().map(|&t| (t, hand.tip_position(&poses, t))).collect();
+            let sol = ik::solve(&hand, &g.vars, &targets, &hand.rest, &params, &mut rng);
+            total += 1;
+            let err = targets.iter().map(|(t, p)| (hand.tip_position(&hand.poses(&sol.q), *t) - p).norm()).fold(0.0, f64::max);
+            assert!((err - sol.error).abs() < 1e-9, "reported error must be the true error");
+            if err <= 5e-3 {
+                reached += 1;
+            }
+            for (x, v) in sol.q.iter().zip(&hand.kin.variables) {
+                assert!(*x >= v.lower && *x <= v.upper, "IK left the joint limits");
+            }
+        }
+    }
+    let rate = reached as f64 / total as f64;
+    assert!(rate >= 0.95, "IK reached {reached}/{total}");
+}
+
+#[test]
+fn labels_on_a_box_satisfy_their_invariants() {
+    let hand = forge_hand();
+    let s = 0.12;
+    let mesh = box_mesh([s, s * 0.8, s * 0.6]);
+    let cloud = surface::sample(&mesh, &CloudParams::default(), 5);
+    let reg = regions::regions(&cloud.points, &cloud.normals, 32, 6);
+    let mp = mass::mass_properties(&mesh);
+    let density = 500.0;
+    let inertia = mp.inertia_unit_density.map(|r| r.map(|x| x * density));
+    let params = LabelParams { examples: 12, ..Default::default() };
+    let scene = Scene::new(&mesh, &cloud.points, &cloud.normals, &reg, mp.volume * density, inertia, params.reach + 0.01).unwrap();
+    let ctx = HandContext::new(&hand, &params, 9);
+    let (examples, stats) = generate(&scene, &ctx, &params, &mut seed::rng(11));
+    assert!(examples.len() >= 6, "only {} examples: {stats:?}", examples.len());
+    let (again, _) = generate(&scene, &ctx, &params, &mut seed::rng(11));
+    assert_eq!(serde_json::to_string(&examples).unwrap(), serde_json::to_string(&again).unwrap(), "labels must be deterministic");
+    for e in &examples {
+        assert!(!e.contact_ids.is_empty());
+        let mut w = [0.0; 6];
+        for k in 0..e.contact_ids.len() {
+            let p = Vector3::from(e.contact_points[k]);
+            let tip = Vector3::from(e.fingertip_points[k]);
+            assert!((p - tip).norm() <= 5e-3, "fingertip {} mm from its contact", (p - tip).norm() * 1e3);
+            assert!(scene.signed_distance(&Point3::from(p)).abs() < 1e-5, "contact point off the surface");
+            let f = Vector3::from(e.forces[k]);
+            assert!(forces::in_cone(&f, &Vector3::from(e.contact_normals[k]), e.friction));
+            let t = p.cross(&f);
+            for (i, c) in [f.x, f.y, f.z, t.x, t.y, t.z].iter().enumerate() {
+                w[i] += c;
+            }
+        }
+        for i in 0..6 {
+            assert!((w[i] - e.wrench[i]).abs() < 1e-9);
+        }
+        let deepest = e.hand_points.iter().map(|p| -scene.signed_distance(&Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))).fold(0.0, f64::max);
+        assert!(deepest <= 1e-3, "hand {} mm inside the box", deepest * 1e3);
+        assert_eq!(e.heatmap.len(), 2048);
+        for &i in &e.contact_ids {
+            assert!((e.heatmap[i as usize] - 1.0).abs() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn broken_urdfs_are_reported_by_name() {
+    let spec: HandSpec = toml::from_str(SPEC).unwrap();
+    let cases = [
+        ("<mimic joint=\"finger_a_joint_1\" multiplier=\"0.8\"/>", "<mimic joint=\"no_such_joint\"/>", "no_such_joint"),
+        ("<parent link=\"finger_b_distal\"/><child link=\"finger_b_tip\"/>", "<parent link=\"finger_b_distal\"/><child link=\"ghost\"/>", "ghost"),
+        ("<origin xyz=\"0 0 0.0400\"/>", "<origin xyz=\"0 NaN 0.0400\"/>", "non-finite origin"),
+        ("name=\"finger_c_joint_0\" type=\"revolute\"", "name=\"finger_c_joint_0\" type=\"floating\"", "finger_c_joint_0"),
+        // The palm becomes a child of a fingertip: a cycle.
+        ("</robot>", "<joint name=\"loop\" type=\"fixed\"><parent link=\"finger_a_tip\"/><child link=\"palm\"/></joint></robot>", "loop"),
+    ];
+    for (from, to, expect) in cases {
+        assert!(URDF.contains(from), "test case does not apply: {from}");
+        let text = URDF.replacen(from, to, 1);
+        let result = urdf_rs::read_from_string(&text).map_err(|e| e.to_string()).and_then(|robot| {
+            let g = geometry::from_urdf(&robot, &mut |f: &str| anyhow::bail!("no mesh {f}")).map_err(|e| format!("{e:#}"))?;
+            HandModel::build(&spec, robot, &g, 0).map(|_| ()).map_err(|e| e.to_string())
+        });
+        let msg = result.expect_err(&format!("{expect}: accepted"));
+        assert!(msg.contains(expect), "message {msg:?} does not name {expect:?}");
+    }
+}
