@@ -10,9 +10,7 @@ use std::path::{Path, PathBuf};
 
 /// A loaded hand and where it came from.
 pub struct LoadedHand {
-    pub config: PathBuf,
     pub urdf: PathBuf,
-    pub spec: HandSpec,
     pub model: HandModel,
     /// sha256 over the config, the URDF and every mesh file, for cache keys.
     pub content_hash: String,
@@ -47,7 +45,7 @@ pub fn load(config: &Path, seed: u64) -> anyhow::Result<LoadedHand> {
     };
     let geometry = geometry::from_urdf(&robot, &mut mesh_file).with_context(|| format!("{}", urdf.display()))?;
     let model = HandModel::build(&spec, robot, &geometry, seed).map_err(|e| anyhow::anyhow!("{}: {e}", urdf.display()))?;
-    Ok(LoadedHand { config: config.to_path_buf(), urdf, spec, model, content_hash: hasher.finish() })
+    Ok(LoadedHand { urdf, model, content_hash: hasher.finish() })
 }
 
 #[derive(Default)]

@@ -5,6 +5,7 @@ mod bench;
 mod cache;
 mod hands;
 mod inspect;
+mod labels;
 mod manifest;
 mod objects;
 mod python;

@@ -7,6 +7,7 @@
 
 use crate::atomic::write_atomic;
 use crate::objects::StageReport;
+use contactforge_stages::grasp::Stats;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -24,6 +25,9 @@ pub struct ObjectEntry {
     pub notes: Vec<String>,
     #[serde(default)]
     pub stages: BTreeMap<String, StageReport>,
+    /// Label generation per hand: attempts, acceptances, rejection reasons, IK counts.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub labels: BTreeMap<String, Stats>,
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]

@@ -3,6 +3,7 @@
 //! (points, normals, regions). Each stage's output is cached under a key of its inputs.
 
 use crate::cache::{key, Cache};
+use crate::labels::{label_object, HandLabelKey, Labeler};
 use crate::recipe::Recipe;
 use crate::sources::{ObjectSpec, Origin};
 use crate::{python, worker};
@@ -85,6 +86,8 @@ pub struct StageKeys {
     pub prepare: String,
     pub decompose: Option<String>,
     pub cloud: String,
+    /// Per hand, when the recipe asks for labels.
+    pub labels: Vec<HandLabelKey>,
 }
 
 pub struct ObjectRun {
@@ -113,7 +116,7 @@ struct Recorder {
     stages: Vec<(&'static str, StageReport)>,
 }
 
-const STAGE_ORDER: [&str; 4] = ["load", "prepare", "decompose", "cloud"];
+const STAGE_ORDER: [&str; 5] = ["load", "prepare", "decompose", "cloud", "labels"];
 
 impl Recorder {
     /// Record a stage's outcome (`bool`: it came from the cache). On failure the stages after
@@ -176,7 +179,7 @@ fn get_or_remember_failure<T: Serialize + serde::de::DeserializeOwned>(
     }
 }
 
-pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache) -> ObjectRun {
+pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Option<&Labeler>) -> ObjectRun {
     let mut rec = Recorder { stages: Vec::new() };
     let result = (|| -> Result<(StageKeys, Vec<String>), String> {
         // load: read and hash the bytes; the mesh itself is parsed inside prepare, on a miss.
@@ -217,7 +220,20 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache) -> ObjectRu
             cache.put("cloud", &ckey, &Cloud { cloud, regions }).map(|()| ((), false))
         };
         rec.step("cloud", t, computed)?;
-        let keys = StageKeys { source_hash, prepare: prep_key, decompose, cloud: ckey };
+
+        let t = Instant::now();
+        let labels = match labeler {
+            Some(l) => {
+                let scales = crate::run::scales_for(recipe, &spec.id);
+                let load_cloud = || cache.get::<Cloud>("cloud", &ckey).ok_or_else(|| anyhow::anyhow!("cached cloud missing"));
+                rec.step("labels", t, label_object(l, recipe, &scales, object_seed, &prepared, &ckey, load_cloud, cache).map_err(|e| e.context("labels")))?
+            }
+            None => {
+                rec.skip("labels", "no [labels] section in the recipe");
+                Vec::new()
+            }
+        };
+        let keys = StageKeys { source_hash, prepare: prep_key, decompose, cloud: ckey, labels };
         Ok((keys, prepared.notes))
     })();
     ObjectRun { stages: rec.stages, result }

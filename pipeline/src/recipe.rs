@@ -3,6 +3,7 @@
 
 use anyhow::{bail, Context};
 use contactforge_stages::decompose::CoacdParams;
+use contactforge_stages::grasp::LabelParams;
 use contactforge_stages::remesh::RemeshParams;
 use contactforge_stages::surface::CloudParams;
 use serde::{Deserialize, Serialize};
@@ -34,6 +35,9 @@ pub struct Recipe {
     pub decompose: DecomposeParams,
     #[serde(default)]
     pub cloud: CloudParams,
+    /// Rigid contact labels; without this section only object records are written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub labels: Option<RigidLabels>,
     /// Folder the recipe was read from; relative source paths start here.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -113,6 +117,15 @@ impl Default for DecomposeParams {
     }
 }
 
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigidLabels {
+    /// Hand configs (manifests/hands/*.toml), relative to the recipe's folder.
+    pub hands: Vec<String>,
+    #[serde(default)]
+    pub params: LabelParams,
+}
+
 impl Recipe {
     pub fn load(path: &Path) -> anyhow::Result<Recipe> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read recipe {}", path.display()))?;
@@ -179,6 +192,29 @@ impl Recipe {
         }
         if self.cloud.points == 0 || self.cloud.regions == 0 {
             fail("cloud", "points and regions must be at least 1".into())?;
+        }
+        if let Some(l) = &self.labels {
+            if l.hands.is_empty() {
+                fail("labels.hands", "name at least one hand config".into())?;
+            }
+            let p = &l.params;
+            let range = |key: &str, r: [f64; 2], lo: f64| -> anyhow::Result<()> {
+                if !(r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1]) {
+                    fail(key, format!("need {lo} <= min <= max (got {:?})", r))?;
+                }
+                Ok(())
+            };
+            range("labels.params.friction", p.friction, 0.0)?;
+            range("labels.params.normal_force", p.normal_force, 0.0)?;
+            if p.attempts_per_example == 0 || p.workspace_samples == 0 || p.candidates_per_group == 0 {
+                fail("labels.params", "attempts_per_example, workspace_samples and candidates_per_group must be at least 1".into())?;
+            }
+            if !(p.dt > 0.0 && p.reach > 0.0 && p.penetration_tolerance >= 0.0) {
+                fail("labels.params", "dt and reach must be positive, penetration_tolerance >= 0".into())?;
+            }
+            if !(0.0..=90.0).contains(&p.approach_jitter_deg) {
+                fail("labels.params.approach_jitter_deg", "must be in [0, 90]".into())?;
+            }
         }
         Ok(())
     }

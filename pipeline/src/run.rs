@@ -2,6 +2,8 @@
 //! parallel, then write the shards in a fixed order from the results.
 
 use crate::atomic::RunLock;
+use crate::hands::{self, LoadedHand};
+use crate::labels::{example_records, hand_record, Labeler};
 use crate::cache::{Cache, CODE_VERSION};
 use crate::manifest::{EventLog, ObjectEntry, RunManifest, ShardEntry};
 use crate::objects::{load_finished, run_object, Finished, StageKeys, Status};
@@ -54,13 +56,20 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     manifest.save(&run_dir)?;
     let events = Mutex::new(EventLog::create(&run_dir)?);
 
+    // Hands are loaded once; a broken hand config stops the run before any object work.
+    let hands: Vec<LoadedHand> = match &recipe.labels {
+        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h), recipe.seed)).collect::<anyhow::Result<_>>()?,
+        None => Vec::new(),
+    };
+    let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l, recipe.seed));
+
     let progress = Progress::new(specs.len());
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let results: Vec<(ObjectEntry, Option<StageKeys>)> = pool.install(|| {
         specs
             .par_iter()
             .map(|spec| {
-                let outcome = run_object(spec, &recipe, &cache);
+                let outcome = run_object(spec, &recipe, &cache, labeler.as_ref());
                 let mut entry = ObjectEntry {
                     source: spec.source.clone(),
                     stages: outcome.stages.iter().map(|(n, r)| (n.to_string(), r.clone())).collect(),
@@ -69,6 +78,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
                 let keys = match outcome.result {
                     Ok((keys, notes)) => {
                         entry.status = "done".into();
+                        entry.labels = keys.labels.iter().map(|k| (hands[k.hand].model.name.clone(), k.stats.clone())).collect();
                         entry.notes = notes;
                         let cached = outcome.stages.iter().all(|(_, r)| r.status != Status::Done);
                         progress.finished(spec, if cached { "cached" } else { "done" }, None);
@@ -96,7 +106,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         ok.extend(keys.map(|k| (spec, k)));
     }
     let failed = specs.len() - ok.len();
-    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &ok, specs.len(), failed)?;
+    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &hands, &ok, specs.len(), failed)?;
     manifest.shards = shard_entries;
     manifest.complete = true;
     manifest.save(&run_dir)?;
@@ -169,13 +179,16 @@ fn write_shards(
     recipe: &Recipe,
     run_dir: &Path,
     cache: &Cache,
+    hands: &[LoadedHand],
     ok: &[(&ObjectSpec, StageKeys)],
     objects_total: usize,
     objects_failed: usize,
 ) -> anyhow::Result<(usize, Vec<ShardEntry>)> {
     let dir = run_dir.join("shards");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let records_total: usize = ok.iter().map(|(spec, _)| scales_for(recipe, &spec.id).len()).sum();
+    let records_total: usize = ok.iter().map(|(spec, keys)| scales_for(recipe, &spec.id).len() + keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
+    let examples_total: usize = ok.iter().map(|(_, keys)| keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
+    let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
     let shard_count = records_total.div_ceil(recipe.shard_size);
     let recipe_hash = recipe.hash();
     let mut entries = Vec::new();
@@ -185,7 +198,13 @@ fn write_shards(
         while pending.len() < recipe.shard_size {
             let Some((spec, keys)) = objects.next() else { break };
             let f = load_finished(cache, keys).with_context(|| format!("object {}", spec.id))?;
-            pending.extend(object_records(recipe, spec, &f).iter().map(ObjectRecord::to_record));
+            let object_seed = seed::derive(recipe.seed, &[&spec.id]);
+            // Each object record is followed by the examples at its scale, hand by hand.
+            for (i, object) in object_records(recipe, spec, &f).iter().enumerate() {
+                pending.push(object.to_record());
+                let examples = example_records(hands, &keys.labels, cache, &spec.id, object_seed, i, &f.cloud.cloud.points, &f.cloud.regions, object.scale_m)?;
+                pending.extend(examples.iter().map(|e| e.to_record()));
+            }
         }
         let take = pending.len().min(recipe.shard_size);
         let chunk: Vec<Record> = pending.drain(..take).collect();
@@ -204,10 +223,12 @@ fn write_shards(
         put("records", chunk.len().to_string());
         put("first_index", first.to_string());
         put("records_total", records_total.to_string());
+        put("examples_total", examples_total.to_string());
+        put("hands", hands.iter().map(|h| h.model.name.clone()).collect::<Vec<_>>().join(","));
         put("objects_total", objects_total.to_string());
         put("objects_ok", ok.len().to_string());
         put("objects_failed", objects_failed.to_string());
-        ShardWriter::write(&dir.join(&name), &meta, first, &chunk)?;
+        ShardWriter::write(&dir.join(&name), &meta, first, &chunk, &hand_records)?;
         entries.push(ShardEntry { file: format!("shards/{name}"), records: chunk.len() });
     }
     // Shards left from an earlier, larger run of this directory would mix into readers' globs.

@@ -1,20 +1,27 @@
 //! The on-disk format of contactforge, and nothing else knows it.
 //!
 //! A shard is an MCAP file. Each record is one MCAP message whose payload is a safetensors
-//! buffer ([`tensors`]); [`object`] maps the object record to and from it; [`mcap_io`] writes and
-//! reads shards. The full schema is in `shards/SCHEMA.md`.
+//! buffer ([`tensors`]); [`object`] and [`example`] map the record kinds to and from it (hands
+//! travel as attachments); [`mcap_io`] writes and reads shards. The full schema is in `shards/SCHEMA.md`.
 
+pub mod example;
 pub mod mcap_io;
 pub mod object;
 pub mod tensors;
 
 pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
+pub use example::{ExampleRecord, HandRecord};
 pub use object::ObjectRecord;
 pub use tensors::{Record, Tensor};
 
 /// Topic and schema of object records.
 pub const OBJECT_TOPIC: &str = "/objects";
 pub const OBJECT_SCHEMA: &str = "contactforge.ObjectRecord.v1";
+/// Topic and schema of rigid example records.
+pub const EXAMPLE_TOPIC: &str = "/examples";
+pub const EXAMPLE_SCHEMA: &str = "contactforge.RigidExample.v1";
+/// Hands are attachments named `hands/<name>` with this media type.
+pub const HAND_MEDIA_TYPE: &str = "application/x-safetensors; schema=contactforge.Hand.v1";
 /// Payload encoding of every record channel.
 pub const MESSAGE_ENCODING: &str = "safetensors";
 /// Name of the metadata record carried by every shard.

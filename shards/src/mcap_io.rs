@@ -1,7 +1,7 @@
 //! Writing and reading shard files.
 
 use crate::tensors::Record;
-use crate::{MESSAGE_ENCODING, METADATA_NAME, OBJECT_SCHEMA, OBJECT_TOPIC};
+use crate::{EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME, OBJECT_SCHEMA, OBJECT_TOPIC};
 use anyhow::{bail, Context};
 use mcap::records::{MessageHeader, MessageIndexEntry, Metadata};
 use std::collections::BTreeMap;
@@ -25,8 +25,9 @@ pub struct ShardWriter;
 
 impl ShardWriter {
     /// Write a complete shard atomically: into `<path>.tmp-<pid>`, fsync, then rename.
-    /// `first_index` is the global index of the first record (its MCAP log time).
-    pub fn write(path: &Path, meta: &ShardMeta, first_index: u64, records: &[Record]) -> anyhow::Result<()> {
+    /// `first_index` is the global index of the first record (its MCAP log time). Records go
+    /// to the channel of their `kind`; `hands` become attachments named `hands/<name>`.
+    pub fn write(path: &Path, meta: &ShardMeta, first_index: u64, records: &[Record], hands: &[(String, Record)]) -> anyhow::Result<()> {
         let tmp = temp_path(path);
         let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut writer = mcap::WriteOptions::new()
@@ -37,11 +38,34 @@ impl ShardWriter {
             .profile("")
             .create(BufWriter::new(file))?;
         let schema = writer.add_schema(OBJECT_SCHEMA, "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
-        let channel = writer.add_channel(schema, OBJECT_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())?;
+        let objects = writer.add_channel(schema, OBJECT_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())?;
+        let mut examples = None;
         for (i, record) in records.iter().enumerate() {
+            let channel = match record.meta.get("kind").map(String::as_str) {
+                Some("object") => objects,
+                Some("rigid_example") => match examples {
+                    Some(c) => c,
+                    None => {
+                        let schema = writer.add_schema(EXAMPLE_SCHEMA, "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
+                        let c = writer.add_channel(schema, EXAMPLE_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())?;
+                        examples = Some(c);
+                        c
+                    }
+                },
+                other => bail!("record {i} has unknown kind {other:?}"),
+            };
             let t = first_index + i as u64;
             let header = MessageHeader { channel_id: channel, sequence: i as u32, log_time: t, publish_time: t };
             writer.write_to_known_channel(&header, &record.encode())?;
+        }
+        for (name, hand) in hands {
+            writer.attach(&mcap::Attachment {
+                log_time: first_index,
+                create_time: first_index,
+                name: format!("hands/{name}"),
+                media_type: HAND_MEDIA_TYPE.into(),
+                data: std::borrow::Cow::Owned(hand.encode()),
+            })?;
         }
         writer.write_metadata(&Metadata { name: METADATA_NAME.into(), metadata: meta.entries.clone() })?;
         writer.finish()?;
@@ -77,7 +101,7 @@ impl ShardReader {
         let mut index = Vec::new();
         for (ci, chunk) in summary.chunk_indexes.iter().enumerate() {
             for (channel, entries) in summary.read_message_indexes(&bytes, chunk)? {
-                if channel.topic == OBJECT_TOPIC {
+                if channel.topic == OBJECT_TOPIC || channel.topic == EXAMPLE_TOPIC {
                     index.extend(entries.into_iter().map(|e| (ci, e)));
                 }
             }
@@ -109,6 +133,18 @@ impl ShardReader {
     /// Global index (MCAP log time) of record `i`.
     pub fn global_index(&self, i: usize) -> Option<u64> {
         self.index.get(i).map(|(_, e)| e.log_time)
+    }
+
+    /// The hand records attached to the shard, by name.
+    pub fn hands(&self) -> anyhow::Result<Vec<(String, Record)>> {
+        let mut out = Vec::new();
+        for idx in &self.summary.attachment_indexes {
+            if let Some(name) = idx.name.strip_prefix("hands/") {
+                let a = mcap::read::attachment(&self.bytes, idx)?;
+                out.push((name.to_string(), Record::decode(&a.data).with_context(|| format!("hand attachment {name}"))?));
+            }
+        }
+        Ok(out)
     }
 
     pub fn meta(&self) -> anyhow::Result<ShardMeta> {

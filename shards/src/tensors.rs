@@ -42,6 +42,13 @@ impl Tensor {
     pub fn u16(shape: Vec<usize>, values: impl IntoIterator<Item = u16>) -> Tensor {
         Tensor { dtype: "U16", shape, data: values.into_iter().flat_map(u16::to_le_bytes).collect() }
     }
+    pub fn u8(shape: Vec<usize>, values: impl IntoIterator<Item = u8>) -> Tensor {
+        Tensor { dtype: "U8", shape, data: values.into_iter().collect() }
+    }
+    pub fn as_u8(&self) -> anyhow::Result<Vec<u8>> {
+        self.expect("U8")?;
+        Ok(self.data.clone())
+    }
     pub fn as_f32(&self) -> anyhow::Result<Vec<f32>> {
         self.expect("F32")?;
         Ok(self.data.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())

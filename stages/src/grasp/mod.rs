@@ -10,6 +10,7 @@ pub mod scene;
 pub mod workspace;
 
 use crate::hand::ik::{self, IkParams};
+use crate::hand::spec::PalmSampling;
 use crate::hand::HandModel;
 use forces::{contact_wrench, motion_from_wrench, sample_in_cone};
 use nalgebra::{Isometry3, Point3, Unit, Vector3, Vector6};
@@ -39,6 +40,8 @@ pub struct LabelParams {
     pub workspace_samples: usize,
     /// IK attempts (from different candidates) per finger group and palm pose.
     pub candidates_per_group: usize,
+    /// The first finger group solved may also move the palm by up to this much (m).
+    pub palm_shift: f64,
     /// Hands deeper than this inside the object are rejected (m).
     pub penetration_tolerance: f64,
     /// Horizon of the target motion (s).
@@ -58,16 +61,19 @@ impl Default for LabelParams {
             reach: 0.02,
             workspace_samples: 256,
             candidates_per_group: 3,
+            palm_shift: 0.02,
             penetration_tolerance: 8e-4,
             dt: 0.1,
-            ik: IkParams::default(),
+            // Candidates start IK near its answer; restarts from random poses rarely pay here.
+            ik: IkParams { restarts: 0, normal_weight: 10.0, ..IkParams::default() },
         }
     }
 }
 
-/// One labelled grasp. Object frame: the object's centre of mass at the origin, metres.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Example {
+/// One labelled grasp, compact: what is drawn and solved. The per-point fields a network
+/// reads are derived from it by [`dense`]. Object frame: centre of mass at the origin, metres.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Grasp {
     /// Palm frame in the object frame: x, y, z, qx, qy, qz, qw.
     pub palm_pose: [f64; 7],
     pub joint_pos: Vec<f64>,
@@ -89,15 +95,55 @@ pub struct Example {
     /// Rigid motion over `dt`: translation and rotation vector (axis * angle).
     pub translation: [f64; 3],
     pub rotation: [f64; 3],
-    /// Per cloud point: where the motion takes it, minus where it is.
+    /// The region mask is all ones (else only the regions holding contacts).
+    pub all_regions: bool,
+    /// Deepest hand sample inside the object (m, 0 when none).
+    pub penetration: f64,
+}
+
+/// Per-point fields of a grasp.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dense {
+    /// Where the motion takes each cloud point, minus where it is.
     pub target_motion: Vec<[f32; 3]>,
     pub heatmap: Vec<f32>,
     pub force_map: Vec<[f32; 3]>,
     pub region_mask: Vec<u8>,
     /// The hand's collision samples at the grasp, object frame.
     pub hand_points: Vec<[f32; 3]>,
-    /// Deepest hand sample inside the object (m, 0 when none).
-    pub penetration: f64,
+}
+
+/// The object cloud as the dense fields need it.
+pub struct CloudView<'a> {
+    pub points: &'a [Point3<f64>],
+    pub regions: &'a [u16],
+    pub graph: &'a [Vec<(u32, f64)>],
+    /// Longest bounding-box edge of the cloud; heatmap sigma = extent / 25.
+    pub extent: f64,
+}
+
+pub fn dense(g: &Grasp, cloud: &CloudView, hand: &HandModel) -> Dense {
+    let ids: Vec<usize> = g.contact_ids.iter().map(|&i| i as usize).collect();
+    let weights = heatmap::contact_weights(cloud.graph, &ids, cloud.extent / 25.0);
+    let n = cloud.points.len();
+    let forces: Vec<Vector3<f64>> = g.forces.iter().map(|f| Vector3::from(*f)).collect();
+    let motion = forces::Motion { translation: Vector3::from(g.translation), rotation: Vector3::from(g.rotation) };
+    let held: Vec<u16> = ids.iter().map(|&i| cloud.regions[i]).collect();
+    let pose = palm_isometry(&g.palm_pose);
+    let world: Vec<Isometry3<f64>> = hand.poses(&g.joint_pos).into_iter().map(|p| pose * p).collect();
+    let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
+    Dense {
+        target_motion: cloud.points.iter().map(|p| (motion.apply(p) - p).map(|c| c as f32).into()).collect(),
+        heatmap: heatmap::heatmap(&weights, n),
+        force_map: heatmap::force_map(&weights, &forces, n),
+        region_mask: cloud.regions.iter().map(|r| u8::from(g.all_regions || held.contains(r))).collect(),
+        hand_points: posed_points(hand, &world, &all_links).map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
+    }
+}
+
+pub fn palm_isometry(p: &[f64; 7]) -> Isometry3<f64> {
+    let q = nalgebra::Quaternion::new(p[6], p[3], p[4], p[5]);
+    Isometry3::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), nalgebra::UnitQuaternion::from_quaternion(q))
 }
 
 /// Why palm poses were rejected, and how IK fared.
@@ -146,15 +192,17 @@ pub struct HandContext<'a> {
     pub hand: &'a HandModel,
     pub workspace: Workspace,
     group_links: Vec<Vec<usize>>,
+    group_spheres: Vec<Vec<usize>>,
     palm_links: Vec<usize>,
 }
 
 impl<'a> HandContext<'a> {
     pub fn new(hand: &'a HandModel, params: &LabelParams, seed_value: u64) -> HandContext<'a> {
         let link_vars: Vec<Vec<usize>> = (0..hand.kin.links.len()).map(|l| hand.kin.variables_of(l)).collect();
-        let group_links = hand.groups.iter().map(|g| (0..link_vars.len()).filter(|&l| link_vars[l].iter().any(|v| g.vars.contains(v))).collect()).collect();
+        let group_links: Vec<Vec<usize>> = hand.groups.iter().map(|g| (0..link_vars.len()).filter(|&l| link_vars[l].iter().any(|v| g.vars.contains(v))).collect()).collect();
         let palm_links = (0..link_vars.len()).filter(|&l| link_vars[l].is_empty()).collect();
-        HandContext { hand, workspace: Workspace::new(hand, params.workspace_samples, seed_value), group_links, palm_links }
+        let group_spheres = hand.groups.iter().map(|g| (0..hand.spheres.len()).filter(|&s| link_vars[hand.spheres[s].link].iter().any(|v| g.vars.contains(v))).collect()).collect();
+        HandContext { hand, workspace: Workspace::new(hand, params.workspace_samples, seed_value), group_links, group_spheres, palm_links }
     }
 }
 
@@ -164,7 +212,7 @@ struct Contact {
 }
 
 /// Generate up to `params.examples` labels. Deterministic for a given `rng` state.
-pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng) -> (Vec<Example>, Stats) {
+pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng) -> (Vec<Grasp>, Stats) {
     let mut stats = Stats::default();
     let mut out = Vec::new();
     let max_attempts = params.examples * params.attempts_per_example;
@@ -182,7 +230,7 @@ fn posed_points<'p>(hand: &'p HandModel, world: &'p [Isometry3<f64>], links: &'p
     links.iter().flat_map(move |&l| hand.link_points[l].iter().map(move |p| world[l] * p))
 }
 
-fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng, stats: &mut Stats) -> Option<Example> {
+fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng, stats: &mut Stats) -> Option<Grasp> {
     let hand = ctx.hand;
     let tol = params.penetration_tolerance;
     let margin = 0.0;
@@ -190,18 +238,40 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
     // 1. Palm pose facing a random surface point.
     let s = rng.random_range(0..scene.points.len());
     let into = palm::jitter(&Unit::new_normalize(scene.normals[s]), params.approach_jitter_deg.to_radians(), rng);
-    let back = rng.random_range(hand.backoff[0]..=hand.backoff[1]);
-    let origin = scene.points[s] - scene.normals[s] * back;
-    let palm_pose = palm::facing(&hand.approach, &into, rng.random_range(0.0..std::f64::consts::TAU), origin);
-    let world_of = |q: &[f64]| -> Vec<Isometry3<f64>> { hand.poses(q).into_iter().map(|p| palm_pose * p).collect() };
+    let roll = rng.random_range(0.0..std::f64::consts::TAU);
+    let mut palm_pose = match hand.palm_sampling {
+        PalmSampling::Approach => {
+            let back = rng.random_range(hand.backoff[0]..=hand.backoff[1]);
+            palm::facing(&hand.approach, &into, roll, scene.points[s] - scene.normals[s] * back)
+        }
+        PalmSampling::Pad => {
+            // Put a pad on the point, pushing along its normal: a gripper's closing axis then
+            // runs through the object and the other pad can find the far side.
+            let g = rng.random_range(0..hand.groups.len());
+            let sample = &ctx.workspace.groups[g][rng.random_range(0..ctx.workspace.groups[g].len())];
+            let slot = rng.random_range(0..hand.groups[g].tips.len());
+            let Some(pad) = sample.pads[slot] else { unreachable!("pad sampling needs pads on every tip (checked by the hand config)") };
+            // Roll so the approach axis points roughly at the centre of mass (within 60 deg):
+            // the palm then stays outside, behind the fingers.
+            let base = palm::facing(&Unit::new_normalize(pad), &into, 0.0, Point3::origin()).rotation;
+            let towards = -scene.points[s].coords;
+            let d = towards - into.into_inner() * towards.dot(&into);
+            let a = base * hand.approach.into_inner();
+            let aim = if d.norm() > 1e-9 { a.cross(&d).dot(&into).atan2(a.dot(&d)) } else { roll };
+            let spread = std::f64::consts::FRAC_PI_3;
+            let rotation = nalgebra::UnitQuaternion::from_axis_angle(&into, aim + rng.random_range(-spread..=spread)) * base;
+            let tip = rotation * sample.tips[slot];
+            Isometry3::from_parts(nalgebra::Translation3::from(scene.points[s] - tip), rotation)
+        }
+    };
+    let world_of = |pose: &Isometry3<f64>, q: &[f64]| -> Vec<Isometry3<f64>> { hand.poses(q).into_iter().map(|p| pose * p).collect() };
     let mut q = hand.rest.clone();
-    if scene.penetration(posed_points(hand, &world_of(&q), &ctx.palm_links), margin) > tol {
+    if scene.penetration(posed_points(hand, &world_of(&palm_pose, &q), &ctx.palm_links), margin) > tol {
         stats.palm_collision += 1;
         return None;
     }
 
     // 2. Each finger group, in random order: reach for nearby surface points, else stay idle.
-    let inverse = palm_pose.inverse();
     let mut contacts: Vec<Contact> = Vec::new();
     let mut order: Vec<usize> = (0..hand.groups.len()).collect();
     order.shuffle(rng);
@@ -219,7 +289,15 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
                     continue;
                 }
                 let target = scene.points[i] - scene.normals[i] * hand.tips[tip].radius;
-                if (target - centre).norm() <= params.reach {
+                // Only tips on the outer side of the tangent plane: one that starts inside
+                // would drag its finger through the object on the way out.
+                let outside = (centre - scene.points[i]).dot(&scene.normals[i]) < 0.0;
+                // A flat pad only pushes along its own normal, within its cone.
+                let facing = match (sample.pads[slot], hand.tips[tip].pad) {
+                    (Some(pad), Some((_, cos_cone))) => (palm_pose.rotation * pad).dot(&scene.normals[i]) >= cos_cone,
+                    _ => true,
+                };
+                if outside && facing && (target - centre).norm() <= params.reach {
                     targets.push((tip, i, target));
                 }
             }
@@ -229,23 +307,48 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
         }
         candidates.shuffle(rng);
         let mut placed = false;
-        for (k, targets) in candidates.iter().take(params.candidates_per_group) {
+        let mut tried = 0;
+        for (k, targets) in &candidates {
+            if tried == params.candidates_per_group {
+                break;
+            }
             let mut q0 = q.clone();
             for &v in &group.vars {
                 q0[v] = ctx.workspace.groups[g][*k].q[v];
             }
-            let local: Vec<(usize, Point3<f64>)> = targets.iter().map(|(tip, _, t)| (*tip, inverse * t)).collect();
-            let sol = ik::solve(hand, &group.vars, &local, &q0, &params.ik, rng);
+            // A start whose finger already lies inside the object would end there too (IK
+            // only closes the last centimetres): skip it if a link sphere centre is inside.
+            let start = world_of(&palm_pose, &q0);
+            let inside = ctx.group_spheres[g].iter().any(|&si| {
+                let sp = &hand.spheres[si];
+                scene.signed_distance(&(start[sp.link] * sp.center)) < 0.0
+            });
+            if inside {
+                continue;
+            }
+            tried += 1;
+            let inverse = palm_pose.inverse();
+            let local: Vec<ik::Target> =
+                targets.iter().map(|&(tip, i, t)| ik::Target { tip, point: inverse * t, normal: Some(inverse * scene.normals[i]) }).collect();
+            let shift_limit = if contacts.is_empty() { params.palm_shift } else { 0.0 };
+            let sol = ik::solve_with_shift(hand, &group.vars, &local, &q0, shift_limit, &params.ik, rng);
             stats.ik_calls += 1;
             stats.ik_iterations += sol.iterations as u64;
             if !sol.reached {
                 continue;
             }
             stats.ik_reached += 1;
-            if scene.penetration(posed_points(hand, &world_of(&sol.q), links), margin) > tol {
+            let pose = palm_pose * nalgebra::Translation3::from(sol.shift);
+            let world = world_of(&pose, &sol.q);
+            if scene.penetration(posed_points(hand, &world, links), margin) > tol {
                 stats.finger_penetration += 1;
                 continue;
             }
+            if sol.shift != Vector3::zeros() && scene.penetration(posed_points(hand, &world, &ctx.palm_links), margin) > tol {
+                stats.palm_collision += 1;
+                continue;
+            }
+            palm_pose = pose;
             q = sol.q;
             contacts.extend(targets.iter().map(|&(tip, point, _)| Contact { tip, point }));
             placed = true;
@@ -255,7 +358,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             continue;
         }
         // Idle: rest, else the first workspace configuration that keeps out of the object.
-        let mut idle_ok = scene.penetration(posed_points(hand, &world_of(&q), links), margin) <= tol;
+        let mut idle_ok = scene.penetration(posed_points(hand, &world_of(&palm_pose, &q), links), margin) <= tol;
         if !idle_ok {
             let mut tries: Vec<usize> = (0..ctx.workspace.groups[g].len()).collect();
             tries.shuffle(rng);
@@ -264,7 +367,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
                 for &v in &group.vars {
                     qi[v] = ctx.workspace.groups[g][k].q[v];
                 }
-                if scene.penetration(posed_points(hand, &world_of(&qi), links), margin) <= tol {
+                if scene.penetration(posed_points(hand, &world_of(&palm_pose, &qi), links), margin) <= tol {
                     q = qi;
                     idle_ok = true;
                     break;
@@ -285,16 +388,15 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
         stats.self_collision += 1;
         return None;
     }
-    let world = world_of(&q);
+    let world = world_of(&palm_pose, &q);
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
-    let hand_points: Vec<Point3<f64>> = posed_points(hand, &world, &all_links).collect();
-    let penetration = scene.penetration(hand_points.iter().copied(), margin);
+    let penetration = scene.penetration(posed_points(hand, &world, &all_links), margin);
     if penetration > tol {
         stats.finger_penetration += 1;
         return None;
     }
     contacts.sort_by_key(|c| c.tip);
-    Some(label(scene, hand, params, palm_pose, q, &world, &contacts, hand_points, penetration, rng))
+    Some(label(scene, hand, params, palm_pose, q, &world, &contacts, penetration, rng))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -306,10 +408,9 @@ fn label(
     q: Vec<f64>,
     world: &[Isometry3<f64>],
     contacts: &[Contact],
-    hand_points: Vec<Point3<f64>>,
     penetration: f64,
     rng: &mut impl Rng,
-) -> Example {
+) -> Grasp {
     let mu = rng.random_range(params.friction[0]..=params.friction[1]);
     let com = Point3::origin();
     let mut wrench = Vector6::zeros();
@@ -329,17 +430,12 @@ fn label(
     }
     let motion = motion_from_wrench(&wrench, scene.mass, &scene.inertia, params.dt);
     let ids: Vec<usize> = contacts.iter().map(|c| c.point).collect();
-    let weights = heatmap::contact_weights(&scene.graph, &ids, scene.extent / 25.0);
-    let n = scene.points.len();
-    let all_regions = rng.random_bool(0.5);
-    let held: Vec<u16> = ids.iter().map(|&i| scene.regions[i]).collect();
-    let region_mask = scene.regions.iter().map(|r| u8::from(all_regions || held.contains(r))).collect();
     let norm = wrench.norm();
     let v3 = |v: &Vector3<f64>| [v.x, v.y, v.z];
     let p3 = |p: &Point3<f64>| [p.x, p.y, p.z];
     let t = palm_pose.translation.vector;
     let r = palm_pose.rotation.coords; // (i, j, k, w)
-    Example {
+    Grasp {
         palm_pose: [t.x, t.y, t.z, r[0], r[1], r[2], r[3]],
         joint_pos: q,
         contact_ids: ids.iter().map(|&i| i as u32).collect(),
@@ -354,11 +450,7 @@ fn label(
         dt: params.dt,
         translation: v3(&motion.translation),
         rotation: v3(&motion.rotation),
-        target_motion: scene.points.iter().map(|p| (motion.apply(p) - p).map(|c| c as f32).into()).collect(),
-        heatmap: heatmap::heatmap(&weights, n),
-        force_map: heatmap::force_map(&weights, &forces, n),
-        region_mask,
-        hand_points: hand_points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
+        all_regions: rng.random_bool(0.5),
         penetration,
     }
 }

@@ -26,7 +26,7 @@ pub struct Scene {
     pub graph: Vec<Vec<(u32, f64)>>,
 }
 
-const GRAPH_NEIGHBOURS: usize = 8;
+pub const GRAPH_NEIGHBOURS: usize = 8;
 
 impl Scene {
     pub fn new(mesh: &TriMesh, points: &[Vec3], normals: &[Vec3], regions: &[u16], mass: f64, inertia: [[f64; 3]; 3], grid_cell: f64) -> Result<Scene, String> {
@@ -126,7 +126,7 @@ impl PointGrid {
 }
 
 /// Symmetric k-nearest-neighbour graph (brute force; clouds are a few thousand points).
-fn knn_graph(points: &[Point3<f64>], k: usize) -> Vec<Vec<(u32, f64)>> {
+pub fn knn_graph(points: &[Point3<f64>], k: usize) -> Vec<Vec<(u32, f64)>> {
     let n = points.len();
     let mut graph: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
     for i in 0..n {

@@ -5,13 +5,15 @@
 
 use crate::hand::HandModel;
 use crate::seed;
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use rand::Rng;
 
 pub struct Sample {
     pub q: Vec<f64>,
     /// Centre of each of the group's tips (same order as `Group::tips`), palm frame.
     pub tips: Vec<Point3<f64>>,
+    /// Pad direction of each tip that has one, palm frame.
+    pub pads: Vec<Option<Vector3<f64>>>,
 }
 
 pub struct Workspace {
@@ -36,7 +38,8 @@ impl Workspace {
                         }
                         let poses = hand.poses(&q);
                         let tips = group.tips.iter().map(|&t| hand.tip_position(&poses, t)).collect();
-                        Sample { q, tips }
+                        let pads = group.tips.iter().map(|&t| hand.tips[t].pad.map(|(n, _)| poses[hand.tips[t].link].rotation * n.into_inner())).collect();
+                        Sample { q, tips, pads }
                     })
                     .collect()
             })

@@ -2,7 +2,7 @@
 //! fingertips, projected onto the joint limits, with restarts from random configurations.
 
 use super::HandModel;
-use nalgebra::{DMatrix, DVector, Point3};
+use nalgebra::{DMatrix, DVector, Matrix3, Point3, Vector3};
 use rand::Rng;
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -19,26 +19,48 @@ pub struct IkParams {
     pub damping: f64,
     /// Largest change of one variable per iteration (rad or m).
     pub max_step: f64,
+    /// Weight of the error along a target's surface normal relative to the tangential error:
+    /// when a finger cannot reach its point exactly, it should miss sideways, not sink in.
+    pub normal_weight: f64,
 }
 
 impl Default for IkParams {
     fn default() -> Self {
-        Self { tolerance: 1e-4, accept: 5e-3, max_iterations: 60, restarts: 3, damping: 5e-3, max_step: 0.35 }
+        Self { tolerance: 1e-4, accept: 5e-3, max_iterations: 60, restarts: 3, damping: 5e-3, max_step: 0.35, normal_weight: 1.0 }
     }
 }
 
 #[derive(Clone, Debug)]
 pub struct IkSolution {
     pub q: Vec<f64>,
+    /// Palm translation (palm frame) found along with `q`, zero unless allowed.
+    pub shift: Vector3<f64>,
     /// Largest distance of a tip to its target (m).
     pub error: f64,
     pub iterations: usize,
     pub reached: bool,
 }
 
+/// What one fingertip should reach: its centre at `point`, and the surface normal there
+/// (palm frame) when the normal error is weighted.
+#[derive(Clone, Debug)]
+pub struct Target {
+    pub tip: usize,
+    pub point: Point3<f64>,
+    pub normal: Option<Vector3<f64>>,
+}
+
 /// Move the variables `vars` of `q` so that each `(tip, target)` (palm frame) is reached.
 pub fn solve(hand: &HandModel, vars: &[usize], targets: &[(usize, Point3<f64>)], q0: &[f64], params: &IkParams, rng: &mut impl Rng) -> IkSolution {
-    let mut best = descend(hand, vars, targets, q0.to_vec(), params);
+    let targets: Vec<Target> = targets.iter().map(|&(tip, point)| Target { tip, point, normal: None }).collect();
+    solve_with_shift(hand, vars, &targets, q0, 0.0, params, rng)
+}
+
+/// Like [`solve`], but the palm may also translate by up to `shift_limit` (m): low-DOF hands
+/// (a parallel gripper moves its tips along a line) then reach points their fingers alone miss.
+pub fn solve_with_shift(hand: &HandModel, vars: &[usize], targets: &[Target], q0: &[f64], shift_limit: f64, params: &IkParams, rng: &mut impl Rng) -> IkSolution {
+    let descend = |q: Vec<f64>| descend(hand, vars, targets, q, shift_limit, params);
+    let mut best = descend(q0.to_vec());
     let mut iterations = best.iterations;
     for _ in 0..params.restarts {
         if best.reached {
@@ -49,7 +71,7 @@ pub fn solve(hand: &HandModel, vars: &[usize], targets: &[(usize, Point3<f64>)],
             let var = &hand.kin.variables[v];
             q[v] = rng.random_range(var.lower..=var.upper);
         }
-        let attempt = descend(hand, vars, targets, q, params);
+        let attempt = descend(q);
         iterations += attempt.iterations;
         if attempt.error < best.error {
             best = attempt;
@@ -59,8 +81,19 @@ pub fn solve(hand: &HandModel, vars: &[usize], targets: &[(usize, Point3<f64>)],
     best
 }
 
-fn descend(hand: &HandModel, vars: &[usize], targets: &[(usize, Point3<f64>)], mut q: Vec<f64>, params: &IkParams) -> IkSolution {
+fn descend(hand: &HandModel, vars: &[usize], targets: &[Target], mut q: Vec<f64>, shift_limit: f64, params: &IkParams) -> IkSolution {
     let m = 3 * targets.len();
+    let shifting = shift_limit > 0.0;
+    let columns = vars.len() + if shifting { 3 } else { 0 };
+    let mut shift = Vector3::zeros();
+    // Residual weights W = I + (w - 1) n n^T per target.
+    let weights: Vec<Matrix3<f64>> = targets
+        .iter()
+        .map(|t| match t.normal {
+            Some(n) => Matrix3::identity() + n.normalize() * n.normalize().transpose() * (params.normal_weight - 1.0),
+            None => Matrix3::identity(),
+        })
+        .collect();
     let mut error = f64::INFINITY;
     let mut iterations = 0;
     let damping2 = params.damping * params.damping;
@@ -68,21 +101,26 @@ fn descend(hand: &HandModel, vars: &[usize], targets: &[(usize, Point3<f64>)], m
         let poses = hand.poses(&q);
         let mut e = DVector::zeros(m);
         error = 0.0;
-        for (k, (tip, target)) in targets.iter().enumerate() {
-            let d = target - hand.tip_position(&poses, *tip);
+        for (k, t) in targets.iter().enumerate() {
+            let d = t.point - (hand.tip_position(&poses, t.tip) + shift);
             error = f64::max(error, d.norm());
-            e.fixed_rows_mut::<3>(3 * k).copy_from(&d);
+            e.fixed_rows_mut::<3>(3 * k).copy_from(&(weights[k] * d));
         }
         iterations = it;
         if error < params.tolerance || it == params.max_iterations {
             break;
         }
         let mut full = DMatrix::zeros(m, hand.kin.dof());
-        for (k, (tip, _)) in targets.iter().enumerate() {
-            let t = &hand.tips[*tip];
+        for (k, target) in targets.iter().enumerate() {
+            let t = &hand.tips[target.tip];
             hand.kin.add_point_jacobian(&poses, t.link, &(poses[t.link] * t.offset), &mut full, 3 * k);
         }
-        let jac = DMatrix::from_fn(m, vars.len(), |r, c| full[(r, vars[c])]);
+        // A palm shift moves every tip by the same vector: identity columns.
+        let mut jac = DMatrix::from_fn(m, columns, |r, c| if c < vars.len() { full[(r, vars[c])] } else { f64::from(r % 3 == c - vars.len()) });
+        for (k, w) in weights.iter().enumerate() {
+            let block = w * jac.rows(3 * k, 3);
+            jac.rows_mut(3 * k, 3).copy_from(&block);
+        }
         let jjt = &jac * jac.transpose() + DMatrix::identity(m, m) * damping2;
         let Some(chol) = jjt.cholesky() else { break };
         let dq = jac.transpose() * chol.solve(&e);
@@ -92,6 +130,13 @@ fn descend(hand: &HandModel, vars: &[usize], targets: &[(usize, Point3<f64>)], m
             let var = &hand.kin.variables[v];
             q[v] = (q[v] + shrink * dq[c]).clamp(var.lower, var.upper);
         }
+        if shifting {
+            shift += Vector3::new(dq[vars.len()], dq[vars.len() + 1], dq[vars.len() + 2]) * shrink;
+            let n = shift.norm();
+            if n > shift_limit {
+                shift *= shift_limit / n;
+            }
+        }
     }
-    IkSolution { q, error, iterations, reached: error <= params.accept }
+    IkSolution { q, shift, error, iterations, reached: error <= params.accept }
 }

@@ -36,6 +36,8 @@ pub struct Tip {
     pub link: usize,
     pub offset: Point3<f64>,
     pub radius: f64,
+    /// Pad pushing direction (link frame) and the cosine of the allowed cone around it.
+    pub pad: Option<(Unit<Vector3<f64>>, f64)>,
 }
 
 #[derive(Clone, Debug)]
@@ -64,12 +66,13 @@ pub struct HandModel {
     pub approach: Unit<Vector3<f64>>,
     pub tips: Vec<Tip>,
     pub backoff: [f64; 2],
+    pub palm_sampling: spec::PalmSampling,
     pub rest: Vec<f64>,
     /// Collision samples per link, link frame.
     pub link_points: Vec<Vec<Point3<f64>>>,
     pub spheres: Vec<Sphere>,
-    /// Sphere pairs checked for self-collision (links that can move relative to each other and
-    /// do not already overlap at rest).
+    /// Sphere pairs checked for self-collision: links of different finger groups that do not
+    /// already overlap at rest.
     pub sphere_pairs: Vec<(usize, usize)>,
     pub groups: Vec<Group>,
     /// Rest-pose point cloud in the palm frame, normals pointing out of the hand.
@@ -97,7 +100,16 @@ impl HandModel {
             .fingertips
             .iter()
             .enumerate()
-            .map(|(i, t)| Ok(Tip { link: link(&t.link, &format!("fingertips[{i}].link"))?, offset: Point3::from(t.offset), radius: t.radius }))
+            .map(|(i, t)| {
+                let pad = match t.normal {
+                    Some(n) => Some((
+                        Unit::try_new(Vector3::from(n), 1e-9).ok_or_else(|| HandError(format!("at `fingertips[{i}].normal`: must be a non-zero direction")))?,
+                        t.normal_cone_deg.to_radians().cos(),
+                    )),
+                    None => None,
+                };
+                Ok(Tip { link: link(&t.link, &format!("fingertips[{i}].link"))?, offset: Point3::from(t.offset), radius: t.radius, pad })
+            })
             .collect::<Result<Vec<_>, HandError>>()?;
         for (i, t) in tips.iter().enumerate() {
             if kin.variables_of(t.link).is_empty() {
@@ -129,6 +141,7 @@ impl HandModel {
             approach: Unit::new_normalize(Vector3::from(spec.approach)),
             tips,
             backoff: spec.backoff,
+            palm_sampling: spec.palm_sampling,
             rest,
             link_points,
             spheres,
@@ -137,8 +150,8 @@ impl HandModel {
             cloud: PointCloud { points: Vec::new(), normals: Vec::new() },
             kin,
         };
-        hand.sphere_pairs = hand.movable_sphere_pairs();
         hand.groups = hand.coupled_groups();
+        hand.sphere_pairs = hand.movable_sphere_pairs();
 
         // The rest-pose cloud comes from the visual meshes (collision ones where a hand has none).
         let source = if geometry.visual.is_empty() { &geometry.collision } else { &geometry.visual };
@@ -189,6 +202,10 @@ impl HandModel {
             let parent = |l: usize| self.kin.links[l].parent_joint.map(|j| self.kin.joints[j].parent);
             parent(a) == Some(b) || parent(b) == Some(a)
         };
+        // Which finger group moves each link (none for the palm and what is fixed to it).
+        let group_of: Vec<Option<usize>> = (0..self.kin.links.len())
+            .map(|l| self.groups.iter().position(|g| vars[l].iter().any(|v| g.vars.contains(v))))
+            .collect();
         let rest = self.poses(&self.rest);
         let mid = self.poses(&self.kin.mid_pose());
         let overlap = |poses: &[Isometry3<f64>], a: &Sphere, b: &Sphere| (poses[a.link] * a.center - poses[b.link] * b.center).norm() < a.radius + b.radius;
@@ -196,7 +213,10 @@ impl HandModel {
         for i in 0..self.spheres.len() {
             for j in i + 1..self.spheres.len() {
                 let (a, b) = (&self.spheres[i], &self.spheres[j]);
-                if a.link == b.link || vars[a.link] == vars[b.link] || adjacent(a.link, b.link) {
+                // Fingers against fingers: the palm's spheres are too coarse for flat palms, and
+                // links of one finger move as a chain whose neighbours always touch.
+                let (ga, gb) = (group_of[a.link], group_of[b.link]);
+                if ga.is_none() || gb.is_none() || ga == gb || adjacent(a.link, b.link) {
                     continue;
                 }
                 if overlap(&rest, a, b) || overlap(&mid, a, b) {

@@ -15,6 +15,10 @@ pub struct HandSpec {
     /// Direction the palm faces, in the palm frame: it is turned to point into the object.
     pub approach: [f64; 3],
     pub fingertips: Vec<Fingertip>,
+    /// How palm poses are drawn: `approach` backs the palm off along a surface normal (hands
+    /// with fingertips), `pad` puts a fingertip pad on the surface point (parallel grippers).
+    #[serde(default)]
+    pub palm_sampling: PalmSampling,
     /// Distance range (m) the palm backs off from the chosen surface point along its normal.
     pub backoff: [f64; 2],
     /// Joint values at rest, by joint name; joints not named rest mid-range.
@@ -31,6 +35,14 @@ pub struct HandSpec {
     pub spheres_per_link: usize,
 }
 
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PalmSampling {
+    #[default]
+    Approach,
+    Pad,
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fingertip {
@@ -41,6 +53,16 @@ pub struct Fingertip {
     /// Radius of the contact sphere (0: a point contact at `offset`).
     #[serde(default)]
     pub radius: f64,
+    /// For flat pads: the direction the pad pushes (link frame). A contact is only made where
+    /// the surface's inward normal lies within `normal_cone_deg` of it.
+    #[serde(default)]
+    pub normal: Option<[f64; 3]>,
+    #[serde(default = "default_normal_cone")]
+    pub normal_cone_deg: f64,
+}
+
+fn default_normal_cone() -> f64 {
+    40.0
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -77,6 +99,9 @@ impl HandSpec {
         let [lo, hi] = self.backoff;
         if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
             return Err(format!("at `backoff`: need 0 <= min <= max (got {lo}, {hi})"));
+        }
+        if self.palm_sampling == PalmSampling::Pad && self.fingertips.iter().any(|t| t.normal.is_none()) {
+            return Err("at `palm_sampling`: `pad` needs a `normal` on every fingertip".into());
         }
         for (i, t) in self.fingertips.iter().enumerate() {
             if !(t.radius.is_finite() && t.radius >= 0.0) || t.offset.iter().any(|x| !x.is_finite()) {

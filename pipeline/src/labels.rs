@@ -1,0 +1,183 @@
+//! The label stage of one object: for every scale and every hand, generate rigid grasp labels
+//! (stages::grasp) and cache them per hand, so adding a hand or changing its config redoes only
+//! that hand. Also turns cached grasps into shard records.
+
+use crate::cache::{key, Cache};
+use crate::hands::LoadedHand;
+use crate::objects::{Cloud, Prepared};
+use crate::recipe::{Recipe, RigidLabels};
+use contactforge_shards::{ExampleRecord, HandRecord};
+use contactforge_stages::grasp::scene::{knn_graph, Scene};
+use contactforge_stages::grasp::{dense, generate, CloudView, Grasp, HandContext, LabelParams, Stats};
+use contactforge_stages::seed;
+use nalgebra::Point3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Hands loaded once per run, with their reachable-configuration samples.
+pub struct Labeler<'h> {
+    pub hands: &'h [LoadedHand],
+    pub contexts: Vec<HandContext<'h>>,
+    pub params: LabelParams,
+}
+
+impl<'h> Labeler<'h> {
+    pub fn new(hands: &'h [LoadedHand], labels: &RigidLabels, seed_value: u64) -> Labeler<'h> {
+        let contexts = hands.iter().map(|h| HandContext::new(&h.model, &labels.params, seed_value)).collect();
+        Labeler { hands, contexts, params: labels.params.clone() }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ScaleLabels {
+    pub grasps: Vec<Grasp>,
+    pub stats: Stats,
+}
+
+/// Where one hand's labels for an object sit in the cache, and how many per scale.
+#[derive(Clone, Debug)]
+pub struct HandLabelKey {
+    pub hand: usize,
+    pub key: String,
+    pub counts: Vec<usize>,
+    pub stats: Stats,
+}
+
+/// The object at size `s` (metres): mesh, cloud points, mass and inertia.
+fn scaled(prepared: &Prepared, cloud: &Cloud, recipe: &Recipe, s: f64) -> (contactforge_stages::TriMesh, Vec<[f64; 3]>, f64, [[f64; 3]; 3]) {
+    let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
+    let points = cloud.cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
+    let m = prepared.mass_unit.scaled(s);
+    let rho = recipe.objects.density;
+    (mesh, points, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)))
+}
+
+pub fn label_seed(object_seed: u64, hand: &str, scale_index: usize) -> u64 {
+    seed::derive(object_seed, &["labels", hand, &scale_index.to_string()])
+}
+
+/// Run (or reuse) the labels of every hand for one object. Returns the per-hand keys and
+/// whether everything came from the cache.
+pub fn label_object(
+    labeler: &Labeler,
+    recipe: &Recipe,
+    scales: &[f64],
+    object_seed: u64,
+    prepared: &Prepared,
+    cloud_key: &str,
+    cloud: impl Fn() -> anyhow::Result<Cloud>,
+    cache: &Cache,
+) -> anyhow::Result<(Vec<HandLabelKey>, bool)> {
+    let mut out = Vec::new();
+    let mut all_cached = true;
+    let mut loaded: Option<Cloud> = None;
+    for (h, hand) in labeler.hands.iter().enumerate() {
+        let k = key(
+            "labels",
+            &[&prepared.mesh_hash, cloud_key, &hand.content_hash, &json(&labeler.params), &json(&scales), &object_seed.to_string(), &json(&recipe.objects.density)],
+        );
+        let (per_scale, cached) = cache.get_or("labels", &k, || {
+            if loaded.is_none() {
+                loaded = Some(cloud()?);
+            }
+            let c = loaded.as_ref().unwrap();
+            let ctx = &labeler.contexts[h];
+            let grid_cell = labeler.params.reach + hand.model.tips.iter().map(|t| t.radius).fold(0.0, f64::max);
+            scales
+                .par_iter()
+                .enumerate()
+                .map(|(i, &s)| {
+                    let (mesh, points, mass, inertia) = scaled(prepared, c, recipe, s);
+                    let scene = Scene::new(&mesh, &points, &c.cloud.normals, &c.regions, mass, inertia, grid_cell).map_err(anyhow::Error::msg)?;
+                    let mut rng = seed::rng(label_seed(object_seed, &hand.model.name, i));
+                    let (grasps, stats) = generate(&scene, ctx, &labeler.params, &mut rng);
+                    Ok(ScaleLabels { grasps, stats })
+                })
+                .collect::<anyhow::Result<Vec<_>>>()
+        })?;
+        all_cached &= cached;
+        let mut stats = Stats::default();
+        per_scale.iter().for_each(|s| stats.add(&s.stats));
+        out.push(HandLabelKey { hand: h, key: k, counts: per_scale.iter().map(|s| s.grasps.len()).collect(), stats });
+    }
+    Ok((out, all_cached))
+}
+
+/// The example records of one object at scale `i`, every hand in order.
+pub fn example_records(
+    labeler_hands: &[LoadedHand],
+    keys: &[HandLabelKey],
+    cache: &Cache,
+    object_id: &str,
+    object_seed: u64,
+    scale_index: usize,
+    cloud_points: &[[f64; 3]],
+    regions: &[u16],
+    scale: f64,
+) -> anyhow::Result<Vec<ExampleRecord>> {
+    let points: Vec<Point3<f64>> = cloud_points.iter().map(|p| Point3::new(p[0] * scale, p[1] * scale, p[2] * scale)).collect();
+    let graph = knn_graph(&points, contactforge_stages::grasp::scene::GRAPH_NEIGHBOURS);
+    let (lo, hi) = points.iter().fold(([f64::MAX; 3], [f64::MIN; 3]), |(lo, hi), p| ([lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)], [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)]));
+    let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    let view = CloudView { points: &points, regions, graph: &graph, extent };
+    let mut out = Vec::new();
+    for hk in keys {
+        let hand = &labeler_hands[hk.hand];
+        let per_scale: Vec<ScaleLabels> = cache.get("labels", &hk.key).ok_or_else(|| anyhow::anyhow!("the cached labels of object {object_id} are missing; delete <run>/cache/labels and rerun"))?;
+        let seed_value = label_seed(object_seed, &hand.model.name, scale_index);
+        for (e, g) in per_scale[scale_index].grasps.iter().enumerate() {
+            let d = dense(g, &view, &hand.model);
+            out.push(ExampleRecord {
+                object_id: object_id.into(),
+                scale_index: scale_index as u32,
+                hand: hand.model.name.clone(),
+                example_index: e as u32,
+                seed: seed_value,
+                palm_pose: g.palm_pose,
+                joint_pos: g.joint_pos.clone(),
+                contact_ids: g.contact_ids.clone(),
+                fingertip_ids: g.fingertip_ids.clone(),
+                contact_points: g.contact_points.clone(),
+                contact_normals: g.contact_normals.clone(),
+                fingertip_points: g.fingertip_points.clone(),
+                forces: g.forces.clone(),
+                friction: g.friction,
+                wrench: g.wrench,
+                target_wrench: g.target_wrench,
+                dt: g.dt,
+                translation: g.translation,
+                rotation: g.rotation,
+                target_motion: d.target_motion,
+                heatmap: d.heatmap,
+                force_map: d.force_map,
+                region_mask: d.region_mask,
+                hand_points: d.hand_points,
+                penetration: g.penetration,
+            });
+        }
+    }
+    Ok(out)
+}
+
+pub fn hand_record(h: &LoadedHand) -> HandRecord {
+    let m = &h.model;
+    let f32s = |v: &[[f64; 3]]| v.iter().map(|p| p.map(|c| c as f32)).collect();
+    HandRecord {
+        name: m.name.clone(),
+        urdf: h.urdf.to_string_lossy().into_owned(),
+        content_hash: h.content_hash.clone(),
+        palm_link: m.kin.links[m.palm].name.clone(),
+        joint_names: m.kin.variables.iter().map(|v| v.name.clone()).collect(),
+        fingertip_links: m.tips.iter().map(|t| m.kin.links[t.link].name.clone()).collect(),
+        lower: m.kin.variables.iter().map(|v| v.lower).collect(),
+        upper: m.kin.variables.iter().map(|v| v.upper).collect(),
+        rest: m.rest.clone(),
+        fingertip_radius: m.tips.iter().map(|t| t.radius).collect(),
+        points: f32s(&m.cloud.points),
+        normals: f32s(&m.cloud.normals),
+    }
+}
+
+fn json<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).expect("parameters serialize")
+}

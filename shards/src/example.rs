@@ -1,0 +1,162 @@
+//! Rigid example records (one labelled grasp of one object at one scale by one hand) and hand
+//! records (one per hand, stored as a shard attachment). See SCHEMA.md for every field.
+
+use crate::tensors::{Record, Tensor};
+use anyhow::Context;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExampleRecord {
+    pub object_id: String,
+    pub scale_index: u32,
+    pub hand: String,
+    pub example_index: u32,
+    pub seed: u64,
+    pub palm_pose: [f64; 7],
+    pub joint_pos: Vec<f64>,
+    pub contact_ids: Vec<u32>,
+    pub fingertip_ids: Vec<u32>,
+    pub contact_points: Vec<[f64; 3]>,
+    pub contact_normals: Vec<[f64; 3]>,
+    pub fingertip_points: Vec<[f64; 3]>,
+    pub forces: Vec<[f64; 3]>,
+    pub friction: f64,
+    pub wrench: [f64; 6],
+    pub target_wrench: [f64; 6],
+    pub dt: f64,
+    pub translation: [f64; 3],
+    pub rotation: [f64; 3],
+    pub target_motion: Vec<[f32; 3]>,
+    pub heatmap: Vec<f32>,
+    pub force_map: Vec<[f32; 3]>,
+    pub region_mask: Vec<u8>,
+    pub hand_points: Vec<[f32; 3]>,
+    pub penetration: f64,
+}
+
+fn rows<T: Copy, const N: usize>(v: &[T]) -> Vec<[T; N]> {
+    v.chunks_exact(N).map(|c| std::array::from_fn(|i| c[i])).collect()
+}
+
+fn fixed<const N: usize>(v: Vec<f64>, name: &str) -> anyhow::Result<[f64; N]> {
+    v.try_into().map_err(|_| anyhow::anyhow!("{name} must have {N} values"))
+}
+
+impl ExampleRecord {
+    pub fn to_record(&self) -> Record {
+        let mut r = Record::default();
+        for (k, v) in [
+            ("kind", "rigid_example".to_string()),
+            ("object_id", self.object_id.clone()),
+            ("scale_index", self.scale_index.to_string()),
+            ("hand", self.hand.clone()),
+            ("example_index", self.example_index.to_string()),
+            ("seed", self.seed.to_string()),
+        ] {
+            r.meta.insert(k.into(), v);
+        }
+        let k = self.contact_ids.len();
+        let n = self.heatmap.len();
+        let flat3 = |v: &[[f64; 3]]| v.iter().flatten().copied().collect::<Vec<_>>();
+        let t = &mut r.tensors;
+        let mut put = |name: &str, v: Tensor| {
+            t.insert(name.into(), v);
+        };
+        put("palm_pose", Tensor::f64(vec![7], self.palm_pose));
+        put("joint_pos", Tensor::f64(vec![self.joint_pos.len()], self.joint_pos.iter().copied()));
+        put("contact_ids", Tensor::u32(vec![k], self.contact_ids.iter().copied()));
+        put("fingertip_ids", Tensor::u32(vec![k], self.fingertip_ids.iter().copied()));
+        put("contact_points", Tensor::f64(vec![k, 3], flat3(&self.contact_points)));
+        put("contact_normals", Tensor::f64(vec![k, 3], flat3(&self.contact_normals)));
+        put("fingertip_points", Tensor::f64(vec![k, 3], flat3(&self.fingertip_points)));
+        put("forces", Tensor::f64(vec![k, 3], flat3(&self.forces)));
+        put("friction", Tensor::f64(vec![], [self.friction]));
+        put("wrench", Tensor::f64(vec![6], self.wrench));
+        put("target_wrench", Tensor::f64(vec![6], self.target_wrench));
+        put("dt", Tensor::f64(vec![], [self.dt]));
+        put("translation", Tensor::f64(vec![3], self.translation));
+        put("rotation", Tensor::f64(vec![3], self.rotation));
+        put("target_motion", Tensor::f32(vec![n, 3], self.target_motion.iter().flatten().copied()));
+        put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
+        put("force_map", Tensor::f32(vec![n, 3], self.force_map.iter().flatten().copied()));
+        put("region_mask", Tensor::u8(vec![n], self.region_mask.iter().copied()));
+        put("hand_points", Tensor::f32(vec![self.hand_points.len(), 3], self.hand_points.iter().flatten().copied()));
+        put("penetration", Tensor::f64(vec![], [self.penetration]));
+        r
+    }
+
+    pub fn from_record(r: &Record) -> anyhow::Result<ExampleRecord> {
+        let f64s = |k: &str| r.tensor(k)?.as_f64();
+        let scalar = |k: &str| -> anyhow::Result<f64> { f64s(k)?.first().copied().with_context(|| format!("{k} is empty")) };
+        Ok(ExampleRecord {
+            object_id: r.text("object_id")?.into(),
+            scale_index: r.text("scale_index")?.parse().context("scale_index")?,
+            hand: r.text("hand")?.into(),
+            example_index: r.text("example_index")?.parse().context("example_index")?,
+            seed: r.text("seed")?.parse().context("seed")?,
+            palm_pose: fixed(f64s("palm_pose")?, "palm_pose")?,
+            joint_pos: f64s("joint_pos")?,
+            contact_ids: r.tensor("contact_ids")?.as_u32()?,
+            fingertip_ids: r.tensor("fingertip_ids")?.as_u32()?,
+            contact_points: rows(&f64s("contact_points")?),
+            contact_normals: rows(&f64s("contact_normals")?),
+            fingertip_points: rows(&f64s("fingertip_points")?),
+            forces: rows(&f64s("forces")?),
+            friction: scalar("friction")?,
+            wrench: fixed(f64s("wrench")?, "wrench")?,
+            target_wrench: fixed(f64s("target_wrench")?, "target_wrench")?,
+            dt: scalar("dt")?,
+            translation: fixed(f64s("translation")?, "translation")?,
+            rotation: fixed(f64s("rotation")?, "rotation")?,
+            target_motion: rows(&r.tensor("target_motion")?.as_f32()?),
+            heatmap: r.tensor("heatmap")?.as_f32()?,
+            force_map: rows(&r.tensor("force_map")?.as_f32()?),
+            region_mask: r.tensor("region_mask")?.as_u8()?,
+            hand_points: rows(&r.tensor("hand_points")?.as_f32()?),
+            penetration: scalar("penetration")?,
+        })
+    }
+}
+
+/// A hand as the data needs it: joint names and limits, rest pose, fingertips, and the
+/// rest-pose point cloud (palm frame, normals out of the hand).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HandRecord {
+    pub name: String,
+    pub urdf: String,
+    pub content_hash: String,
+    pub palm_link: String,
+    pub joint_names: Vec<String>,
+    pub fingertip_links: Vec<String>,
+    pub lower: Vec<f64>,
+    pub upper: Vec<f64>,
+    pub rest: Vec<f64>,
+    pub fingertip_radius: Vec<f64>,
+    pub points: Vec<[f32; 3]>,
+    pub normals: Vec<[f32; 3]>,
+}
+
+impl HandRecord {
+    pub fn to_record(&self) -> Record {
+        let mut r = Record::default();
+        for (k, v) in [
+            ("kind", "hand".to_string()),
+            ("name", self.name.clone()),
+            ("urdf", self.urdf.clone()),
+            ("content_hash", self.content_hash.clone()),
+            ("palm_link", self.palm_link.clone()),
+            ("joint_names", self.joint_names.join(",")),
+            ("fingertip_links", self.fingertip_links.join(",")),
+        ] {
+            r.meta.insert(k.into(), v);
+        }
+        let d = self.rest.len();
+        let t = &mut r.tensors;
+        t.insert("lower".into(), Tensor::f64(vec![d], self.lower.iter().copied()));
+        t.insert("upper".into(), Tensor::f64(vec![d], self.upper.iter().copied()));
+        t.insert("rest".into(), Tensor::f64(vec![d], self.rest.iter().copied()));
+        t.insert("fingertip_radius".into(), Tensor::f64(vec![self.fingertip_radius.len()], self.fingertip_radius.iter().copied()));
+        t.insert("points".into(), Tensor::f32(vec![self.points.len(), 3], self.points.iter().flatten().copied()));
+        t.insert("normals".into(), Tensor::f32(vec![self.normals.len(), 3], self.normals.iter().flatten().copied()));
+        r
+    }
+}
