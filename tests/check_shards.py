@@ -5,7 +5,7 @@ numpy only (no contactforge code), then asserts geometric properties with trimes
 manifold3d. Exits non-zero with one line per failed property.
 
 usage: check_shards.py SHARD_DIR [--rust-dump FILE] [--source-manifest manifest.json]
-       [--pieces] [--normals]
+       [--pieces] [--normals] [--examples] [--hands a,b,c]
 """
 import argparse
 import glob
@@ -33,7 +33,11 @@ def decode(payload):
     return meta, tensors
 
 
-def read_all(shard_dir):
+SCHEMAS = {"/objects": ("contactforge.ObjectRecord.v1", "object"), "/examples": ("contactforge.RigidExample.v1", "rigid_example")}
+
+
+def read_all(shard_dir, hands=None):
+    """All records of all shards in order; `hands` collects the hand attachments by name."""
     out = []
     for path in sorted(glob.glob(os.path.join(shard_dir, "shard-*.mcap"))):
         with open(path, "rb") as f:
@@ -41,12 +45,100 @@ def read_all(shard_dir):
             summary = reader.get_summary()
             meta_records = list(reader.iter_metadata())
             assert any(m.name == "contactforge.shard" for m in meta_records), f"{path}: no shard metadata"
-            for schema, channel, message in reader.iter_messages():
-                assert channel.topic == "/objects" and channel.message_encoding == "safetensors"
-                assert schema.name == "contactforge.ObjectRecord.v1"
-                out.append((os.path.basename(path), message.sequence, message.log_time, decode(message.data)))
+            for schema, channel, message in reader.iter_messages(log_time_order=True):
+                assert channel.message_encoding == "safetensors"
+                assert schema.name == SCHEMAS[channel.topic][0], (channel.topic, schema.name)
+                rec = decode(message.data)
+                assert rec[0]["kind"] == SCHEMAS[channel.topic][1]
+                out.append((os.path.basename(path), message.sequence, message.log_time, rec))
             assert summary is not None and summary.statistics.message_count == sum(1 for r in out if r[0] == os.path.basename(path))
+            if hands is not None:
+                for a in reader.iter_attachments():
+                    if a.name.startswith("hands/"):
+                        hands[a.name[len("hands/"):]] = decode(a.data)
+    times = [r[2] for r in out]
+    assert times == list(range(len(out))), "global indexes must run 0..n-1 across shards"
     return out
+
+
+def rotation(v):
+    """Rotation matrix of the rotation vector v (Rodrigues)."""
+    th = np.linalg.norm(v)
+    if th < 1e-300:
+        return np.eye(3)
+    k = v / th
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+
+
+def check_example(rid, meta, t, obj, hand, failures, trimesh, depth_cache):
+    """Re-check one rigid example from its stored fields only."""
+    cp, cn, tp, fo = t["contact_points"], t["contact_normals"], t["fingertip_points"], t["forces"]
+    ids = t["contact_ids"].astype(np.int64)
+    mu, dt = float(t["friction"]), float(t["dt"])
+    if len(ids) == 0:
+        failures.append(f"{rid}: no contacts")
+        return
+    gap = np.linalg.norm(tp - cp, axis=1).max()
+    if gap > 5e-3:
+        failures.append(f"{rid}: a fingertip is {gap * 1e3:.2f} mm from its contact point (> 5 mm)")
+    cloud = obj["points"].astype(np.float64)
+    if np.abs(cloud[ids] - cp).max() > 1e-6 or np.abs(obj["normals"][ids] - cn).max() > 1e-6:
+        failures.append(f"{rid}: contact points/normals are not the cloud's points {ids.tolist()}")
+    mesh = depth_cache["mesh"]
+    # On the surface: 0.05 mm inward along the normal is inside, 0.05 mm outward is outside
+    # (winding numbers; closest-point queries are unreliable on sliver triangles).
+    step = 5e-5 * cn
+    w = winding_numbers(mesh.vertices, mesh.faces, np.concatenate([cp + step, cp - step]))
+    k = len(cp)
+    if not ((w[:k] > 0.5).all() and (w[k:] < 0.5).all()):
+        failures.append(f"{rid}: a contact point is not within 0.05 mm of the surface")
+    # Penetration: signed distance of the hand samples inside the bounding box (trimesh: > 0 inside).
+    hp = t["hand_points"].astype(np.float64)
+    lo, hi = mesh.bounds
+    near = hp[np.all((hp >= lo - 1e-3) & (hp <= hi + 1e-3), axis=1)]
+    depth = 0.0
+    if len(near):
+        depth = max(0.0, float(trimesh.proximity.signed_distance(mesh, near).max()))
+    depth_cache["worst"] = max(depth_cache["worst"], depth)
+    if depth > 1e-3:
+        failures.append(f"{rid}: the hand is {depth * 1e3:.2f} mm inside the object (> 1 mm)")
+    # Friction cones.
+    fn = np.einsum("ij,ij->i", fo, cn)
+    ft = np.linalg.norm(fo - fn[:, None] * cn, axis=1)
+    if (fn < 0).any() or (ft > mu * fn * (1 + 1e-9) + 1e-12).any():
+        failures.append(f"{rid}: a force leaves its friction cone (mu {mu})")
+    # Wrench = sum of G_i f_i about the centre of mass (the origin).
+    w = np.concatenate([fo.sum(axis=0), np.cross(cp, fo).sum(axis=0)])
+    if np.abs(w - t["wrench"]).max() > 1e-9:
+        failures.append(f"{rid}: wrench differs from sum G_i f_i by {np.abs(w - t['wrench']).max():.2e}")
+    nw = np.linalg.norm(w)
+    if abs(np.linalg.norm(t["target_wrench"]) - 1) > 1e-9 or np.abs(t["target_wrench"] - w / nw).max() > 1e-9:
+        failures.append(f"{rid}: target_wrench is not wrench / |wrench|")
+    # Motion from the wrench (eq. 4 inverted) with the object's mass and inertia.
+    m, inertia = float(obj["mass_kg"]), obj["inertia"]
+    dx = w[:3] * dt * dt / (2 * m)
+    dth = np.linalg.solve(inertia, w[3:]) * dt * dt / 2
+    if np.abs(dx - t["translation"]).max() > 1e-9 * max(1.0, np.abs(dx).max()) or np.abs(dth - t["rotation"]).max() > 1e-6 * max(1e-3, np.abs(dth).max()):
+        failures.append(f"{rid}: stored motion does not follow from the wrench")
+    motion = cloud @ rotation(dth).T + dx - cloud
+    err = np.abs(motion - t["target_motion"]).max()
+    if err > 1e-6 + 1e-4 * np.abs(motion).max():
+        failures.append(f"{rid}: target_motion differs from the wrench's motion by {err:.2e}")
+    hm = t["heatmap"]
+    if len(hm) != len(cloud) or np.abs(hm[ids] - 1).max() > 1e-6 or hm.min() < 0 or hm.max() > 1 + 1e-6:
+        failures.append(f"{rid}: heatmap is not in [0, 1] with 1 at the contacts")
+    mask = t["region_mask"]
+    held = set(obj["region_ids"][ids].tolist())
+    if not (mask.all() or all(bool(mask[i]) == (obj["region_ids"][i] in held) for i in range(len(mask)))):
+        failures.append(f"{rid}: region mask is neither all ones nor the contacts' regions")
+    if hand is not None:
+        _, ht = hand
+        q = t["joint_pos"]
+        if len(q) != len(ht["lower"]) or (q < ht["lower"] - 1e-12).any() or (q > ht["upper"] + 1e-12).any():
+            failures.append(f"{rid}: joint_pos outside the hand's limits")
+    else:
+        failures.append(f"{rid}: hand {meta['hand']} has no attachment in the shards")
 
 
 def winding_numbers(v, f, q, chunk=256):
@@ -72,13 +164,18 @@ def main():
     ap.add_argument("--source-manifest", help="manifest.json describing the source meshes")
     ap.add_argument("--pieces", action="store_true", help="check convex pieces")
     ap.add_argument("--normals", action="store_true", help="check that normals point inward")
+    ap.add_argument("--examples", action="store_true", help="re-check every rigid example")
+    ap.add_argument("--hands", help="comma-separated hands that must each have examples")
     args = ap.parse_args()
 
     import manifold3d as m3d
     import trimesh
 
     failures = []
-    records = read_all(args.shards)
+    hands = {}
+    records = read_all(args.shards, hands)
+    examples = [r for r in records if r[3][0]["kind"] == "rigid_example"]
+    records = [r for r in records if r[3][0]["kind"] == "object"]
     if not records:
         failures.append("no records found")
     sources = {}
@@ -185,6 +282,35 @@ def main():
             tol = 0.03 * scale
             if worst.max() > tol:
                 failures.append(f"{rid}: a surface point lies {worst.max() / scale:.3%} of the size outside every piece")
+    objects = {(m["object_id"], m["scale_index"]): t for _, _, _, (m, t) in records}
+    per_hand = {}
+    depth = {"worst": 0.0}
+    meshes = {}
+    for shard, seq, log_time, (meta, t) in examples:
+        rid = f"{shard}#{seq} {meta['object_id']}@{meta['scale_index']} {meta['hand']}#{meta['example_index']}"
+        per_hand[meta["hand"]] = per_hand.get(meta["hand"], 0) + 1
+        if rust:
+            d = rust.get((shard, seq))
+            if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
+                d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
+            ):
+                failures.append(f"{rid}: Rust and Python readers disagree")
+        obj = objects.get((meta["object_id"], meta["scale_index"]))
+        if obj is None:
+            failures.append(f"{rid}: no object record for it")
+            continue
+        if args.examples:
+            key = (meta["object_id"], meta["scale_index"])
+            if key not in meshes:
+                meshes[key] = trimesh.Trimesh(obj["mesh_vertices"].astype(np.float64), obj["mesh_faces"].astype(np.int64), process=False)
+            depth["mesh"] = meshes[key]
+            check_example(rid, meta, t, obj, hands.get(meta["hand"]), failures, trimesh, depth)
+    if args.hands:
+        for h in args.hands.split(","):
+            if per_hand.get(h, 0) == 0:
+                failures.append(f"hand {h} produced no examples")
+    if examples:
+        print(f"checked {len(examples)} examples {per_hand}; deepest hand sample {depth['worst'] * 1e3:.3f} mm inside")
     print(f"checked {len(records)} records, {len(checked_meshes)} meshes; worst Hausdorff {hausdorff_max:.4%} of the diagonal; "
           f"worst inward-normal fraction {worst_inside:.2%}")
     for line in failures:

@@ -82,12 +82,15 @@ fn shard_bytes(run_dir: &Path) -> Vec<(String, Vec<u8>)> {
     v
 }
 
-const DEMO_LIKE: &str = r#"
+/// Like the demo, smaller: procedural objects, the built-in hand, light CoACD settings.
+fn demo_like() -> String {
+    format!(
+        r#"
 name = "e2e"
 seed = 11
 shard_size = 8
 [[sources]]
-procedural = { count = 8 }
+procedural = {{ count = 8 }}
 [scales]
 count = 2
 [decompose.coacd]
@@ -95,7 +98,14 @@ threshold = 0.1
 preprocess_resolution = 30
 mcts_iterations = 60
 mcts_nodes = 10
-"#;
+[labels]
+hands = ["{}"]
+[labels.params]
+examples = 3
+"#,
+        repo().join("manifests/hands/forge_hand.toml").display()
+    )
+}
 
 #[test]
 fn shared_meshes_remesh_watertight_and_faithful() {
@@ -125,7 +135,7 @@ fn shared_meshes_remesh_watertight_and_faithful() {
 #[test]
 fn kill_nine_resume_and_thread_count_give_identical_shards() {
     let dir = scratch("resume");
-    std::fs::write(dir.join("recipe.toml"), DEMO_LIKE).unwrap();
+    std::fs::write(dir.join("recipe.toml"), demo_like()).unwrap();
     let recipe = dir.join("recipe.toml");
     let (a, b) = (dir.join("a"), dir.join("b"));
 
@@ -178,7 +188,64 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
         assert_eq!(na, nb);
         assert!(ba == bb, "{na} differs between the uninterrupted 1-thread run and the killed 2-thread run");
     }
-    check_shards(&a, &["--pieces", "--normals"]);
+    check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand"]);
+}
+
+#[test]
+fn three_shared_hands_label_shared_meshes() {
+    let assets = repo().join("../shared/assets");
+    if !assets.join("hands").exists() {
+        eprintln!("skipped: ../shared/assets is not present");
+        return;
+    }
+    let dir = scratch("hands");
+    let m = assets.join("meshes").canonicalize().unwrap();
+    let hands: Vec<String> =
+        ["leap_hand", "panda_gripper", "kinova_3f"].iter().map(|h| format!("\"{}\"", repo().join(format!("manifests/hands/{h}.toml")).display())).collect();
+    let recipe = format!(
+        "name = \"hands\"\nseed = 5\nshard_size = 40\n[[sources]]\nfiles = [\"{0}/robosuite_can.obj\", \"{0}/pybullet_bunny.obj\", \"{0}/pybullet_duck.obj\", \"{0}/robosuite_lemon.obj\"]\n\
+         [scales]\nvalues = [0.08, 0.2]\n[decompose]\nenabled = false\n[labels]\nhands = [{1}]\n[labels.params]\nexamples = 4\n",
+        m.display(),
+        hands.join(", ")
+    );
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let st = run(&["status", out.to_str().unwrap()]);
+    for h in ["leap_hand", "panda_gripper", "kinova_3f"] {
+        assert!(text(&st).contains(&format!("labels {h}:")), "{}", text(&st));
+    }
+    check_shards(&out, &["--examples", "--hands", "leap_hand,panda_gripper,kinova_3f"]);
+}
+
+#[test]
+fn broken_hand_files_are_named() {
+    let dir = scratch("broken-hand");
+    let urdf = std::fs::read_to_string(repo().join("manifests/hands/forge_hand.urdf")).unwrap();
+    let spec = std::fs::read_to_string(repo().join("manifests/hands/forge_hand.toml")).unwrap();
+    // A link whose collision mesh file does not exist.
+    let missing = urdf.replacen(
+        "<collision><geometry><sphere radius=\"0.009\"/></geometry></collision>",
+        "<collision><geometry><mesh filename=\"package://forge/meshes/tip.stl\"/></geometry></collision>",
+        1,
+    );
+    std::fs::write(dir.join("forge_hand.urdf"), missing).unwrap();
+    std::fs::write(dir.join("hand.toml"), &spec).unwrap();
+    // A config with an unknown key.
+    std::fs::write(dir.join("typo.toml"), spec.replacen("palm_link", "palm_lnk", 1)).unwrap();
+    for (config, expect) in [("hand.toml", vec!["tip.stl", "finger_a_tip", "not found"]), ("typo.toml", vec!["typo.toml", "palm_lnk"])] {
+        let recipe = format!(
+            "name = \"x\"\n[[sources]]\nprocedural = {{ count = 1 }}\n[decompose]\nenabled = false\n[labels]\nhands = [\"{}\"]\n",
+            dir.join(config).display()
+        );
+        std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+        let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", dir.join("run").to_str().unwrap()]);
+        assert!(!o.status.success(), "a broken hand must stop the run before any work");
+        for e in expect {
+            assert!(text(&o).contains(e), "message does not name {e:?}: {}", text(&o));
+        }
+    }
 }
 
 /// A UV sphere with `2 * n * 2n` triangles, as binary STL.

@@ -2,7 +2,7 @@
 
 use crate::manifest::RunManifest;
 use crate::objects::Status;
-use contactforge_shards::{ObjectRecord, ShardReader};
+use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -27,6 +27,23 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
         let parts: Vec<String> = counts.iter().map(|(s, n)| format!("{n} {}", s.as_str())).collect();
         println!("  {stage:<10} {}", parts.join(", "));
     }
+    let mut per_hand: BTreeMap<&str, contactforge_stages::grasp::Stats> = BTreeMap::new();
+    for o in m.objects.values() {
+        for (h, st) in &o.labels {
+            per_hand.entry(h).or_default().add(st);
+        }
+    }
+    for (h, st) in &per_hand {
+        let rate = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
+        println!(
+            "  labels {h}: {} examples from {} palm poses ({:.1} %); IK reached {:.1} % of {} solves",
+            st.accepted, st.attempts, rate(st.accepted, st.attempts), rate(st.ik_reached, st.ik_calls), st.ik_calls
+        );
+        let reasons: Vec<String> = st.rejections().iter().filter(|(_, n)| *n > 0).map(|(r, n)| format!("{r} {n}")).collect();
+        if !reasons.is_empty() {
+            println!("    rejections (a pose can be counted more than once): {}", reasons.join(", "));
+        }
+    }
     for (id, o) in &m.objects {
         if o.status == "failed" {
             println!("FAILED {id} ({}): {}", o.source, o.reason.as_deref().unwrap_or("?"));
@@ -38,7 +55,6 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
 pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     let reader = ShardReader::open(shard)?;
     let record = reader.record(index)?;
-    let obj = ObjectRecord::from_record(&record)?;
     if json {
         let v = serde_json::json!({
             "global_index": reader.global_index(index),
@@ -55,7 +71,43 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     for (k, v) in &meta.entries {
         println!("  {k}: {v}");
     }
-    println!("record {index} (global {}): object {} at scale {:.4} m", reader.global_index(index).unwrap_or(0), obj.object_id, obj.scale_m);
+    for (name, _) in reader.hands()? {
+        println!("  hand attachment: {name}");
+    }
+    if record.meta.get("kind").map(String::as_str) == Some("rigid_example") {
+        print_example(&ExampleRecord::from_record(&record)?, reader.global_index(index).unwrap_or(0), index);
+    } else {
+        print_object(&ObjectRecord::from_record(&record)?, reader.global_index(index).unwrap_or(0), index);
+    }
+    for (k, t) in &record.tensors {
+        println!("  tensor {k:<20} {} {:?}", t.dtype, t.shape);
+    }
+    Ok(())
+}
+
+fn print_example(e: &ExampleRecord, global: u64, index: usize) {
+    println!("record {index} (global {global}): rigid example {} of object {} at scale {} by {}", e.example_index, e.object_id, e.scale_index, e.hand);
+    let p = &e.palm_pose;
+    println!("  palm        at ({:+.4}, {:+.4}, {:+.4}) m, quaternion xyzw ({:+.3}, {:+.3}, {:+.3}, {:+.3})", p[0], p[1], p[2], p[3], p[4], p[5], p[6]);
+    println!("  joints      {:?}", e.joint_pos.iter().map(|q| (q * 1000.0).round() / 1000.0).collect::<Vec<_>>());
+    println!("  friction    {:.3}; penetration {:.3} mm", e.friction, e.penetration * 1e3);
+    for k in 0..e.contact_ids.len() {
+        let gap: f64 = (0..3).map(|i| (e.fingertip_points[k][i] - e.contact_points[k][i]).powi(2)).sum::<f64>().sqrt();
+        let f = e.forces[k];
+        println!(
+            "  contact {k}   fingertip {} on point {} (gap {:.2} mm), force ({:+.3}, {:+.3}, {:+.3}) N",
+            e.fingertip_ids[k], e.contact_ids[k], gap * 1e3, f[0], f[1], f[2]
+        );
+    }
+    let w = &e.wrench;
+    println!("  wrench      force ({:+.3}, {:+.3}, {:+.3}) N, torque ({:+.4}, {:+.4}, {:+.4}) N m", w[0], w[1], w[2], w[3], w[4], w[5]);
+    println!("  motion      over {} s: translate {:.3?} m, rotate {:.4?} rad", e.dt, e.translation, e.rotation);
+    let hot = e.heatmap.iter().filter(|&&h| h > 0.5).count();
+    println!("  heatmap     {} of {} points above 0.5; region mask covers {}", hot, e.heatmap.len(), e.region_mask.iter().filter(|&&m| m > 0).count());
+}
+
+fn print_object(obj: &ObjectRecord, global: u64, index: usize) {
+    println!("record {index} (global {global}): object {} at scale {:.4} m", obj.object_id, obj.scale_m);
     println!("  source      {} (sha256 {}..)", obj.source, &obj.source_hash[..12]);
     println!("  remesh      {}; mesh {} vertices, {} faces", obj.remesh_route, obj.mesh_vertices.len(), obj.mesh_faces.len());
     println!("  mass        {:.6} kg, volume {:.3e} m^3, density {}", obj.mass_kg, obj.volume_m3, obj.density);
@@ -66,10 +118,6 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     for i in 0..obj.points.len().min(3) {
         println!("    p[{i}] = {:?}  n = {:?}  region {}", obj.points[i], obj.normals[i], obj.region_ids[i]);
     }
-    for (k, t) in &record.tensors {
-        println!("  tensor {k:<20} {} {:?}", t.dtype, t.shape);
-    }
-    Ok(())
 }
 
 fn sha(data: &[u8]) -> String {

@@ -84,6 +84,10 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Behave like other command-line tools when piped into `head`: end quietly.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     python::init();
     let result = match cli.command {
