@@ -10,7 +10,7 @@ use contactforge_stages::surface::{sample, CloudParams};
 use contactforge_stages::{validate, TriMesh};
 use std::path::{Path, PathBuf};
 
-fn cpu_seconds(who: i32) -> f64 {
+pub fn cpu_seconds(who: i32) -> f64 {
     // SAFETY: getrusage only writes the struct we hand it.
     let mut u: libc::rusage = unsafe { std::mem::zeroed() };
     unsafe { libc::getrusage(who, &mut u) };
@@ -29,7 +29,7 @@ fn hausdorff(a: &TriMesh, b: &TriMesh) -> f64 {
     one_way(a, b).max(one_way(b, a))
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+pub fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }

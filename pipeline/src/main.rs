@@ -2,12 +2,14 @@
 
 mod atomic;
 mod bench;
+mod bench_labels;
 mod cache;
 mod hands;
 mod inspect;
 mod labels;
 mod manifest;
 mod objects;
+mod plan;
 mod python;
 mod recipe;
 mod run;
@@ -50,6 +52,14 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// Print what a recipe will produce (objects, records, examples, shards) and an estimated
+    /// CPU time, timing each stage once on a procedural proxy object. Nothing is written.
+    Plan {
+        recipe: PathBuf,
+        /// Plan for this many objects instead of what the sources match now.
+        #[arg(long)]
+        objects: Option<usize>,
+    },
     /// Summarize a run directory: objects done / failed per stage, failures with reasons.
     Status {
         run_dir: PathBuf,
@@ -72,6 +82,24 @@ enum Command {
         /// How many meshes go through CoACD and the end-to-end run (CoACD is slow).
         #[arg(long, default_value_t = 3)]
         coacd_objects: usize,
+    },
+    /// Measure rigid label generation per hand on preprocessed meshes (examples per CPU-second,
+    /// acceptance, rejection reasons) and fingertip IK against PyBullet (scripts/bench.sh
+    /// installs it).
+    BenchLabels {
+        /// Folder of meshes (e.g. ../shared/assets/meshes); the first `--objects` .obj files.
+        meshes: PathBuf,
+        /// Hand configs to measure (repeat the flag).
+        #[arg(long = "hand", required = true)]
+        hands: Vec<PathBuf>,
+        #[arg(long, default_value_t = 4)]
+        objects: usize,
+        /// Examples wanted per object and scale.
+        #[arg(long, default_value_t = 16)]
+        examples: usize,
+        /// Random joint configurations whose fingertips become IK targets.
+        #[arg(long, default_value_t = 500)]
+        ik_targets: usize,
     },
     /// Load a hand config (manifests/hands/*.toml) and print its model: joints, limits, rest
     /// pose, fingertips, finger groups, collision geometry.
@@ -97,9 +125,13 @@ fn main() -> ExitCode {
                 s.ok, s.failed, s.records, s.shards, s.run_dir.join("shards").display()
             );
         }),
+        Command::Plan { recipe, objects } => plan::plan(&recipe, objects),
         Command::Status { run_dir } => inspect::status(&run_dir),
         Command::Inspect { shard, index, json } => inspect::inspect(&shard, index, json),
         Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
+        Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
+            bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
+        }
         Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };

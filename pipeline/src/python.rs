@@ -37,6 +37,14 @@ pub fn site_packages() -> Option<PathBuf> {
     })
 }
 
+/// The virtual environment's interpreter (for scripts the benches run).
+pub fn venv_python() -> Option<PathBuf> {
+    let site = site_packages()?;
+    // <venv>/lib/pythonX.Y/site-packages -> <venv>/bin/python
+    let venv = site.parent()?.parent()?.parent()?;
+    Some(venv.join("bin").join("python")).filter(|p| p.exists())
+}
+
 pub fn init() {
     py::configure(site_packages());
 }

@@ -27,6 +27,9 @@ pub struct LabelParams {
     pub examples: usize,
     /// Palm poses tried per wanted example before giving up on the rest.
     pub attempts_per_example: usize,
+    /// Stop early when this many palm poses in a row gave nothing (an object too big for a
+    /// gripper, say): the rest of the budget would be spent the same way.
+    pub give_up_after: usize,
     /// Friction coefficient range, one draw per example.
     pub friction: [f64; 2],
     /// Normal force range (N), one draw per contact.
@@ -54,6 +57,7 @@ impl Default for LabelParams {
         Self {
             examples: 8,
             attempts_per_example: 40,
+            give_up_after: 150,
             friction: [0.3, 1.0],
             normal_force: [0.1, 1.0],
             approach_jitter_deg: 30.0,
@@ -193,6 +197,8 @@ pub struct HandContext<'a> {
     pub workspace: Workspace,
     group_links: Vec<Vec<usize>>,
     group_spheres: Vec<Vec<usize>>,
+    /// Self-collision sphere pairs that involve each group.
+    group_pairs: Vec<Vec<(usize, usize)>>,
     palm_links: Vec<usize>,
 }
 
@@ -201,8 +207,12 @@ impl<'a> HandContext<'a> {
         let link_vars: Vec<Vec<usize>> = (0..hand.kin.links.len()).map(|l| hand.kin.variables_of(l)).collect();
         let group_links: Vec<Vec<usize>> = hand.groups.iter().map(|g| (0..link_vars.len()).filter(|&l| link_vars[l].iter().any(|v| g.vars.contains(v))).collect()).collect();
         let palm_links = (0..link_vars.len()).filter(|&l| link_vars[l].is_empty()).collect();
-        let group_spheres = hand.groups.iter().map(|g| (0..hand.spheres.len()).filter(|&s| link_vars[hand.spheres[s].link].iter().any(|v| g.vars.contains(v))).collect()).collect();
-        HandContext { hand, workspace: Workspace::new(hand, params.workspace_samples, seed_value), group_links, group_spheres, palm_links }
+        let group_spheres: Vec<Vec<usize>> = hand.groups.iter().map(|g| (0..hand.spheres.len()).filter(|&s| link_vars[hand.spheres[s].link].iter().any(|v| g.vars.contains(v))).collect()).collect();
+        let group_pairs = group_spheres
+            .iter()
+            .map(|own: &Vec<usize>| hand.sphere_pairs.iter().copied().filter(|(a, b)| own.contains(a) || own.contains(b)).collect())
+            .collect();
+        HandContext { hand, workspace: Workspace::new(hand, params.workspace_samples, seed_value), group_links, group_spheres, group_pairs, palm_links }
     }
 }
 
@@ -216,14 +226,43 @@ pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mu
     let mut stats = Stats::default();
     let mut out = Vec::new();
     let max_attempts = params.examples * params.attempts_per_example;
-    while out.len() < params.examples && (stats.attempts as usize) < max_attempts {
+    let mut fruitless = 0;
+    while out.len() < params.examples && (stats.attempts as usize) < max_attempts && fruitless < params.give_up_after {
         stats.attempts += 1;
+        fruitless += 1;
         if let Some(example) = attempt(scene, ctx, params, rng, &mut stats) {
             stats.accepted += 1;
+            fruitless = 0;
             out.push(example);
         }
     }
     (out, stats)
+}
+
+/// Where a fingertip's centre goes to touch cloud point `i`: its radius out along the normal.
+fn target_centre(scene: &Scene, hand: &HandModel, tip: usize, i: usize) -> Point3<f64> {
+    scene.points[i] - scene.normals[i] * hand.tips[tip].radius
+}
+
+/// Is any sample of `links` deeper than `tol` inside the object? Links whose bounding sphere
+/// is clear of the object are skipped; the scan stops at the first deep sample.
+fn links_penetrate(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize], tol: f64) -> bool {
+    links.iter().any(|&l| {
+        let Some((c, r)) = hand.link_bounds[l] else { return false };
+        if scene.signed_distance(&(world[l] * c)) > r {
+            return false;
+        }
+        hand.link_points[l].iter().any(|p| scene.signed_distance(&(world[l] * p)) < -tol)
+    })
+}
+
+/// Depth of the deepest sample of `links` inside the object (0 when none is inside).
+fn links_depth(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize]) -> f64 {
+    links
+        .iter()
+        .filter(|&&l| hand.link_bounds[l].is_some_and(|(c, r)| scene.signed_distance(&(world[l] * c)) <= r))
+        .map(|&l| scene.penetration(hand.link_points[l].iter().map(|p| world[l] * p), 0.0))
+        .fold(0.0, f64::max)
 }
 
 fn posed_points<'p>(hand: &'p HandModel, world: &'p [Isometry3<f64>], links: &'p [usize]) -> impl Iterator<Item = Point3<f64>> + 'p {
@@ -233,12 +272,13 @@ fn posed_points<'p>(hand: &'p HandModel, world: &'p [Isometry3<f64>], links: &'p
 fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng, stats: &mut Stats) -> Option<Grasp> {
     let hand = ctx.hand;
     let tol = params.penetration_tolerance;
-    let margin = 0.0;
 
     // 1. Palm pose facing a random surface point.
     let s = rng.random_range(0..scene.points.len());
     let into = palm::jitter(&Unit::new_normalize(scene.normals[s]), params.approach_jitter_deg.to_radians(), rng);
     let roll = rng.random_range(0.0..std::f64::consts::TAU);
+    // Pad sampling already knows which configuration and targets its finger group gets.
+    let mut forced: Option<(usize, usize, Vec<(usize, usize, Point3<f64>)>)> = None;
     let mut palm_pose = match hand.palm_sampling {
         PalmSampling::Approach => {
             let back = rng.random_range(hand.backoff[0]..=hand.backoff[1]);
@@ -246,10 +286,25 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
         }
         PalmSampling::Pad => {
             // Put a pad on the point, pushing along its normal: a gripper's closing axis then
-            // runs through the object and the other pad can find the far side.
+            // runs through the object, and the other pad is aimed at where that axis leaves it.
             let g = rng.random_range(0..hand.groups.len());
-            let sample = &ctx.workspace.groups[g][rng.random_range(0..ctx.workspace.groups[g].len())];
-            let slot = rng.random_range(0..hand.groups[g].tips.len());
+            let group = &hand.groups[g];
+            let slot = rng.random_range(0..group.tips.len());
+            let samples = &ctx.workspace.groups[g];
+            let far = scene.exit_point(&scene.points[s], &scene.normals[s]).and_then(|p| scene.nearest_point(&p)).filter(|&(i, _)| i != s);
+            let k = match (far, group.tips.len()) {
+                (Some((i, _)), 2) => {
+                    // The opening that fits: tip centres as far apart as the two targets.
+                    let other = group.tips[1 - slot];
+                    let want = (target_centre(scene, hand, group.tips[slot], s) - target_centre(scene, hand, other, i)).norm();
+                    let gap = |k: usize| ((samples[k].tips[0] - samples[k].tips[1]).norm() - want).abs();
+                    (0..samples.len()).min_by(|&a, &b| gap(a).total_cmp(&gap(b))).unwrap()
+                }
+                _ => rng.random_range(0..samples.len()),
+            };
+            let sample = &samples[k];
+            // A flat pad tilted on the surface digs its edge in: no jitter here.
+            let into = Unit::new_normalize(scene.normals[s]);
             let Some(pad) = sample.pads[slot] else { unreachable!("pad sampling needs pads on every tip (checked by the hand config)") };
             // Roll so the approach axis points roughly at the centre of mass (within 60 deg):
             // the palm then stays outside, behind the fingers.
@@ -261,12 +316,17 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             let spread = std::f64::consts::FRAC_PI_3;
             let rotation = nalgebra::UnitQuaternion::from_axis_angle(&into, aim + rng.random_range(-spread..=spread)) * base;
             let tip = rotation * sample.tips[slot];
+            let mut targets = vec![(group.tips[slot], s, target_centre(scene, hand, group.tips[slot], s))];
+            if let (Some((i, _)), 2) = (far, group.tips.len()) {
+                targets.push((group.tips[1 - slot], i, target_centre(scene, hand, group.tips[1 - slot], i)));
+            }
+            forced = Some((g, k, targets));
             Isometry3::from_parts(nalgebra::Translation3::from(scene.points[s] - tip), rotation)
         }
     };
     let world_of = |pose: &Isometry3<f64>, q: &[f64]| -> Vec<Isometry3<f64>> { hand.poses(q).into_iter().map(|p| pose * p).collect() };
     let mut q = hand.rest.clone();
-    if scene.penetration(posed_points(hand, &world_of(&palm_pose, &q), &ctx.palm_links), margin) > tol {
+    if links_penetrate(scene, hand, &world_of(&palm_pose, &q), &ctx.palm_links, tol) {
         stats.palm_collision += 1;
         return None;
     }
@@ -306,6 +366,11 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             }
         }
         candidates.shuffle(rng);
+        if let Some((fg, k, targets)) = &forced {
+            if *fg == g {
+                candidates.insert(0, (*k, targets.clone()));
+            }
+        }
         let mut placed = false;
         let mut tried = 0;
         for (k, targets) in &candidates {
@@ -340,12 +405,18 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             stats.ik_reached += 1;
             let pose = palm_pose * nalgebra::Translation3::from(sol.shift);
             let world = world_of(&pose, &sol.q);
-            if scene.penetration(posed_points(hand, &world, links), margin) > tol {
+            if links_penetrate(scene, hand, &world, links, tol) {
                 stats.finger_penetration += 1;
                 continue;
             }
-            if sol.shift != Vector3::zeros() && scene.penetration(posed_points(hand, &world, &ctx.palm_links), margin) > tol {
+            if sol.shift != Vector3::zeros() && links_penetrate(scene, hand, &world, &ctx.palm_links, tol) {
                 stats.palm_collision += 1;
+                continue;
+            }
+            // Fingers must not cross the ones already placed (or resting).
+            let local = hand.poses(&sol.q);
+            if ctx.group_pairs[g].iter().any(|&(a, b)| hand.spheres_overlap(&local, a, b)) {
+                stats.self_collision += 1;
                 continue;
             }
             palm_pose = pose;
@@ -358,7 +429,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             continue;
         }
         // Idle: rest, else the first workspace configuration that keeps out of the object.
-        let mut idle_ok = scene.penetration(posed_points(hand, &world_of(&palm_pose, &q), links), margin) <= tol;
+        let mut idle_ok = !links_penetrate(scene, hand, &world_of(&palm_pose, &q), links, tol);
         if !idle_ok {
             let mut tries: Vec<usize> = (0..ctx.workspace.groups[g].len()).collect();
             tries.shuffle(rng);
@@ -367,7 +438,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
                 for &v in &group.vars {
                     qi[v] = ctx.workspace.groups[g][k].q[v];
                 }
-                if scene.penetration(posed_points(hand, &world_of(&palm_pose, &qi), links), margin) <= tol {
+                if !links_penetrate(scene, hand, &world_of(&palm_pose, &qi), links, tol) {
                     q = qi;
                     idle_ok = true;
                     break;
@@ -390,7 +461,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
     }
     let world = world_of(&palm_pose, &q);
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
-    let penetration = scene.penetration(posed_points(hand, &world, &all_links), margin);
+    let penetration = links_depth(scene, hand, &world, &all_links);
     if penetration > tol {
         stats.finger_penetration += 1;
         return None;

@@ -5,7 +5,7 @@
 use crate::mesh::{TriMesh, Vec3};
 use nalgebra::{Matrix3, Point3, Vector3};
 use parry3d::math::Vector as PVec;
-use parry3d::query::PointQuery;
+use parry3d::query::{PointQuery, Ray, RayCast};
 use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
 
 pub struct Scene {
@@ -65,6 +65,15 @@ impl Scene {
         }
     }
 
+    /// Where a ray from surface point `p` going into the object along `inward` leaves it.
+    pub fn exit_point(&self, p: &Point3<f64>, inward: &Vector3<f64>) -> Option<Point3<f64>> {
+        let d = inward.normalize();
+        let start = p + d * 1e-6;
+        let ray = Ray::new(PVec::new(start.x as f32, start.y as f32, start.z as f32), PVec::new(d.x as f32, d.y as f32, d.z as f32));
+        let t = self.surface.cast_local_ray(&ray, (4.0 * self.extent) as f32, false)?;
+        Some(start + d * t as f64)
+    }
+
     /// Depth of the deepest of `points` inside the object (0 when none is inside). Points
     /// outside the bounding box by more than `margin` are skipped without a query.
     pub fn penetration<'a>(&self, points: impl Iterator<Item = Point3<f64>>, margin: f64) -> f64 {
@@ -85,35 +94,67 @@ impl Scene {
     }
 }
 
-/// Uniform hash grid over the cloud; lookups only search the 27 cells around the query.
+/// Uniform grid over the cloud's bounding box (one cell of margin); lookups only search the
+/// 27 cells around the query and give up at once for queries outside the box.
 struct PointGrid {
     cell: f64,
-    cells: std::collections::HashMap<[i32; 3], Vec<u32>>,
+    origin: Vector3<f64>,
+    dims: [i64; 3],
+    /// Point indices by cell, cells in x-fastest order: `start[c]..start[c + 1]` into `ids`.
+    start: Vec<u32>,
+    ids: Vec<u32>,
 }
 
 impl PointGrid {
     fn new(points: &[Point3<f64>], cell: f64) -> PointGrid {
-        let mut cells: std::collections::HashMap<[i32; 3], Vec<u32>> = std::collections::HashMap::new();
-        for (i, p) in points.iter().enumerate() {
-            cells.entry(Self::key(p, cell)).or_default().push(i as u32);
+        let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+        let origin = lo - Vector3::repeat(cell);
+        let dims = [0, 1, 2].map(|k| ((hi[k] - origin[k]) / cell).floor() as i64 + 2);
+        let mut grid = PointGrid { cell, origin, dims, start: Vec::new(), ids: Vec::new() };
+        let n_cells = (dims[0] * dims[1] * dims[2]) as usize;
+        let mut counts = vec![0u32; n_cells + 1];
+        let slots: Vec<usize> = points.iter().map(|p| grid.slot(grid.key(p)).expect("points lie inside their own grid")).collect();
+        for &c in &slots {
+            counts[c + 1] += 1;
         }
-        PointGrid { cell, cells }
+        for c in 0..n_cells {
+            counts[c + 1] += counts[c];
+        }
+        let mut fill = counts.clone();
+        let mut ids = vec![0u32; points.len()];
+        for (i, &c) in slots.iter().enumerate() {
+            ids[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        grid.start = counts;
+        grid.ids = ids;
+        grid
     }
 
-    fn key(p: &Point3<f64>, cell: f64) -> [i32; 3] {
-        [(p.x / cell).floor() as i32, (p.y / cell).floor() as i32, (p.z / cell).floor() as i32]
+    fn key(&self, p: &Point3<f64>) -> [i64; 3] {
+        [0, 1, 2].map(|k| ((p[k] - self.origin[k]) / self.cell).floor() as i64)
+    }
+
+    fn slot(&self, k: [i64; 3]) -> Option<usize> {
+        if (0..3).any(|i| k[i] < 0 || k[i] >= self.dims[i]) {
+            return None;
+        }
+        Some((k[0] + self.dims[0] * (k[1] + self.dims[1] * k[2])) as usize)
     }
 
     fn nearest(&self, points: &[Point3<f64>], p: &Point3<f64>) -> Option<(usize, f64)> {
-        let k = Self::key(p, self.cell);
+        let k = self.key(p);
+        if (0..3).any(|i| k[i] < -1 || k[i] > self.dims[i]) {
+            return None;
+        }
         let mut best: Option<(usize, f64)> = None;
-        for dx in -1..=1 {
+        for dz in -1..=1 {
             for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(ids) = self.cells.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) else { continue };
-                    for &i in ids {
+                for dx in -1..=1 {
+                    let Some(c) = self.slot([k[0] + dx, k[1] + dy, k[2] + dz]) else { continue };
+                    for &i in &self.ids[self.start[c] as usize..self.start[c + 1] as usize] {
                         let d = (points[i as usize] - p).norm();
-                        // Ties go to the lower index so results never depend on hash order.
+                        // Ties go to the lower index so results never depend on visiting order.
                         if best.is_none_or(|(bi, bd)| d < bd || (d == bd && (i as usize) < bi)) {
                             best = Some((i as usize, d));
                         }

@@ -70,6 +70,9 @@ pub struct HandModel {
     pub rest: Vec<f64>,
     /// Collision samples per link, link frame.
     pub link_points: Vec<Vec<Point3<f64>>>,
+    /// A sphere around each link's samples (centre in the link frame, radius), so whole links
+    /// far from the object skip their point checks.
+    pub link_bounds: Vec<Option<(Point3<f64>, f64)>>,
     pub spheres: Vec<Sphere>,
     /// Sphere pairs checked for self-collision: links of different finger groups that do not
     /// already overlap at rest.
@@ -134,6 +137,16 @@ impl HandModel {
             link_points[link_index(&kin, m)?].extend(cloud.points.iter().map(|p| Point3::from(*p)));
         }
         let spheres = fit_spheres(&link_points, spec.spheres_per_link, rng.random());
+        let link_bounds = link_points
+            .iter()
+            .map(|pts: &Vec<Point3<f64>>| {
+                if pts.is_empty() {
+                    return None;
+                }
+                let c = Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
+                Some((c, pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)))
+            })
+            .collect();
         let mut hand = HandModel {
             name: spec.name.clone(),
             palm,
@@ -144,6 +157,7 @@ impl HandModel {
             palm_sampling: spec.palm_sampling,
             rest,
             link_points,
+            link_bounds,
             spheres,
             sphere_pairs: Vec::new(),
             groups: Vec::new(),
@@ -189,11 +203,12 @@ impl HandModel {
 
     /// Does any checked sphere pair overlap at `poses`?
     pub fn self_collides(&self, poses: &[Isometry3<f64>]) -> bool {
-        self.sphere_pairs.iter().any(|&(a, b)| {
-            let (sa, sb) = (&self.spheres[a], &self.spheres[b]);
-            let d = (poses[sa.link] * sa.center - poses[sb.link] * sb.center).norm();
-            d < sa.radius + sb.radius
-        })
+        self.sphere_pairs.iter().any(|&(a, b)| self.spheres_overlap(poses, a, b))
+    }
+
+    pub fn spheres_overlap(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> bool {
+        let (sa, sb) = (&self.spheres[a], &self.spheres[b]);
+        (poses[sa.link] * sa.center - poses[sb.link] * sb.center).norm() < sa.radius + sb.radius
     }
 
     fn movable_sphere_pairs(&self) -> Vec<(usize, usize)> {

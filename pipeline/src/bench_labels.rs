@@ -1,0 +1,164 @@
+//! `contactforge bench-labels`: rigid label generation speed per hand from preprocessed
+//! objects, fingertip IK success on FK-reachable targets, and PyBullet's IK on the same targets
+//! (the way ManiFM used it), printed side by side.
+
+use crate::bench::cpu_seconds;
+use crate::hands::{self, LoadedHand};
+use crate::objects::prepare;
+use crate::recipe::Recipe;
+use crate::sources;
+use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::grasp::{dense, generate, CloudView, HandContext, LabelParams, Stats};
+use contactforge_stages::hand::ik::{self, IkParams};
+use contactforge_stages::{regions, seed, surface};
+use nalgebra::Point3;
+use rand::Rng;
+use std::path::{Path, PathBuf};
+
+pub struct BenchLabels {
+    pub meshes: PathBuf,
+    pub objects: usize,
+    pub hands: Vec<PathBuf>,
+    pub examples: usize,
+    pub ik_targets: usize,
+}
+
+struct Preprocessed {
+    id: String,
+    prepared: crate::objects::Prepared,
+    cloud: surface::PointCloud,
+    regions: Vec<u16>,
+}
+
+pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
+    // Preprocess (not timed): the first `objects` meshes of the folder, default settings.
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&b.meshes)?.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "obj")).collect();
+    files.sort();
+    files.truncate(b.objects);
+    anyhow::ensure!(!files.is_empty(), "no .obj meshes in {}", b.meshes.display());
+    let list: Vec<String> = files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap().to_string_lossy())).collect();
+    let recipe = Recipe::parse(&format!("name = \"bench\"\n[[sources]]\nfiles = [{}]\n", list.join(", ")))?;
+    let mut objects = Vec::new();
+    for spec in sources::expand(&recipe)? {
+        let prepared = prepare(&spec, &recipe)?;
+        let s = seed::derive(0, &[&spec.id]);
+        let cloud = surface::sample(&prepared.mesh, &recipe.cloud, s);
+        let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, s);
+        objects.push(Preprocessed { id: spec.id.clone(), prepared, cloud, regions });
+    }
+    let scales = [0.08, 0.15, 0.25];
+    println!("rigid labels: {} objects x {} scales {:?} m, {} examples wanted each, one thread", objects.len(), scales.len(), scales, b.examples);
+    println!("(per example: palm pose, IK, penetration and self-collision checks, forces, wrench, motion, heatmaps, hand points)");
+
+    let params = LabelParams { examples: b.examples, ..LabelParams::default() };
+    let mut loaded = Vec::new();
+    for h in &b.hands {
+        loaded.push(hands::load(h, 0)?);
+    }
+    for hand in &loaded {
+        bench_hand(hand, &objects, &scales, &params, &recipe)?;
+    }
+    if let Some(leap) = loaded.iter().find(|h| h.model.name == "leap_hand") {
+        ik_versus_pybullet(leap, b.ik_targets)?;
+    } else {
+        println!("\n(no leap_hand among the hands: IK comparison with PyBullet skipped)");
+    }
+    Ok(())
+}
+
+fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], params: &LabelParams, recipe: &Recipe) -> anyhow::Result<()> {
+    let ctx = HandContext::new(&hand.model, params, 0);
+    let mut stats = Stats::default();
+    let mut produced = 0usize;
+    let t0 = cpu_seconds(libc::RUSAGE_THREAD);
+    for o in objects {
+        for (i, &s) in scales.iter().enumerate() {
+            let mesh = o.prepared.mesh.transformed(|v| v.map(|c| c * s));
+            let points: Vec<[f64; 3]> = o.cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
+            let m = o.prepared.mass_unit.scaled(s);
+            let rho = recipe.objects.density;
+            let grid = params.reach + hand.model.tips.iter().map(|t| t.radius).fold(0.0, f64::max);
+            let scene = Scene::new(&mesh, &points, &o.cloud.normals, &o.regions, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)), grid)
+                .map_err(anyhow::Error::msg)?;
+            let mut rng = seed::rng(seed::derive(1, &[&o.id, &i.to_string()]));
+            let (grasps, st) = generate(&scene, &ctx, params, &mut rng);
+            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent };
+            for g in &grasps {
+                std::hint::black_box(dense(g, &view, &hand.model));
+            }
+            produced += grasps.len();
+            stats.add(&st);
+        }
+    }
+    let cpu = cpu_seconds(libc::RUSAGE_THREAD) - t0;
+    let pct = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
+    println!("\n{}: {produced} valid examples in {cpu:.2} CPU-s = {:.1} examples per CPU-second{}", hand.model.name, produced as f64 / cpu,
+        if hand.model.name == "leap_hand" { " (target >= 100)" } else { "" });
+    println!("  palm poses tried {}, accepted {} ({:.1} %); label IK: {} solves, {:.1} % within 5 mm, {:.1} iterations each",
+        stats.attempts, stats.accepted, pct(stats.accepted, stats.attempts), stats.ik_calls, pct(stats.ik_reached, stats.ik_calls),
+        stats.ik_iterations as f64 / stats.ik_calls.max(1) as f64);
+    println!("  rejections: {}", stats.rejections().iter().map(|(r, n)| format!("{r} {n}")).collect::<Vec<_>>().join(", "));
+    Ok(())
+}
+
+/// FK-reachable targets: random joint values within limits, one fingertip target per finger.
+fn ik_versus_pybullet(hand: &LoadedHand, count: usize) -> anyhow::Result<()> {
+    let m = &hand.model;
+    let mut rng = seed::rng(42);
+    let mid = m.kin.mid_pose();
+    let params = IkParams::default();
+    // Targets in the URDF root frame (PyBullet's base frame) and in the palm frame (ours).
+    let palm_in_root = m.kin.link_poses(&mid)[m.palm];
+    let mut targets = Vec::new();
+    for _ in 0..count {
+        let q: Vec<f64> = m.kin.variables.iter().map(|v| rng.random_range(v.lower..=v.upper)).collect();
+        let poses = m.poses(&q);
+        for (g, group) in m.groups.iter().enumerate() {
+            for &t in &group.tips {
+                targets.push((g, t, m.tip_position(&poses, t)));
+            }
+        }
+    }
+    let (mut reached, mut errors) = (0usize, Vec::new());
+    let t0 = std::time::Instant::now();
+    let c0 = cpu_seconds(libc::RUSAGE_THREAD);
+    for (g, t, p) in &targets {
+        let sol = ik::solve(m, &m.groups[*g].vars, &[(*t, *p)], &mid, &params, &mut rng);
+        reached += usize::from(sol.error <= 5e-3);
+        errors.push(sol.error);
+    }
+    let ours_cpu = cpu_seconds(libc::RUSAGE_THREAD) - c0;
+    let _ = t0;
+    let ours_ms = ours_cpu * 1e3 / targets.len() as f64;
+    let ours_yield = reached as f64 / targets.len() as f64;
+    println!("\nfingertip IK on {} FK-reachable leap_hand targets (start: mid-range pose)", targets.len());
+    println!("  contactforge DLS: {:.1} % within 5 mm, {:.3} ms per solve (median error {:.2e} m)", 100.0 * ours_yield, ours_ms, crate::bench::median(errors));
+
+    // The same targets through PyBullet, as ManiFM called it.
+    let dir = std::env::temp_dir().join(format!("contactforge-ik-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let job = serde_json::json!({
+        "urdf": hand.urdf.canonicalize()?.to_string_lossy(),
+        "joints": m.kin.variables.iter().map(|v| &v.name).collect::<Vec<_>>(),
+        "lower": m.kin.variables.iter().map(|v| v.lower).collect::<Vec<_>>(),
+        "upper": m.kin.variables.iter().map(|v| v.upper).collect::<Vec<_>>(),
+        "tips": targets.iter().map(|(_, t, _)| m.kin.links[m.tips[*t].link].name.clone()).collect::<Vec<_>>(),
+        "targets": targets.iter().map(|(_, _, p)| { let r = palm_in_root * Point3::from(p.coords); [r.x, r.y, r.z] }).collect::<Vec<_>>(),
+    });
+    let job_path = dir.join("ik.json");
+    std::fs::write(&job_path, serde_json::to_vec(&job)?)?;
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/bench_pybullet_ik.py");
+    let python = crate::python::venv_python().ok_or_else(|| anyhow::anyhow!("no .venv python found (run scripts/setup.sh)"))?;
+    let out = std::process::Command::new(python).arg(script).arg(&job_path).output()?;
+    let _ = std::fs::remove_dir_all(&dir);
+    if !out.status.success() {
+        println!("  PyBullet: not measured ({}); scripts/bench.sh installs it", String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("failed"));
+        return Ok(());
+    }
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let pb_yield = r["within_5mm"].as_f64().unwrap_or(0.0);
+    let pb_ms = r["ms_per_solve"].as_f64().unwrap_or(f64::NAN);
+    println!("  PyBullet calculateInverseKinematics (1000 iterations, residual 1e-4, mid-range rest pose): {:.1} % within 5 mm, {:.3} ms per solve", 100.0 * pb_yield, pb_ms);
+    println!("  ratios: yield {:.2}x, time per solve {:.1}x faster", ours_yield / pb_yield.max(1e-9), pb_ms / ours_ms);
+    Ok(())
+}

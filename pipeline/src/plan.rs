@@ -1,0 +1,115 @@
+//! `contactforge plan <recipe>`: what a run will produce and roughly what it will cost, before
+//! anything runs. Counts come from the recipe (sources expanded, or `--objects` assumed); costs
+//! come from timing each stage once, with the recipe's own settings, on a built-in procedural
+//! object on this machine (a proxy: real meshes vary, CoACD most of all).
+
+use crate::bench::cpu_seconds;
+use crate::hands::{self, LoadedHand};
+use crate::objects::prepare;
+use crate::recipe::Recipe;
+use crate::sources::{self, ObjectSpec, Origin};
+use crate::{python, worker};
+use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::grasp::{dense, generate, CloudView, HandContext, LabelParams};
+use contactforge_stages::{procedural, regions, seed, surface};
+use std::path::Path;
+
+/// Median CoACD CPU-seconds per object at its default settings on ../shared/assets/meshes
+/// (`contactforge bench`, 1 thread, 2-core machine).
+const COACD_DEFAULTS_MEDIAN_S: f64 = 18.3;
+
+pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result<()> {
+    let recipe = Recipe::load(recipe_path)?;
+    let specs = sources::expand(&recipe)?;
+    let objects = assume_objects.unwrap_or(specs.len());
+    let scales = recipe.scales.values.as_ref().map_or(recipe.scales.count, Vec::len);
+    println!("recipe {} ({})", recipe.name, recipe_path.display());
+    match assume_objects {
+        Some(n) => println!("  objects: {n} assumed (the sources match {} now)", specs.len()),
+        None => println!("  objects: {} from the sources", specs.len()),
+    }
+    if objects == 0 {
+        println!("  the sources match no files yet; pass --objects N to plan for N objects");
+    }
+    let hands: Vec<LoadedHand> = match &recipe.labels {
+        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h), recipe.seed)).collect::<anyhow::Result<_>>()?,
+        None => Vec::new(),
+    };
+    let per_object_examples = recipe.labels.as_ref().map_or(0, |l| l.params.examples) * scales * hands.len();
+    let records = objects * scales + objects * per_object_examples;
+    println!("  object records: {} ({objects} objects x {scales} scales)", objects * scales);
+    if let Some(l) = &recipe.labels {
+        println!(
+            "  rigid examples: at most {} ({} per object, scale and hand; hands: {})",
+            objects * per_object_examples,
+            l.params.examples,
+            hands.iter().map(|h| h.model.name.as_str()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    println!("  shards: about {} (of {} records each)", records.div_ceil(recipe.shard_size), recipe.shard_size);
+
+    // Time every stage once on a procedural proxy object with the recipe's settings.
+    println!("\ntiming each stage once on a procedural proxy (a mug: concave, with a handle), this machine, one thread:");
+    let mut rng = seed::rng(3);
+    let (name, shape) = procedural::family_member(7, &mut rng);
+    let spec = ObjectSpec { id: name.clone(), source: format!("procedural:{name}"), origin: Origin::Procedural(shape) };
+    let t = cpu_seconds(libc::RUSAGE_THREAD);
+    let prepared = prepare(&spec, &recipe)?;
+    let prepare_s = cpu_seconds(libc::RUSAGE_THREAD) - t;
+    let decompose_s = if recipe.decompose.enabled {
+        let lib = python::coacd_library()?;
+        let t = cpu_seconds(libc::RUSAGE_CHILDREN);
+        worker::decompose_with_timeout(&prepared.mesh, &recipe.decompose.coacd, &lib, recipe.objects.timeout_s)?;
+        cpu_seconds(libc::RUSAGE_CHILDREN) - t
+    } else {
+        0.0
+    };
+    let t = cpu_seconds(libc::RUSAGE_THREAD);
+    let cloud = surface::sample(&prepared.mesh, &recipe.cloud, 1);
+    let reg = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, 2);
+    let cloud_s = cpu_seconds(libc::RUSAGE_THREAD) - t;
+    println!("  prepare (load, remesh, mass): {prepare_s:.2} CPU-s per object");
+    // CoACD's cost depends on the shape far more than the other stages; with its default
+    // settings, use the median measured on the shared real meshes instead of the proxy.
+    let defaults = serde_json::to_string(&recipe.decompose.coacd)? == serde_json::to_string(&contactforge_stages::decompose::CoacdParams::default())?;
+    let decompose_est = if recipe.decompose.enabled && defaults { decompose_s.max(COACD_DEFAULTS_MEDIAN_S) } else { decompose_s };
+    if !recipe.decompose.enabled {
+        println!("  decompose (CoACD):            disabled");
+    } else if defaults {
+        println!("  decompose (CoACD):            {decompose_s:.2} CPU-s on the proxy; estimating {decompose_est:.1} (at least the {COACD_DEFAULTS_MEDIAN_S} CPU-s median on real meshes at CoACD defaults; range 11-61)");
+    } else {
+        println!("  decompose (CoACD):            {decompose_s:.2} CPU-s per object on the proxy (CoACD's cost varies a lot with the shape)");
+    }
+    println!("  cloud and regions:            {cloud_s:.2} CPU-s per object");
+    let mut label_s = 0.0;
+    if let Some(l) = &recipe.labels {
+        let params = LabelParams { examples: l.params.examples.clamp(1, 8), ..l.params.clone() };
+        for hand in &hands {
+            let ctx = HandContext::new(&hand.model, &params, 0);
+            let s = 0.5 * (recipe.scales.min + recipe.scales.max);
+            let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
+            let pts: Vec<[f64; 3]> = cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
+            let m = prepared.mass_unit.scaled(s);
+            let rho = recipe.objects.density;
+            let t = cpu_seconds(libc::RUSAGE_THREAD);
+            let grid = params.reach + hand.model.tips.iter().map(|t| t.radius).fold(0.0, f64::max);
+            let scene = Scene::new(&mesh, &pts, &cloud.normals, &reg, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)), grid).map_err(anyhow::Error::msg)?;
+            let (grasps, _) = generate(&scene, &ctx, &params, &mut seed::rng(4));
+            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent };
+            for g in &grasps {
+                std::hint::black_box(dense(g, &view, &hand.model));
+            }
+            let dt = cpu_seconds(libc::RUSAGE_THREAD) - t;
+            // Per (object, scale): a hand that finds few grasps spends its whole attempt budget.
+            let per_scale = dt * l.params.examples as f64 / params.examples as f64;
+            println!("  labels {:<14}          {:.3} CPU-s per object and scale ({} of {} wanted found on the proxy at {:.2} m)", hand.model.name, per_scale, grasps.len(), params.examples, s);
+            label_s += per_scale * scales as f64;
+        }
+    }
+    let per_object = prepare_s + decompose_est + cloud_s + label_s;
+    let total = per_object * objects as f64;
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
+    println!("\nestimate: {per_object:.1} CPU-s per object, {} of CPU in all; about {} wall on this machine's {cores} cores", human(total), human(total / cores as f64));
+    Ok(())
+}

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Benchmarks: object stages (remesh, CoACD, end to end) and rigid labels (examples per
+# CPU-second per hand, IK against PyBullet). Installs the comparison packages into .venv.
+# usage: scripts/bench.sh [objects|labels|all]   (default: all; needs ../shared/assets)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+.venv/bin/pip install --quiet --disable-pip-version-check -r requirements-bench.txt
+export PYO3_PYTHON="$PWD/.venv/bin/python"
+cargo build --release
+what=${1:-all}
+assets=../shared/assets
+if [ "$what" = objects ] || [ "$what" = all ]; then
+  ./target/release/contactforge bench "$assets/meshes" --coacd-objects 6
+fi
+if [ "$what" = labels ] || [ "$what" = all ]; then
+  ./target/release/contactforge bench-labels "$assets/meshes" \
+    --hand manifests/hands/leap_hand.toml --hand manifests/hands/panda_gripper.toml \
+    --hand manifests/hands/kinova_3f.toml --hand manifests/hands/forge_hand.toml
+fi
