@@ -71,6 +71,45 @@ def rotation(v):
     return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
 
 
+def check_joint(rid, t, obj, w, cloud, ids, failures):
+    """Articulated objects: contacts on the moving part, the joint-space projection of the
+    wrench, the displacement it causes, and a motion of the part's points only."""
+    kind = obj["_meta"]["joint_kind"]
+    a = obj["joint_axis"] / np.linalg.norm(obj["joint_axis"])
+    o = obj["joint_origin"]
+    part = obj["part_ids"].astype(bool)
+    dt = float(t["dt"])
+    if not part[ids].all():
+        failures.append(f"{rid}: a contact is not on the moving part")
+    pj = np.concatenate([np.cross(o, a), a]) if kind == "revolute" else np.concatenate([a, np.zeros(3)])
+    if np.abs(pj - t["joint_projection"]).max() > 1e-12:
+        failures.append(f"{rid}: joint_projection is not P^J of the object's joint")
+    effort = float(pj @ w)
+    if abs(effort - float(t["joint_effort"])) > 1e-9:
+        failures.append(f"{rid}: joint_effort is not P^J . wrench")
+    m = float(obj["part_mass_kg"])
+    if kind == "revolute":
+        r = obj["part_com"] - o
+        about = obj["part_inertia"] + m * (r @ r * np.eye(3) - np.outer(r, r))
+        inertia = float(a @ about @ a)
+    else:
+        inertia = m
+    if abs(inertia - float(obj["joint_inertia"])) > 1e-9 * inertia:
+        failures.append(f"{rid}: the object's joint_inertia disagrees with its part's mass properties")
+    dq = effort * dt * dt / (2 * inertia)
+    if abs(dq - float(t["joint_displacement"])) > 1e-9 * max(1e-6, abs(dq)):
+        failures.append(f"{rid}: joint_displacement does not follow from the effort")
+    if kind == "revolute":
+        R = rotation(a * dq)
+        moved = (cloud - o) @ R.T + o
+    else:
+        moved = cloud + a * dq
+    motion = np.where(part[:, None], moved - cloud, 0.0)
+    err = np.abs(motion - t["target_motion"]).max()
+    if err > 1e-6 + 1e-4 * np.abs(motion).max():
+        failures.append(f"{rid}: target_motion is not the joint's motion of the part ({err:.2e})")
+
+
 def check_example(rid, meta, t, obj, hand, failures, trimesh, depth_cache):
     """Re-check one rigid example from its stored fields only."""
     cp, cn, tp, fo = t["contact_points"], t["contact_normals"], t["fingertip_points"], t["forces"]
@@ -115,16 +154,19 @@ def check_example(rid, meta, t, obj, hand, failures, trimesh, depth_cache):
     nw = np.linalg.norm(w)
     if abs(np.linalg.norm(t["target_wrench"]) - 1) > 1e-9 or np.abs(t["target_wrench"] - w / nw).max() > 1e-9:
         failures.append(f"{rid}: target_wrench is not wrench / |wrench|")
-    # Motion from the wrench (eq. 4 inverted) with the object's mass and inertia.
-    m, inertia = float(obj["mass_kg"]), obj["inertia"]
-    dx = w[:3] * dt * dt / (2 * m)
-    dth = np.linalg.solve(inertia, w[3:]) * dt * dt / 2
-    if np.abs(dx - t["translation"]).max() > 1e-9 * max(1.0, np.abs(dx).max()) or np.abs(dth - t["rotation"]).max() > 1e-6 * max(1e-3, np.abs(dth).max()):
-        failures.append(f"{rid}: stored motion does not follow from the wrench")
-    motion = cloud @ rotation(dth).T + dx - cloud
-    err = np.abs(motion - t["target_motion"]).max()
-    if err > 1e-6 + 1e-4 * np.abs(motion).max():
-        failures.append(f"{rid}: target_motion differs from the wrench's motion by {err:.2e}")
+    if "joint_axis" in obj:
+        check_joint(rid, t, obj, w, cloud, ids, failures)
+    else:
+        # Motion from the wrench (eq. 4 inverted) with the object's mass and inertia.
+        m, inertia = float(obj["mass_kg"]), obj["inertia"]
+        dx = w[:3] * dt * dt / (2 * m)
+        dth = np.linalg.solve(inertia, w[3:]) * dt * dt / 2
+        if np.abs(dx - t["translation"]).max() > 1e-9 * max(1.0, np.abs(dx).max()) or np.abs(dth - t["rotation"]).max() > 1e-6 * max(1e-3, np.abs(dth).max()):
+            failures.append(f"{rid}: stored motion does not follow from the wrench")
+        motion = cloud @ rotation(dth).T + dx - cloud
+        err = np.abs(motion - t["target_motion"]).max()
+        if err > 1e-6 + 1e-4 * np.abs(motion).max():
+            failures.append(f"{rid}: target_motion differs from the wrench's motion by {err:.2e}")
     hm = t["heatmap"]
     if len(hm) != len(cloud) or np.abs(hm[ids] - 1).max() > 1e-6 or hm.min() < 0 or hm.max() > 1 + 1e-6:
         failures.append(f"{rid}: heatmap is not in [0, 1] with 1 at the contacts")
@@ -166,6 +208,7 @@ def main():
     ap.add_argument("--normals", action="store_true", help="check that normals point inward")
     ap.add_argument("--examples", action="store_true", help="re-check every rigid example")
     ap.add_argument("--hands", help="comma-separated hands that must each have examples")
+    ap.add_argument("--articulated", action="store_true", help="require examples on articulated objects")
     args = ap.parse_args()
 
     import manifold3d as m3d
@@ -282,8 +325,9 @@ def main():
             tol = 0.03 * scale
             if worst.max() > tol:
                 failures.append(f"{rid}: a surface point lies {worst.max() / scale:.3%} of the size outside every piece")
-    objects = {(m["object_id"], m["scale_index"]): t for _, _, _, (m, t) in records}
+    objects = {(m["object_id"], m["scale_index"]): {**t, "_meta": m} for _, _, _, (m, t) in records}
     per_hand = {}
+    articulated_examples = 0
     depth = {"worst": 0.0}
     meshes = {}
     for shard, seq, log_time, (meta, t) in examples:
@@ -305,12 +349,16 @@ def main():
                 meshes[key] = trimesh.Trimesh(obj["mesh_vertices"].astype(np.float64), obj["mesh_faces"].astype(np.int64), process=False)
             depth["mesh"] = meshes[key]
             check_example(rid, meta, t, obj, hands.get(meta["hand"]), failures, trimesh, depth)
+            if "joint_axis" in obj:
+                articulated_examples += 1
     if args.hands:
         for h in args.hands.split(","):
             if per_hand.get(h, 0) == 0:
                 failures.append(f"hand {h} produced no examples")
+    if args.articulated and articulated_examples == 0:
+        failures.append("no examples on articulated objects")
     if examples:
-        print(f"checked {len(examples)} examples {per_hand}; deepest hand sample {depth['worst'] * 1e3:.3f} mm inside")
+        print(f"checked {len(examples)} examples {per_hand} ({articulated_examples} on articulated objects); deepest hand sample {depth['worst'] * 1e3:.3f} mm inside")
     print(f"checked {len(records)} records, {len(checked_meshes)} meshes; worst Hausdorff {hausdorff_max:.4%} of the diagonal; "
           f"worst inward-normal fraction {worst_inside:.2%}")
     for line in failures:

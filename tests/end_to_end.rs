@@ -91,6 +91,8 @@ seed = 11
 shard_size = 8
 [[sources]]
 procedural = {{ count = 8 }}
+[[sources]]
+articulated = {{ count = 3 }}
 [scales]
 count = 2
 [decompose.coacd]
@@ -188,7 +190,7 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
         assert_eq!(na, nb);
         assert!(ba == bb, "{na} differs between the uninterrupted 1-thread run and the killed 2-thread run");
     }
-    check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand"]);
+    check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand", "--articulated"]);
 }
 
 #[test]

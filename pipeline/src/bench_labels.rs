@@ -82,7 +82,7 @@ fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], param
                 .map_err(anyhow::Error::msg)?;
             let mut rng = seed::rng(seed::derive(1, &[&o.id, &i.to_string()]));
             let (grasps, st) = generate(&scene, &ctx, params, &mut rng);
-            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent };
+            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent, moving: None };
             for g in &grasps {
                 std::hint::black_box(dense(g, &view, &hand.model));
             }

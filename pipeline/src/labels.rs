@@ -9,7 +9,7 @@ use crate::recipe::{Recipe, RigidLabels};
 use contactforge_shards::{ExampleRecord, HandRecord};
 use contactforge_stages::grasp::scene::{knn_graph, Scene};
 use contactforge_stages::grasp::{dense, generate, CloudView, Grasp, HandContext, LabelParams, Stats};
-use contactforge_stages::seed;
+use contactforge_stages::{articulated, seed};
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -88,7 +88,12 @@ pub fn label_object(
                 .enumerate()
                 .map(|(i, &s)| {
                     let (mesh, points, mass, inertia) = scaled(prepared, c, recipe, s);
-                    let scene = Scene::new(&mesh, &points, &c.cloud.normals, &c.regions, mass, inertia, grid_cell).map_err(anyhow::Error::msg)?;
+                    let mut scene = Scene::new(&mesh, &points, &c.cloud.normals, &c.regions, mass, inertia, grid_cell).map_err(anyhow::Error::msg)?;
+                    if let Some(a) = &prepared.articulation {
+                        let a = a.scaled(s);
+                        let inertia = articulated::joint_inertia(&a.joint, &a.part, recipe.objects.density);
+                        scene = scene.with_joint(&c.part_ids, a.joint, inertia).map_err(anyhow::Error::msg)?;
+                    }
                     let mut rng = seed::rng(label_seed(object_seed, &hand.model.name, i));
                     let (grasps, stats) = generate(&scene, ctx, &labeler.params, &mut rng);
                     Ok(ScaleLabels { grasps, stats })
@@ -113,13 +118,14 @@ pub fn example_records(
     scale_index: usize,
     cloud_points: &[[f64; 3]],
     regions: &[u16],
+    part_ids: &[u8],
     scale: f64,
 ) -> anyhow::Result<Vec<ExampleRecord>> {
     let points: Vec<Point3<f64>> = cloud_points.iter().map(|p| Point3::new(p[0] * scale, p[1] * scale, p[2] * scale)).collect();
     let graph = knn_graph(&points, contactforge_stages::grasp::scene::GRAPH_NEIGHBOURS);
     let (lo, hi) = points.iter().fold(([f64::MAX; 3], [f64::MIN; 3]), |(lo, hi), p| ([lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)], [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)]));
     let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
-    let view = CloudView { points: &points, regions, graph: &graph, extent };
+    let view = CloudView { points: &points, regions, graph: &graph, extent, moving: (!part_ids.is_empty()).then_some(part_ids) };
     let mut out = Vec::new();
     for hk in keys {
         let hand = &labeler_hands[hk.hand];
@@ -153,6 +159,7 @@ pub fn example_records(
                 region_mask: d.region_mask,
                 hand_points: d.hand_points,
                 penetration: g.penetration,
+                joint: g.joint.as_ref().map(|j| (j.projection, j.effort, j.displacement)),
             });
         }
     }

@@ -7,6 +7,7 @@ use crate::labels::{label_object, HandLabelKey, Labeler};
 use crate::recipe::Recipe;
 use crate::sources::{ObjectSpec, Origin};
 use crate::{python, worker};
+use contactforge_stages::articulated::{ArticulatedShape, Articulation, JointKind};
 use contactforge_stages::mass::{mass_properties, MassProperties};
 use contactforge_stages::normalize::{unit_box, Similarity};
 use contactforge_stages::remesh::{remesh, Route};
@@ -27,12 +28,18 @@ pub struct Prepared {
     pub route: Route,
     pub input_faces: usize,
     pub notes: Vec<String>,
+    /// For articulated objects: the joint and the moving part's mass properties, this frame.
+    #[serde(default)]
+    pub articulation: Option<Articulation>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Cloud {
     pub cloud: PointCloud,
     pub regions: Vec<u16>,
+    /// For articulated objects: 1 where a point lies on the moving part, else 0.
+    #[serde(default)]
+    pub part_ids: Vec<u8>,
 }
 
 /// A deterministic stage failure, cached like a result so reruns skip it quickly.
@@ -156,6 +163,7 @@ pub fn source_hash(spec: &ObjectSpec) -> anyhow::Result<String> {
             hex::encode(Sha256::digest(&bytes))
         }
         Origin::Procedural(shape) => hex::encode(Sha256::digest(serde_json::to_vec(shape)?)),
+        Origin::Articulated(shape) => hex::encode(Sha256::digest(serde_json::to_vec(shape)?)),
     })
 }
 
@@ -217,7 +225,11 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         } else {
             let cloud = surface::sample(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]));
             let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
-            cache.put("cloud", &ckey, &Cloud { cloud, regions }).map(|()| ((), false))
+            let part_ids = match &spec.origin {
+                Origin::Articulated(shape) => cloud.points.iter().map(|&p| u8::from(shape.on_part(to_shape_frame(&prepared, p)))).collect(),
+                _ => Vec::new(),
+            };
+            cache.put("cloud", &ckey, &Cloud { cloud, regions, part_ids }).map(|()| ((), false))
         };
         rec.step("cloud", t, computed)?;
 
@@ -248,6 +260,7 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
     let raw = match &spec.origin {
         Origin::File(path) => python::load_mesh(path)?,
         Origin::Procedural(shape) => procedural::mesh(shape, &recipe.remesh)?,
+        Origin::Articulated(shape) => procedural::mesh(&shape.union(), &recipe.remesh)?,
     };
     let input_faces = raw.faces.len();
     let (mesh, findings) = validate::validate(raw, recipe.objects.max_input_faces)?;
@@ -276,7 +289,7 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
     let com = mass.center_of_mass;
     let centred = remeshed.mesh.transformed(|p| [p[0] - com[0], p[1] - com[1], p[2] - com[2]]);
     let mass_unit = mass_properties(&centred);
-    Ok(Prepared {
+    let mut prepared = Prepared {
         mesh_hash: centred.content_hash(),
         mesh: centred,
         similarity,
@@ -285,5 +298,44 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
         route: remeshed.route,
         input_faces,
         notes,
-    })
+        articulation: None,
+    };
+    if let Origin::Articulated(shape) = &spec.origin {
+        prepared.articulation = Some(articulation(shape, &prepared)?);
+    }
+    Ok(prepared)
+}
+
+/// From the prepared (unit, centred) frame back to the frame the source shape is described in.
+fn to_shape_frame(p: &Prepared, x: [f64; 3]) -> [f64; 3] {
+    let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
+    [0, 1, 2].map(|i| (x[i] + com[i]) / k + c[i])
+}
+
+/// The joint in the prepared frame and the moving part's mass properties (the faces of the
+/// mesh that lie on the part).
+fn articulation(shape: &ArticulatedShape, p: &Prepared) -> anyhow::Result<Articulation> {
+    let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
+    let mut joint = shape.joint.clone();
+    joint.origin = [0, 1, 2].map(|i| (joint.origin[i] - c[i]) * k - com[i]);
+    if joint.kind == JointKind::Prismatic {
+        joint.range = joint.range.map(|r| r * k);
+    }
+    let mut part = TriMesh::default();
+    let mut index = std::collections::HashMap::new();
+    for f in &p.mesh.faces {
+        let centroid = [0, 1, 2].map(|i| f.iter().map(|&v| p.mesh.vertices[v as usize][i]).sum::<f64>() / 3.0);
+        if shape.on_part(to_shape_frame(p, centroid)) {
+            let mapped = f.map(|v| {
+                *index.entry(v).or_insert_with(|| {
+                    part.vertices.push(p.mesh.vertices[v as usize]);
+                    (part.vertices.len() - 1) as u32
+                })
+            });
+            part.faces.push(mapped);
+        }
+    }
+    let part_mass = mass_properties(&part);
+    anyhow::ensure!(part_mass.volume > 1e-6, "the moving part of the articulated object has no volume (gap too small to mesh?)");
+    Ok(Articulation { joint, part: part_mass })
 }

@@ -95,7 +95,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             let grid = params.reach + hand.model.tips.iter().map(|t| t.radius).fold(0.0, f64::max);
             let scene = Scene::new(&mesh, &pts, &cloud.normals, &reg, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)), grid).map_err(anyhow::Error::msg)?;
             let (grasps, _) = generate(&scene, &ctx, &params, &mut seed::rng(4));
-            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent };
+            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent, moving: None };
             for g in &grasps {
                 std::hint::black_box(dense(g, &view, &hand.model));
             }

@@ -50,7 +50,7 @@ fn default_shard_size() -> usize {
     64
 }
 
-/// Where objects come from: exactly one of `glob`, `files` or `procedural`.
+/// Where objects come from: exactly one of `glob`, `files`, `procedural` or `articulated`.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Source {
@@ -60,6 +60,9 @@ pub struct Source {
     pub files: Option<Vec<String>>,
     /// Built-in procedural shapes.
     pub procedural: Option<ProceduralSource>,
+    /// Built-in articulated objects with one joint (a lidded box, a drawer, a door), labelled
+    /// in joint space.
+    pub articulated: Option<ProceduralSource>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -151,9 +154,9 @@ impl Recipe {
             fail("sources", "at least one source is needed".into())?;
         }
         for (i, s) in self.sources.iter().enumerate() {
-            let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some()].iter().filter(|&&b| b).count();
+            let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some(), s.articulated.is_some()].iter().filter(|&&b| b).count();
             if set != 1 {
-                fail(&format!("sources[{i}]"), format!("give exactly one of glob, files, procedural (found {set})"))?;
+                fail(&format!("sources[{i}]"), format!("give exactly one of glob, files, procedural, articulated (found {set})"))?;
             }
         }
         if self.shard_size == 0 {

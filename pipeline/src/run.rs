@@ -11,8 +11,8 @@ use contactforge_shards::Record;
 use crate::recipe::Recipe;
 use crate::sources::{self, ObjectSpec};
 use anyhow::Context;
-use contactforge_shards::{ObjectRecord, ShardMeta, ShardWriter};
-use contactforge_stages::seed;
+use contactforge_shards::{ArticulationRecord, ObjectRecord, ShardMeta, ShardWriter};
+use contactforge_stages::{articulated, seed};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::Rng;
 use rayon::prelude::*;
@@ -168,6 +168,21 @@ fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<Objec
                 piece_faces: f.pieces.iter().flat_map(|m| m.faces.clone()).collect(),
                 piece_vertex_start: piece_vertex_start.clone(),
                 piece_face_start: piece_face_start.clone(),
+                articulation: p.articulation.as_ref().map(|a| {
+                    let a = a.scaled(s);
+                    let rho = recipe.objects.density;
+                    ArticulationRecord {
+                        joint_kind: a.joint.kind.as_str().to_string(),
+                        joint_axis: a.joint.axis,
+                        joint_origin: a.joint.origin,
+                        joint_range: a.joint.range,
+                        joint_inertia: articulated::joint_inertia(&a.joint, &a.part, rho),
+                        part_mass_kg: a.part.volume * rho,
+                        part_com: a.part.center_of_mass,
+                        part_inertia: std::array::from_fn(|k| a.part.inertia_unit_density[k / 3][k % 3] * rho),
+                        part_ids: f.cloud.part_ids.clone(),
+                    }
+                }),
             }
         })
         .collect()
@@ -202,7 +217,7 @@ fn write_shards(
             // Each object record is followed by the examples at its scale, hand by hand.
             for (i, object) in object_records(recipe, spec, &f).iter().enumerate() {
                 pending.push(object.to_record());
-                let examples = example_records(hands, &keys.labels, cache, &spec.id, object_seed, i, &f.cloud.cloud.points, &f.cloud.regions, object.scale_m)?;
+                let examples = example_records(hands, &keys.labels, cache, &spec.id, object_seed, i, &f.cloud.cloud.points, &f.cloud.regions, &f.cloud.part_ids, object.scale_m)?;
                 pending.extend(examples.iter().map(|e| e.to_record()));
             }
         }

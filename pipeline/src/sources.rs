@@ -1,6 +1,7 @@
 //! Expanding a recipe's sources into the sorted list of objects a run works on.
 
 use crate::recipe::Recipe;
+use contactforge_stages::articulated::{self, ArticulatedShape};
 use contactforge_stages::procedural::{self, Shape};
 use contactforge_stages::seed;
 use std::collections::BTreeMap;
@@ -10,6 +11,7 @@ use std::path::PathBuf;
 pub enum Origin {
     File(PathBuf),
     Procedural(Shape),
+    Articulated(ArticulatedShape),
 }
 
 #[derive(Clone, Debug)]
@@ -25,7 +27,18 @@ pub struct ObjectSpec {
 pub fn expand(recipe: &Recipe) -> anyhow::Result<Vec<ObjectSpec>> {
     let mut files: Vec<PathBuf> = Vec::new();
     let mut specs = Vec::new();
+    let mut articulated_sources = 0;
     for (i, s) in recipe.sources.iter().enumerate() {
+        if let Some(p) = &s.articulated {
+            let family_seed = seed::derive(recipe.seed, &["articulated", &i.to_string()]);
+            articulated_sources += 1;
+            for k in 0..p.count {
+                let mut rng = seed::rng(seed::derive(family_seed, &[&k.to_string()]));
+                let (name, shape) = articulated::family_member(k, &mut rng);
+                let name = if articulated_sources == 1 { name } else { format!("s{i}-{name}") };
+                specs.push(ObjectSpec { id: name.clone(), source: format!("articulated:{name}"), origin: Origin::Articulated(shape) });
+            }
+        }
         if let Some(pattern) = &s.glob {
             let full = recipe.base_dir.join(pattern);
             let matches = glob::glob(&full.to_string_lossy())

@@ -31,6 +31,9 @@ pub struct ExampleRecord {
     pub region_mask: Vec<u8>,
     pub hand_points: Vec<[f32; 3]>,
     pub penetration: f64,
+    /// Articulated objects: P^J [6], the generalized force P^J . wrench, and the joint
+    /// displacement over dt.
+    pub joint: Option<([f64; 6], f64, f64)>,
 }
 
 fn rows<T: Copy, const N: usize>(v: &[T]) -> Vec<[T; N]> {
@@ -81,6 +84,11 @@ impl ExampleRecord {
         put("region_mask", Tensor::u8(vec![n], self.region_mask.iter().copied()));
         put("hand_points", Tensor::f32(vec![self.hand_points.len(), 3], self.hand_points.iter().flatten().copied()));
         put("penetration", Tensor::f64(vec![], [self.penetration]));
+        if let Some((projection, effort, displacement)) = &self.joint {
+            put("joint_projection", Tensor::f64(vec![6], *projection));
+            put("joint_effort", Tensor::f64(vec![], [*effort]));
+            put("joint_displacement", Tensor::f64(vec![], [*displacement]));
+        }
         r
     }
 
@@ -113,6 +121,11 @@ impl ExampleRecord {
             region_mask: r.tensor("region_mask")?.as_u8()?,
             hand_points: rows(&r.tensor("hand_points")?.as_f32()?),
             penetration: scalar("penetration")?,
+            joint: if r.tensors.contains_key("joint_projection") {
+                Some((fixed(f64s("joint_projection")?, "joint_projection")?, scalar("joint_effort")?, scalar("joint_displacement")?))
+            } else {
+                None
+            },
         })
     }
 }

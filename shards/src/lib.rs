@@ -11,7 +11,7 @@ pub mod tensors;
 
 pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
 pub use example::{ExampleRecord, HandRecord};
-pub use object::ObjectRecord;
+pub use object::{ArticulationRecord, ObjectRecord};
 pub use tensors::{Record, Tensor};
 
 /// Topic and schema of object records.

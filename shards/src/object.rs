@@ -38,6 +38,26 @@ pub struct ObjectRecord {
     pub piece_faces: Vec<[u32; 3]>,
     pub piece_vertex_start: Vec<u32>,
     pub piece_face_start: Vec<u32>,
+    /// Objects with one joint: a fixed base and a moving part.
+    pub articulation: Option<ArticulationRecord>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArticulationRecord {
+    /// `revolute` or `prismatic`.
+    pub joint_kind: String,
+    pub joint_axis: [f64; 3],
+    pub joint_origin: [f64; 3],
+    /// rad for revolute joints, m for prismatic ones.
+    pub joint_range: [f64; 2],
+    /// What the joint sees: the part's moment of inertia about the axis (kg m^2), or its mass.
+    pub joint_inertia: f64,
+    pub part_mass_kg: f64,
+    pub part_com: [f64; 3],
+    /// About the part's centre of mass, kg m^2, row-major.
+    pub part_inertia: [f64; 9],
+    /// Per cloud point: 1 on the moving part, 0 on the base.
+    pub part_ids: Vec<u8>,
 }
 
 fn rows3<T: Copy>(v: &[T]) -> Vec<[T; 3]> {
@@ -79,6 +99,17 @@ impl ObjectRecord {
         put("piece_faces", Tensor::u32(vec![self.piece_faces.len(), 3], self.piece_faces.iter().flatten().copied()));
         put("piece_vertex_start", Tensor::u32(vec![self.piece_vertex_start.len()], self.piece_vertex_start.iter().copied()));
         put("piece_face_start", Tensor::u32(vec![self.piece_face_start.len()], self.piece_face_start.iter().copied()));
+        if let Some(a) = &self.articulation {
+            put("joint_axis", Tensor::f64(vec![3], a.joint_axis));
+            put("joint_origin", Tensor::f64(vec![3], a.joint_origin));
+            put("joint_range", Tensor::f64(vec![2], a.joint_range));
+            put("joint_inertia", Tensor::f64(vec![], [a.joint_inertia]));
+            put("part_mass_kg", Tensor::f64(vec![], [a.part_mass_kg]));
+            put("part_com", Tensor::f64(vec![3], a.part_com));
+            put("part_inertia", Tensor::f64(vec![3, 3], a.part_inertia));
+            put("part_ids", Tensor::u8(vec![a.part_ids.len()], a.part_ids.iter().copied()));
+            r.meta.insert("joint_kind".into(), a.joint_kind.clone());
+        }
         r
     }
 
@@ -114,6 +145,20 @@ impl ObjectRecord {
             piece_faces: rows3(&r.tensor("piece_faces")?.as_u32()?),
             piece_vertex_start: r.tensor("piece_vertex_start")?.as_u32()?,
             piece_face_start: r.tensor("piece_face_start")?.as_u32()?,
+            articulation: match r.meta.get("joint_kind") {
+                None => None,
+                Some(kind) => Some(ArticulationRecord {
+                    joint_kind: kind.clone(),
+                    joint_axis: arr3("joint_axis")?,
+                    joint_origin: arr3("joint_origin")?,
+                    joint_range: r.tensor("joint_range")?.as_f64()?.try_into().map_err(|_| anyhow::anyhow!("joint_range must have 2 values"))?,
+                    joint_inertia: scalar("joint_inertia")?,
+                    part_mass_kg: scalar("part_mass_kg")?,
+                    part_com: arr3("part_com")?,
+                    part_inertia: r.tensor("part_inertia")?.as_f64()?.try_into().map_err(|_| anyhow::anyhow!("part_inertia must be 3x3"))?,
+                    part_ids: r.tensor("part_ids")?.as_u8()?,
+                }),
+            },
         })
     }
 }

@@ -4,6 +4,7 @@
 //! draws random numbers. Stages never decide where data lives: reading source files, caching and
 //! scheduling belong to the `contactforge` pipeline crate.
 
+pub mod articulated;
 pub mod decompose;
 pub mod grasp;
 pub mod hand;

@@ -10,6 +10,7 @@ pub mod scene;
 pub mod workspace;
 
 use crate::hand::ik::{self, IkParams};
+use crate::articulated;
 use crate::hand::spec::PalmSampling;
 use crate::hand::HandModel;
 use forces::{contact_wrench, motion_from_wrench, sample_in_cone};
@@ -101,8 +102,21 @@ pub struct Grasp {
     pub rotation: [f64; 3],
     /// The region mask is all ones (else only the regions holding contacts).
     pub all_regions: bool,
+    /// Articulated objects: the wrench projected on the joint, and what it does there. Then
+    /// `translation`/`rotation` are the moving part's motion (p' = R p + t), not the object's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint: Option<JointLabel>,
     /// Deepest hand sample inside the object (m, 0 when none).
     pub penetration: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct JointLabel {
+    /// P^J: generalized force = P^J . wrench.
+    pub projection: [f64; 6],
+    pub effort: f64,
+    /// Joint displacement over dt (rad or m).
+    pub displacement: f64,
 }
 
 /// Per-point fields of a grasp.
@@ -124,6 +138,8 @@ pub struct CloudView<'a> {
     pub graph: &'a [Vec<(u32, f64)>],
     /// Longest bounding-box edge of the cloud; heatmap sigma = extent / 25.
     pub extent: f64,
+    /// Articulated objects: which points move with the part (the others stay put).
+    pub moving: Option<&'a [u8]>,
 }
 
 pub fn dense(g: &Grasp, cloud: &CloudView, hand: &HandModel) -> Dense {
@@ -137,7 +153,12 @@ pub fn dense(g: &Grasp, cloud: &CloudView, hand: &HandModel) -> Dense {
     let world: Vec<Isometry3<f64>> = hand.poses(&g.joint_pos).into_iter().map(|p| pose * p).collect();
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
     Dense {
-        target_motion: cloud.points.iter().map(|p| (motion.apply(p) - p).map(|c| c as f32).into()).collect(),
+        target_motion: cloud
+            .points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| if cloud.moving.is_some_and(|m| m[i] == 0) { [0.0; 3] } else { (motion.apply(p) - p).map(|c| c as f32).into() })
+            .collect(),
         heatmap: heatmap::heatmap(&weights, n),
         force_map: heatmap::force_map(&weights, &forces, n),
         region_mask: cloud.regions.iter().map(|r| u8::from(g.all_regions || held.contains(r))).collect(),
@@ -274,7 +295,10 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
     let tol = params.penetration_tolerance;
 
     // 1. Palm pose facing a random surface point.
-    let s = rng.random_range(0..scene.points.len());
+    let s = match &scene.contactable {
+        Some(ids) => ids[rng.random_range(0..ids.len())],
+        None => rng.random_range(0..scene.points.len()),
+    };
     let into = palm::jitter(&Unit::new_normalize(scene.normals[s]), params.approach_jitter_deg.to_radians(), rng);
     let roll = rng.random_range(0.0..std::f64::consts::TAU);
     // Pad sampling already knows which configuration and targets its finger group gets.
@@ -345,7 +369,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             for (slot, &tip) in group.tips.iter().enumerate() {
                 let centre = palm_pose * sample.tips[slot];
                 let Some((i, _)) = scene.nearest_point(&centre) else { continue };
-                if contacts.iter().any(|c| c.point == i) {
+                if contacts.iter().any(|c| c.point == i) || !scene.can_touch(i) {
                     continue;
                 }
                 let target = scene.points[i] - scene.normals[i] * hand.tips[tip].radius;
@@ -499,7 +523,15 @@ fn label(
         let on_tip = if towards.norm() > 1e-12 { centre + towards.normalize() * tip.radius } else { centre };
         fingertip_points.push(on_tip);
     }
-    let motion = motion_from_wrench(&wrench, scene.mass, &scene.inertia, params.dt);
+    let mut motion = motion_from_wrench(&wrench, scene.mass, &scene.inertia, params.dt);
+    let joint = scene.joint.as_ref().map(|(j, inertia)| {
+        let projection = articulated::projection(j);
+        let effort: f64 = projection.iter().zip(wrench.iter()).map(|(a, b)| a * b).sum();
+        let displacement = articulated::displacement(effort, *inertia, params.dt);
+        let (t, r) = articulated::part_motion(j, displacement);
+        motion = forces::Motion { translation: t, rotation: r };
+        JointLabel { projection, effort, displacement }
+    });
     let ids: Vec<usize> = contacts.iter().map(|c| c.point).collect();
     let norm = wrench.norm();
     let v3 = |v: &Vector3<f64>| [v.x, v.y, v.z];
@@ -522,6 +554,7 @@ fn label(
         translation: v3(&motion.translation),
         rotation: v3(&motion.rotation),
         all_regions: rng.random_bool(0.5),
+        joint,
         penetration,
     }
 }

@@ -2,6 +2,7 @@
 //! surface (parry's BVH with pseudo-normals), a grid over its cloud for nearest-point lookups,
 //! and a k-nearest-neighbour graph over the cloud for geodesic distances.
 
+use crate::articulated::Joint;
 use crate::mesh::{TriMesh, Vec3};
 use nalgebra::{Matrix3, Point3, Vector3};
 use parry3d::math::Vector as PVec;
@@ -24,6 +25,10 @@ pub struct Scene {
     grid: PointGrid,
     /// For each cloud point, its neighbours and the distances to them.
     pub graph: Vec<Vec<(u32, f64)>>,
+    /// Articulated objects: the cloud points fingers may touch (those on the moving part).
+    pub contactable: Option<Vec<usize>>,
+    /// Articulated objects: the joint and the inertia it sees.
+    pub joint: Option<(Joint, f64)>,
 }
 
 pub const GRAPH_NEIGHBOURS: usize = 8;
@@ -50,7 +55,25 @@ impl Scene {
             grid,
             graph,
             points,
+            contactable: None,
+            joint: None,
         })
+    }
+
+    /// Make this an articulated scene: only points with `part_ids[i] == 1` can be touched, and
+    /// labels are projected on `joint` (which sees `inertia`).
+    pub fn with_joint(mut self, part_ids: &[u8], joint: Joint, inertia: f64) -> Result<Scene, String> {
+        let ids: Vec<usize> = (0..part_ids.len()).filter(|&i| part_ids[i] == 1).collect();
+        if ids.is_empty() {
+            return Err("no cloud point lies on the moving part".into());
+        }
+        self.contactable = Some(ids);
+        self.joint = Some((joint, inertia));
+        Ok(self)
+    }
+
+    pub fn can_touch(&self, i: usize) -> bool {
+        self.contactable.as_ref().is_none_or(|ids| ids.binary_search(&i).is_ok())
     }
 
     /// Signed distance to the surface: negative inside the object.
