@@ -167,6 +167,20 @@ def check_example(rid, meta, t, obj, hand, failures, trimesh, depth_cache):
         err = np.abs(motion - t["target_motion"]).max()
         if err > 1e-6 + 1e-4 * np.abs(motion).max():
             failures.append(f"{rid}: target_motion differs from the wrench's motion by {err:.2e}")
+    if int(t["force_closure"]) == 1:
+        # The stored forces certify force closure: strictly inside the cones, normal parts summing
+        # to 1, zero net wrench, and a grasp map of rank 6.
+        cf = t["closure_forces"]
+        cfn = np.einsum("ij,ij->i", cf, cn)
+        cft = np.linalg.norm(cf - cfn[:, None] * cn, axis=1)
+        G = np.zeros((6, 3 * len(cp)))
+        for i, p in enumerate(cp):
+            G[:3, 3 * i : 3 * i + 3] = np.eye(3)
+            G[3:, 3 * i : 3 * i + 3] = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+        net = G @ cf.reshape(-1)
+        if not ((mu * cfn - cft > 0).all() and abs(cfn.sum() - 1) < 1e-6 and np.abs(net).max() < 1e-6 and np.linalg.matrix_rank(G) == 6):
+            failures.append(f"{rid}: closure_forces do not certify force closure")
+        depth_cache["closure"] = depth_cache.get("closure", 0) + 1
     hm = t["heatmap"]
     if len(hm) != len(cloud) or np.abs(hm[ids] - 1).max() > 1e-6 or hm.min() < 0 or hm.max() > 1 + 1e-6:
         failures.append(f"{rid}: heatmap is not in [0, 1] with 1 at the contacts")
@@ -358,7 +372,7 @@ def main():
     if args.articulated and articulated_examples == 0:
         failures.append("no examples on articulated objects")
     if examples:
-        print(f"checked {len(examples)} examples {per_hand} ({articulated_examples} on articulated objects); deepest hand sample {depth['worst'] * 1e3:.3f} mm inside")
+        print(f"checked {len(examples)} examples {per_hand} ({articulated_examples} on articulated objects, {depth.get('closure', 0)} force closure); deepest hand sample {depth['worst'] * 1e3:.3f} mm inside")
     print(f"checked {len(records)} records, {len(checked_meshes)} meshes; worst Hausdorff {hausdorff_max:.4%} of the diagonal; "
           f"worst inward-normal fraction {worst_inside:.2%}")
     for line in failures:

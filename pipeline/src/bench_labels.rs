@@ -94,6 +94,7 @@ fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], param
     let pct = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
     println!("\n{}: {produced} valid examples in {cpu:.2} CPU-s = {:.1} examples per CPU-second{}", hand.model.name, produced as f64 / cpu,
         if hand.model.name == "leap_hand" { " (target >= 100)" } else { "" });
+    println!("  force closure: {} of the examples ({:.1} %)", stats.force_closure, pct(stats.force_closure, stats.accepted));
     println!("  palm poses tried {}, accepted {} ({:.1} %); label IK: {} solves, {:.1} % within 5 mm, {:.1} iterations each",
         stats.attempts, stats.accepted, pct(stats.accepted, stats.attempts), stats.ik_calls, pct(stats.ik_reached, stats.ik_calls),
         stats.ik_iterations as f64 / stats.ik_calls.max(1) as f64);

@@ -36,8 +36,8 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
     for (h, st) in &per_hand {
         let rate = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
         println!(
-            "  labels {h}: {} examples from {} palm poses ({:.1} %); IK reached {:.1} % of {} solves",
-            st.accepted, st.attempts, rate(st.accepted, st.attempts), rate(st.ik_reached, st.ik_calls), st.ik_calls
+            "  labels {h}: {} examples from {} palm poses ({:.1} %), {} force closure; IK reached {:.1} % of {} solves",
+            st.accepted, st.attempts, rate(st.accepted, st.attempts), st.force_closure, rate(st.ik_reached, st.ik_calls), st.ik_calls
         );
         let reasons: Vec<String> = st.rejections().iter().filter(|(_, n)| *n > 0).map(|(r, n)| format!("{r} {n}")).collect();
         if !reasons.is_empty() {
@@ -102,6 +102,12 @@ fn print_example(e: &ExampleRecord, global: u64, index: usize) {
     let w = &e.wrench;
     println!("  wrench      force ({:+.3}, {:+.3}, {:+.3}) N, torque ({:+.4}, {:+.4}, {:+.4}) N m", w[0], w[1], w[2], w[3], w[4], w[5]);
     println!("  motion      over {} s: translate {:.3?} m, rotate {:.4?} rad", e.dt, e.translation, e.rotation);
+    if let Some(cf) = &e.closure_forces {
+        println!("  closure     force closure; certificate forces {:.3?}", cf);
+    }
+    if let Some((_, effort, dq)) = &e.joint {
+        println!("  joint       effort {effort:+.4}, displacement {dq:+.5} over dt");
+    }
     let hot = e.heatmap.iter().filter(|&&h| h > 0.5).count();
     println!("  heatmap     {} of {} points above 0.5; region mask covers {}", hot, e.heatmap.len(), e.region_mask.iter().filter(|&&m| m > 0).count());
 }

@@ -160,6 +160,7 @@ pub fn example_records(
                 hand_points: d.hand_points,
                 penetration: g.penetration,
                 joint: g.joint.as_ref().map(|j| (j.projection, j.effort, j.displacement)),
+                closure_forces: g.closure_forces.clone(),
             });
         }
     }

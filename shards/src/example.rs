@@ -34,6 +34,8 @@ pub struct ExampleRecord {
     /// Articulated objects: P^J [6], the generalized force P^J . wrench, and the joint
     /// displacement over dt.
     pub joint: Option<([f64; 6], f64, f64)>,
+    /// Force-closure certificate forces [K, 3], when the contacts are force closure.
+    pub closure_forces: Option<Vec<[f64; 3]>>,
 }
 
 fn rows<T: Copy, const N: usize>(v: &[T]) -> Vec<[T; N]> {
@@ -84,6 +86,9 @@ impl ExampleRecord {
         put("region_mask", Tensor::u8(vec![n], self.region_mask.iter().copied()));
         put("hand_points", Tensor::f32(vec![self.hand_points.len(), 3], self.hand_points.iter().flatten().copied()));
         put("penetration", Tensor::f64(vec![], [self.penetration]));
+        put("force_closure", Tensor::u8(vec![], [u8::from(self.closure_forces.is_some())]));
+        let zeros = vec![[0.0; 3]; k];
+        put("closure_forces", Tensor::f64(vec![k, 3], flat3(self.closure_forces.as_ref().unwrap_or(&zeros))));
         if let Some((projection, effort, displacement)) = &self.joint {
             put("joint_projection", Tensor::f64(vec![6], *projection));
             put("joint_effort", Tensor::f64(vec![], [*effort]));
@@ -121,6 +126,7 @@ impl ExampleRecord {
             region_mask: r.tensor("region_mask")?.as_u8()?,
             hand_points: rows(&r.tensor("hand_points")?.as_f32()?),
             penetration: scalar("penetration")?,
+            closure_forces: if r.tensor("force_closure")?.as_u8()?.first() == Some(&1) { Some(rows(&f64s("closure_forces")?)) } else { None },
             joint: if r.tensors.contains_key("joint_projection") {
                 Some((fixed(f64s("joint_projection")?, "joint_projection")?, scalar("joint_effort")?, scalar("joint_displacement")?))
             } else {

@@ -3,6 +3,7 @@
 //! penetrating and self-colliding hands, friction-cone forces, the wrench they sum to, the
 //! motion that wrench produces, and the heatmaps a network learns from.
 
+pub mod closure;
 pub mod forces;
 pub mod heatmap;
 pub mod palm;
@@ -106,6 +107,10 @@ pub struct Grasp {
     /// `translation`/`rotation` are the moving part's motion (p' = R p + t), not the object's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint: Option<JointLabel>,
+    /// When the contacts are force closure (rigid objects): forces strictly inside the cones,
+    /// normal parts summing to 1, with zero net wrench (Clarabel SOCP; the certificate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closure_forces: Option<Vec<[f64; 3]>>,
     /// Deepest hand sample inside the object (m, 0 when none).
     pub penetration: f64,
 }
@@ -176,6 +181,9 @@ pub fn palm_isometry(p: &[f64; 7]) -> Isometry3<f64> {
 pub struct Stats {
     pub attempts: u64,
     pub accepted: u64,
+    /// Accepted examples whose contacts are force closure.
+    #[serde(default)]
+    pub force_closure: u64,
     pub palm_collision: u64,
     pub finger_penetration: u64,
     pub idle_finger_penetration: u64,
@@ -190,6 +198,7 @@ impl Stats {
     pub fn add(&mut self, o: &Stats) {
         self.attempts += o.attempts;
         self.accepted += o.accepted;
+        self.force_closure += o.force_closure;
         self.palm_collision += o.palm_collision;
         self.finger_penetration += o.finger_penetration;
         self.idle_finger_penetration += o.idle_finger_penetration;
@@ -253,6 +262,7 @@ pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mu
         fruitless += 1;
         if let Some(example) = attempt(scene, ctx, params, rng, &mut stats) {
             stats.accepted += 1;
+            stats.force_closure += u64::from(example.closure_forces.is_some());
             fruitless = 0;
             out.push(example);
         }
@@ -554,6 +564,13 @@ fn label(
         translation: v3(&motion.translation),
         rotation: v3(&motion.rotation),
         all_regions: rng.random_bool(0.5),
+        closure_forces: if joint.is_none() {
+            let pts: Vec<Point3<f64>> = ids.iter().map(|&i| scene.points[i]).collect();
+            let nrm: Vec<Vector3<f64>> = ids.iter().map(|&i| scene.normals[i]).collect();
+            closure::force_closure(&pts, &nrm, mu, &com).map(|c| c.forces.iter().map(v3).collect())
+        } else {
+            None
+        },
         joint,
         penetration,
     }
