@@ -340,3 +340,35 @@ fn recipe_errors_name_the_key() {
     let t = text(&o);
     assert!(t.contains("cloud") && t.contains("region") && t.contains("r.toml"), "{t}");
 }
+
+#[test]
+fn urdf_articulated_objects_get_joint_space_labels() {
+    let dir = scratch("urdf-objects");
+    let data = repo().join("tests/data");
+    // Two moving joints: refused with a reason, the rest of the run goes on.
+    let door = std::fs::read_to_string(data.join("door.urdf")).unwrap();
+    let twice = door.replacen(
+        "</robot>",
+        "<link name=\"flap\"><collision><geometry><box size=\"0.05 0.02 0.05\"/></geometry></collision></link>\
+         <joint name=\"flap_hinge\" type=\"revolute\"><parent link=\"slab\"/><child link=\"flap\"/><origin xyz=\"0.3 0 0\"/>\
+         <axis xyz=\"0 0 1\"/><limit lower=\"0\" upper=\"1\" effort=\"1\" velocity=\"1\"/></joint></robot>",
+        1,
+    );
+    std::fs::write(dir.join("two_joints.urdf"), twice).unwrap();
+    let recipe = format!(
+        "name = \"urdf\"\nseed = 2\n[[sources]]\nurdf = [\"{0}/door.urdf\", \"{0}/drawer.urdf\", \"{1}/two_joints.urdf\"]\n[scales]\nvalues = [0.15, 0.3]\n\
+         [decompose]\nenabled = false\n[labels]\nhands = [\"{2}\"]\n[labels.params]\nexamples = 4\n",
+        data.display(),
+        dir.display(),
+        repo().join("manifests/hands/forge_hand.toml").display()
+    );
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("two_joints.urdf") && text(&o).contains("exactly one moving joint"), "{}", text(&o));
+    let man = manifest(&out);
+    assert_eq!(man["objects"]["door_urdf"]["status"], "done");
+    assert_eq!(man["objects"]["drawer_urdf"]["status"], "done");
+    check_shards(&out, &["--examples", "--articulated", "--hands", "forge_hand"]);
+}

@@ -64,7 +64,7 @@ impl Hasher {
 
 /// `package://<pkg>/<rest>` is looked up next to the URDF (as `<rest>` and `<pkg>/<rest>`) and
 /// in its parent folders; `file://` and plain paths are relative to the URDF's folder.
-fn resolve_mesh(filename: &str, urdf: &Path) -> anyhow::Result<PathBuf> {
+pub(crate) fn resolve_mesh(filename: &str, urdf: &Path) -> anyhow::Result<PathBuf> {
     let base = urdf.parent().unwrap_or(Path::new("."));
     let candidates: Vec<PathBuf> = if let Some(rest) = filename.strip_prefix("package://") {
         let (pkg, tail) = rest.split_once('/').unwrap_or((rest, ""));

@@ -14,6 +14,7 @@ mod python;
 mod recipe;
 mod run;
 mod sources;
+mod urdf_objects;
 mod worker;
 
 use clap::{Parser, Subcommand};

@@ -7,7 +7,7 @@ use crate::labels::{label_object, HandLabelKey, Labeler};
 use crate::recipe::Recipe;
 use crate::sources::{ObjectSpec, Origin};
 use crate::{python, worker};
-use contactforge_stages::articulated::{ArticulatedShape, Articulation, JointKind};
+use contactforge_stages::articulated::{self, Articulation, Joint, JointKind};
 use contactforge_stages::mass::{mass_properties, MassProperties};
 use contactforge_stages::normalize::{unit_box, Similarity};
 use contactforge_stages::remesh::{remesh, Route};
@@ -164,6 +164,7 @@ pub fn source_hash(spec: &ObjectSpec) -> anyhow::Result<String> {
         }
         Origin::Procedural(shape) => hex::encode(Sha256::digest(serde_json::to_vec(shape)?)),
         Origin::Articulated(shape) => hex::encode(Sha256::digest(serde_json::to_vec(shape)?)),
+        Origin::ArticulatedUrdf(path) => crate::urdf_objects::content_hash(path)?,
     })
 }
 
@@ -223,11 +224,11 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         let computed = if cache.contains("cloud", &ckey) {
             Ok(((), true))
         } else {
-            let cloud = surface::sample(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]));
+            let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]));
             let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
-            let part_ids = match &spec.origin {
-                Origin::Articulated(shape) => cloud.points.iter().map(|&p| u8::from(shape.on_part(to_shape_frame(&prepared, p)))).collect(),
-                _ => Vec::new(),
+            let part_ids = match &prepared.articulation {
+                Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
+                None => Vec::new(),
             };
             cache.put("cloud", &ckey, &Cloud { cloud, regions, part_ids }).map(|()| ((), false))
         };
@@ -257,10 +258,20 @@ fn json<T: Serialize>(v: &T) -> String {
 
 /// Validate, normalize, remesh, check volume, recentre at the centre of mass.
 pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
+    let mut loaded_parts = None;
     let raw = match &spec.origin {
         Origin::File(path) => python::load_mesh(path)?,
         Origin::Procedural(shape) => procedural::mesh(shape, &recipe.remesh)?,
         Origin::Articulated(shape) => procedural::mesh(&shape.union(), &recipe.remesh)?,
+        Origin::ArticulatedUrdf(path) => {
+            let parts = crate::urdf_objects::load(path)?;
+            let mut both = parts.base.clone();
+            let base = both.vertices.len() as u32;
+            both.vertices.extend(&parts.part.vertices);
+            both.faces.extend(parts.part.faces.iter().map(|f| f.map(|i| i + base)));
+            loaded_parts = Some(parts);
+            both
+        }
     };
     let input_faces = raw.faces.len();
     let (mesh, findings) = validate::validate(raw, recipe.objects.max_input_faces)?;
@@ -300,8 +311,14 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
         notes,
         articulation: None,
     };
-    if let Origin::Articulated(shape) = &spec.origin {
-        prepared.articulation = Some(articulation(shape, &prepared)?);
+    match &spec.origin {
+        Origin::Articulated(shape) => prepared.articulation = Some(articulation(&shape.joint, &prepared, |x| shape.on_part(x))?),
+        Origin::ArticulatedUrdf(_) => {
+            let parts = loaded_parts.as_ref().expect("URDF objects load their parts");
+            let split = articulated::MeshParts::new(&parts.base, &parts.part).map_err(anyhow::Error::msg)?;
+            prepared.articulation = Some(articulation(&parts.joint, &prepared, |x| split.on_part(x))?);
+        }
+        _ => {}
     }
     Ok(prepared)
 }
@@ -312,30 +329,13 @@ fn to_shape_frame(p: &Prepared, x: [f64; 3]) -> [f64; 3] {
     [0, 1, 2].map(|i| (x[i] + com[i]) / k + c[i])
 }
 
-/// The joint in the prepared frame and the moving part's mass properties (the faces of the
-/// mesh that lie on the part).
-fn articulation(shape: &ArticulatedShape, p: &Prepared) -> anyhow::Result<Articulation> {
+/// The joint moved into the prepared frame, and the faces of the prepared mesh on the part.
+fn articulation(joint: &Joint, p: &Prepared, on_part_source: impl Fn([f64; 3]) -> bool) -> anyhow::Result<Articulation> {
     let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
-    let mut joint = shape.joint.clone();
+    let mut joint = joint.clone();
     joint.origin = [0, 1, 2].map(|i| (joint.origin[i] - c[i]) * k - com[i]);
     if joint.kind == JointKind::Prismatic {
         joint.range = joint.range.map(|r| r * k);
     }
-    let mut part = TriMesh::default();
-    let mut index = std::collections::HashMap::new();
-    for f in &p.mesh.faces {
-        let centroid = [0, 1, 2].map(|i| f.iter().map(|&v| p.mesh.vertices[v as usize][i]).sum::<f64>() / 3.0);
-        if shape.on_part(to_shape_frame(p, centroid)) {
-            let mapped = f.map(|v| {
-                *index.entry(v).or_insert_with(|| {
-                    part.vertices.push(p.mesh.vertices[v as usize]);
-                    (part.vertices.len() - 1) as u32
-                })
-            });
-            part.faces.push(mapped);
-        }
-    }
-    let part_mass = mass_properties(&part);
-    anyhow::ensure!(part_mass.volume > 1e-6, "the moving part of the articulated object has no volume (gap too small to mesh?)");
-    Ok(Articulation { joint, part: part_mass })
+    articulated::split(&p.mesh, joint, |x| on_part_source(to_shape_frame(p, x))).map_err(anyhow::Error::msg)
 }

@@ -50,7 +50,7 @@ fn default_shard_size() -> usize {
     64
 }
 
-/// Where objects come from: exactly one of `glob`, `files`, `procedural` or `articulated`.
+/// Where objects come from: exactly one of `glob`, `files`, `procedural`, `articulated` or `urdf`.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Source {
@@ -63,6 +63,9 @@ pub struct Source {
     /// Built-in articulated objects with one joint (a lidded box, a drawer, a door), labelled
     /// in joint space.
     pub articulated: Option<ProceduralSource>,
+    /// Articulated objects as URDF files (a base and one revolute/prismatic joint), relative to
+    /// the recipe's folder.
+    pub urdf: Option<Vec<String>>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -154,9 +157,9 @@ impl Recipe {
             fail("sources", "at least one source is needed".into())?;
         }
         for (i, s) in self.sources.iter().enumerate() {
-            let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some(), s.articulated.is_some()].iter().filter(|&&b| b).count();
+            let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some(), s.articulated.is_some(), s.urdf.is_some()].iter().filter(|&&b| b).count();
             if set != 1 {
-                fail(&format!("sources[{i}]"), format!("give exactly one of glob, files, procedural, articulated (found {set})"))?;
+                fail(&format!("sources[{i}]"), format!("give exactly one of glob, files, procedural, articulated, urdf (found {set})"))?;
             }
         }
         if self.shard_size == 0 {

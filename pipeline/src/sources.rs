@@ -12,6 +12,7 @@ pub enum Origin {
     File(PathBuf),
     Procedural(Shape),
     Articulated(ArticulatedShape),
+    ArticulatedUrdf(PathBuf),
 }
 
 #[derive(Clone, Debug)]
@@ -46,6 +47,13 @@ pub fn expand(recipe: &Recipe) -> anyhow::Result<Vec<ObjectSpec>> {
             let mut found: Vec<PathBuf> = matches.filter_map(Result::ok).filter(|p| p.is_file()).collect();
             found.sort();
             files.extend(found);
+        }
+        if let Some(list) = &s.urdf {
+            for f in list {
+                let path = recipe.base_dir.join(f);
+                let id = format!("{}", stem(&path));
+                specs.push(ObjectSpec { id, source: path.to_string_lossy().into_owned(), origin: Origin::ArticulatedUrdf(path) });
+            }
         }
         if let Some(list) = &s.files {
             files.extend(list.iter().map(|f| recipe.base_dir.join(f)));

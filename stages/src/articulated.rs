@@ -109,6 +109,8 @@ pub fn family_member(i: usize, rng: &mut impl Rng) -> (String, ArticulatedShape)
 pub struct Articulation {
     pub joint: Joint,
     pub part: MassProperties,
+    /// Faces of the object mesh that belong to the moving part (sorted).
+    pub part_faces: Vec<u32>,
 }
 
 impl Articulation {
@@ -119,7 +121,7 @@ impl Articulation {
         if joint.kind == JointKind::Prismatic {
             joint.range = joint.range.map(|c| c * s);
         }
-        Articulation { joint, part: self.part.scaled(s) }
+        Articulation { joint, part: self.part.scaled(s), part_faces: self.part_faces.clone() }
     }
 }
 
@@ -168,6 +170,58 @@ pub fn part_motion(joint: &Joint, dq: f64) -> (Vector3<f64>, Vector3<f64>) {
             ((o - r * o), a.into_inner() * dq)
         }
     }
+}
+
+/// Tells base from part by which of the two original meshes a point is closer to (for
+/// objects given as meshes, whose remeshed surface no longer says which piece is which).
+pub struct MeshParts {
+    base: parry3d::shape::TriMesh,
+    part: parry3d::shape::TriMesh,
+}
+
+impl MeshParts {
+    pub fn new(base: &crate::TriMesh, part: &crate::TriMesh) -> Result<MeshParts, String> {
+        let convert = |m: &crate::TriMesh, what: &str| {
+            let v = m.vertices.iter().map(|p| parry3d::math::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
+            parry3d::shape::TriMesh::new(v, m.faces.clone()).map_err(|e| format!("{what} mesh unusable: {e:?}"))
+        };
+        Ok(MeshParts { base: convert(base, "base")?, part: convert(part, "part")? })
+    }
+
+    pub fn on_part(&self, p: [f64; 3]) -> bool {
+        use parry3d::query::PointQuery;
+        let q = parry3d::math::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32);
+        self.part.distance_to_local_point(q, false) < self.base.distance_to_local_point(q, false)
+    }
+}
+
+/// Split `mesh` into the moving part's faces (those `on_part` says so for, judged at the face
+/// centroid) and compute the articulation: the part's mass properties in the mesh's frame.
+pub fn split(mesh: &crate::TriMesh, joint: Joint, on_part: impl Fn([f64; 3]) -> bool) -> Result<Articulation, String> {
+    let mut part = crate::TriMesh::default();
+    let mut index = std::collections::HashMap::new();
+    let mut part_faces = Vec::new();
+    for (fi, f) in mesh.faces.iter().enumerate() {
+        let centroid = [0, 1, 2].map(|i| f.iter().map(|&v| mesh.vertices[v as usize][i]).sum::<f64>() / 3.0);
+        if on_part(centroid) {
+            let mapped = f.map(|v| {
+                *index.entry(v).or_insert_with(|| {
+                    part.vertices.push(mesh.vertices[v as usize]);
+                    (part.vertices.len() - 1) as u32
+                })
+            });
+            part.faces.push(mapped);
+            part_faces.push(fi as u32);
+        }
+    }
+    let part_mass = crate::mass::mass_properties(&part);
+    if !(part_mass.volume > 1e-6) {
+        return Err("the moving part of the articulated object has no volume (is the gap between it and the base too small to mesh?)".into());
+    }
+    if part_faces.len() == mesh.faces.len() {
+        return Err("the articulated object has no base: every face is on the moving part".into());
+    }
+    Ok(Articulation { joint, part: part_mass, part_faces })
 }
 
 #[cfg(test)]

@@ -30,6 +30,11 @@ pub struct PointCloud {
 }
 
 pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointCloud {
+    sample_with_faces(mesh, params, seed_value).0
+}
+
+/// Like [`sample`], also giving the face each point lies on.
+pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> (PointCloud, Vec<usize>) {
     let mut rng = seed::rng(seed_value);
     let areas: Vec<f64> = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).collect();
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -53,10 +58,11 @@ pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointClo
         faces.push(f);
     }
     let chosen = farthest_points(&points, params.points);
-    PointCloud {
+    let cloud = PointCloud {
         points: chosen.iter().map(|&i| points[i]).collect(),
         normals: chosen.iter().map(|&i| normalized(scale(mesh.face_cross(faces[i]), -1.0))).collect(),
-    }
+    };
+    (cloud, chosen.iter().map(|&i| faces[i]).collect())
 }
 
 /// Greedy farthest point sampling starting from the first point; ties go to the lower index.
