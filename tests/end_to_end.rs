@@ -204,9 +204,11 @@ fn three_shared_hands_label_shared_meshes() {
     let m = assets.join("meshes").canonicalize().unwrap();
     let hands: Vec<String> =
         ["leap_hand", "panda_gripper", "kinova_3f"].iter().map(|h| format!("\"{}\"", repo().join(format!("manifests/hands/{h}.toml")).display())).collect();
+    // Every shared mesh (the open, multi-piece and soup ones included), at a size all three
+    // hands can hold.
     let recipe = format!(
-        "name = \"hands\"\nseed = 5\nshard_size = 40\n[[sources]]\nfiles = [\"{0}/robosuite_can.obj\", \"{0}/pybullet_bunny.obj\", \"{0}/pybullet_duck.obj\", \"{0}/robosuite_lemon.obj\"]\n\
-         [scales]\nvalues = [0.08, 0.2]\n[decompose]\nenabled = false\n[labels]\nhands = [{1}]\n[labels.params]\nexamples = 4\n",
+        "name = \"hands\"\nseed = 5\nshard_size = 64\n[[sources]]\nglob = \"{0}/*.obj\"\n[[sources]]\nglob = \"{0}/*.[sS][tT][lL]\"\n\
+         [scales]\nvalues = [0.1]\n[decompose]\nenabled = false\n[labels]\nhands = [{1}]\n[labels.params]\nexamples = 3\n",
         m.display(),
         hands.join(", ")
     );
@@ -217,6 +219,15 @@ fn three_shared_hands_label_shared_meshes() {
     let st = run(&["status", out.to_str().unwrap()]);
     for h in ["leap_hand", "panda_gripper", "kinova_3f"] {
         assert!(text(&st).contains(&format!("labels {h}:")), "{}", text(&st));
+    }
+    // Each hand labels nearly every mesh.
+    let man = manifest(&out);
+    let objects = man["objects"].as_object().unwrap();
+    assert_eq!(objects.len(), 24);
+    for h in ["leap_hand", "panda_gripper", "kinova_3f"] {
+        let labelled = objects.values().filter(|o| o["labels"][h]["accepted"].as_u64().unwrap_or(0) > 0).count();
+        println!("{h}: examples on {labelled} of 24 meshes");
+        assert!(labelled >= 20, "{h} produced examples on only {labelled} of 24 meshes");
     }
     check_shards(&out, &["--examples", "--hands", "leap_hand,panda_gripper,kinova_3f"]);
 }
@@ -236,6 +247,23 @@ fn broken_hand_files_are_named() {
     std::fs::write(dir.join("hand.toml"), &spec).unwrap();
     // A config with an unknown key.
     std::fs::write(dir.join("typo.toml"), spec.replacen("palm_link", "palm_lnk", 1)).unwrap();
+    // The same hand with the mesh present (package:// resolves next to the URDF; the scale
+    // attribute applies): it loads and labels.
+    std::fs::create_dir_all(dir.join("ok/meshes")).unwrap();
+    let cube = "v -1 -1 -1\nv 1 -1 -1\nv -1 1 -1\nv 1 1 -1\nv -1 -1 1\nv 1 -1 1\nv -1 1 1\nv 1 1 1\n\
+                f 1 3 2\nf 2 3 4\nf 5 6 7\nf 6 8 7\nf 1 2 5\nf 2 6 5\nf 3 7 4\nf 4 7 8\nf 1 5 3\nf 3 5 7\nf 2 4 6\nf 4 8 6\n";
+    std::fs::write(dir.join("ok/meshes/tip.obj"), cube).unwrap();
+    let present = urdf.replacen(
+        "<collision><geometry><sphere radius=\"0.009\"/></geometry></collision>",
+        "<collision><geometry><mesh filename=\"package://forge/meshes/tip.obj\" scale=\"0.006 0.006 0.006\"/></geometry></collision>",
+        1,
+    );
+    std::fs::write(dir.join("ok/forge_hand.urdf"), present).unwrap();
+    std::fs::write(dir.join("ok/hand.toml"), &spec).unwrap();
+    let shown = run(&["hand", dir.join("ok/hand.toml").to_str().unwrap()]);
+    assert!(shown.status.success(), "{}", text(&shown));
+    assert!(text(&shown).contains("6 actuated variables"), "{}", text(&shown));
+
     for (config, expect) in [("hand.toml", vec!["tip.stl", "finger_a_tip", "not found"]), ("typo.toml", vec!["typo.toml", "palm_lnk"])] {
         let recipe = format!(
             "name = \"x\"\n[[sources]]\nprocedural = {{ count = 1 }}\n[decompose]\nenabled = false\n[labels]\nhands = [\"{}\"]\n",

@@ -155,3 +155,36 @@ fn broken_urdfs_are_reported_by_name() {
         assert!(msg.contains(expect), "message {msg:?} does not name {expect:?}");
     }
 }
+
+/// The LEAP hand's kinematics from ../shared (meshes are irrelevant to IK: a small box stands
+/// in for each, so this test needs no mesh loader).
+#[test]
+fn ik_reaches_fk_reachable_leap_hand_targets() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let Ok(urdf) = std::fs::read_to_string(root.join("../shared/assets/hands/leap_hand/robot.urdf")) else {
+        eprintln!("skipped: ../shared/assets is not present");
+        return;
+    };
+    let spec: HandSpec = toml::from_str(&std::fs::read_to_string(root.join("manifests/hands/leap_hand.toml")).unwrap()).unwrap();
+    let robot = urdf_rs::read_from_string(&urdf).unwrap();
+    let geometry = geometry::from_urdf(&robot, &mut |_: &str| Ok(box_mesh([0.01; 3]))).unwrap();
+    let hand = HandModel::build(&spec, robot, &geometry, 1).unwrap();
+    assert_eq!(hand.kin.dof(), 16);
+    let mid = hand.kin.mid_pose();
+    let mut rng = seed::rng(5);
+    let (mut reached, mut total) = (0, 0);
+    let start = std::time::Instant::now();
+    for _ in 0..250 {
+        let goal = random_q(&hand, &mut rng);
+        let poses = hand.poses(&goal);
+        for g in &hand.groups {
+            let t = g.tips[0];
+            let sol = ik::solve(&hand, &g.vars, &[(t, hand.tip_position(&poses, t))], &mid, &ik::IkParams::default(), &mut rng);
+            total += 1;
+            reached += usize::from(sol.error <= 5e-3);
+        }
+    }
+    let rate = reached as f64 / total as f64;
+    println!("leap_hand IK: {reached}/{total} within 5 mm, {:.3} ms per solve", start.elapsed().as_secs_f64() * 1e3 / total as f64);
+    assert!(rate >= 0.95, "IK reached only {reached}/{total}");
+}
