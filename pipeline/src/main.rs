@@ -29,11 +29,12 @@ use std::process::ExitCode;
     long_about = "Generate contact-synthesis training data (ManiFoundation-style) as MCAP shards.\n\n\
         A recipe (TOML, see manifests/demo.toml) names the objects and the stage parameters. \
         `run` processes every object (load, remesh watertight, mass properties, convex \
-        decomposition, oriented point cloud), caches each stage's output under <out>/cache, \
-        records per-object status in <out>/run.json and writes <out>/shards/shard-*.mcap.\n\n\
+        decomposition, oriented point cloud, and with a [labels] section rigid grasp labels for \
+        every hand in manifests/hands/), caches each stage's output under <out>/cache, records \
+        per-object status in <out>/run.json and writes <out>/shards/shard-*.mcap.\n\n\
         Runs are resumable: kill one at any moment and run the same command again; finished \
         work is reused and the shards come out byte-identical.",
-    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3"
+    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3\n  contactforge plan manifests/manifm-200k.toml --objects 700\n  contactforge hand manifests/hands/leap_hand.toml"
 )]
 struct Cli {
     #[command(subcommand)]
