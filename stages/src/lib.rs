@@ -12,6 +12,7 @@ pub mod mass;
 pub mod mesh;
 pub mod normalize;
 pub mod procedural;
+pub mod refine;
 pub mod py;
 pub mod regions;
 pub mod remesh;

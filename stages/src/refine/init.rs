@@ -1,0 +1,108 @@
+//! Palm pose initialization: for each assignment of fingertips to contact points, fit the
+//! rest-pose fingertip centres to the contacts (Kabsch, with the palm anchored behind the
+//! contacts along their mean normal so one or two contacts still fix a pose), and score the
+//! result by the soft IoU between a Gaussian heatmap at the fitted fingertips and the input one.
+
+use crate::hand::HandModel;
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+pub struct Init {
+    pub palm_pose: Isometry3<f64>,
+    /// Fingertip index for each contact.
+    pub assignment: Vec<usize>,
+    pub iou: f64,
+}
+
+/// Best rigid transform taking `from[i]` onto `to[i]` (weights `w`), Kabsch.
+pub fn kabsch(from: &[Point3<f64>], to: &[Point3<f64>], w: &[f64]) -> Isometry3<f64> {
+    let total: f64 = w.iter().sum();
+    let ca = from.iter().zip(w).map(|(p, wi)| p.coords * *wi).sum::<Vector3<f64>>() / total;
+    let cb = to.iter().zip(w).map(|(p, wi)| p.coords * *wi).sum::<Vector3<f64>>() / total;
+    let mut h = Matrix3::zeros();
+    for ((a, b), wi) in from.iter().zip(to).zip(w) {
+        h += (a.coords - ca) * (b.coords - cb).transpose() * *wi;
+    }
+    let svd = h.svd(true, true);
+    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let mut d = Matrix3::identity();
+    if (vt.transpose() * u.transpose()).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = Rotation3::from_matrix_unchecked(vt.transpose() * d * u.transpose());
+    let t = cb - r * ca;
+    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r))
+}
+
+/// Soft IoU of two heatmaps: sum of minima over sum of maxima.
+pub fn soft_iou(a: &[f32], b: &[f32]) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for (x, y) in a.iter().zip(b) {
+        lo += x.min(*y) as f64;
+        hi += x.max(*y) as f64;
+    }
+    if hi > 0.0 {
+        lo / hi
+    } else {
+        0.0
+    }
+}
+
+/// Every injective assignment of `k` contacts to `t` fingertips.
+fn assignments(k: usize, t: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    let mut current = Vec::new();
+    fn go(k: usize, t: usize, current: &mut Vec<usize>, out: &mut Vec<Vec<usize>>) {
+        if current.len() == k {
+            out.push(current.clone());
+            return;
+        }
+        for tip in 0..t {
+            if !current.contains(&tip) {
+                current.push(tip);
+                go(k, t, current, out);
+                current.pop();
+            }
+        }
+    }
+    go(k, t, &mut current, &mut out);
+    out
+}
+
+/// The best-scoring palm pose over all assignments of fingertips to `contacts`.
+pub fn initialize(hand: &HandModel, points: &[Point3<f64>], normals: &[Vector3<f64>], heat: &[f32], contacts: &[usize], sigma: f64) -> Option<Init> {
+    if contacts.is_empty() || contacts.len() > hand.tips.len() {
+        return None;
+    }
+    let rest = hand.poses(&hand.rest);
+    let tips: Vec<Point3<f64>> = (0..hand.tips.len()).map(|t| hand.tip_position(&rest, t)).collect();
+    let targets: Vec<Point3<f64>> = contacts.iter().map(|&i| points[i] - normals[i] * 0.0).collect();
+    let mean_n = contacts.iter().map(|&i| normals[i]).sum::<Vector3<f64>>().normalize();
+    let mut best: Option<Init> = None;
+    for assignment in assignments(contacts.len(), hand.tips.len()) {
+        let mut from: Vec<Point3<f64>> = assignment.iter().map(|&t| tips[t]).collect();
+        let mut to: Vec<Point3<f64>> = targets.iter().enumerate().map(|(k, p)| p - normals[contacts[k]] * hand.tips[assignment[k]].radius).collect();
+        let mut w = vec![1.0; from.len()];
+        // Anchor: the palm origin sits behind the contacts, as far as the fingertips are
+        // from it at rest, opposite to the mean inward normal; its approach axis points in.
+        let centroid = Point3::from(from.iter().map(|p| p.coords).sum::<Vector3<f64>>() / from.len() as f64);
+        let reach = centroid.coords.norm();
+        let to_centroid = Point3::from(to.iter().map(|p| p.coords).sum::<Vector3<f64>>() / to.len() as f64);
+        from.push(Point3::origin());
+        to.push(to_centroid - mean_n * reach);
+        w.push(0.5);
+        from.push(Point3::from(hand.approach.into_inner() * reach));
+        to.push(to_centroid);
+        w.push(0.25);
+        let pose = kabsch(&from, &to, &w);
+        let fitted: Vec<Point3<f64>> = assignment.iter().map(|&t| pose * tips[t]).collect();
+        let predicted: Vec<f32> = points
+            .iter()
+            .map(|p| fitted.iter().map(|f| (-(p - f).norm_squared() / (2.0 * sigma * sigma)).exp()).fold(0.0, f64::max) as f32)
+            .collect();
+        let iou = soft_iou(&predicted, heat);
+        if best.as_ref().is_none_or(|b| iou > b.iou) {
+            best = Some(Init { palm_pose: pose, assignment, iou });
+        }
+    }
+    best
+}
