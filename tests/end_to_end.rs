@@ -191,6 +191,18 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
         assert!(ba == bb, "{na} differs between the uninterrupted 1-thread run and the killed 2-thread run");
     }
     check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand", "--articulated"]);
+
+    // The rigid labels re-validate: force step for their wrench, then rapier reaches the target.
+    let shards: Vec<String> = sa.iter().map(|(n, _)| a.join("shards").join(n).to_string_lossy().into_owned()).collect();
+    let mut args = vec!["validate", "--hands-dir"];
+    let hands_dir = repo().join("manifests/hands");
+    args.push(hands_dir.to_str().unwrap());
+    args.extend(shards.iter().map(String::as_str));
+    let v = run(&args);
+    assert!(v.status.success(), "{}", text(&v));
+    let line = text(&v).lines().next().unwrap_or_default().to_string();
+    let nums: Vec<f64> = line.split(|c: char| !(c.is_ascii_digit() || c == '.')).filter_map(|t| t.parse().ok()).collect();
+    assert!(nums.len() >= 3 && nums[0] >= 0.95 * nums[1], "fewer than 95 % of the rigid labels validate: {line}");
 }
 
 #[test]

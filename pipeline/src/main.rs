@@ -15,6 +15,7 @@ mod recipe;
 mod run;
 mod sources;
 mod urdf_objects;
+mod validate;
 mod worker;
 
 use clap::{Parser, Subcommand};
@@ -103,6 +104,20 @@ enum Command {
         #[arg(long, default_value_t = 500)]
         ik_targets: usize,
     },
+    /// Re-derive every stored rigid label: NMS contacts from its heatmap, palm initialization,
+    /// the friction-cone force step for its wrench, and a physics check in rapier; print success
+    /// per hand with failure reasons and timings, and write a JSON report.
+    Validate {
+        /// Shard files (e.g. runs/demo/shards/*.mcap).
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Where hand configs named like the shards' hands live (for palm initialization).
+        #[arg(long, default_value = "manifests/hands")]
+        hands_dir: PathBuf,
+        /// Write the full report (every example) here as JSON.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
     /// Load a hand config (manifests/hands/*.toml) and print its model: joints, limits, rest
     /// pose, fingertips, finger groups, collision geometry.
     Hand {
@@ -134,6 +149,7 @@ fn main() -> ExitCode {
         Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
         }
+        Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
         Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };

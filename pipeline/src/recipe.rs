@@ -21,7 +21,7 @@ pub struct Recipe {
     /// Output (run) directory, relative to the working directory unless absolute.
     #[serde(default = "default_output")]
     pub output: PathBuf,
-    /// Object records per shard file.
+    /// Records per shard file (whole object-and-examples groups, so a shard may hold fewer).
     #[serde(default = "default_shard_size")]
     pub shard_size: usize,
     pub sources: Vec<Source>,
@@ -215,8 +215,8 @@ impl Recipe {
             if p.attempts_per_example == 0 || p.workspace_samples == 0 || p.candidates_per_group == 0 {
                 fail("labels.params", "attempts_per_example, workspace_samples and candidates_per_group must be at least 1".into())?;
             }
-            if !(p.dt > 0.0 && p.reach > 0.0 && p.penetration_tolerance >= 0.0) {
-                fail("labels.params", "dt and reach must be positive, penetration_tolerance >= 0".into())?;
+            if !(p.dt > 0.0 && p.reach > 0.0 && p.max_motion > 0.0 && p.penetration_tolerance >= 0.0) {
+                fail("labels.params", "dt, max_motion and reach must be positive, penetration_tolerance >= 0".into())?;
             }
             if !(0.0..=90.0).contains(&p.approach_jitter_deg) {
                 fail("labels.params.approach_jitter_deg", "must be in [0, 90]".into())?;

@@ -204,27 +204,47 @@ fn write_shards(
     let records_total: usize = ok.iter().map(|(spec, keys)| scales_for(recipe, &spec.id).len() + keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
     let examples_total: usize = ok.iter().map(|(_, keys)| keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
     let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
-    let shard_count = records_total.div_ceil(recipe.shard_size);
+    // An object record and the examples at its scale form a group that is never split, so every
+    // shard can be read on its own. Shards take whole groups up to `shard_size` records (a
+    // bigger group gets a shard of its own).
+    let group_sizes: Vec<usize> = ok
+        .iter()
+        .flat_map(|(spec, keys)| (0..scales_for(recipe, &spec.id).len()).map(move |i| 1 + keys.labels.iter().map(|k| k.counts[i]).sum::<usize>()))
+        .collect();
+    let mut plan: Vec<usize> = Vec::new(); // groups per shard
+    let (mut groups_in, mut records_in) = (0, 0);
+    for &size in &group_sizes {
+        if records_in > 0 && records_in + size > recipe.shard_size {
+            plan.push(groups_in);
+            (groups_in, records_in) = (0, 0);
+        }
+        groups_in += 1;
+        records_in += size;
+    }
+    if groups_in > 0 {
+        plan.push(groups_in);
+    }
+    let shard_count = plan.len();
     let recipe_hash = recipe.hash();
     let mut entries = Vec::new();
-    let mut pending: Vec<Record> = Vec::with_capacity(recipe.shard_size);
+    let mut pending: std::collections::VecDeque<Vec<Record>> = std::collections::VecDeque::new();
     let mut objects = ok.iter();
-    for k in 0..shard_count {
-        while pending.len() < recipe.shard_size {
+    let mut first = 0u64;
+    for (k, &groups) in plan.iter().enumerate() {
+        while pending.len() < groups {
             let Some((spec, keys)) = objects.next() else { break };
             let f = load_finished(cache, keys).with_context(|| format!("object {}", spec.id))?;
             let object_seed = seed::derive(recipe.seed, &[&spec.id]);
             // Each object record is followed by the examples at its scale, hand by hand.
             for (i, object) in object_records(recipe, spec, &f).iter().enumerate() {
-                pending.push(object.to_record());
+                let mut group = vec![object.to_record()];
                 let examples = example_records(hands, &keys.labels, cache, &spec.id, object_seed, i, &f.cloud.cloud.points, &f.cloud.regions, &f.cloud.part_ids, object.scale_m)?;
-                pending.extend(examples.iter().map(|e| e.to_record()));
+                group.extend(examples.iter().map(|e| e.to_record()));
+                pending.push_back(group);
             }
         }
-        let take = pending.len().min(recipe.shard_size);
-        let chunk: Vec<Record> = pending.drain(..take).collect();
+        let chunk: Vec<Record> = pending.drain(..groups.min(pending.len())).flatten().collect();
         let name = format!("shard-{k:05}.mcap");
-        let first = (k * recipe.shard_size) as u64;
         let mut meta = ShardMeta::default();
         let mut put = |key: &str, v: String| {
             meta.entries.insert(key.into(), v);
@@ -245,6 +265,7 @@ fn write_shards(
         put("objects_failed", objects_failed.to_string());
         ShardWriter::write(&dir.join(&name), &meta, first, &chunk, &hand_records)?;
         entries.push(ShardEntry { file: format!("shards/{name}"), records: chunk.len() });
+        first += chunk.len() as u64;
     }
     // Shards left from an earlier, larger run of this directory would mix into readers' globs.
     for entry in std::fs::read_dir(&dir)?.filter_map(Result::ok) {

@@ -49,8 +49,10 @@ pub struct LabelParams {
     pub palm_shift: f64,
     /// Hands deeper than this inside the object are rejected (m).
     pub penetration_tolerance: f64,
-    /// Horizon of the target motion (s).
+    /// Longest horizon of the target motion (s).
     pub dt: f64,
+    /// Shorten the horizon so that no cloud point moves farther than this (m).
+    pub max_motion: f64,
     pub ik: IkParams,
 }
 
@@ -70,6 +72,7 @@ impl Default for LabelParams {
             palm_shift: 0.02,
             penetration_tolerance: 8e-4,
             dt: 0.1,
+            max_motion: 0.005,
             // Candidates start IK near its answer; restarts from random poses rarely pay here.
             ik: IkParams { restarts: 0, normal_weight: 10.0, ..IkParams::default() },
         }
@@ -533,12 +536,27 @@ fn label(
         let on_tip = if towards.norm() > 1e-12 { centre + towards.normalize() * tip.radius } else { centre };
         fingertip_points.push(on_tip);
     }
-    let mut motion = motion_from_wrench(&wrench, scene.mass, &scene.inertia, params.dt);
-    let joint = scene.joint.as_ref().map(|(j, inertia)| {
+    // The horizon: the recipe's dt, shortened so no cloud point moves more than `max_motion`
+    // (displacements grow with dt^2). A short push keeps the rigid motion model (a constant
+    // wrench from rest) close to what a simulator does with it.
+    let reach = scene.points.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
+    let bound = |t: &Vector3<f64>, r: &Vector3<f64>| t.norm() + r.norm() * reach;
+    let unit = motion_from_wrench(&wrench, scene.mass, &scene.inertia, 1.0);
+    let mut dt = params.dt;
+    let joint_unit = scene.joint.as_ref().map(|(j, inertia)| {
         let projection = articulated::projection(j);
         let effort: f64 = projection.iter().zip(wrench.iter()).map(|(a, b)| a * b).sum();
-        let displacement = articulated::displacement(effort, *inertia, params.dt);
-        let (t, r) = articulated::part_motion(j, displacement);
+        let (t, r) = articulated::part_motion(j, articulated::displacement(effort, *inertia, 1.0));
+        (projection, effort, *inertia, bound(&t, &r))
+    });
+    let unit_bound = joint_unit.as_ref().map_or(bound(&unit.translation, &unit.rotation), |j| j.3);
+    if unit_bound * dt * dt > params.max_motion {
+        dt = (params.max_motion / unit_bound).sqrt();
+    }
+    let mut motion = motion_from_wrench(&wrench, scene.mass, &scene.inertia, dt);
+    let joint = joint_unit.map(|(projection, effort, inertia, _)| {
+        let displacement = articulated::displacement(effort, inertia, dt);
+        let (t, r) = articulated::part_motion(&scene.joint.as_ref().unwrap().0, displacement);
         motion = forces::Motion { translation: t, rotation: r };
         JointLabel { projection, effort, displacement }
     });
@@ -560,7 +578,7 @@ fn label(
         friction: mu,
         wrench: wrench.into(),
         target_wrench: if norm > 0.0 { (wrench / norm).into() } else { [0.0; 6] },
-        dt: params.dt,
+        dt,
         translation: v3(&motion.translation),
         rotation: v3(&motion.rotation),
         all_regions: rng.random_bool(0.5),

@@ -1,0 +1,66 @@
+//! `contactforge refine <input.json> --hand <config>`: one input from outside (a trained
+//! network's output, say): an object cloud with inward normals, a contact heatmap, a target
+//! wrench (or none for force closure) and a friction coefficient. Prints NMS contacts, the
+//! initialized palm pose with its fingertip assignment, and friction-cone forces for the wrench.
+
+use crate::hands;
+use contactforge_stages::refine::{init, nms, wrench};
+use nalgebra::{Point3, Vector3, Vector6};
+use serde::Deserialize;
+use std::path::Path;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Input {
+    points: Vec<[f64; 3]>,
+    normals: Vec<[f64; 3]>,
+    heatmap: Vec<f32>,
+    /// Target wrench about the cloud's origin; absent for force closure (w = 0, normalized).
+    #[serde(default)]
+    wrench: Option<[f64; 6]>,
+    #[serde(default = "default_friction")]
+    friction: f64,
+}
+
+fn default_friction() -> f64 {
+    0.5
+}
+
+pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(input).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", input.display()))?;
+    let inp: Input = serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", input.display()))?;
+    anyhow::ensure!(
+        inp.points.len() == inp.normals.len() && inp.points.len() == inp.heatmap.len() && !inp.points.is_empty(),
+        "{}: points, normals and heatmap must have the same, non-zero length ({}, {}, {})",
+        input.display(),
+        inp.points.len(),
+        inp.normals.len(),
+        inp.heatmap.len()
+    );
+    let hand = hands::load(hand_config, 0)?;
+    let points: Vec<Point3<f64>> = inp.points.iter().map(|p| Point3::from(*p)).collect();
+    let normals: Vec<Vector3<f64>> = inp.normals.iter().map(|n| Vector3::from(*n).normalize()).collect();
+    let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+    let extent = (hi - lo).max();
+    let contacts = nms::nms(&points, &inp.heatmap, hand.model.tips.len(), extent / 10.0, 0.5);
+    anyhow::ensure!(!contacts.is_empty(), "the heatmap has no point above 0.5: nothing to grasp");
+    let start = init::initialize(&hand.model, &points, &normals, &inp.heatmap, &contacts, extent / 25.0).ok_or_else(|| anyhow::anyhow!("palm initialization failed"))?;
+    let cp: Vec<Point3<f64>> = contacts.iter().map(|&i| points[i]).collect();
+    let cn: Vec<Vector3<f64>> = contacts.iter().map(|&i| normals[i]).collect();
+    let target = inp.wrench.map(|w| Vector6::from_row_slice(&w));
+    let step = wrench::solve(&cp, &cn, inp.friction, &Point3::origin(), target.as_ref()).ok_or_else(|| anyhow::anyhow!("the force step did not solve"))?;
+    let t = start.palm_pose.translation.vector;
+    let q = start.palm_pose.rotation.coords;
+    let out = serde_json::json!({
+        "contacts": contacts,
+        "fingertips": start.assignment,
+        "palm_pose": [t.x, t.y, t.z, q[0], q[1], q[2], q[3]],
+        "init_iou": start.iou,
+        "forces": step.forces.iter().map(|f| [f.x, f.y, f.z]).collect::<Vec<_>>(),
+        "wrench_residual": step.residual,
+        "mode": if target.is_some() { "task" } else { "force_closure" },
+        "note": "joint angles are not refined yet: palm pose from fingertip fitting, forces from the exact-cone SOCP",
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}

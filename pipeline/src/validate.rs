@@ -1,0 +1,189 @@
+//! `contactforge validate <shards...>`: re-derive every stored rigid label through the
+//! refinement steps — NMS contacts from the stored heatmap, palm initialization from them, the
+//! friction-cone force step for the stored wrench, and the physics check in rapier — and write
+//! a report (success per hand and object, failure reasons, timings).
+
+use crate::hands::{self, LoadedHand};
+use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
+use contactforge_stages::refine::{init, nms, physics, wrench};
+use nalgebra::{Matrix3, Point3, Vector3, Vector6};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A label validates when the force step reproduces its wrench this closely (relative) ...
+const WRENCH_TOLERANCE: f64 = 1e-6;
+/// ... and those forces move the object onto the target cloud within this mean distance (m).
+const PHYSICS_TOLERANCE: f64 = 1e-3;
+const PHYSICS_STEPS: usize = 200;
+
+#[derive(Default, Serialize)]
+struct Tally {
+    examples: usize,
+    validated: usize,
+    failures: BTreeMap<String, usize>,
+}
+
+#[derive(Serialize)]
+struct ExampleResult {
+    shard: String,
+    index: usize,
+    object_id: String,
+    hand: String,
+    validated: bool,
+    reason: Option<String>,
+    wrench_residual: f64,
+    physics_mean_error_m: f64,
+    nms_recall: f64,
+    init_iou: Option<f64>,
+    ms_force: f64,
+    ms_physics: f64,
+    ms_init: f64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    examples: usize,
+    validated: usize,
+    skipped_articulated: usize,
+    per_hand: BTreeMap<String, Tally>,
+    per_object: BTreeMap<String, Tally>,
+    median_ms: BTreeMap<String, f64>,
+    results: Vec<ExampleResult>,
+}
+
+pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>) -> anyhow::Result<()> {
+    let mut loaded: BTreeMap<String, Option<LoadedHand>> = BTreeMap::new();
+    let mut results = Vec::new();
+    let mut skipped_articulated = 0;
+    for shard in shards {
+        let reader = ShardReader::open(shard)?;
+        let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
+        let name = shard.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        for i in 0..reader.len() {
+            let record = reader.record(i)?;
+            match record.meta.get("kind").map(String::as_str) {
+                Some("object") => {
+                    let o = ObjectRecord::from_record(&record)?;
+                    objects.insert((o.object_id.clone(), o.scale_index), o);
+                }
+                Some("rigid_example") => {
+                    let e = ExampleRecord::from_record(&record)?;
+                    let Some(obj) = objects.get(&(e.object_id.clone(), e.scale_index)) else {
+                        anyhow::bail!("{name} record {i}: example before its object record (shards must be whole)");
+                    };
+                    if e.joint.is_some() {
+                        skipped_articulated += 1;
+                        continue;
+                    }
+                    let hand = loaded.entry(e.hand.clone()).or_insert_with(|| {
+                        let config = hands_dir.join(format!("{}.toml", e.hand));
+                        config.exists().then(|| hands::load(&config, 0).ok()).flatten()
+                    });
+                    results.push(validate_one(&name, i, obj, &e, hand.as_ref()));
+                }
+                _ => {}
+            }
+        }
+    }
+    let mut report = Report { examples: results.len(), validated: 0, skipped_articulated, per_hand: BTreeMap::new(), per_object: BTreeMap::new(), median_ms: BTreeMap::new(), results: Vec::new() };
+    for r in &results {
+        for tally in [report.per_hand.entry(r.hand.clone()).or_default(), report.per_object.entry(r.object_id.clone()).or_default()] {
+            tally.examples += 1;
+            if r.validated {
+                tally.validated += 1;
+            } else {
+                *tally.failures.entry(r.reason.clone().unwrap_or_default()).or_default() += 1;
+            }
+        }
+        report.validated += usize::from(r.validated);
+    }
+    for (label, get) in [("force_step", (|r: &ExampleResult| r.ms_force) as fn(&ExampleResult) -> f64), ("physics", |r| r.ms_physics), ("init", |r| r.ms_init)] {
+        report.median_ms.insert(label.into(), crate::bench::median(results.iter().map(get).collect()));
+    }
+    let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
+    println!("validated {} of {} rigid examples ({:.1} %){}", report.validated, report.examples, pct(report.validated, report.examples),
+        if skipped_articulated > 0 { format!("; {skipped_articulated} articulated examples not validated (joint-space refinement is not implemented yet)") } else { String::new() });
+    for (h, t) in &report.per_hand {
+        println!("  {h}: {} of {} ({:.1} %)", t.validated, t.examples, pct(t.validated, t.examples));
+        for (why, n) in &t.failures {
+            println!("    {n} failed: {why}");
+        }
+    }
+    let recall = results.iter().map(|r| r.nms_recall).sum::<f64>() / results.len().max(1) as f64;
+    let ious: Vec<f64> = results.iter().filter_map(|r| r.init_iou).collect();
+    println!("  heatmap NMS recovers {:.1} % of the stored contacts; palm initialization median IoU {:.3} ({} examples)", 100.0 * recall, crate::bench::median(ious.clone()), ious.len());
+    println!("  median ms per example: force step {:.3}, physics {:.3}, initialization {:.3}", report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["init"]);
+    report.results = results;
+    if let Some(path) = report_path {
+        crate::atomic::write_atomic(path, &serde_json::to_vec_pretty(&report)?)?;
+        println!("report: {}", path.display());
+    }
+    Ok(())
+}
+
+fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>) -> ExampleResult {
+    let p3 = |v: &[f32; 3]| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+    let points: Vec<Point3<f64>> = obj.points.iter().map(p3).collect();
+    let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
+    let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+    let extent = (hi - lo).max();
+    let fingers = hand.map_or(e.contact_ids.len().max(1), |h| h.model.tips.len());
+
+    // 1. NMS on the stored heatmap; how many stored contacts it finds again.
+    let radius = extent / 10.0;
+    let picked = nms::nms(&points, &e.heatmap, fingers, radius, 0.5);
+    let found = e.contact_ids.iter().filter(|&&c| picked.iter().any(|&p| (points[p] - points[c as usize]).norm() <= radius)).count();
+    let nms_recall = found as f64 / e.contact_ids.len().max(1) as f64;
+
+    // 2. Palm initialization from those contacts (needs the hand's kinematics).
+    let t = Instant::now();
+    let init_iou = hand.and_then(|h| init::initialize(&h.model, &points, &normals, &e.heatmap, &picked, extent / 25.0)).map(|i| i.iou);
+    let ms_init = t.elapsed().as_secs_f64() * 1e3;
+
+    // 3. Force step at the stored contacts for the stored wrench.
+    let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
+    let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
+    let w = Vector6::from_row_slice(&e.wrench);
+    let t = Instant::now();
+    let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), Some(&w));
+    let ms_force = t.elapsed().as_secs_f64() * 1e3;
+    let mut result = ExampleResult {
+        shard: shard.into(),
+        index,
+        object_id: e.object_id.clone(),
+        hand: e.hand.clone(),
+        validated: false,
+        reason: None,
+        wrench_residual: f64::NAN,
+        physics_mean_error_m: f64::NAN,
+        nms_recall,
+        init_iou,
+        ms_force,
+        ms_physics: 0.0,
+        ms_init,
+    };
+    let Some(step) = step else {
+        result.reason = Some("force step: solver failed".into());
+        return result;
+    };
+    result.wrench_residual = step.residual / w.norm().max(1e-12);
+    if result.wrench_residual > WRENCH_TOLERANCE {
+        result.reason = Some(format!("force step cannot reach the wrench within {WRENCH_TOLERANCE:e} (relative)"));
+        return result;
+    }
+    // 4. Physics: those forces, the true mass and inertia, the motion's horizon.
+    let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
+    let inertia = Matrix3::from_row_slice(&obj.inertia);
+    let t = Instant::now();
+    let check = physics::check(&points, &target, obj.mass_kg, &inertia, &contacts, &step.forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    result.ms_physics = t.elapsed().as_secs_f64() * 1e3;
+    result.physics_mean_error_m = check.mean_error;
+    if check.success {
+        result.validated = true;
+    } else {
+        result.reason = Some(format!("physics: mean point distance above {} mm", PHYSICS_TOLERANCE * 1e3));
+    }
+    result
+}
