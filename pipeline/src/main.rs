@@ -12,6 +12,7 @@ mod objects;
 mod plan;
 mod python;
 mod recipe;
+mod refine_cmd;
 mod run;
 mod sources;
 mod urdf_objects;
@@ -118,6 +119,14 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+    /// Refine one input given as a JSON file ({points, normals, heatmap, wrench?, friction?}):
+    /// NMS contacts, palm initialization, friction-cone forces for the wrench (or force closure).
+    Refine {
+        input: PathBuf,
+        /// Hand config (manifests/hands/*.toml).
+        #[arg(long)]
+        hand: PathBuf,
+    },
     /// Load a hand config (manifests/hands/*.toml) and print its model: joints, limits, rest
     /// pose, fingertips, finger groups, collision geometry.
     Hand {
@@ -150,6 +159,7 @@ fn main() -> ExitCode {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
         }
         Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
+        Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),
         Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };
