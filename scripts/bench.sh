@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Benchmarks: object stages (remesh, CoACD, end to end) and rigid labels (examples per
 # CPU-second per hand, IK against PyBullet). Installs the comparison packages into .venv.
-# usage: scripts/bench.sh [objects|labels|all]   (default: all; needs ../shared/assets)
+# usage: scripts/bench.sh [objects|labels|refine|all]   (default: all; needs ../shared/assets)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -17,4 +17,8 @@ if [ "$what" = labels ] || [ "$what" = all ]; then
   ./target/release/contactforge bench-labels "$assets/meshes" \
     --hand manifests/hands/leap_hand.toml --hand manifests/hands/panda_gripper.toml \
     --hand manifests/hands/kinova_3f.toml --hand manifests/hands/forge_hand.toml
+fi
+if [ "$what" = refine ] || [ "$what" = all ]; then
+  ./target/release/contactforge bench-refine "$assets/meshes" --objects 4 --examples 12 \
+    --hand manifests/hands/leap_hand.toml --hand manifests/hands/panda_gripper.toml
 fi

@@ -3,6 +3,7 @@
 mod atomic;
 mod bench;
 mod bench_labels;
+mod bench_refine;
 mod cache;
 mod hands;
 mod inspect;
@@ -127,6 +128,17 @@ enum Command {
         #[arg(long)]
         hand: PathBuf,
     },
+    /// Refinement on the paper's Table II protocol with our own ground-truth grasps: success
+    /// rates (task-oriented and force closure) and milliseconds per refinement, per hand.
+    BenchRefine {
+        meshes: PathBuf,
+        #[arg(long = "hand", required = true)]
+        hands: Vec<PathBuf>,
+        #[arg(long, default_value_t = 3)]
+        objects: usize,
+        #[arg(long, default_value_t = 4)]
+        examples: usize,
+    },
     /// Load a hand config (manifests/hands/*.toml) and print its model: joints, limits, rest
     /// pose, fingertips, finger groups, collision geometry.
     Hand {
@@ -160,6 +172,7 @@ fn main() -> ExitCode {
         }
         Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
         Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),
+        Command::BenchRefine { meshes, hands, objects, examples } => bench_refine::bench_refine(&meshes, &hands, objects, examples),
         Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };

@@ -188,3 +188,31 @@ fn ik_reaches_fk_reachable_leap_hand_targets() {
     println!("leap_hand IK: {reached}/{total} within 5 mm, {:.3} ms per solve", start.elapsed().as_secs_f64() * 1e3 / total as f64);
     assert!(rate >= 0.95, "IK reached only {reached}/{total}");
 }
+
+#[test]
+fn refinement_from_ground_truth_converges_where_it_starts() {
+    use contactforge_stages::grasp::palm_isometry;
+    use contactforge_stages::refine::optimize::{refine, RefineParams};
+    let hand = forge_hand();
+    let s = 0.12;
+    let mesh = box_mesh([s, s * 0.8, s * 0.6]);
+    let cloud = surface::sample(&mesh, &CloudParams::default(), 5);
+    let reg = regions::regions(&cloud.points, &cloud.normals, 32, 6);
+    let mp = mass::mass_properties(&mesh);
+    let inertia = mp.inertia_unit_density.map(|r| r.map(|x| x * 500.0));
+    let params = LabelParams { examples: 6, ..Default::default() };
+    let scene = Scene::new(&mesh, &cloud.points, &cloud.normals, &reg, mp.volume * 500.0, inertia, params.reach + 0.01).unwrap();
+    let ctx = HandContext::new(&hand, &params, 9);
+    let (examples, _) = generate(&scene, &ctx, &params, &mut seed::rng(11));
+    assert!(!examples.is_empty());
+    for e in &examples {
+        let tips: Vec<usize> = e.fingertip_ids.iter().map(|&t| t as usize).collect();
+        let goals: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
+        let w = nalgebra::Vector6::from_row_slice(&e.target_wrench);
+        let r = refine(&scene, &hand, palm_isometry(&e.palm_pose), e.joint_pos.clone(), &tips, &goals, e.friction, Some(&w), &RefineParams::default());
+        assert!(r.converged, "did not converge: residual {:.2e}, fingertip error {:.2} mm", r.residual, r.contact_error * 1e3);
+        for (f, n) in r.forces.iter().zip(&r.contact_normals) {
+            assert!(forces::in_cone(f, n, e.friction * (1.0 + 1e-6)), "a refined force leaves its cone");
+        }
+    }
+}

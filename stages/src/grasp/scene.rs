@@ -97,6 +97,15 @@ impl Scene {
         Some(start + d * t as f64)
     }
 
+    /// Signed distance and the nearest surface point.
+    pub fn closest(&self, p: &Point3<f64>) -> (f64, Point3<f64>) {
+        let q = PVec::new(p.x as f32, p.y as f32, p.z as f32);
+        let proj = self.surface.project_local_point(q, false);
+        let c = Point3::new(proj.point.x as f64, proj.point.y as f64, proj.point.z as f64);
+        let d = (c - p).norm();
+        (if proj.is_inside { -d } else { d }, c)
+    }
+
     /// Depth of the deepest of `points` inside the object (0 when none is inside). Points
     /// outside the bounding box by more than `margin` are skipped without a query.
     pub fn penetration<'a>(&self, points: impl Iterator<Item = Point3<f64>>, margin: f64) -> f64 {

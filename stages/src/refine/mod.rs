@@ -5,5 +5,6 @@
 
 pub mod init;
 pub mod nms;
+pub mod optimize;
 pub mod physics;
 pub mod wrench;

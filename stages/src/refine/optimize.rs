@@ -1,0 +1,283 @@
+//! Wrench-based refinement (paper eqs. 6-18), one convex subproblem per iteration: unknowns are
+//! a palm twist, joint steps and contact forces; the objective is the wrench residual
+//! ||sum G_i f_i - w||^2 plus the linearized fingertip-to-surface distances; constraints are the
+//! exact friction cones, linearized non-penetration of the hand's spheres, joint limits and a
+//! trust region. Solved with Clarabel; the pose and joints are updated and the problem rebuilt
+//! around them until the residual and the fingertip distances are small.
+
+use super::wrench::grasp_map;
+use crate::grasp::forces::tangent_basis;
+use crate::grasp::scene::Scene;
+use crate::hand::HandModel;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefineParams {
+    pub max_iterations: usize,
+    /// Converged: wrench residual below this ...
+    pub residual: f64,
+    /// ... and every contacting fingertip within this of the surface (m).
+    pub contact_distance: f64,
+    /// Weight of the squared fingertip distances against the squared wrench residual.
+    pub contact_weight: f64,
+    /// Weight of the squared distance of each fingertip to its target contact point (from the
+    /// heatmap), which keeps the fingers where the wrench can be made.
+    pub target_weight: f64,
+    /// Trust region: largest palm translation (m), palm rotation (rad) and joint step per iteration.
+    pub step_translation: f64,
+    pub step_rotation: f64,
+    pub step_joint: f64,
+    /// Hand spheres are kept this far out of the object (m).
+    pub clearance: f64,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, clearance: 0.0 }
+    }
+}
+
+pub struct Refined {
+    pub palm_pose: Isometry3<f64>,
+    pub q: Vec<f64>,
+    pub forces: Vec<Vector3<f64>>,
+    /// Where each contacting fingertip touches (object frame) and the inward normal there.
+    pub contact_points: Vec<Point3<f64>>,
+    pub contact_normals: Vec<Vector3<f64>>,
+    pub residual: f64,
+    /// Largest |distance| of a contacting fingertip's sphere to the surface (m).
+    pub contact_error: f64,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+/// Refine from `palm_pose`, joints `q` and `tips[k]` touching near contact `k`, towards the
+/// wrench `target` (`None`: force closure, w = 0 with normal parts summing to 1).
+#[allow(clippy::too_many_arguments)]
+pub fn refine(
+    scene: &Scene,
+    hand: &HandModel,
+    mut palm_pose: Isometry3<f64>,
+    mut q: Vec<f64>,
+    tips: &[usize],
+    goals: &[Point3<f64>],
+    mu: f64,
+    target: Option<&Vector6<f64>>,
+    params: &RefineParams,
+) -> Refined {
+    let dof = hand.kin.dof();
+    let nx = 6 + dof;
+    let k = tips.len();
+    let w = target.copied().unwrap_or_else(Vector6::zeros);
+    let mut last = None;
+    for it in 0..=params.max_iterations {
+        let world: Vec<Isometry3<f64>> = hand.poses(&q).into_iter().map(|p| palm_pose * p).collect();
+        let origin = Point3::from(palm_pose.translation.vector);
+        // Fingertip contacts: centre, surface distance of the tip sphere, outward gradient.
+        let mut contact_points = Vec::with_capacity(k);
+        let mut normals = Vec::with_capacity(k);
+        let mut phis = Vec::with_capacity(k);
+        let mut grads = Vec::with_capacity(k);
+        let mut jacs = Vec::with_capacity(k);
+        let mut centres = Vec::with_capacity(k);
+        for &t in tips {
+            let tip = &hand.tips[t];
+            let c = world[tip.link] * tip.offset;
+            let (d, proj) = scene.closest(&c);
+            let away = c - proj;
+            let g = if away.norm() > 1e-12 { away.normalize() * d.signum() } else { -scene.normals[scene.nearest_point(&c).map_or(0, |x| x.0)] };
+            phis.push(d - tip.radius);
+            grads.push(g);
+            normals.push(-g);
+            contact_points.push(c - g * tip.radius);
+            jacs.push(point_jacobian(hand, &world, tip.link, &c, &origin));
+            centres.push(c);
+        }
+        // Where each tip centre should go: its radius out from the goal contact point.
+        let aims: Vec<Vector3<f64>> = (0..k).map(|kk| {
+            let goal = goals[kk];
+            let n_goal = scene.nearest_point(&goal).map_or(Vector3::zeros(), |(i, _)| scene.normals[i]);
+            (goal - n_goal * hand.tips[tips[kk]].radius) - centres[kk]
+        }).collect();
+        let contact_error = phis.iter().map(|p| p.abs()).fold(0.0, f64::max);
+        // The force step at the current contacts tells the residual of this configuration.
+        let g_map = grasp_map(&contact_points, &Point3::origin());
+        let Some((dx, forces)) = subproblem(scene, hand, &world, &origin, &q, tips, &phis, &grads, &jacs, &aims, &normals, &g_map, mu, &w, target.is_none(), params) else {
+            break;
+        };
+        let fvec = nalgebra::DVector::from_iterator(3 * k, forces.iter().flat_map(|f| [f.x, f.y, f.z]));
+        let residual = (&g_map * fvec - w).norm();
+        let converged = residual < params.residual && contact_error < params.contact_distance;
+        last = Some(Refined { palm_pose, q: q.clone(), forces, contact_points, contact_normals: normals, residual, contact_error, iterations: it, converged });
+        if converged || it == params.max_iterations {
+            break;
+        }
+        // Apply the step: palm twist about the palm origin, then the joints.
+        let dp = Vector3::new(dx[0], dx[1], dx[2]);
+        let dth = Vector3::new(dx[3], dx[4], dx[5]);
+        let rot = UnitQuaternion::from_scaled_axis(dth);
+        palm_pose = Isometry3::from_parts(Translation3::from(palm_pose.translation.vector + dp), rot * palm_pose.rotation);
+        for v in 0..dof {
+            q[v] += dx[6 + v];
+        }
+        hand.kin.clamp(&mut q);
+        let _ = nx;
+    }
+    last.unwrap_or(Refined {
+        palm_pose,
+        q,
+        forces: Vec::new(),
+        contact_points: Vec::new(),
+        contact_normals: Vec::new(),
+        residual: f64::INFINITY,
+        contact_error: f64::INFINITY,
+        iterations: 0,
+        converged: false,
+    })
+}
+
+/// d(point)/d[palm translation, palm rotation (about the palm origin), joints], 3 x (6 + dof).
+fn point_jacobian(hand: &HandModel, world: &[Isometry3<f64>], link: usize, p: &Point3<f64>, origin: &Point3<f64>) -> DMatrix<f64> {
+    let dof = hand.kin.dof();
+    let mut j = DMatrix::zeros(3, 6 + dof);
+    j.view_mut((0, 0), (3, 3)).copy_from(&Matrix3::identity());
+    let r = p - origin;
+    // d(p)/d(theta) = -[r]x
+    let skew = Matrix3::new(0.0, r.z, -r.y, -r.z, 0.0, r.x, r.y, -r.x, 0.0);
+    j.view_mut((0, 3), (3, 3)).copy_from(&skew);
+    let mut jq = DMatrix::zeros(3, dof);
+    hand.kin.add_point_jacobian(world, link, p, &mut jq, 0);
+    j.view_mut((0, 6), (3, dof)).copy_from(&jq);
+    j
+}
+
+#[allow(clippy::too_many_arguments)]
+fn subproblem(
+    scene: &Scene,
+    hand: &HandModel,
+    world: &[Isometry3<f64>],
+    origin: &Point3<f64>,
+    q: &[f64],
+    tips: &[usize],
+    phis: &[f64],
+    grads: &[Vector3<f64>],
+    jacs: &[DMatrix<f64>],
+    aims: &[Vector3<f64>],
+    normals: &[Vector3<f64>],
+    g_map: &DMatrix<f64>,
+    mu: f64,
+    w: &Vector6<f64>,
+    closure: bool,
+    params: &RefineParams,
+) -> Option<(Vec<f64>, Vec<Vector3<f64>>)> {
+    let dof = hand.kin.dof();
+    let nx = 6 + dof;
+    let k = tips.len();
+    let n = nx + 3 * k;
+    // Objective 1/2 x'Px + q'x: ||G f - w||^2 + rho sum (phi_k + g_k' J_k dx)^2 + eps |dx|^2.
+    let mut p = DMatrix::zeros(n, n);
+    let mut lin = nalgebra::DVector::zeros(n);
+    let gtg = g_map.transpose() * g_map;
+    p.view_mut((nx, nx), (3 * k, 3 * k)).copy_from(&(gtg * 2.0));
+    let gw = g_map.transpose() * w * -2.0;
+    lin.rows_mut(nx, 3 * k).copy_from(&gw);
+    for kk in 0..k {
+        let a = jacs[kk].transpose() * grads[kk]; // nx
+        let outer = &a * a.transpose() * (2.0 * params.contact_weight);
+        let mut block = p.view_mut((0, 0), (nx, nx));
+        block += outer;
+        let mut head = lin.rows_mut(0, nx);
+        head += &a * (2.0 * params.contact_weight * phis[kk]);
+        // target_weight |J dx - aim|^2
+        let jt = jacs[kk].transpose();
+        let outer = &jt * &jacs[kk] * (2.0 * params.target_weight);
+        let mut block = p.view_mut((0, 0), (nx, nx));
+        block += outer;
+        let mut head = lin.rows_mut(0, nx);
+        head -= &jt * aims[kk] * (2.0 * params.target_weight);
+    }
+    for i in 0..nx {
+        p[(i, i)] += 1e-6;
+    }
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    let mut b: Vec<f64> = Vec::new();
+    let mut cones = Vec::new();
+    if closure {
+        let mut row = vec![0.0; n];
+        for kk in 0..k {
+            for c in 0..3 {
+                row[nx + 3 * kk + c] = normals[kk][c];
+            }
+        }
+        rows.push(row);
+        b.push(1.0);
+        cones.push(SupportedConeT::ZeroConeT(1));
+    }
+    // Nonnegative rows: trust region, joint limits, sphere clearance.
+    let mut nonneg = 0;
+    let push = |rows: &mut Vec<Vec<f64>>, b: &mut Vec<f64>, coeffs: &[(usize, f64)], rhs: f64| {
+        let mut row = vec![0.0; n];
+        for &(i, v) in coeffs {
+            row[i] += v;
+        }
+        rows.push(row);
+        b.push(rhs);
+    };
+    for i in 0..nx {
+        let s = if i < 3 { params.step_translation } else if i < 6 { params.step_rotation } else { params.step_joint };
+        push(&mut rows, &mut b, &[(i, 1.0)], s);
+        push(&mut rows, &mut b, &[(i, -1.0)], s);
+        nonneg += 2;
+    }
+    for v in 0..dof {
+        let var = &hand.kin.variables[v];
+        push(&mut rows, &mut b, &[(6 + v, 1.0)], var.upper - q[v]);
+        push(&mut rows, &mut b, &[(6 + v, -1.0)], q[v] - var.lower);
+        nonneg += 2;
+    }
+    let contact_links: Vec<usize> = tips.iter().map(|&t| hand.tips[t].link).collect();
+    for sphere in &hand.spheres {
+        if contact_links.contains(&sphere.link) {
+            continue;
+        }
+        let c = world[sphere.link] * sphere.center;
+        let (d, proj) = scene.closest(&c);
+        let gap = d - sphere.radius - params.clearance;
+        if gap > 0.03 {
+            continue;
+        }
+        let away = c - proj;
+        if away.norm() < 1e-12 {
+            continue;
+        }
+        let g = away.normalize() * d.signum();
+        let a = point_jacobian(hand, world, sphere.link, &c, origin).transpose() * g;
+        // gap + a' dx >= 0  ->  (-a') dx + s = gap
+        let coeffs: Vec<(usize, f64)> = (0..nx).map(|i| (i, -a[i])).collect();
+        push(&mut rows, &mut b, &coeffs, gap);
+        nonneg += 1;
+    }
+    cones.push(SupportedConeT::NonnegativeConeT(nonneg));
+    for kk in 0..k {
+        let nn = normals[kk];
+        let (t1, t2) = tangent_basis(&nn);
+        for (dir, scale) in [(nn, mu), (t1, 1.0), (t2, 1.0)] {
+            let coeffs: Vec<(usize, f64)> = (0..3).map(|c| (nx + 3 * kk + c, -scale * dir[c])).collect();
+            push(&mut rows, &mut b, &coeffs, 0.0);
+        }
+        cones.push(SupportedConeT::SecondOrderConeT(3));
+    }
+    let upper: Vec<Vec<f64>> = (0..n).map(|r| (0..n).map(|c| if c >= r { p[(r, c)] } else { 0.0 }).collect()).collect();
+    let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
+    let mut solver = DefaultSolver::new(&CscMatrix::from(&upper), lin.as_slice(), &CscMatrix::from(&rows), &b, &cones, settings).ok()?;
+    solver.solve();
+    if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+        return None;
+    }
+    let x = &solver.solution.x;
+    let forces = (0..k).map(|kk| Vector3::new(x[nx + 3 * kk], x[nx + 3 * kk + 1], x[nx + 3 * kk + 2])).collect();
+    Some((x[..nx].to_vec(), forces))
+}
