@@ -30,13 +30,16 @@ pub struct RefineParams {
     pub step_translation: f64,
     pub step_rotation: f64,
     pub step_joint: f64,
-    /// Hand spheres are kept this far out of the object (m).
+    /// Hand spheres are kept this far out of the object (m): they sit inside their links, whose
+    /// surface reaches a little beyond them.
     pub clearance: f64,
+    /// Deepest a contacting fingertip may sink into the surface at convergence (m).
+    pub tip_penetration: f64,
 }
 
 impl Default for RefineParams {
     fn default() -> Self {
-        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, clearance: 0.0 }
+        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, clearance: 0.004, tip_penetration: 5e-4 }
     }
 }
 
@@ -103,6 +106,9 @@ pub fn refine(
             (goal - n_goal * hand.tips[tips[kk]].radius) - centres[kk]
         }).collect();
         let contact_error = phis.iter().map(|p| p.abs()).fold(0.0, f64::max);
+        // A fingertip may hover up to `contact_distance` away, but not sink in further than
+        // the penetration tolerance.
+        let deepest_tip = phis.iter().copied().fold(0.0, f64::min);
         // The force step at the current contacts tells the residual of this configuration.
         let g_map = grasp_map(&contact_points, &Point3::origin());
         let Some((dx, forces)) = subproblem(scene, hand, &world, &origin, &q, tips, &phis, &grads, &jacs, &aims, &normals, &g_map, mu, &w, target.is_none(), params) else {
@@ -110,7 +116,7 @@ pub fn refine(
         };
         let fvec = nalgebra::DVector::from_iterator(3 * k, forces.iter().flat_map(|f| [f.x, f.y, f.z]));
         let residual = (&g_map * fvec - w).norm();
-        let converged = residual < params.residual && contact_error < params.contact_distance;
+        let converged = residual < params.residual && contact_error < params.contact_distance && deepest_tip > -params.tip_penetration;
         last = Some(Refined { palm_pose, q: q.clone(), forces, contact_points, contact_normals: normals, residual, contact_error, iterations: it, converged });
         if converged || it == params.max_iterations {
             break;
