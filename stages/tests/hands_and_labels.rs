@@ -87,9 +87,8 @@ fn ik_reaches_fk_reachable_targets() {
     assert!(rate >= 0.95, "IK reached {reached}/{total}");
 }
 
-#[test]
-fn labels_on_a_box_satisfy_their_invariants() {
-    let hand = forge_hand();
+/// A 12 x 9.6 x 7.2 cm box of density 500 with its cloud and regions.
+fn box_scene(params: &LabelParams) -> Scene {
     let s = 0.12;
     let mesh = box_mesh([s, s * 0.8, s * 0.6]);
     let cloud = surface::sample(&mesh, &CloudParams::default(), 5);
@@ -97,8 +96,14 @@ fn labels_on_a_box_satisfy_their_invariants() {
     let mp = mass::mass_properties(&mesh);
     let density = 500.0;
     let inertia = mp.inertia_unit_density.map(|r| r.map(|x| x * density));
+    Scene::new(&mesh, &cloud.points, &cloud.normals, &reg, mp.volume * density, inertia, params.reach + 0.01).unwrap()
+}
+
+#[test]
+fn labels_on_a_box_satisfy_their_invariants() {
+    let hand = forge_hand();
     let params = LabelParams { examples: 12, ..Default::default() };
-    let scene = Scene::new(&mesh, &cloud.points, &cloud.normals, &reg, mp.volume * density, inertia, params.reach + 0.01).unwrap();
+    let scene = box_scene(&params);
     let ctx = HandContext::new(&hand, &params, 9);
     let (examples, stats) = generate(&scene, &ctx, &params, &mut seed::rng(11));
     assert!(examples.len() >= 6, "only {} examples: {stats:?}", examples.len());
@@ -194,14 +199,8 @@ fn refinement_from_ground_truth_converges_where_it_starts() {
     use contactforge_stages::grasp::palm_isometry;
     use contactforge_stages::refine::optimize::{refine, RefineParams};
     let hand = forge_hand();
-    let s = 0.12;
-    let mesh = box_mesh([s, s * 0.8, s * 0.6]);
-    let cloud = surface::sample(&mesh, &CloudParams::default(), 5);
-    let reg = regions::regions(&cloud.points, &cloud.normals, 32, 6);
-    let mp = mass::mass_properties(&mesh);
-    let inertia = mp.inertia_unit_density.map(|r| r.map(|x| x * 500.0));
     let params = LabelParams { examples: 6, ..Default::default() };
-    let scene = Scene::new(&mesh, &cloud.points, &cloud.normals, &reg, mp.volume * 500.0, inertia, params.reach + 0.01).unwrap();
+    let scene = box_scene(&params);
     let ctx = HandContext::new(&hand, &params, 9);
     let (examples, _) = generate(&scene, &ctx, &params, &mut seed::rng(11));
     assert!(!examples.is_empty());
