@@ -215,3 +215,42 @@ fn refinement_from_ground_truth_converges_where_it_starts() {
         }
     }
 }
+
+#[test]
+fn refinement_never_returns_a_penetrating_pose() {
+    use contactforge_stages::grasp::palm_isometry;
+    use contactforge_stages::refine::optimize::{refine, RefineParams};
+    use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
+    let hand = forge_hand();
+    let params = LabelParams { examples: 8, ..Default::default() };
+    let scene = box_scene(&params);
+    let ctx = HandContext::new(&hand, &params, 9);
+    let (examples, _) = generate(&scene, &ctx, &params, &mut seed::rng(12));
+    let mut rng = seed::rng(13);
+    let mut converged = 0;
+    for e in &examples {
+        let truth = palm_isometry(&e.palm_pose);
+        for back in [0.0, 0.1, 0.3] {
+            // Palm pushed back along its approach axis, turned and shifted at random.
+            let approach = truth.rotation * hand.approach.into_inner();
+            let axis = Unit::new_normalize(nalgebra::Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
+            let turn = UnitQuaternion::from_axis_angle(&axis, rng.random_range(0.0..1.0));
+            let start = Isometry3::from_parts(Translation3::from(truth.translation.vector - approach * back), turn * truth.rotation);
+            let tips: Vec<usize> = e.fingertip_ids.iter().map(|&t| t as usize).collect();
+            let goals: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
+            let w = nalgebra::Vector6::from_row_slice(&e.target_wrench);
+            let r = refine(&scene, &hand, start, hand.rest.clone(), &tips, &goals, e.friction, Some(&w), &RefineParams::default());
+            converged += usize::from(r.converged);
+            // Independent depth check over every collision sample of the returned pose.
+            let world: Vec<Isometry3<f64>> = hand.poses(&r.q).into_iter().map(|p| r.palm_pose * p).collect();
+            let deepest = (0..hand.kin.links.len())
+                .flat_map(|l| hand.link_points[l].iter().map(move |p| (l, *p)))
+                .map(|(l, p)| -scene.signed_distance(&(world[l] * p)))
+                .fold(0.0, f64::max);
+            if r.penetration.is_finite() {
+                assert!(deepest <= 1e-3 + 1e-9, "returned pose is {:.2} mm inside", deepest * 1e3);
+            }
+        }
+    }
+    println!("refinement converged in {converged} of {} starts", examples.len() * 3);
+}

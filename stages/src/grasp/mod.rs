@@ -291,7 +291,7 @@ fn links_penetrate(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], li
 }
 
 /// Depth of the deepest sample of `links` inside the object (0 when none is inside).
-fn links_depth(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize]) -> f64 {
+pub(crate) fn links_depth(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize]) -> f64 {
     links
         .iter()
         .filter(|&&l| hand.link_bounds[l].is_some_and(|(c, r)| scene.signed_distance(&(world[l] * c)) <= r))

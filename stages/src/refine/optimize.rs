@@ -7,6 +7,7 @@
 
 use super::wrench::grasp_map;
 use crate::grasp::forces::tangent_basis;
+use crate::grasp::links_depth;
 use crate::grasp::scene::Scene;
 use crate::hand::HandModel;
 use clarabel::algebra::CscMatrix;
@@ -35,11 +36,13 @@ pub struct RefineParams {
     pub clearance: f64,
     /// Deepest a contacting fingertip may sink into the surface at convergence (m).
     pub tip_penetration: f64,
+    /// No returned pose has a hand sample deeper than this in the object (m).
+    pub penetration_tolerance: f64,
 }
 
 impl Default for RefineParams {
     fn default() -> Self {
-        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, clearance: 0.004, tip_penetration: 5e-4 }
+        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, clearance: 0.004, tip_penetration: 5e-4, penetration_tolerance: 1e-3 }
     }
 }
 
@@ -55,6 +58,8 @@ pub struct Refined {
     pub contact_error: f64,
     pub iterations: usize,
     pub converged: bool,
+    /// Deepest hand sample inside the object at the returned pose (m, at most the tolerance).
+    pub penetration: f64,
 }
 
 /// Refine from `palm_pose`, joints `q` and `tips[k]` touching near contact `k`, towards the
@@ -75,7 +80,15 @@ pub fn refine(
     let nx = 6 + dof;
     let k = tips.len();
     let w = target.copied().unwrap_or_else(Vector6::zeros);
-    let mut last = None;
+    let mut last: Option<Refined> = None;
+    let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
+    let depth_at = |pose: &Isometry3<f64>, q: &[f64]| {
+        let world: Vec<Isometry3<f64>> = hand.poses(q).into_iter().map(|p| pose * p).collect();
+        links_depth(scene, hand, &world, &all_links)
+    };
+    // The last pose known to keep out of the object; a penetrating end falls back to it.
+    let start_depth = depth_at(&palm_pose, &q);
+    let mut safe = (start_depth <= params.penetration_tolerance).then(|| (palm_pose, q.clone(), start_depth));
     for it in 0..=params.max_iterations {
         let world: Vec<Isometry3<f64>> = hand.poses(&q).into_iter().map(|p| palm_pose * p).collect();
         let origin = Point3::from(palm_pose.translation.vector);
@@ -116,8 +129,17 @@ pub fn refine(
         };
         let fvec = nalgebra::DVector::from_iterator(3 * k, forces.iter().flat_map(|f| [f.x, f.y, f.z]));
         let residual = (&g_map * fvec - w).norm();
-        let converged = residual < params.residual && contact_error < params.contact_distance && deepest_tip > -params.tip_penetration;
-        last = Some(Refined { palm_pose, q: q.clone(), forces, contact_points, contact_normals: normals, residual, contact_error, iterations: it, converged });
+        let mut converged = residual < params.residual && contact_error < params.contact_distance && deepest_tip > -params.tip_penetration;
+        let mut penetration = f64::NAN;
+        if converged || it == params.max_iterations {
+            penetration = depth_at(&palm_pose, &q);
+            if penetration <= params.penetration_tolerance {
+                safe = Some((palm_pose, q.clone(), penetration));
+            } else {
+                converged = false;
+            }
+        }
+        last = Some(Refined { palm_pose, q: q.clone(), forces, contact_points, contact_normals: normals, residual, contact_error, iterations: it, converged, penetration });
         if converged || it == params.max_iterations {
             break;
         }
@@ -132,9 +154,9 @@ pub fn refine(
         hand.kin.clamp(&mut q);
         let _ = nx;
     }
-    last.unwrap_or(Refined {
+    let mut out = last.unwrap_or(Refined {
         palm_pose,
-        q,
+        q: q.clone(),
         forces: Vec::new(),
         contact_points: Vec::new(),
         contact_normals: Vec::new(),
@@ -142,7 +164,24 @@ pub fn refine(
         contact_error: f64::INFINITY,
         iterations: 0,
         converged: false,
-    })
+        penetration: f64::NAN,
+    });
+    if out.penetration.is_nan() {
+        out.penetration = depth_at(&out.palm_pose, &out.q);
+    }
+    if out.penetration > params.penetration_tolerance {
+        // Never hand back a penetrating pose: return the last one that kept out (unconverged).
+        out.converged = false;
+        match safe {
+            Some((pose, qs, depth)) => {
+                out.palm_pose = pose;
+                out.q = qs;
+                out.penetration = depth;
+            }
+            None => out.penetration = f64::INFINITY,
+        }
+    }
+    out
 }
 
 /// d(point)/d[palm translation, palm rotation (about the palm origin), joints], 3 x (6 + dof).
