@@ -2,7 +2,8 @@
 //! ground-truth grasp: palm moved 30 cm back, turned by a random rotation of up to 60 degrees and
 //! shifted by up to 5 cm, fingers at rest; refine towards the label's target wrench
 //! (task-oriented) and towards force closure; success = converged (wrench residual < 1e-6,
-//! fingertips within 5 mm of the surface) and no hand sample deeper than 1 mm in the object.
+//! fingertips within 5 mm of the surface), no hand sample deeper than 1 mm in the object, and no
+//! finger-finger sphere collision.
 
 use crate::bench::median;
 use crate::hands::{self, LoadedHand};
@@ -71,11 +72,20 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                         .flat_map(|l| hand.model.link_points[l].iter().map(move |p| (l, *p)))
                         .map(|(l, p)| -scene.signed_distance(&(world[l] * p)))
                         .fold(0.0, f64::max);
-                    let success = r.converged && depth <= 1e-3;
+                    let crossed = hand.model.self_collides(&hand.model.poses(&r.q));
+                    let success = r.converged && depth <= 1e-3 && !crossed;
                     if success {
                         if mode == "task" { ok_task += 1 } else { ok_fc += 1 }
                     } else {
-                        let why = if !r.converged && r.contact_error >= 5e-3 { "fingertips off the surface" } else if !r.converged { "wrench residual" } else { "penetration" };
+                        let why = if !r.converged && r.contact_error >= 5e-3 {
+                            "fingertips off the surface"
+                        } else if !r.converged {
+                            "wrench residual"
+                        } else if crossed {
+                            "finger-finger collision"
+                        } else {
+                            "penetration"
+                        };
                         *reasons.entry(why).or_default() += 1;
                     }
                 }

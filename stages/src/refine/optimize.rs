@@ -305,6 +305,24 @@ fn subproblem(
         push(&mut rows, &mut b, &coeffs, gap);
         nonneg += 1;
     }
+    // Finger against finger: keep self-collision sphere pairs apart, linearized along the line
+    // between their centres. Pairs already overlapping must not get worse (always feasible).
+    for &(ia, ib) in &hand.sphere_pairs {
+        let (sa, sb) = (&hand.spheres[ia], &hand.spheres[ib]);
+        let (ca, cb) = (world[sa.link] * sa.center, world[sb.link] * sb.center);
+        let d = (ca - cb).norm();
+        let gap = d - sa.radius - sb.radius;
+        if gap > 0.01 || d < 1e-9 {
+            continue;
+        }
+        let u = (ca - cb) / d;
+        let ja = point_jacobian(hand, world, sa.link, &ca, origin);
+        let jb = point_jacobian(hand, world, sb.link, &cb, origin);
+        let a = (ja - jb).transpose() * u;
+        let coeffs: Vec<(usize, f64)> = (0..nx).map(|i| (i, -a[i])).collect();
+        push(&mut rows, &mut b, &coeffs, gap.max(0.0));
+        nonneg += 1;
+    }
     cones.push(SupportedConeT::NonnegativeConeT(nonneg));
     for kk in 0..k {
         let nn = normals[kk];
