@@ -7,8 +7,8 @@ use crate::hands::{self, LoadedHand};
 use crate::objects::prepare;
 use crate::recipe::Recipe;
 use crate::sources;
-use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::grasp::{dense, generate, CloudView, HandContext, LabelParams, Stats};
+use crate::labels::scene_at;
+use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams, Stats};
 use contactforge_stages::hand::ik::{self, IkParams};
 use contactforge_stages::{regions, seed, surface};
 use nalgebra::Point3;
@@ -23,19 +23,20 @@ pub struct BenchLabels {
     pub ik_targets: usize,
 }
 
-struct Preprocessed {
-    id: String,
-    prepared: crate::objects::Prepared,
-    cloud: surface::PointCloud,
-    regions: Vec<u16>,
+pub struct Preprocessed {
+    pub id: String,
+    pub prepared: crate::objects::Prepared,
+    pub cloud: surface::PointCloud,
+    pub regions: Vec<u16>,
 }
 
-pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
-    // Preprocess (not timed): the first `objects` meshes of the folder, default settings.
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&b.meshes)?.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "obj")).collect();
+/// The first `count` .obj meshes of a folder through the object stages (default settings, no
+/// CoACD): what the label and refinement benches start from, not timed.
+pub fn preprocess(meshes: &Path, count: usize) -> anyhow::Result<(Recipe, Vec<Preprocessed>)> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(meshes)?.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "obj")).collect();
     files.sort();
-    files.truncate(b.objects);
-    anyhow::ensure!(!files.is_empty(), "no .obj meshes in {}", b.meshes.display());
+    files.truncate(count);
+    anyhow::ensure!(!files.is_empty(), "no .obj meshes in {}", meshes.display());
     let list: Vec<String> = files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap().to_string_lossy())).collect();
     let recipe = Recipe::parse(&format!("name = \"bench\"\n[[sources]]\nfiles = [{}]\n", list.join(", ")))?;
     let mut objects = Vec::new();
@@ -46,6 +47,11 @@ pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
         let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, s);
         objects.push(Preprocessed { id: spec.id.clone(), prepared, cloud, regions });
     }
+    Ok((recipe, objects))
+}
+
+pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
+    let (recipe, objects) = preprocess(&b.meshes, b.objects)?;
     let scales = [0.08, 0.15, 0.25];
     println!("rigid labels: {} objects x {} scales {:?} m, {} examples wanted each, one thread", objects.len(), scales.len(), scales, b.examples);
     println!("(per example: palm pose, IK, penetration and self-collision checks, forces, wrench, motion, heatmaps, hand points)");
@@ -73,16 +79,10 @@ fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], param
     let t0 = cpu_seconds(libc::RUSAGE_THREAD);
     for o in objects {
         for (i, &s) in scales.iter().enumerate() {
-            let mesh = o.prepared.mesh.transformed(|v| v.map(|c| c * s));
-            let points: Vec<[f64; 3]> = o.cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
-            let m = o.prepared.mass_unit.scaled(s);
-            let rho = recipe.objects.density;
-            let grid = params.reach + hand.model.tips.iter().map(|t| t.radius).fold(0.0, f64::max);
-            let scene = Scene::new(&mesh, &points, &o.cloud.normals, &o.regions, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)), grid)
-                .map_err(anyhow::Error::msg)?;
+            let scene = scene_at(&o.prepared, &o.cloud, &o.regions, &[], recipe.objects.density, s, grid_cell(&hand.model, params))?;
             let mut rng = seed::rng(seed::derive(1, &[&o.id, &i.to_string()]));
             let (grasps, st) = generate(&scene, &ctx, params, &mut rng);
-            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent, moving: None };
+            let view = scene.view();
             for g in &grasps {
                 std::hint::black_box(dense(g, &view, &hand.model));
             }
@@ -121,7 +121,6 @@ fn ik_versus_pybullet(hand: &LoadedHand, count: usize) -> anyhow::Result<()> {
         }
     }
     let (mut reached, mut errors) = (0usize, Vec::new());
-    let t0 = std::time::Instant::now();
     let c0 = cpu_seconds(libc::RUSAGE_THREAD);
     for (g, t, p) in &targets {
         let sol = ik::solve(m, &m.groups[*g].vars, &[(*t, *p)], &mid, &params, &mut rng);
@@ -129,7 +128,6 @@ fn ik_versus_pybullet(hand: &LoadedHand, count: usize) -> anyhow::Result<()> {
         errors.push(sol.error);
     }
     let ours_cpu = cpu_seconds(libc::RUSAGE_THREAD) - c0;
-    let _ = t0;
     let ours_ms = ours_cpu * 1e3 / targets.len() as f64;
     let ours_yield = reached as f64 / targets.len() as f64;
     println!("\nfingertip IK on {} FK-reachable leap_hand targets (start: mid-range pose)", targets.len());

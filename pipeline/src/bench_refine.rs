@@ -7,43 +7,30 @@
 
 use crate::bench::median;
 use crate::hands::{self, LoadedHand};
-use crate::objects::prepare;
-use crate::recipe::Recipe;
-use crate::sources;
-use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::grasp::{generate, palm_isometry, HandContext, LabelParams};
+use crate::labels::scene_at;
+use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
 use contactforge_stages::refine::optimize::{refine, RefineParams};
-use contactforge_stages::{regions, seed, surface};
+use contactforge_stages::seed;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 use rand::Rng;
 use std::path::PathBuf;
 use std::time::Instant;
 
 pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: usize, examples: usize) -> anyhow::Result<()> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(meshes)?.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "obj")).collect();
-    files.sort();
-    files.truncate(objects);
-    let list: Vec<String> = files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap().to_string_lossy())).collect();
-    let recipe = Recipe::parse(&format!("name = \"bench\"\n[[sources]]\nfiles = [{}]\n", list.join(", ")))?;
-    let mut scenes = Vec::new();
-    for spec in sources::expand(&recipe)? {
-        let prepared = prepare(&spec, &recipe)?;
-        let cloud = surface::sample(&prepared.mesh, &recipe.cloud, 1);
-        let reg = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, 2);
-        for s in [0.1, 0.2] {
-            let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
-            let pts: Vec<[f64; 3]> = cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
-            let m = prepared.mass_unit.scaled(s);
-            let rho = recipe.objects.density;
-            scenes.push(Scene::new(&mesh, &pts, &cloud.normals, &reg, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)), 0.03).map_err(anyhow::Error::msg)?);
-        }
-    }
+    let (recipe, objects_ready) = crate::bench_labels::preprocess(meshes, objects)?;
     println!("refinement, Table II protocol: {} objects x 2 scales, up to {examples} ground-truth grasps each", objects);
     println!("(start: palm 30 cm back along its approach axis, random rotation <= 60 deg, shift <= 5 cm, fingers at rest)");
     for h in hands_cfg {
         let hand: LoadedHand = hands::load(h, 0)?;
         let params = LabelParams { examples, ..LabelParams::default() };
         let ctx = HandContext::new(&hand.model, &params, 0);
+        let cell = grid_cell(&hand.model, &params);
+        let mut scenes = Vec::new();
+        for o in &objects_ready {
+            for s in [0.1, 0.2] {
+                scenes.push(scene_at(&o.prepared, &o.cloud, &o.regions, &[], recipe.objects.density, s, cell)?);
+            }
+        }
         let mut rng = seed::rng(9);
         let (mut ok_task, mut ok_fc, mut n, mut n_fc) = (0, 0, 0, 0);
         let mut ms = Vec::new();

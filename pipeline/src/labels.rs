@@ -8,7 +8,8 @@ use crate::objects::{Cloud, Prepared};
 use crate::recipe::{Recipe, RigidLabels};
 use contactforge_shards::{ExampleRecord, HandRecord};
 use contactforge_stages::grasp::scene::{knn_graph, Scene};
-use contactforge_stages::grasp::{dense, generate, CloudView, Grasp, HandContext, LabelParams, Stats};
+use contactforge_stages::grasp::{dense, generate, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
+use contactforge_stages::surface::PointCloud;
 use contactforge_stages::{articulated, seed};
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -43,13 +44,20 @@ pub struct HandLabelKey {
     pub stats: Stats,
 }
 
-/// The object at size `s` (metres): mesh, cloud points, mass and inertia.
-fn scaled(prepared: &Prepared, cloud: &Cloud, recipe: &Recipe, s: f64) -> (contactforge_stages::TriMesh, Vec<[f64; 3]>, f64, [[f64; 3]; 3]) {
+/// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia
+/// scaled, and for articulated objects the joint and the points on the moving part.
+pub fn scene_at(prepared: &Prepared, cloud: &PointCloud, regions: &[u16], part_ids: &[u8], density: f64, s: f64, grid_cell: f64) -> anyhow::Result<Scene> {
     let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
-    let points = cloud.cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
+    let points: Vec<[f64; 3]> = cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
     let m = prepared.mass_unit.scaled(s);
-    let rho = recipe.objects.density;
-    (mesh, points, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)))
+    let inertia = m.inertia_unit_density.map(|r| r.map(|x| x * density));
+    let mut scene = Scene::new(&mesh, &points, &cloud.normals, regions, m.volume * density, inertia, grid_cell).map_err(anyhow::Error::msg)?;
+    if let Some(a) = &prepared.articulation {
+        let a = a.scaled(s);
+        let joint_inertia = articulated::joint_inertia(&a.joint, &a.part, density);
+        scene = scene.with_joint(part_ids, a.joint, joint_inertia).map_err(anyhow::Error::msg)?;
+    }
+    Ok(scene)
 }
 
 pub fn label_seed(object_seed: u64, hand: &str, scale_index: usize) -> u64 {
@@ -82,18 +90,12 @@ pub fn label_object(
             }
             let c = loaded.as_ref().unwrap();
             let ctx = &labeler.contexts[h];
-            let grid_cell = labeler.params.reach + hand.model.tips.iter().map(|t| t.radius).fold(0.0, f64::max);
+            let cell = grid_cell(&hand.model, &labeler.params);
             scales
                 .par_iter()
                 .enumerate()
                 .map(|(i, &s)| {
-                    let (mesh, points, mass, inertia) = scaled(prepared, c, recipe, s);
-                    let mut scene = Scene::new(&mesh, &points, &c.cloud.normals, &c.regions, mass, inertia, grid_cell).map_err(anyhow::Error::msg)?;
-                    if let Some(a) = &prepared.articulation {
-                        let a = a.scaled(s);
-                        let inertia = articulated::joint_inertia(&a.joint, &a.part, recipe.objects.density);
-                        scene = scene.with_joint(&c.part_ids, a.joint, inertia).map_err(anyhow::Error::msg)?;
-                    }
+                    let scene = scene_at(prepared, &c.cloud, &c.regions, &c.part_ids, recipe.objects.density, s, cell)?;
                     let mut rng = seed::rng(label_seed(object_seed, &hand.model.name, i));
                     let (grasps, stats) = generate(&scene, ctx, &labeler.params, &mut rng);
                     Ok(ScaleLabels { grasps, stats })

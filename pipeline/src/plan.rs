@@ -9,8 +9,8 @@ use crate::objects::prepare;
 use crate::recipe::Recipe;
 use crate::sources::{self, ObjectSpec, Origin};
 use crate::{python, worker};
-use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::grasp::{dense, generate, CloudView, HandContext, LabelParams};
+use crate::labels::scene_at;
+use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams};
 use contactforge_stages::{procedural, regions, seed, surface};
 use std::path::Path;
 
@@ -87,15 +87,10 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         for hand in &hands {
             let ctx = HandContext::new(&hand.model, &params, 0);
             let s = 0.5 * (recipe.scales.min + recipe.scales.max);
-            let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
-            let pts: Vec<[f64; 3]> = cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
-            let m = prepared.mass_unit.scaled(s);
-            let rho = recipe.objects.density;
             let t = cpu_seconds(libc::RUSAGE_THREAD);
-            let grid = params.reach + hand.model.tips.iter().map(|t| t.radius).fold(0.0, f64::max);
-            let scene = Scene::new(&mesh, &pts, &cloud.normals, &reg, m.volume * rho, m.inertia_unit_density.map(|r| r.map(|x| x * rho)), grid).map_err(anyhow::Error::msg)?;
+            let scene = scene_at(&prepared, &cloud, &reg, &[], recipe.objects.density, s, grid_cell(&hand.model, &params))?;
             let (grasps, _) = generate(&scene, &ctx, &params, &mut seed::rng(4));
-            let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent, moving: None };
+            let view = scene.view();
             for g in &grasps {
                 std::hint::black_box(dense(g, &view, &hand.model));
             }

@@ -1,7 +1,7 @@
 //! Hand kinematics and rigid labels on the built-in hand (primitives only, no external files).
 
 use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::grasp::{dense, forces, generate, CloudView, HandContext, LabelParams};
+use contactforge_stages::grasp::{dense, forces, generate, HandContext, LabelParams};
 use contactforge_stages::hand::spec::HandSpec;
 use contactforge_stages::hand::{geometry, ik, HandModel};
 use contactforge_stages::procedural::box_mesh;
@@ -127,7 +127,7 @@ fn labels_on_a_box_satisfy_their_invariants() {
         for i in 0..6 {
             assert!((w[i] - e.wrench[i]).abs() < 1e-9);
         }
-        let view = CloudView { points: &scene.points, regions: &scene.regions, graph: &scene.graph, extent: scene.extent, moving: None };
+        let view = scene.view();
         let d = dense(e, &view, &hand);
         let deepest = d.hand_points.iter().map(|p| -scene.signed_distance(&Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))).fold(0.0, f64::max);
         assert!(deepest <= 1e-3, "hand {} mm inside the box", deepest * 1e3);

@@ -223,6 +223,12 @@ impl Stats {
     }
 }
 
+/// Cell of the scene's nearest-point grid for this hand: a fingertip within `reach` of touching
+/// has its centre at most this far from its contact point.
+pub fn grid_cell(hand: &HandModel, params: &LabelParams) -> f64 {
+    params.reach + hand.tips.iter().map(|t| t.radius).fold(0.0, f64::max)
+}
+
 /// The hand data label generation needs besides the model: reachable configurations and which
 /// links each finger group moves.
 pub struct HandContext<'a> {

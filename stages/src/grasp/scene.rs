@@ -72,6 +72,11 @@ impl Scene {
         Ok(self)
     }
 
+    /// The cloud as the dense fields read it (rigid objects: every point moves).
+    pub fn view(&self) -> super::CloudView<'_> {
+        super::CloudView { points: &self.points, regions: &self.regions, graph: &self.graph, extent: self.extent, moving: None }
+    }
+
     pub fn can_touch(&self, i: usize) -> bool {
         self.contactable.as_ref().is_none_or(|ids| ids.binary_search(&i).is_ok())
     }

@@ -77,7 +77,6 @@ pub fn refine(
     params: &RefineParams,
 ) -> Refined {
     let dof = hand.kin.dof();
-    let nx = 6 + dof;
     let k = tips.len();
     let w = target.copied().unwrap_or_else(Vector6::zeros);
     let mut last: Option<Refined> = None;
@@ -152,7 +151,6 @@ pub fn refine(
             q[v] += dx[6 + v];
         }
         hand.kin.clamp(&mut q);
-        let _ = nx;
     }
     let mut out = last.unwrap_or(Refined {
         palm_pose,
