@@ -1,0 +1,22 @@
+//! 3D deformable simulation: MLS-MPM with quadratic B-splines and APIC transfers over a blocked
+//! grid on the unit cube, fixed-corotated elasticity with optional von Mises plasticity.
+//!
+//! State is f32 (build with the `mpm-f64` feature for f64). Every parallel loop writes disjoint
+//! data or adds in a fixed order, so a seed gives the same bytes on any number of threads.
+
+pub mod fill;
+pub mod grid;
+pub mod material;
+pub mod sim;
+pub mod svd;
+
+#[cfg(not(feature = "mpm-f64"))]
+pub type Real = f32;
+#[cfg(feature = "mpm-f64")]
+pub type Real = f64;
+
+pub type Vec3 = nalgebra::Vector3<Real>;
+pub type Mat3 = nalgebra::Matrix3<Real>;
+
+pub use material::Material;
+pub use sim::{Fixed, Particle, Push, Settings, Simulation, StepStats, Unstable};

@@ -1,0 +1,465 @@
+//! The MLS-MPM time step (Hu et al. 2018, "A moving least squares material point method"):
+//! particle-to-grid with APIC affine momentum, grid update with gravity and boundaries,
+//! grid-to-particle with the deformation gradient update and plasticity.
+
+use super::grid::{stencil, Grid, Node};
+use super::material::{Constitutive, Material};
+use super::svd::svd3;
+use super::{Mat3, Real, Vec3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Settings {
+    /// Grid cells per axis over the unit-cube domain.
+    pub grid: usize,
+    /// Fraction of the CFL limit dx / wave speed used as the time step.
+    pub cfl: f64,
+    /// Upper bound on the step (s), so soft materials still resolve contact.
+    pub max_dt: f64,
+    pub gravity: [f64; 3],
+    /// Ground plane height (y) in the domain; `None` leaves only the domain walls.
+    pub ground: Option<f64>,
+    /// Coulomb friction coefficient of the ground.
+    pub friction: f64,
+    /// Velocity damping rate (1/s) applied on the grid.
+    pub damping: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings { grid: 64, cfl: 0.5, max_dt: 2e-4, gravity: [0.0, -9.8, 0.0], ground: Some(0.05), friction: 0.5, damping: 0.0 }
+    }
+}
+
+/// Cells next to each domain face where the walls act; particle stencils never leave the grid.
+const WALL_CELLS: usize = 3;
+
+#[derive(Clone, Copy, Debug)]
+pub struct Particle {
+    pub x: Vec3,
+    pub v: Vec3,
+    /// APIC affine velocity field.
+    pub c: Mat3,
+    /// Elastic deformation gradient minus the identity. Stored this way because f32 cannot
+    /// add a typical per-step strain increment (1e-6) to entries near 1 without losing most of
+    /// it: small strains then drift, and stiff bodies come out visibly too soft.
+    pub h: Mat3,
+    /// Transfer matrix for the next scatter: stress term + m C.
+    affine: Mat3,
+    /// Whether the current push acts on this particle.
+    pub pushed: bool,
+}
+
+impl Particle {
+    pub fn at_rest(x: Vec3) -> Particle {
+        Particle { x, v: Vec3::zeros(), c: Mat3::zeros(), h: Mat3::zeros(), affine: Mat3::zeros(), pushed: false }
+    }
+
+    /// The elastic deformation gradient F.
+    pub fn f(&self) -> Mat3 {
+        Mat3::identity() + self.h
+    }
+}
+
+/// A force spread evenly over the pushed particles until a time.
+#[derive(Clone, Copy, Debug)]
+pub struct Push {
+    pub total_force: Vec3,
+    pub until: f64,
+}
+
+/// An axis-aligned region whose grid nodes are held still (a clamp).
+#[derive(Clone, Copy, Debug)]
+pub struct Fixed {
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+}
+
+/// Why a simulation stopped early.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Unstable {
+    #[error("non-finite particle state at step {step}")]
+    NotFinite { step: u64 },
+    #[error("particle speed {speed:.3} exceeds one cell per step ({limit:.3}) at step {step}: the step is too large for this material or force")]
+    TooFast { step: u64, speed: f64, limit: f64 },
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepStats {
+    pub kinetic_energy: f64,
+    pub max_speed: f64,
+}
+
+pub struct Simulation {
+    pub settings: Settings,
+    pub material: Material,
+    constitutive: Constitutive,
+    pub grid: Grid,
+    pub particles: Vec<Particle>,
+    /// Massless points carried by the grid velocity (the label's surface cloud).
+    pub tracers: Vec<Vec3>,
+    pub particle_volume: Real,
+    pub particle_mass: Real,
+    pub dt: Real,
+    pub time: f64,
+    pub steps: u64,
+    pub push: Option<Push>,
+    pub fixed: Vec<Fixed>,
+    sorted: Vec<Particle>,
+    counts: Vec<u32>,
+}
+
+/// Particles per parallel work item in particle loops; fixed so reductions add in one order.
+const CHUNK: usize = 256;
+
+struct SharedNodes(*mut Node);
+unsafe impl Send for SharedNodes {}
+unsafe impl Sync for SharedNodes {}
+
+impl Simulation {
+    /// `particle_volume` is each particle's share of the body's rest volume.
+    pub fn new(positions: &[Vec3], particle_volume: f64, material: Material, settings: Settings) -> Result<Simulation, String> {
+        material.validate()?;
+        let grid = Grid::new(settings.grid);
+        let dt = settings.max_dt.min(material.max_dt(grid.dx as f64, settings.cfl));
+        if !(dt > 0.0) {
+            return Err(format!("no stable time step for {material:?}"));
+        }
+        let lo = (WALL_CELLS as Real) * grid.dx;
+        let hi = 1.0 - lo;
+        if let Some(p) = positions.iter().find(|p| p.iter().any(|c| !(lo..=hi).contains(c))) {
+            return Err(format!("particle at {p:?} lies outside the simulated domain [{lo}, {hi}]^3"));
+        }
+        Ok(Simulation {
+            constitutive: Constitutive::new(&material),
+            settings,
+            material,
+            grid,
+            particles: positions.iter().map(|&x| Particle::at_rest(x)).collect(),
+            tracers: Vec::new(),
+            particle_volume: particle_volume as Real,
+            particle_mass: (particle_volume * material.density) as Real,
+            dt: dt as Real,
+            time: 0.0,
+            steps: 0,
+            push: None,
+            fixed: Vec::new(),
+            sorted: Vec::new(),
+            counts: Vec::new(),
+        })
+    }
+
+    /// Overrides the time step; refuses one beyond the CFL limit of the material.
+    pub fn set_dt(&mut self, dt: f64) -> Result<(), String> {
+        let limit = self.material.max_dt(self.grid.dx as f64, 1.0);
+        if !(dt > 0.0 && dt <= limit) {
+            return Err(format!("time step {dt:e} s breaks the CFL limit {limit:e} s (dx {}, wave speed {:.3})", self.grid.dx, self.material.wave_speed()));
+        }
+        self.dt = dt as Real;
+        Ok(())
+    }
+
+    pub fn total_mass(&self) -> f64 {
+        self.particles.len() as f64 * self.particle_mass as f64
+    }
+
+    /// Advances one step; returns kinetic energy and the fastest particle, or why it blew up.
+    pub fn step(&mut self) -> Result<StepStats, Unstable> {
+        self.sort_particles();
+        self.activate_blocks();
+        self.scatter();
+        self.update_grid();
+        let stats = self.gather();
+        self.advect_tracers();
+        self.time += self.dt as f64;
+        self.steps += 1;
+        if !(stats.kinetic_energy.is_finite() && stats.max_speed.is_finite()) {
+            return Err(Unstable::NotFinite { step: self.steps });
+        }
+        let limit = (self.grid.dx / self.dt) as f64;
+        if stats.max_speed > limit {
+            return Err(Unstable::TooFast { step: self.steps, speed: stats.max_speed, limit });
+        }
+        Ok(stats)
+    }
+
+    fn base_block(&self, x: &Vec3) -> usize {
+        let g = &self.grid;
+        let base = [0, 1, 2].map(|a| stencil(x[a] * g.inv_dx).0);
+        g.block_of(base)
+    }
+
+    /// Stable counting sort of the particles by the block their stencil starts in, so each
+    /// block's particles are contiguous (and in a thread-independent order) for the scatter.
+    fn sort_particles(&mut self) {
+        let blocks = self.grid.nb.pow(3);
+        self.counts.clear();
+        self.counts.resize(blocks + 1, 0);
+        let keys: Vec<u32> = self.particles.par_iter().with_min_len(CHUNK).map(|p| self.base_block(&p.x) as u32).collect();
+        for &k in &keys {
+            self.counts[k as usize + 1] += 1;
+        }
+        for b in 0..blocks {
+            self.counts[b + 1] += self.counts[b];
+        }
+        let mut next = self.counts.clone();
+        self.sorted.clear();
+        self.sorted.resize(self.particles.len(), Particle::at_rest(Vec3::zeros()));
+        for (p, &k) in self.particles.iter().zip(&keys) {
+            let slot = &mut next[k as usize];
+            self.sorted[*slot as usize] = *p;
+            *slot += 1;
+        }
+        std::mem::swap(&mut self.particles, &mut self.sorted);
+    }
+
+    fn activate_blocks(&mut self) {
+        let blocks = self.grid.nb.pow(3);
+        for b in 0..blocks {
+            if self.counts[b + 1] > self.counts[b] {
+                self.grid.mark_stencil(b);
+            }
+        }
+        for t in 0..self.tracers.len() {
+            let b = self.base_block(&self.tracers[t]);
+            self.grid.mark_stencil(b);
+        }
+        self.grid.activate_marked();
+    }
+
+    fn scatter(&mut self) {
+        let g = &self.grid;
+        let (dx, inv_dx, dt) = (g.dx, g.inv_dx, self.dt);
+        let mass = self.particle_mass;
+        let push_force = match self.push {
+            Some(p) if self.time < p.until => {
+                let n = self.particles.iter().filter(|q| q.pushed).count().max(1);
+                Some(p.total_force / n as Real)
+            }
+            _ => None,
+        };
+        let blocks = g.nb.pow(3);
+        let mut by_colour: [Vec<(u32, u32)>; 8] = Default::default();
+        for b in 0..blocks {
+            let (s, e) = (self.counts[b], self.counts[b + 1]);
+            if e > s {
+                by_colour[g.colour(b)].push((s, e));
+            }
+        }
+        let nodes = SharedNodes(self.grid.nodes.as_mut_ptr());
+        let nodes = &nodes;
+        let grid = &self.grid;
+        let particles = &self.particles;
+        for ranges in &by_colour {
+            ranges.par_iter().for_each(|&(s, e)| {
+                for p in &particles[s as usize..e as usize] {
+                    let (mut base, mut fx, mut w) = ([0usize; 3], Vec3::zeros(), [[0.0; 3]; 3]);
+                    for a in 0..3 {
+                        (base[a], fx[a], w[a]) = stencil(p.x[a] * inv_dx);
+                    }
+                    let mut momentum = p.v * mass;
+                    if let (true, Some(f)) = (p.pushed, push_force) {
+                        momentum += f * dt;
+                    }
+                    // Contribution at offset o: w * (m v + A (o - fx) dx) = w * (q + A' o).
+                    let a = p.affine * dx;
+                    let q = momentum - a * fx;
+                    for i in 0..3 {
+                        let qi = q + a.column(0) * i as Real;
+                        for j in 0..3 {
+                            let qij = qi + a.column(1) * j as Real;
+                            let wij = w[0][i] * w[1][j];
+                            for k in 0..3 {
+                                let qk = qij + a.column(2) * k as Real;
+                                let wt = wij * w[2][k];
+                                let idx = grid.index(base[0] + i, base[1] + j, base[2] + k);
+                                // SAFETY: blocks of one colour touch disjoint nodes (see grid.rs),
+                                // and each block's particles are handled by one thread.
+                                let node = unsafe { &mut *nodes.0.add(idx) };
+                                node[0] += wt * qk[0];
+                                node[1] += wt * qk[1];
+                                node[2] += wt * qk[2];
+                                node[3] += wt * mass;
+                            }
+                        }
+                    }
+                }
+            });
+        }
+    }
+
+    fn update_grid(&mut self) {
+        let n = self.grid.n;
+        let dx = self.grid.dx;
+        let dt = self.dt;
+        let gravity = Vec3::new(self.settings.gravity[0] as Real, self.settings.gravity[1] as Real, self.settings.gravity[2] as Real);
+        let decay = (-(self.settings.damping * dt as f64)).exp() as Real;
+        let ground = self.settings.ground.map(|h| h as Real);
+        let mu = self.settings.friction as Real;
+        let fixed: Vec<([Real; 3], [Real; 3])> = self.fixed.iter().map(|f| (f.lo.map(|c| c as Real), f.hi.map(|c| c as Real))).collect();
+        let nodes = SharedNodes(self.grid.nodes.as_mut_ptr());
+        let nodes = &nodes;
+        let grid = &self.grid;
+        let active = &grid.active;
+        active.par_iter().for_each(|&b| {
+            let b = b as usize;
+            for l in 0..Grid::BLOCK_NODES {
+                let idx = b * Grid::BLOCK_NODES + l;
+                // SAFETY: every active block is visited by exactly one task.
+                let node = unsafe { &mut *nodes.0.add(idx) };
+                if node[3] <= 0.0 {
+                    *node = [0.0; 4];
+                    continue;
+                }
+                let ijk = grid.node_coords(b, l);
+                let pos = ijk.map(|c| c as Real * dx);
+                let mut v = Vec3::new(node[0], node[1], node[2]) / node[3];
+                v = (v + gravity * dt) * decay;
+                if let Some(h) = ground {
+                    if pos[1] <= h && v[1] < 0.0 {
+                        let normal_speed = -v[1];
+                        v[1] = 0.0;
+                        let tangential = v.norm();
+                        if tangential > 0.0 {
+                            v *= (tangential - mu * normal_speed).max(0.0) / tangential;
+                        }
+                    }
+                }
+                for a in 0..3 {
+                    if (ijk[a] < WALL_CELLS && v[a] < 0.0) || (ijk[a] + WALL_CELLS >= n && v[a] > 0.0) {
+                        v[a] = 0.0;
+                    }
+                }
+                if fixed.iter().any(|(lo, hi)| (0..3).all(|a| pos[a] >= lo[a] && pos[a] <= hi[a])) {
+                    v = Vec3::zeros();
+                }
+                *node = [v[0], v[1], v[2], node[3]];
+            }
+        });
+    }
+
+    fn gather(&mut self) -> StepStats {
+        let g = &self.grid;
+        let (dx, inv_dx, dt) = (g.dx, g.inv_dx, self.dt);
+        let mass = self.particle_mass;
+        let stress_scale = -dt * self.particle_volume * 4.0 * inv_dx * inv_dx;
+        let model = self.constitutive;
+        let (lo, hi) = (dx, (g.n as Real - 2.0) * dx);
+        let partial: Vec<StepStats> = self
+            .particles
+            .par_chunks_mut(CHUNK)
+            .map(|chunk| {
+                let mut stats = StepStats::default();
+                for p in chunk {
+                    let (mut base, mut fx, mut w) = ([0usize; 3], Vec3::zeros(), [[0.0; 3]; 3]);
+                    for a in 0..3 {
+                        (base[a], fx[a], w[a]) = stencil(p.x[a] * inv_dx);
+                    }
+                    let mut v = Vec3::zeros();
+                    let mut b = Mat3::zeros();
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            let wij = w[0][i] * w[1][j];
+                            for k in 0..3 {
+                                let wt = wij * w[2][k];
+                                let node = &g.nodes[g.index(base[0] + i, base[1] + j, base[2] + k)];
+                                let gv = Vec3::new(node[0], node[1], node[2]);
+                                let dpos = Vec3::new(i as Real, j as Real, k as Real) - fx;
+                                v += gv * wt;
+                                b += (gv * wt) * dpos.transpose();
+                            }
+                        }
+                    }
+                    p.v = v;
+                    p.c = b * (4.0 * inv_dx);
+                    p.x += v * dt;
+                    for a in 0..3 {
+                        p.x[a] = p.x[a].clamp(lo, hi);
+                    }
+                    let grad_v = p.c * dt;
+                    p.h += grad_v + grad_v * p.h;
+                    let mut f = p.f();
+                    let mut svd = svd3(&f);
+                    if let Some((projected_f, projected)) = model.plastic_projection(&svd) {
+                        p.h = projected_f - Mat3::identity();
+                        (f, svd) = (projected_f, projected);
+                    }
+                    p.affine = model.kirchhoff(&f, &svd) * stress_scale + p.c * mass;
+                    let speed = v.norm() as f64;
+                    stats.kinetic_energy += 0.5 * mass as f64 * speed * speed;
+                    stats.max_speed = if speed.is_nan() { f64::NAN } else { stats.max_speed.max(speed) };
+                }
+                stats
+            })
+            .collect();
+        partial.iter().fold(StepStats::default(), |acc, s| StepStats {
+            kinetic_energy: acc.kinetic_energy + s.kinetic_energy,
+            max_speed: if s.max_speed.is_nan() || acc.max_speed.is_nan() { f64::NAN } else { acc.max_speed.max(s.max_speed) },
+        })
+    }
+
+    fn advect_tracers(&mut self) {
+        let g = &self.grid;
+        let (dx, inv_dx, dt) = (g.dx, g.inv_dx, self.dt);
+        let (lo, hi) = (dx, (g.n as Real - 2.0) * dx);
+        self.tracers.par_chunks_mut(CHUNK).for_each(|chunk| {
+            for x in chunk {
+                let (mut base, mut w) = ([0usize; 3], [[0.0; 3]; 3]);
+                for a in 0..3 {
+                    (base[a], _, w[a]) = stencil(x[a] * inv_dx);
+                }
+                let mut v = Vec3::zeros();
+                for i in 0..3 {
+                    for j in 0..3 {
+                        for k in 0..3 {
+                            let node = &g.nodes[g.index(base[0] + i, base[1] + j, base[2] + k)];
+                            v += Vec3::new(node[0], node[1], node[2]) * (w[0][i] * w[1][j] * w[2][k]);
+                        }
+                    }
+                }
+                *x += v * dt;
+                for a in 0..3 {
+                    x[a] = x[a].clamp(lo, hi);
+                }
+            }
+        });
+    }
+
+    /// Mass on the grid's active nodes after the last scatter.
+    pub fn grid_mass(&self) -> f64 {
+        self.grid.active.iter().flat_map(|&b| self.grid.nodes[b as usize * Grid::BLOCK_NODES..][..Grid::BLOCK_NODES].iter()).map(|n| n[3] as f64).sum()
+    }
+
+    /// Total linear momentum of the particles.
+    pub fn momentum(&self) -> [f64; 3] {
+        let mut m = [0.0; 3];
+        for p in &self.particles {
+            for a in 0..3 {
+                m[a] += (p.v[a] * self.particle_mass) as f64;
+            }
+        }
+        m
+    }
+
+    /// Total angular momentum about the origin, including APIC's affine part (m D C^T terms
+    /// vanish for quadratic B-splines' D = dx^2/4 I, leaving m (x cross v) + m dx^2/4 eps:C).
+    pub fn angular_momentum(&self) -> [f64; 3] {
+        let d = (self.grid.dx * self.grid.dx / 4.0) as f64;
+        let m = self.particle_mass as f64;
+        let mut l = [0.0f64; 3];
+        for p in &self.particles {
+            let x = p.x.cast::<f64>();
+            let v = p.v.cast::<f64>();
+            let c = p.c.cast::<f64>();
+            let xv = x.cross(&v);
+            // Affine part: m D eps_{abc} C_{cb}.
+            let spin = [c[(2, 1)] - c[(1, 2)], c[(0, 2)] - c[(2, 0)], c[(1, 0)] - c[(0, 1)]];
+            for a in 0..3 {
+                l[a] += m * (xv[a] + d * spin[a]);
+            }
+        }
+        l
+    }
+}
