@@ -3,6 +3,7 @@
 mod atomic;
 mod bench;
 mod bench_labels;
+mod bench_mpm;
 mod bench_refine;
 mod cache;
 mod hands;
@@ -106,6 +107,16 @@ enum Command {
         #[arg(long, default_value_t = 500)]
         ik_targets: usize,
     },
+    /// MLS-MPM speed: particle-steps per CPU-second on a 10k-particle plastic cube on a 64^3
+    /// grid, next to the same scene in Taichi's CPU backend (scripts/bench.sh mpm installs it).
+    BenchMpm {
+        /// Measured steps (after 50 warm-up steps).
+        #[arg(long, default_value_t = 1000)]
+        steps: usize,
+        /// Also measure with this many threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+    },
     /// Re-derive every stored rigid label: NMS contacts from its heatmap, palm initialization,
     /// the friction-cone force step for its wrench, and a physics check in rapier; print success
     /// per hand with failure reasons and timings, and write a JSON report.
@@ -170,6 +181,7 @@ fn main() -> ExitCode {
         Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
         }
+        Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
         Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
         Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),
         Command::BenchRefine { meshes, hands, objects, examples } => bench_refine::bench_refine(&meshes, &hands, objects, examples),

@@ -49,6 +49,19 @@ impl Grid {
         b * BLOCK_NODES + ((i % BLOCK) * BLOCK + j % BLOCK) * BLOCK + k % BLOCK
     }
 
+    /// The node index is separable: index(i, j, k) = x[i] + y[j] + z[k] for the three nodes a
+    /// stencil starting at `base` covers on each axis. Stencil loops add three numbers per node
+    /// instead of recomputing block and local coordinates.
+    #[inline(always)]
+    pub fn stencil_offsets(&self, base: [usize; 3]) -> [[usize; 3]; 3] {
+        let strides = [self.nb * self.nb * BLOCK_NODES, self.nb * BLOCK_NODES, BLOCK_NODES];
+        let local = [BLOCK * BLOCK, BLOCK, 1];
+        std::array::from_fn(|a| std::array::from_fn(|o| {
+            let c = base[a] + o;
+            (c / BLOCK) * strides[a] + (c % BLOCK) * local[a]
+        }))
+    }
+
     pub fn block_of(&self, base: [usize; 3]) -> usize {
         ((base[0] / BLOCK) * self.nb + base[1] / BLOCK) * self.nb + base[2] / BLOCK
     }

@@ -4,7 +4,7 @@
 
 use super::grid::{stencil, Grid, Node};
 use super::material::{Constitutive, Material};
-use super::svd::svd3;
+use super::svd::svd3_warm;
 use super::{Mat3, Real, Vec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -48,13 +48,15 @@ pub struct Particle {
     pub h: Mat3,
     /// Transfer matrix for the next scatter: stress term + m C.
     affine: Mat3,
+    /// Right singular vectors of F from the last step, the warm start of the next SVD.
+    svd_v: Mat3,
     /// Whether the current push acts on this particle.
     pub pushed: bool,
 }
 
 impl Particle {
     pub fn at_rest(x: Vec3) -> Particle {
-        Particle { x, v: Vec3::zeros(), c: Mat3::zeros(), h: Mat3::zeros(), affine: Mat3::zeros(), pushed: false }
+        Particle { x, v: Vec3::zeros(), c: Mat3::zeros(), h: Mat3::zeros(), affine: Mat3::zeros(), svd_v: Mat3::identity(), pushed: false }
     }
 
     /// The elastic deformation gradient F.
@@ -107,9 +109,15 @@ pub struct Simulation {
     pub steps: u64,
     pub push: Option<Push>,
     pub fixed: Vec<Fixed>,
+    /// Wall seconds spent per phase: sort, activate, scatter, grid update, gather, tracers.
+    pub phase_seconds: [f64; 6],
     sorted: Vec<Particle>,
+    order: Vec<u32>,
     counts: Vec<u32>,
 }
+
+/// Steps between physical reorderings of the particle array (see `sort_particles`).
+const REORDER_EVERY: u64 = 32;
 
 /// Particles per parallel work item in particle loops; fixed so reductions add in one order.
 const CHUNK: usize = 256;
@@ -146,7 +154,9 @@ impl Simulation {
             steps: 0,
             push: None,
             fixed: Vec::new(),
+            phase_seconds: [0.0; 6],
             sorted: Vec::new(),
+            order: Vec::new(),
             counts: Vec::new(),
         })
     }
@@ -167,12 +177,24 @@ impl Simulation {
 
     /// Advances one step; returns kinetic energy and the fastest particle, or why it blew up.
     pub fn step(&mut self) -> Result<StepStats, Unstable> {
+        let mut clock = std::time::Instant::now();
+        let mut lap = |phase: usize, seconds: &mut [f64; 6]| {
+            let now = std::time::Instant::now();
+            seconds[phase] += (now - clock).as_secs_f64();
+            clock = now;
+        };
         self.sort_particles();
+        lap(0, &mut self.phase_seconds);
         self.activate_blocks();
+        lap(1, &mut self.phase_seconds);
         self.scatter();
+        lap(2, &mut self.phase_seconds);
         self.update_grid();
+        lap(3, &mut self.phase_seconds);
         let stats = self.gather();
+        lap(4, &mut self.phase_seconds);
         self.advect_tracers();
+        lap(5, &mut self.phase_seconds);
         self.time += self.dt as f64;
         self.steps += 1;
         if !(stats.kinetic_energy.is_finite() && stats.max_speed.is_finite()) {
@@ -191,8 +213,10 @@ impl Simulation {
         g.block_of(base)
     }
 
-    /// Stable counting sort of the particles by the block their stencil starts in, so each
-    /// block's particles are contiguous (and in a thread-independent order) for the scatter.
+    /// Stable counting sort of particle indices by the block their stencil starts in, so each
+    /// block's particles form one run of `order` (in a thread-independent order) for the
+    /// scatter. Every REORDER_EVERY steps the particles themselves are moved into that order,
+    /// which keeps the scatter's memory access local without copying them every step.
     fn sort_particles(&mut self) {
         let blocks = self.grid.nb.pow(3);
         self.counts.clear();
@@ -205,14 +229,19 @@ impl Simulation {
             self.counts[b + 1] += self.counts[b];
         }
         let mut next = self.counts.clone();
-        self.sorted.clear();
-        self.sorted.resize(self.particles.len(), Particle::at_rest(Vec3::zeros()));
-        for (p, &k) in self.particles.iter().zip(&keys) {
+        self.order.clear();
+        self.order.resize(self.particles.len(), 0);
+        for (i, &k) in keys.iter().enumerate() {
             let slot = &mut next[k as usize];
-            self.sorted[*slot as usize] = *p;
+            self.order[*slot as usize] = i as u32;
             *slot += 1;
         }
-        std::mem::swap(&mut self.particles, &mut self.sorted);
+        if self.steps % REORDER_EVERY == 0 {
+            self.sorted.clear();
+            self.sorted.extend(self.order.iter().map(|&i| self.particles[i as usize]));
+            std::mem::swap(&mut self.particles, &mut self.sorted);
+            self.order.iter_mut().enumerate().for_each(|(i, o)| *o = i as u32);
+        }
     }
 
     fn activate_blocks(&mut self) {
@@ -252,13 +281,16 @@ impl Simulation {
         let nodes = &nodes;
         let grid = &self.grid;
         let particles = &self.particles;
+        let order = &self.order;
         for ranges in &by_colour {
             ranges.par_iter().for_each(|&(s, e)| {
-                for p in &particles[s as usize..e as usize] {
+                for &pi in &order[s as usize..e as usize] {
+                    let p = &particles[pi as usize];
                     let (mut base, mut fx, mut w) = ([0usize; 3], Vec3::zeros(), [[0.0; 3]; 3]);
                     for a in 0..3 {
                         (base[a], fx[a], w[a]) = stencil(p.x[a] * inv_dx);
                     }
+                    let off = grid.stencil_offsets(base);
                     let mut momentum = p.v * mass;
                     if let (true, Some(f)) = (p.pushed, push_force) {
                         momentum += f * dt;
@@ -274,7 +306,7 @@ impl Simulation {
                             for k in 0..3 {
                                 let qk = qij + a.column(2) * k as Real;
                                 let wt = wij * w[2][k];
-                                let idx = grid.index(base[0] + i, base[1] + j, base[2] + k);
+                                let idx = off[0][i] + off[1][j] + off[2][k];
                                 // SAFETY: blocks of one colour touch disjoint nodes (see grid.rs),
                                 // and each block's particles are handled by one thread.
                                 let node = unsafe { &mut *nodes.0.add(idx) };
@@ -357,21 +389,25 @@ impl Simulation {
                     for a in 0..3 {
                         (base[a], fx[a], w[a]) = stencil(p.x[a] * inv_dx);
                     }
-                    let mut v = Vec3::zeros();
-                    let mut b = Mat3::zeros();
+                    let off = g.stencil_offsets(base);
+                    // B = sum w v (o - fx)^T. Summing w v per offset along each axis first
+                    // gives v and sum w v o^T from 12 additions a node instead of 24 flops.
+                    let mut per_axis = [[Vec3::zeros(); 3]; 3];
                     for i in 0..3 {
                         for j in 0..3 {
                             let wij = w[0][i] * w[1][j];
                             for k in 0..3 {
-                                let wt = wij * w[2][k];
-                                let node = &g.nodes[g.index(base[0] + i, base[1] + j, base[2] + k)];
-                                let gv = Vec3::new(node[0], node[1], node[2]);
-                                let dpos = Vec3::new(i as Real, j as Real, k as Real) - fx;
-                                v += gv * wt;
-                                b += (gv * wt) * dpos.transpose();
+                                let node = &g.nodes[off[0][i] + off[1][j] + off[2][k]];
+                                let wv = Vec3::new(node[0], node[1], node[2]) * (wij * w[2][k]);
+                                per_axis[0][i] += wv;
+                                per_axis[1][j] += wv;
+                                per_axis[2][k] += wv;
                             }
                         }
                     }
+                    let v = per_axis[0][0] + per_axis[0][1] + per_axis[0][2];
+                    let moment = |a: usize| per_axis[a][1] + per_axis[a][2] * 2.0;
+                    let b = Mat3::from_columns(&[moment(0), moment(1), moment(2)]) - v * fx.transpose();
                     p.v = v;
                     p.c = b * (4.0 * inv_dx);
                     p.x += v * dt;
@@ -381,7 +417,7 @@ impl Simulation {
                     let grad_v = p.c * dt;
                     p.h += grad_v + grad_v * p.h;
                     let mut f = p.f();
-                    let mut svd = svd3(&f);
+                    let mut svd = svd3_warm(&f, &mut p.svd_v);
                     if let Some((projected_f, projected)) = model.plastic_projection(&svd) {
                         p.h = projected_f - Mat3::identity();
                         (f, svd) = (projected_f, projected);
@@ -410,11 +446,12 @@ impl Simulation {
                 for a in 0..3 {
                     (base[a], _, w[a]) = stencil(x[a] * inv_dx);
                 }
+                let off = g.stencil_offsets(base);
                 let mut v = Vec3::zeros();
                 for i in 0..3 {
                     for j in 0..3 {
                         for k in 0..3 {
-                            let node = &g.nodes[g.index(base[0] + i, base[1] + j, base[2] + k)];
+                            let node = &g.nodes[off[0][i] + off[1][j] + off[2][k]];
                             v += Vec3::new(node[0], node[1], node[2]) * (w[0][i] * w[1][j] * w[2][k]);
                         }
                     }

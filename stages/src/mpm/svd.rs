@@ -23,9 +23,30 @@ pub struct Svd {
 const SWEEPS: usize = 4;
 
 pub fn svd3(f: &Mat3) -> Svd {
-    let mut s = f.transpose() * f;
     let mut v = Mat3::identity();
-    for _ in 0..SWEEPS {
+    decompose(f, &mut v, SWEEPS)
+}
+
+/// Like [`svd3`], starting the Jacobi iteration from the V of the previous step: a particle's F
+/// changes little per step, so V^T F^T F V is usually already nearly diagonal and a single
+/// sweep restores float precision. Sweeps stop once the off-diagonal part is at rounding level,
+/// so cold or nearly degenerate cases still get up to the full count. `v` is updated in place.
+pub fn svd3_warm(f: &Mat3, v: &mut Mat3) -> Svd {
+    decompose(f, v, SWEEPS)
+}
+
+/// Off-diagonal mass, relative to the trace, below which a sweep changes nothing in f32/f64.
+const CONVERGED: Real = 4.0 * Real::EPSILON;
+
+fn decompose(f: &Mat3, v_start: &mut Mat3, max_sweeps: usize) -> Svd {
+    // A V carried over many steps drifts off orthogonality by rounding: rebuild it first.
+    let mut v = orthonormalized(v_start);
+    let mut s = v.transpose() * (f.transpose() * f) * v;
+    for _ in 0..max_sweeps {
+        let off = s[(0, 1)].abs() + s[(0, 2)].abs() + s[(1, 2)].abs();
+        if off <= CONVERGED * (s[(0, 0)] + s[(1, 1)] + s[(2, 2)]) {
+            break;
+        }
         for (p, q) in [(0, 1), (0, 2), (1, 2)] {
             jacobi_rotate(&mut s, &mut v, p, q);
         }
@@ -41,11 +62,23 @@ pub fn svd3(f: &Mat3) -> Svd {
             v.set_column(b, &neg);
         }
     }
-    let (u, r) = givens_qr(&(f * v));
-    Svd { u, sigma: Vec3::new(r[(0, 0)], r[(1, 1)], r[(2, 2)]), v }
+    *v_start = v;
+    let (u, sigma) = gram_schmidt_qr(&(f * v));
+    Svd { u, sigma, v }
 }
 
-/// One Jacobi rotation in the (p, q) plane zeroing s[p][q]; accumulates it into v.
+/// Gram-Schmidt on the first two columns, the third as their cross product (a rotation).
+fn orthonormalized(m: &Mat3) -> Mat3 {
+    let a = m.column(0).normalize();
+    let b = m.column(1) - a * a.dot(&m.column(1));
+    let b = b.normalize();
+    let c = a.cross(&b);
+    Mat3::from_columns(&[a, b, c])
+}
+
+/// One Jacobi rotation in the (p, q) plane zeroing s[p][q]; accumulates it into v. Only the
+/// two rows and columns the rotation mixes are touched.
+#[inline(always)]
 fn jacobi_rotate(s: &mut Mat3, v: &mut Mat3, p: usize, q: usize) {
     let spq = s[(p, q)];
     if spq.abs() <= Real::MIN_POSITIVE {
@@ -55,40 +88,45 @@ fn jacobi_rotate(s: &mut Mat3, v: &mut Mat3, p: usize, q: usize) {
     let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
     let c = 1.0 / (t * t + 1.0).sqrt();
     let sn = t * c;
-    let mut j = Mat3::identity();
-    j[(p, p)] = c;
-    j[(q, q)] = c;
-    j[(p, q)] = sn;
-    j[(q, p)] = -sn;
-    *s = j.transpose() * *s * j;
+    let r = 3 - p - q;
+    let (srp, srq) = (s[(r, p)], s[(r, q)]);
+    s[(p, p)] -= t * spq;
+    s[(q, q)] += t * spq;
     s[(p, q)] = 0.0;
     s[(q, p)] = 0.0;
-    *v *= j;
+    s[(r, p)] = c * srp - sn * srq;
+    s[(p, r)] = s[(r, p)];
+    s[(r, q)] = sn * srp + c * srq;
+    s[(q, r)] = s[(r, q)];
+    for k in 0..3 {
+        let (vp, vq) = (v[(k, p)], v[(k, q)]);
+        v[(k, p)] = c * vp - sn * vq;
+        v[(k, q)] = sn * vp + c * vq;
+    }
 }
 
-/// B = Q R by three Givens rotations; Q is a rotation and R upper triangular with
-/// R[0][0], R[1][1] >= 0 (the sign of det B lands on R[2][2]).
-fn givens_qr(b: &Mat3) -> (Mat3, Mat3) {
-    let mut r = *b;
-    let mut q = Mat3::identity();
-    for (row_a, row_b, col) in [(0, 1, 0), (0, 2, 0), (1, 2, 1)] {
-        let (x, y) = (r[(row_a, col)], r[(row_b, col)]);
-        let h = (x * x + y * y).sqrt();
-        let (c, s) = if h > Real::MIN_POSITIVE { (x / h, y / h) } else { (1.0, 0.0) };
-        // G rotates rows a and b so that r[b][col] becomes zero.
-        for k in 0..3 {
-            let (ra, rb) = (r[(row_a, k)], r[(row_b, k)]);
-            r[(row_a, k)] = c * ra + s * rb;
-            r[(row_b, k)] = -s * ra + c * rb;
-        }
-        // Q accumulates G^T on the right.
-        for k in 0..3 {
-            let (qa, qb) = (q[(k, row_a)], q[(k, row_b)]);
-            q[(k, row_a)] = c * qa + s * qb;
-            q[(k, row_b)] = -s * qa + c * qb;
-        }
-    }
-    (q, r)
+/// B = Q R by Gram-Schmidt, keeping only R's diagonal: B = F V has (nearly) orthogonal columns
+/// once V diagonalizes F^T F, so the dropped off-diagonal entries are at rounding level. Q is a
+/// rotation; its third column is the cross product of the first two, so a reflection in F shows
+/// as a negative third singular value. Degenerate columns (a crushed particle) get an arbitrary
+/// orthogonal direction.
+fn gram_schmidt_qr(b: &Mat3) -> (Mat3, Vec3) {
+    let tiny = Real::MIN_POSITIVE.sqrt();
+    let b0 = b.column(0).into_owned();
+    let r0 = b0.norm();
+    let u0 = if r0 > tiny { b0 / r0 } else { Vec3::x() };
+    let b1 = b.column(1) - u0 * u0.dot(&b.column(1));
+    let r1 = b1.norm();
+    let u1 = if r1 > tiny {
+        b1 / r1
+    } else {
+        // Any unit vector orthogonal to u0.
+        let helper = if u0.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+        u0.cross(&helper).normalize()
+    };
+    let u2 = u0.cross(&u1);
+    let r2 = u2.dot(&b.column(2));
+    (Mat3::from_columns(&[u0, u1, u2]), Vec3::new(r0, r1, r2))
 }
 
 #[cfg(test)]
@@ -106,6 +144,47 @@ mod tests {
             assert!((m.determinant() - 1.0).abs() < 1e-5);
         }
         assert!(d.sigma[0] >= d.sigma[1] - 1e-6 && d.sigma[1] >= d.sigma[2].abs() - 1e-6, "{:?}", d.sigma);
+    }
+
+    #[test]
+    fn warm_start_tracks_a_slowly_changing_matrix() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..50 {
+            let mut f = Mat3::identity();
+            let mut v = Mat3::identity();
+            let rate = Mat3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            for step in 0..400 {
+                let jitter = Mat3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+                f = (Mat3::identity() + (rate + jitter) * 2e-3) * f;
+                let d = svd3_warm(&f, &mut v);
+                let back = d.u * Mat3::from_diagonal(&d.sigma) * d.v.transpose();
+                assert!((back - f).norm() / f.norm() < 1e-5, "step {step}: {f} -> {back}");
+                assert!((d.v.transpose() * d.v - Mat3::identity()).norm() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    #[ignore = "timing, run by hand"]
+    fn time_svd() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let ms: Vec<Mat3> = (0..100_000).map(|_| Mat3::identity() + Mat3::from_fn(|_, _| rng.random_range(-0.05..0.05))).collect();
+        let t = std::time::Instant::now();
+        let mut acc = 0.0;
+        for _ in 0..10 {
+            for m in &ms {
+                acc += svd3(m).sigma[2];
+            }
+        }
+        println!("{:.1} ns per svd ({acc})", t.elapsed().as_secs_f64() * 1e9 / 1e6);
+        let mut vs: Vec<Mat3> = ms.iter().map(|m| svd3(m).v).collect();
+        let t = std::time::Instant::now();
+        for _ in 0..10 {
+            for (m, v) in ms.iter().zip(vs.iter_mut()) {
+                acc += svd3_warm(m, v).sigma[2];
+            }
+        }
+        println!("{:.1} ns per warm svd ({acc})", t.elapsed().as_secs_f64() * 1e9 / 1e6);
     }
 
     #[test]
