@@ -56,10 +56,14 @@ impl Grid {
     pub fn stencil_offsets(&self, base: [usize; 3]) -> [[usize; 3]; 3] {
         let strides = [self.nb * self.nb * BLOCK_NODES, self.nb * BLOCK_NODES, BLOCK_NODES];
         let local = [BLOCK * BLOCK, BLOCK, 1];
-        std::array::from_fn(|a| std::array::from_fn(|o| {
-            let c = base[a] + o;
-            (c / BLOCK) * strides[a] + (c % BLOCK) * local[a]
-        }))
+        let mut out = [[0; 3]; 3];
+        for a in 0..3 {
+            for o in 0..3 {
+                let c = base[a] + o;
+                out[a][o] = (c / BLOCK) * strides[a] + (c % BLOCK) * local[a];
+            }
+        }
+        out
     }
 
     pub fn block_of(&self, base: [usize; 3]) -> usize {
@@ -121,10 +125,13 @@ impl Grid {
 }
 
 /// Quadratic B-spline weights and the stencil's first node for one coordinate (in cells).
+/// Coordinates are positive (particles stay inside the walls), so truncation is the floor; it
+/// avoids a libm call on CPUs without SSE4.1 rounding.
 #[inline(always)]
 pub fn stencil(x_cells: Real) -> (usize, Real, [Real; 3]) {
-    let base = (x_cells - 0.5).floor();
-    let fx = x_cells - base;
+    debug_assert!(x_cells >= 0.5);
+    let base = (x_cells - 0.5) as usize;
+    let fx = x_cells - base as Real;
     let w = [0.5 * (1.5 - fx) * (1.5 - fx), 0.75 - (fx - 1.0) * (fx - 1.0), 0.5 * (fx - 0.5) * (fx - 0.5)];
-    (base as usize, fx, w)
+    (base, fx, w)
 }

@@ -116,8 +116,29 @@ pub struct Simulation {
     counts: Vec<u32>,
 }
 
+/// Steps between re-orthonormalizations of the SVD warm starts.
+const RENORMALIZE_EVERY: u64 = 16;
+
 /// Steps between physical reorderings of the particle array (see `sort_particles`).
 const REORDER_EVERY: u64 = 32;
+
+#[inline(always)]
+fn add4(acc: &mut [Real; 4], x: &[Real; 4]) {
+    for l in 0..4 {
+        acc[l] += x[l];
+    }
+}
+
+/// A point's quadratic B-spline stencil: fractional offsets (in cells) from the first node,
+/// weights per axis, and the node index offsets per axis (see `Grid::stencil_offsets`).
+#[inline(always)]
+fn particle_stencil(g: &Grid, x: &Vec3) -> (Vec3, [[Real; 3]; 3], [[usize; 3]; 3]) {
+    let (mut base, mut fx, mut w) = ([0usize; 3], Vec3::zeros(), [[0.0; 3]; 3]);
+    for a in 0..3 {
+        (base[a], fx[a], w[a]) = stencil(x[a] * g.inv_dx);
+    }
+    (fx, w, g.stencil_offsets(base))
+}
 
 /// Particles per parallel work item in particle loops; fixed so reductions add in one order.
 const CHUNK: usize = 256;
@@ -207,6 +228,7 @@ impl Simulation {
         Ok(stats)
     }
 
+    #[inline(always)]
     fn base_block(&self, x: &Vec3) -> usize {
         let g = &self.grid;
         let base = [0, 1, 2].map(|a| stencil(x[a] * g.inv_dx).0);
@@ -260,7 +282,7 @@ impl Simulation {
 
     fn scatter(&mut self) {
         let g = &self.grid;
-        let (dx, inv_dx, dt) = (g.dx, g.inv_dx, self.dt);
+        let (dx, dt) = (g.dx, self.dt);
         let mass = self.particle_mass;
         let push_force = match self.push {
             Some(p) if self.time < p.until => {
@@ -286,36 +308,38 @@ impl Simulation {
             ranges.par_iter().for_each(|&(s, e)| {
                 for &pi in &order[s as usize..e as usize] {
                     let p = &particles[pi as usize];
-                    let (mut base, mut fx, mut w) = ([0usize; 3], Vec3::zeros(), [[0.0; 3]; 3]);
-                    for a in 0..3 {
-                        (base[a], fx[a], w[a]) = stencil(p.x[a] * inv_dx);
-                    }
-                    let off = grid.stencil_offsets(base);
+                    let (fx, w, off) = particle_stencil(grid, &p.x);
                     let mut momentum = p.v * mass;
                     if let (true, Some(f)) = (p.pushed, push_force) {
                         momentum += f * dt;
                     }
-                    // Contribution at offset o: w * (m v + A (o - fx) dx) = w * (q + A' o).
+                    // Contribution at offset o: w * (m v + A (o - fx) dx) = w * (q + A' o). The
+                    // fourth lane carries the mass, so each node update is one 4-wide multiply-add.
                     let a = p.affine * dx;
                     let q = momentum - a * fx;
+                    let col = |c: usize| [a[(0, c)], a[(1, c)], a[(2, c)], 0.0];
+                    let (a0, a1, a2) = (col(0), col(1), col(2));
+                    let mut qi = [q[0], q[1], q[2], mass];
                     for i in 0..3 {
-                        let qi = q + a.column(0) * i as Real;
+                        let mut qij = qi;
                         for j in 0..3 {
-                            let qij = qi + a.column(1) * j as Real;
                             let wij = w[0][i] * w[1][j];
+                            let row = off[0][i] + off[1][j];
+                            let mut qk = qij;
                             for k in 0..3 {
-                                let qk = qij + a.column(2) * k as Real;
                                 let wt = wij * w[2][k];
-                                let idx = off[0][i] + off[1][j] + off[2][k];
                                 // SAFETY: blocks of one colour touch disjoint nodes (see grid.rs),
-                                // and each block's particles are handled by one thread.
-                                let node = unsafe { &mut *nodes.0.add(idx) };
-                                node[0] += wt * qk[0];
-                                node[1] += wt * qk[1];
-                                node[2] += wt * qk[2];
-                                node[3] += wt * mass;
+                                // each block's particles are handled by one thread, and stencils
+                                // stay inside the grid (positions are clamped in the gather).
+                                let node = unsafe { &mut *nodes.0.add(row + off[2][k]) };
+                                for l in 0..4 {
+                                    node[l] += wt * qk[l];
+                                }
+                                add4(&mut qk, &a2);
                             }
+                            add4(&mut qij, &a1);
                         }
+                        add4(&mut qi, &a0);
                     }
                 }
             });
@@ -379,32 +403,33 @@ impl Simulation {
         let stress_scale = -dt * self.particle_volume * 4.0 * inv_dx * inv_dx;
         let model = self.constitutive;
         let (lo, hi) = (dx, (g.n as Real - 2.0) * dx);
+        let renormalize = self.steps % RENORMALIZE_EVERY == 0;
         let partial: Vec<StepStats> = self
             .particles
             .par_chunks_mut(CHUNK)
             .map(|chunk| {
                 let mut stats = StepStats::default();
                 for p in chunk {
-                    let (mut base, mut fx, mut w) = ([0usize; 3], Vec3::zeros(), [[0.0; 3]; 3]);
-                    for a in 0..3 {
-                        (base[a], fx[a], w[a]) = stencil(p.x[a] * inv_dx);
-                    }
-                    let off = g.stencil_offsets(base);
+                    let (fx, w, off) = particle_stencil(g, &p.x);
                     // B = sum w v (o - fx)^T. Summing w v per offset along each axis first
                     // gives v and sum w v o^T from 12 additions a node instead of 24 flops.
-                    let mut per_axis = [[Vec3::zeros(); 3]; 3];
+                    let mut per_axis = [[[0.0 as Real; 4]; 3]; 3];
                     for i in 0..3 {
                         for j in 0..3 {
                             let wij = w[0][i] * w[1][j];
+                            let row = off[0][i] + off[1][j];
                             for k in 0..3 {
-                                let node = &g.nodes[off[0][i] + off[1][j] + off[2][k]];
-                                let wv = Vec3::new(node[0], node[1], node[2]) * (wij * w[2][k]);
-                                per_axis[0][i] += wv;
-                                per_axis[1][j] += wv;
-                                per_axis[2][k] += wv;
+                                let node = &g.nodes[row + off[2][k]];
+                                let wt = wij * w[2][k];
+                                let wv: [Real; 4] = std::array::from_fn(|l| node[l] * wt);
+                                add4(&mut per_axis[0][i], &wv);
+                                add4(&mut per_axis[1][j], &wv);
+                                add4(&mut per_axis[2][k], &wv);
                             }
                         }
                     }
+                    let v3 = |a: [Real; 4]| Vec3::new(a[0], a[1], a[2]);
+                    let per_axis = per_axis.map(|axis| axis.map(v3));
                     let v = per_axis[0][0] + per_axis[0][1] + per_axis[0][2];
                     let moment = |a: usize| per_axis[a][1] + per_axis[a][2] * 2.0;
                     let b = Mat3::from_columns(&[moment(0), moment(1), moment(2)]) - v * fx.transpose();
@@ -417,7 +442,7 @@ impl Simulation {
                     let grad_v = p.c * dt;
                     p.h += grad_v + grad_v * p.h;
                     let mut f = p.f();
-                    let mut svd = svd3_warm(&f, &mut p.svd_v);
+                    let mut svd = svd3_warm(&f, &mut p.svd_v, renormalize);
                     if let Some((projected_f, projected)) = model.plastic_projection(&svd) {
                         p.h = projected_f - Mat3::identity();
                         (f, svd) = (projected_f, projected);
@@ -438,24 +463,24 @@ impl Simulation {
 
     fn advect_tracers(&mut self) {
         let g = &self.grid;
-        let (dx, inv_dx, dt) = (g.dx, g.inv_dx, self.dt);
+        let (dx, dt) = (g.dx, self.dt);
         let (lo, hi) = (dx, (g.n as Real - 2.0) * dx);
         self.tracers.par_chunks_mut(CHUNK).for_each(|chunk| {
             for x in chunk {
-                let (mut base, mut w) = ([0usize; 3], [[0.0; 3]; 3]);
-                for a in 0..3 {
-                    (base[a], _, w[a]) = stencil(x[a] * inv_dx);
-                }
-                let off = g.stencil_offsets(base);
-                let mut v = Vec3::zeros();
+                let (_, w, off) = particle_stencil(g, x);
+                let mut v = [0.0 as Real; 4];
                 for i in 0..3 {
                     for j in 0..3 {
+                        let wij = w[0][i] * w[1][j];
+                        let row = off[0][i] + off[1][j];
                         for k in 0..3 {
-                            let node = &g.nodes[off[0][i] + off[1][j] + off[2][k]];
-                            v += Vec3::new(node[0], node[1], node[2]) * (w[0][i] * w[1][j] * w[2][k]);
+                            let node = &g.nodes[row + off[2][k]];
+                            let wt = wij * w[2][k];
+                            add4(&mut v, &std::array::from_fn(|l| node[l] * wt));
                         }
                     }
                 }
+                let v = Vec3::new(v[0], v[1], v[2]);
                 *x += v * dt;
                 for a in 0..3 {
                     x[a] = x[a].clamp(lo, hi);

@@ -30,40 +30,48 @@ pub fn svd3(f: &Mat3) -> Svd {
 /// Like [`svd3`], starting the Jacobi iteration from the V of the previous step: a particle's F
 /// changes little per step, so V^T F^T F V is usually already nearly diagonal and a single
 /// sweep restores float precision. Sweeps stop once the off-diagonal part is at rounding level,
-/// so cold or nearly degenerate cases still get up to the full count. `v` is updated in place.
-pub fn svd3_warm(f: &Mat3, v: &mut Mat3) -> Svd {
+/// so cold or nearly degenerate cases still get up to the full count. `v` is updated in place;
+/// pass `renormalize` now and then (every few steps) to undo its rounding drift.
+pub fn svd3_warm(f: &Mat3, v: &mut Mat3, renormalize: bool) -> Svd {
+    if renormalize {
+        *v = orthonormalized(v);
+    }
     decompose(f, v, SWEEPS)
 }
 
 /// Off-diagonal mass, relative to the trace, below which a sweep changes nothing in f32/f64.
 const CONVERGED: Real = 4.0 * Real::EPSILON;
 
-fn decompose(f: &Mat3, v_start: &mut Mat3, max_sweeps: usize) -> Svd {
-    // A V carried over many steps drifts off orthogonality by rounding: rebuild it first.
-    let mut v = orthonormalized(v_start);
-    let mut s = v.transpose() * (f.transpose() * f) * v;
+fn decompose(f: &Mat3, v_io: &mut Mat3, max_sweeps: usize) -> Svd {
+    let mut v = *v_io;
+    // B = F V and S = B^T B = V^T F^T F V; each Jacobi rotation J turns them into B J and
+    // J^T S J, so B never has to be recomputed from F.
+    let mut b = f * v;
+    let mut s = b.transpose() * b;
     for _ in 0..max_sweeps {
         let off = s[(0, 1)].abs() + s[(0, 2)].abs() + s[(1, 2)].abs();
         if off <= CONVERGED * (s[(0, 0)] + s[(1, 1)] + s[(2, 2)]) {
             break;
         }
         for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-            jacobi_rotate(&mut s, &mut v, p, q);
+            jacobi_rotate(&mut s, &mut v, &mut b, p, q);
         }
     }
     // Order the eigenvalues of F^T F (squared singular values) from largest to smallest,
-    // swapping columns of V and flipping one sign so V stays a rotation.
+    // swapping columns of V and B and flipping one sign so V stays a rotation.
     let mut lambda = [s[(0, 0)], s[(1, 1)], s[(2, 2)]];
-    for (a, b) in [(0, 1), (0, 2), (1, 2)] {
-        if lambda[a] < lambda[b] {
-            lambda.swap(a, b);
-            v.swap_columns(a, b);
-            let neg = -v.column(b);
-            v.set_column(b, &neg);
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        if lambda[i] < lambda[j] {
+            lambda.swap(i, j);
+            for m in [&mut v, &mut b] {
+                m.swap_columns(i, j);
+                let neg = -m.column(j);
+                m.set_column(j, &neg);
+            }
         }
     }
-    *v_start = v;
-    let (u, sigma) = gram_schmidt_qr(&(f * v));
+    *v_io = v;
+    let (u, sigma) = gram_schmidt_qr(&b);
     Svd { u, sigma, v }
 }
 
@@ -79,7 +87,7 @@ fn orthonormalized(m: &Mat3) -> Mat3 {
 /// One Jacobi rotation in the (p, q) plane zeroing s[p][q]; accumulates it into v. Only the
 /// two rows and columns the rotation mixes are touched.
 #[inline(always)]
-fn jacobi_rotate(s: &mut Mat3, v: &mut Mat3, p: usize, q: usize) {
+fn jacobi_rotate(s: &mut Mat3, v: &mut Mat3, b: &mut Mat3, p: usize, q: usize) {
     let spq = s[(p, q)];
     if spq.abs() <= Real::MIN_POSITIVE {
         return;
@@ -98,10 +106,12 @@ fn jacobi_rotate(s: &mut Mat3, v: &mut Mat3, p: usize, q: usize) {
     s[(p, r)] = s[(r, p)];
     s[(r, q)] = sn * srp + c * srq;
     s[(q, r)] = s[(r, q)];
-    for k in 0..3 {
-        let (vp, vq) = (v[(k, p)], v[(k, q)]);
-        v[(k, p)] = c * vp - sn * vq;
-        v[(k, q)] = sn * vp + c * vq;
+    for m in [v, b] {
+        for k in 0..3 {
+            let (mp, mq) = (m[(k, p)], m[(k, q)]);
+            m[(k, p)] = c * mp - sn * mq;
+            m[(k, q)] = sn * mp + c * mq;
+        }
     }
 }
 
@@ -156,7 +166,7 @@ mod tests {
             for step in 0..400 {
                 let jitter = Mat3::from_fn(|_, _| rng.random_range(-1.0..1.0));
                 f = (Mat3::identity() + (rate + jitter) * 2e-3) * f;
-                let d = svd3_warm(&f, &mut v);
+                let d = svd3_warm(&f, &mut v, step % 16 == 0);
                 let back = d.u * Mat3::from_diagonal(&d.sigma) * d.v.transpose();
                 assert!((back - f).norm() / f.norm() < 1e-5, "step {step}: {f} -> {back}");
                 assert!((d.v.transpose() * d.v - Mat3::identity()).norm() < 1e-5);
@@ -181,7 +191,7 @@ mod tests {
         let t = std::time::Instant::now();
         for _ in 0..10 {
             for (m, v) in ms.iter().zip(vs.iter_mut()) {
-                acc += svd3_warm(m, v).sigma[2];
+                acc += svd3_warm(m, v, false).sigma[2];
             }
         }
         println!("{:.1} ns per warm svd ({acc})", t.elapsed().as_secs_f64() * 1e9 / 1e6);
