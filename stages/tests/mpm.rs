@@ -77,7 +77,7 @@ fn cantilever_error(grid: usize, h_cells: f64, length_cells: f64) -> f64 {
         y.iter().sum::<f64>() / y.len() as f64
     };
     let rest_y = mean_tip_y(&sim);
-    sim.push = Some(Push { total_force: Vec3::new(0.0, -force as Real, 0.0), until: f64::INFINITY });
+    sim.push = Some(Push::constant(Vec3::new(0.0, -force as Real, 0.0), 0.0, f64::INFINITY));
     run_for(&mut sim, 12.0 / omega);
     let deflection = rest_y - mean_tip_y(&sim);
     let error = (deflection - expected).abs() / expected;
@@ -111,7 +111,7 @@ fn dent(material: Material) -> (f64, f64) {
         let (rx, rz) = (p.x[0] as f64 - 0.5, p.x[2] as f64 - 0.5);
         p.pushed = rx * rx + rz * rz < 0.03 * 0.03 && p.x[1] as f64 > top - 1.5 * dx;
     }
-    sim.push = Some(Push { total_force: Vec3::new(0.0, -0.8, 0.0), until: sim.time + 0.1 });
+    sim.push = Some(Push::constant(Vec3::new(0.0, -0.8, 0.0), sim.time, sim.time + 0.1));
     let mut deepest: f64 = 0.0;
     while sim.time < 0.25 {
         sim.step().unwrap();
@@ -164,7 +164,7 @@ fn one_and_two_threads_give_identical_bytes() {
             for p in sim.particles.iter_mut() {
                 p.pushed = p.x[0] > 0.57;
             }
-            sim.push = Some(Push { total_force: Vec3::new(-0.3, 0.1, 0.05), until: 0.02 });
+            sim.push = Some(Push::constant(Vec3::new(-0.3, 0.1, 0.05), 0.0, 0.02));
             for _ in 0..300 {
                 sim.step().unwrap();
             }

@@ -15,6 +15,7 @@ const BLOCK_NODES: usize = BLOCK * BLOCK * BLOCK;
 /// Momentum (x, y, z) and mass during transfer; velocity (x, y, z) and mass after the update.
 pub type Node = [Real; 4];
 
+#[derive(Clone)]
 pub struct Grid {
     /// Nodes per axis (a multiple of BLOCK).
     pub n: usize,

@@ -6,6 +6,7 @@
 
 pub mod fill;
 pub mod grid;
+pub mod labels;
 pub mod material;
 pub mod sim;
 pub mod svd;
@@ -19,4 +20,4 @@ pub type Vec3 = nalgebra::Vector3<Real>;
 pub type Mat3 = nalgebra::Matrix3<Real>;
 
 pub use material::Material;
-pub use sim::{Fixed, Particle, Push, Settings, Simulation, StepStats, Unstable};
+pub use sim::{Fixed, Particle, Push, PushProfile, Settings, Simulation, StepStats, Unstable};

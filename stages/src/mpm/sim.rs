@@ -34,7 +34,7 @@ impl Default for Settings {
 }
 
 /// Cells next to each domain face where the walls act; particle stencils never leave the grid.
-const WALL_CELLS: usize = 3;
+pub(crate) const WALL_CELLS: usize = 3;
 
 #[derive(Clone, Copy, Debug)]
 pub struct Particle {
@@ -52,11 +52,13 @@ pub struct Particle {
     svd_v: Mat3,
     /// Whether the current push acts on this particle.
     pub pushed: bool,
+    /// Index in the positions the simulation was created from (the array gets reordered).
+    pub id: u32,
 }
 
 impl Particle {
-    pub fn at_rest(x: Vec3) -> Particle {
-        Particle { x, v: Vec3::zeros(), c: Mat3::zeros(), h: Mat3::zeros(), affine: Mat3::zeros(), svd_v: Mat3::identity(), pushed: false }
+    pub fn at_rest(x: Vec3, id: u32) -> Particle {
+        Particle { id, x, v: Vec3::zeros(), c: Mat3::zeros(), h: Mat3::zeros(), affine: Mat3::zeros(), svd_v: Mat3::identity(), pushed: false }
     }
 
     /// The elastic deformation gradient F.
@@ -65,11 +67,38 @@ impl Particle {
     }
 }
 
-/// A force spread evenly over the pushed particles until a time.
+/// A force spread evenly over the pushed particles between two times.
 #[derive(Clone, Copy, Debug)]
 pub struct Push {
     pub total_force: Vec3,
+    pub start: f64,
     pub until: f64,
+    pub profile: PushProfile,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PushProfile {
+    /// Full force from start to end.
+    Constant,
+    /// F sin(pi t / T): rises and falls smoothly, so the push launches no shock wave.
+    HalfSine,
+}
+
+impl Push {
+    pub fn constant(total_force: Vec3, start: f64, until: f64) -> Push {
+        Push { total_force, start, until, profile: PushProfile::Constant }
+    }
+
+    /// The force at time t (zero outside the push).
+    pub fn at(&self, t: f64) -> Option<Vec3> {
+        if t < self.start || t >= self.until {
+            return None;
+        }
+        Some(match self.profile {
+            PushProfile::Constant => self.total_force,
+            PushProfile::HalfSine => self.total_force * (std::f64::consts::PI * (t - self.start) / (self.until - self.start)).sin() as Real,
+        })
+    }
 }
 
 /// An axis-aligned region whose grid nodes are held still (a clamp).
@@ -94,6 +123,7 @@ pub struct StepStats {
     pub max_speed: f64,
 }
 
+#[derive(Clone)]
 pub struct Simulation {
     pub settings: Settings,
     pub material: Material,
@@ -166,7 +196,7 @@ impl Simulation {
             settings,
             material,
             grid,
-            particles: positions.iter().map(|&x| Particle::at_rest(x)).collect(),
+            particles: positions.iter().enumerate().map(|(i, &x)| Particle::at_rest(x, i as u32)).collect(),
             tracers: Vec::new(),
             particle_volume: particle_volume as Real,
             particle_mass: (particle_volume * material.density) as Real,
@@ -284,13 +314,10 @@ impl Simulation {
         let g = &self.grid;
         let (dx, dt) = (g.dx, self.dt);
         let mass = self.particle_mass;
-        let push_force = match self.push {
-            Some(p) if self.time < p.until => {
-                let n = self.particles.iter().filter(|q| q.pushed).count().max(1);
-                Some(p.total_force / n as Real)
-            }
-            _ => None,
-        };
+        let push_force = self.push.and_then(|p| p.at(self.time)).map(|f| {
+            let n = self.particles.iter().filter(|q| q.pushed).count().max(1);
+            f / n as Real
+        });
         let blocks = g.nb.pow(3);
         let mut by_colour: [Vec<(u32, u32)>; 8] = Default::default();
         for b in 0..blocks {
