@@ -33,7 +33,11 @@ def decode(payload):
     return meta, tensors
 
 
-SCHEMAS = {"/objects": ("contactforge.ObjectRecord.v1", "object"), "/examples": ("contactforge.RigidExample.v1", "rigid_example")}
+SCHEMAS = {
+    "/objects": ("contactforge.ObjectRecord.v1", "object"),
+    "/examples": ("contactforge.RigidExample.v1", "rigid_example"),
+    "/mpm_examples": ("contactforge.MpmExample.v1", "mpm_example"),
+}
 
 
 def read_all(shard_dir, hands=None):
@@ -197,6 +201,40 @@ def check_example(rid, meta, t, obj, hand, failures, trimesh, depth_cache):
         failures.append(f"{rid}: hand {meta['hand']} has no attachment in the shards")
 
 
+def check_mpm(rid, meta, t, failures):
+    """A deformable example: shapes, motion = target - cloud, the heatmap is the pushed cluster,
+    the force map spreads the force over it, the push leans into the surface, the cloud stays
+    above the ground and the step respects the CFL limit of the material."""
+    pts, tgt, nrm = t["points"], t["target_points"], t["normals"]
+    n = len(pts)
+    if pts.shape != (n, 3) or tgt.shape != (n, 3) or t["heatmap"].shape != (n,) or t["force_map"].shape != (n, 3):
+        failures.append(f"{rid}: inconsistent shapes")
+        return
+    if not np.array_equal(t["target_motion"], tgt - pts):
+        failures.append(f"{rid}: target_motion is not target_points - points")
+    hot = t["heatmap"] > 0
+    if not np.all(np.isin(t["heatmap"], [0.0, 1.0])) or not np.array_equal(hot, t["cluster_ids"] == t["pushed_cluster"]) or not hot.any():
+        failures.append(f"{rid}: heatmap is not the pushed cluster")
+    force = t["force"]
+    spread = t["force_map"].astype(np.float64).sum(axis=0)
+    if np.abs(spread - force).max() > 1e-4 * np.abs(force).sum() or np.abs(t["force_map"][~hot]).max(initial=0) > 0:
+        failures.append(f"{rid}: force map does not spread the force over the pushed cluster")
+    if np.dot(nrm[hot].mean(axis=0), force) <= 0:
+        failures.append(f"{rid}: the push points out of the surface")
+    if np.abs(np.linalg.norm(nrm, axis=1) - 1).max() > 1e-4:
+        failures.append(f"{rid}: normals are not unit length")
+    dx = 1.0 / float(t["grid"])
+    low = min(pts[:, 1].min(), tgt[:, 1].min())
+    if low < float(t["ground"]) - 0.5 * dx:
+        failures.append(f"{rid}: a point sank to {low:.4f}, below the ground {float(t['ground']):.4f}")
+    E, nu, rho = float(t["youngs"]), float(t["poisson"]), float(t["density"])
+    mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+    if not (E > 0 and 0 <= nu < 0.5 and float(t["dt"]) <= dx / np.sqrt((lam + 2 * mu) / rho) * (1 + 1e-9)):
+        failures.append(f"{rid}: material or time step out of range (E {E}, nu {nu}, dt {float(t['dt'])})")
+    if int(meta["steps"]) <= 0 or int(t["pushed_particles"]) <= 0:
+        failures.append(f"{rid}: no simulation steps or no pushed particles")
+
+
 def winding_numbers(v, f, q, chunk=256):
     """Generalized winding number of points q w.r.t. the closed mesh (v, f)."""
     tri = v[f]
@@ -223,6 +261,7 @@ def main():
     ap.add_argument("--examples", action="store_true", help="re-check every rigid example")
     ap.add_argument("--hands", help="comma-separated hands that must each have examples")
     ap.add_argument("--articulated", action="store_true", help="require examples on articulated objects")
+    ap.add_argument("--mpm", action="store_true", help="require and re-check deformable (MLS-MPM) examples")
     args = ap.parse_args()
 
     import manifold3d as m3d
@@ -232,6 +271,7 @@ def main():
     hands = {}
     records = read_all(args.shards, hands)
     examples = [r for r in records if r[3][0]["kind"] == "rigid_example"]
+    mpm = [r for r in records if r[3][0]["kind"] == "mpm_example"]
     records = [r for r in records if r[3][0]["kind"] == "object"]
     if not records:
         failures.append("no records found")
@@ -365,6 +405,20 @@ def main():
             check_example(rid, meta, t, obj, hands.get(meta["hand"]), failures, trimesh, depth)
             if "joint_axis" in obj:
                 articulated_examples += 1
+    for shard, seq, log_time, (meta, t) in mpm:
+        rid = f"{shard}#{seq} {meta['body_id']}#{meta['example_index']}"
+        if rust:
+            d = rust.get((shard, seq))
+            if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
+                d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
+            ):
+                failures.append(f"{rid}: Rust and Python readers disagree")
+        check_mpm(rid, meta, t, failures)
+    if args.mpm:
+        if not mpm:
+            failures.append("no deformable examples")
+        else:
+            print(f"checked {len(mpm)} deformable examples from {len({m['body_id'] for *_, (m, _) in mpm})} bodies")
     if args.hands:
         for h in args.hands.split(","):
             if per_hand.get(h, 0) == 0:

@@ -104,6 +104,15 @@ mcts_nodes = 10
 hands = ["{}"]
 [labels.params]
 examples = 3
+[deformables]
+objects = 1
+ropes = 1
+[deformables.params]
+particles = 1500
+examples = 2
+materials = 1
+horizon = 0.1
+settle_time = 0.05
 "#,
         repo().join("manifests/hands/forge_hand.toml").display()
     )
@@ -190,7 +199,7 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
         assert_eq!(na, nb);
         assert!(ba == bb, "{na} differs between the uninterrupted 1-thread run and the killed 2-thread run");
     }
-    check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand", "--articulated"]);
+    check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand", "--articulated", "--mpm"]);
 
     // The rigid labels re-validate: force step for their wrench, then rapier reaches the target.
     let shards: Vec<String> = sa.iter().map(|(n, _)| a.join("shards").join(n).to_string_lossy().into_owned()).collect();

@@ -2,7 +2,7 @@
 
 use crate::manifest::RunManifest;
 use crate::objects::Status;
-use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
+use contactforge_shards::{ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -44,6 +44,18 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
             println!("    rejections (a pose can be counted more than once): {}", reasons.join(", "));
         }
     }
+    if !m.deformables.is_empty() {
+        let done: Vec<_> = m.deformables.values().filter(|b| b.status == "done").collect();
+        let examples: usize = done.iter().map(|b| b.examples).sum();
+        let ended: usize = done.iter().map(|b| b.failed_examples.len()).sum();
+        println!("deformable bodies: {} total, {} done; {examples} examples, {ended} ended early", m.deformables.len(), done.len());
+        for (id, b) in &m.deformables {
+            match b.status.as_str() {
+                "failed" => println!("FAILED {id} ({}): {}", b.source, b.reason.as_deref().unwrap_or("?")),
+                _ => b.failed_examples.iter().for_each(|why| println!("  {id} {why}")),
+            }
+        }
+    }
     for (id, o) in &m.objects {
         if o.status == "failed" {
             println!("FAILED {id} ({}): {}", o.source, o.reason.as_deref().unwrap_or("?"));
@@ -74,10 +86,11 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     for (name, _) in reader.hands()? {
         println!("  hand attachment: {name}");
     }
-    if record.meta.get("kind").map(String::as_str) == Some("rigid_example") {
-        print_example(&ExampleRecord::from_record(&record)?, reader.global_index(index).unwrap_or(0), index);
-    } else {
-        print_object(&ObjectRecord::from_record(&record)?, reader.global_index(index).unwrap_or(0), index);
+    let global = reader.global_index(index).unwrap_or(0);
+    match record.meta.get("kind").map(String::as_str) {
+        Some("rigid_example") => print_example(&ExampleRecord::from_record(&record)?, global, index),
+        Some("mpm_example") => print_mpm(&MpmExampleRecord::from_record(&record)?, global, index),
+        _ => print_object(&ObjectRecord::from_record(&record)?, global, index),
     }
     for (k, t) in &record.tensors {
         println!("  tensor {k:<20} {} {:?}", t.dtype, t.shape);
@@ -110,6 +123,26 @@ fn print_example(e: &ExampleRecord, global: u64, index: usize) {
     }
     let hot = e.heatmap.iter().filter(|&&h| h > 0.5).count();
     println!("  heatmap     {} of {} points above 0.5; region mask covers {}", hot, e.heatmap.len(), e.region_mask.iter().filter(|&&m| m > 0).count());
+}
+
+fn print_mpm(e: &MpmExampleRecord, global: u64, index: usize) {
+    println!("record {index} (global {global}): deformable example {} of body {} ({})", e.example_index, e.body_id, e.source);
+    let kind = if e.yield_stress > 0.0 { format!("plastic, yield stress {:.1}", e.yield_stress) } else { "elastic".into() };
+    println!("  material    E {:.1}, nu {:.3}, density {}, {kind}; ground friction {:.3}", e.youngs, e.poisson, e.density, e.friction);
+    println!("  body        {} particles on a {}^3 grid, dt {:.2e} s, settled in {} steps", e.particles, e.grid, e.dt, e.settle_steps);
+    let f = e.force;
+    println!("  push        cluster {} ({} particles), peak force ({:+.4}, {:+.4}, {:+.4}) for {:.3} s (half sine)", e.pushed_cluster, e.pushed_particles, f[0], f[1], f[2], e.push_duration);
+    let motion: Vec<f32> = e.points.iter().zip(&e.target_points).map(|(a, b)| (0..3).map(|i| (b[i] - a[i]).powi(2)).sum::<f32>().sqrt()).collect();
+    let hot: Vec<f32> = motion.iter().zip(&e.heatmap).filter(|(_, &h)| h > 0.0).map(|(m, _)| *m).collect();
+    println!(
+        "  result      {} steps, {:.3} s, {}; mean point motion {:.2} mm (pushed points {:.2} mm, max {:.2} mm)",
+        e.steps,
+        e.duration,
+        if e.at_rest { "at rest" } else { "still moving at the horizon" },
+        1e3 * motion.iter().sum::<f32>() / motion.len().max(1) as f32,
+        1e3 * hot.iter().sum::<f32>() / hot.len().max(1) as f32,
+        1e3 * motion.iter().cloned().fold(0.0, f32::max)
+    );
 }
 
 fn print_object(obj: &ObjectRecord, global: u64, index: usize) {

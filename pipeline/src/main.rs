@@ -6,6 +6,7 @@ mod bench_labels;
 mod bench_mpm;
 mod bench_refine;
 mod cache;
+mod deformables;
 mod hands;
 mod inspect;
 mod labels;

@@ -45,6 +45,9 @@ pub struct RunManifest {
     pub seed: u64,
     pub threads: usize,
     pub objects: BTreeMap<String, ObjectEntry>,
+    /// Deformable (MLS-MPM) bodies, when the recipe has a [deformables] section.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub deformables: BTreeMap<String, crate::deformables::BodyEntry>,
     pub shards: Vec<ShardEntry>,
     /// True once every shard of the run has been written.
     pub complete: bool,

@@ -4,6 +4,7 @@
 use anyhow::{bail, Context};
 use contactforge_stages::decompose::CoacdParams;
 use contactforge_stages::grasp::LabelParams;
+use contactforge_stages::mpm::labels::MpmParams;
 use contactforge_stages::remesh::RemeshParams;
 use contactforge_stages::surface::CloudParams;
 use serde::{Deserialize, Serialize};
@@ -38,6 +39,9 @@ pub struct Recipe {
     /// Rigid contact labels; without this section only object records are written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub labels: Option<RigidLabels>,
+    /// 3D deformable labels (MLS-MPM pushes); without this section none are made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deformables: Option<Deformables>,
     /// Folder the recipe was read from; relative source paths start here.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -132,6 +136,34 @@ pub struct RigidLabels {
     pub params: LabelParams,
 }
 
+/// Bodies for the MLS-MPM stage: some of the recipe's objects (their watertight meshes) and
+/// procedural ropes, each labelled with `params.examples` pushes.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Deformables {
+    /// How many of the recipe's objects, in id order among those that prepare cleanly, also
+    /// become deformable bodies.
+    #[serde(default)]
+    pub objects: usize,
+    /// Procedural ropes (thin capsules lying on the ground).
+    #[serde(default)]
+    pub ropes: usize,
+    /// Rope length in the simulation domain (the unit cube), and the radius range it is drawn from.
+    #[serde(default = "default_rope_length")]
+    pub rope_length: f64,
+    #[serde(default = "default_rope_radius")]
+    pub rope_radius: [f64; 2],
+    #[serde(default)]
+    pub params: MpmParams,
+}
+
+fn default_rope_length() -> f64 {
+    0.5
+}
+fn default_rope_radius() -> [f64; 2] {
+    [0.018, 0.03]
+}
+
 impl Recipe {
     pub fn load(path: &Path) -> anyhow::Result<Recipe> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read recipe {}", path.display()))?;
@@ -220,6 +252,18 @@ impl Recipe {
             }
             if !(0.0..=90.0).contains(&p.approach_jitter_deg) {
                 fail("labels.params.approach_jitter_deg", "must be in [0, 90]".into())?;
+            }
+        }
+        if let Some(d) = &self.deformables {
+            if d.objects + d.ropes == 0 {
+                fail("deformables", "ask for at least one body (objects or ropes)".into())?;
+            }
+            if let Err(why) = d.params.validate() {
+                fail("deformables.params", why)?;
+            }
+            let [lo, hi] = d.rope_radius;
+            if !(lo > 0.0 && hi >= lo && 4.0 * hi < d.rope_length && d.rope_length < 0.8) {
+                fail("deformables", format!("need 0 < rope_radius[0] <= rope_radius[1] < rope_length / 4 and rope_length < 0.8 (got {:?}, {})", d.rope_radius, d.rope_length))?;
             }
         }
         Ok(())

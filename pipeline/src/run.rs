@@ -2,6 +2,7 @@
 //! parallel, then write the shards in a fixed order from the results.
 
 use crate::atomic::RunLock;
+use crate::deformables::{self, BodyDone, BodyEntry, BodySpec};
 use crate::hands::{self, LoadedHand};
 use crate::labels::{example_records, hand_record, Labeler};
 use crate::cache::{Cache, CODE_VERSION};
@@ -63,7 +64,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     };
     let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l, recipe.seed));
 
-    let progress = Progress::new(specs.len());
+    let progress = Progress::new(specs.len(), "objects");
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let results: Vec<(ObjectEntry, Option<StageKeys>)> = pool.install(|| {
         specs
@@ -81,13 +82,13 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
                         entry.labels = keys.labels.iter().map(|k| (hands[k.hand].model.name.clone(), k.stats.clone())).collect();
                         entry.notes = notes;
                         let cached = outcome.stages.iter().all(|(_, r)| r.status != Status::Done);
-                        progress.finished(spec, if cached { "cached" } else { "done" }, None);
+                        progress.finished(&spec.id, &spec.source, if cached { "cached" } else { "done" }, None);
                         Some(keys)
                     }
                     Err(reason) => {
                         entry.status = "failed".into();
                         entry.reason = Some(reason.clone());
-                        progress.finished(spec, "failed", Some(&reason));
+                        progress.finished(&spec.id, &spec.source, "failed", Some(&reason));
                         None
                     }
                 };
@@ -106,7 +107,49 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         ok.extend(keys.map(|k| (spec, k)));
     }
     let failed = specs.len() - ok.len();
-    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &hands, &ok, specs.len(), failed)?;
+
+    // Deformable bodies come after the objects: some of them are those objects' meshes.
+    let mut bodies: Vec<(BodySpec, BodyDone)> = Vec::new();
+    if let Some(d) = &recipe.deformables {
+        let specs = deformables::bodies(&recipe, d, &ok);
+        let progress = Progress::new(specs.len(), "deformable bodies");
+        let results: Vec<(BodySpec, anyhow::Result<BodyDone>)> = pool.install(|| {
+            specs
+                .into_par_iter()
+                .map(|b| {
+                    let r = deformables::label_body(&b, &recipe, d, &cache);
+                    let status = match &r {
+                        Ok(done) if done.cached => "cached",
+                        Ok(_) => "done",
+                        Err(_) => "failed",
+                    };
+                    let reason = r.as_ref().err().map(|e| format!("{e:#}"));
+                    progress.finished(&b.id, &b.source, status, reason.as_deref());
+                    (b, r)
+                })
+                .collect()
+        });
+        progress.done();
+        for (b, r) in results {
+            let mut entry = BodyEntry { source: b.source.clone(), ..Default::default() };
+            match r {
+                Ok(done) => {
+                    entry.status = "done".into();
+                    entry.examples = done.examples;
+                    entry.cached = done.cached;
+                    entry.failed_examples = done.failures.iter().map(|(i, why)| format!("example {i}: {why}")).collect();
+                    manifest.deformables.insert(b.id.clone(), entry);
+                    bodies.push((b, done));
+                }
+                Err(e) => {
+                    entry.status = "failed".into();
+                    entry.reason = Some(format!("{e:#}"));
+                    manifest.deformables.insert(b.id.clone(), entry);
+                }
+            }
+        }
+    }
+    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &hands, &ok, &bodies, specs.len(), failed)?;
     manifest.shards = shard_entries;
     manifest.complete = true;
     manifest.save(&run_dir)?;
@@ -196,20 +239,24 @@ fn write_shards(
     cache: &Cache,
     hands: &[LoadedHand],
     ok: &[(&ObjectSpec, StageKeys)],
+    bodies: &[(BodySpec, BodyDone)],
     objects_total: usize,
     objects_failed: usize,
 ) -> anyhow::Result<(usize, Vec<ShardEntry>)> {
     let dir = run_dir.join("shards");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let records_total: usize = ok.iter().map(|(spec, keys)| scales_for(recipe, &spec.id).len() + keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
+    let mpm_total: usize = bodies.iter().map(|(_, b)| b.examples).sum();
+    let records_total: usize = ok.iter().map(|(spec, keys)| scales_for(recipe, &spec.id).len() + keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum::<usize>() + mpm_total;
     let examples_total: usize = ok.iter().map(|(_, keys)| keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
     let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
     // An object record and the examples at its scale form a group that is never split, so every
     // shard can be read on its own. Shards take whole groups up to `shard_size` records (a
     // bigger group gets a shard of its own).
+    // Deformable examples carry their own cloud, so each is a group of one, after the objects.
     let group_sizes: Vec<usize> = ok
         .iter()
         .flat_map(|(spec, keys)| (0..scales_for(recipe, &spec.id).len()).map(move |i| 1 + keys.labels.iter().map(|k| k.counts[i]).sum::<usize>()))
+        .chain(std::iter::repeat_n(1, mpm_total))
         .collect();
     let mut plan: Vec<usize> = Vec::new(); // groups per shard
     let (mut groups_in, mut records_in) = (0, 0);
@@ -229,10 +276,19 @@ fn write_shards(
     let mut entries = Vec::new();
     let mut pending: std::collections::VecDeque<Vec<Record>> = std::collections::VecDeque::new();
     let mut objects = ok.iter();
+    let mut bodies_left = bodies.iter();
     let mut first = 0u64;
     for (k, &groups) in plan.iter().enumerate() {
         while pending.len() < groups {
-            let Some((spec, keys)) = objects.next() else { break };
+            let Some((spec, keys)) = objects.next() else {
+                let Some((body, done)) = bodies_left.next() else { break };
+                let d = recipe.deformables.as_ref().expect("bodies come from the deformables section");
+                let labels = deformables::load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
+                for r in deformables::records(body, recipe, d, cache, &labels)? {
+                    pending.push_back(vec![r.to_record()]);
+                }
+                continue;
+            };
             let f = load_finished(cache, keys).with_context(|| format!("object {}", spec.id))?;
             let object_seed = seed::derive(recipe.seed, &[&spec.id]);
             // Each object record is followed by the examples at its scale, hand by hand.
@@ -259,6 +315,7 @@ fn write_shards(
         put("first_index", first.to_string());
         put("records_total", records_total.to_string());
         put("examples_total", examples_total.to_string());
+        put("mpm_examples_total", mpm_total.to_string());
         put("hands", hands.iter().map(|h| h.model.name.clone()).collect::<Vec<_>>().join(","));
         put("objects_total", objects_total.to_string());
         put("objects_ok", ok.len().to_string());
@@ -281,23 +338,24 @@ fn write_shards(
 /// Progress with rate and ETA: a bar on a terminal, one line per object otherwise.
 struct Progress {
     bar: Option<ProgressBar>,
+    noun: &'static str,
     total: usize,
     done: Mutex<usize>,
     start: Instant,
 }
 
 impl Progress {
-    fn new(total: usize) -> Progress {
+    fn new(total: usize, noun: &'static str) -> Progress {
         let bar = std::io::stderr().is_terminal().then(|| {
             let b = ProgressBar::new(total as u64);
             b.set_style(
-                ProgressStyle::with_template("{spinner} objects [{bar:30}] {pos}/{len}  {per_sec}  elapsed {elapsed}  ETA {eta}  {msg}")
+                ProgressStyle::with_template(&format!("{{spinner}} {noun} [{{bar:30}}] {{pos}}/{{len}}  {{per_sec}}  elapsed {{elapsed}}  ETA {{eta}}  {{msg}}"))
                     .unwrap()
                     .progress_chars("=> "),
             );
             b
         });
-        Progress { bar, total, done: Mutex::new(0), start: Instant::now() }
+        Progress { bar, noun, total, done: Mutex::new(0), start: Instant::now() }
     }
 
     fn line(&self, text: &str) {
@@ -307,21 +365,21 @@ impl Progress {
         }
     }
 
-    fn finished(&self, spec: &ObjectSpec, status: &str, reason: Option<&str>) {
+    fn finished(&self, id: &str, source: &str, status: &str, reason: Option<&str>) {
         let mut done = self.done.lock().unwrap();
         *done += 1;
         if let Some(reason) = reason {
-            self.line(&format!("FAILED {}: {reason}", spec.source));
+            self.line(&format!("FAILED {source}: {reason}"));
         }
         match &self.bar {
             Some(b) => {
-                b.set_message(spec.id.clone());
+                b.set_message(id.to_string());
                 b.inc(1);
             }
             None => {
                 let elapsed = self.start.elapsed().as_secs_f64();
                 let eta = elapsed / *done as f64 * (self.total - *done) as f64;
-                eprintln!("[{}/{}] {} {status}  ({:.2} objects/s, ETA {:.0} s)", *done, self.total, spec.id, *done as f64 / elapsed.max(1e-9), eta);
+                eprintln!("[{}/{}] {id} {status}  ({:.2} {}/s, ETA {:.0} s)", *done, self.total, *done as f64 / elapsed.max(1e-9), self.noun, eta);
             }
         }
     }

@@ -4,12 +4,14 @@
 //! buffer ([`tensors`]); [`object`] and [`example`] map the record kinds to and from it (hands
 //! travel as attachments); [`mcap_io`] writes and reads shards. The full schema is in `shards/SCHEMA.md`.
 
+pub mod deformable;
 pub mod example;
 pub mod mcap_io;
 pub mod object;
 pub mod tensors;
 
 pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
+pub use deformable::MpmExampleRecord;
 pub use example::{ExampleRecord, HandRecord};
 pub use object::{ArticulationRecord, ObjectRecord};
 pub use tensors::{Record, Tensor};
@@ -20,6 +22,9 @@ pub const OBJECT_SCHEMA: &str = "contactforge.ObjectRecord.v1";
 /// Topic and schema of rigid example records.
 pub const EXAMPLE_TOPIC: &str = "/examples";
 pub const EXAMPLE_SCHEMA: &str = "contactforge.RigidExample.v1";
+/// Topic and schema of 3D deformable (MLS-MPM) example records.
+pub const MPM_EXAMPLE_TOPIC: &str = "/mpm_examples";
+pub const MPM_EXAMPLE_SCHEMA: &str = "contactforge.MpmExample.v1";
 /// Hands are attachments named `hands/<name>` with this media type.
 pub const HAND_MEDIA_TYPE: &str = "application/x-safetensors; schema=contactforge.Hand.v1";
 /// Payload encoding of every record channel.

@@ -1,7 +1,7 @@
 //! Writing and reading shard files.
 
 use crate::tensors::Record;
-use crate::{EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME, OBJECT_SCHEMA, OBJECT_TOPIC};
+use crate::{EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME, MPM_EXAMPLE_SCHEMA, MPM_EXAMPLE_TOPIC, OBJECT_SCHEMA, OBJECT_TOPIC};
 use anyhow::{bail, Context};
 use mcap::records::{MessageHeader, MessageIndexEntry, Metadata};
 use std::collections::BTreeMap;
@@ -11,6 +11,13 @@ use std::path::{Path, PathBuf};
 /// Target uncompressed chunk size. Records are larger than this, so each record gets its own
 /// chunk and random access decompresses only the record asked for.
 const CHUNK_BYTES: u64 = 32 * 1024;
+
+/// Record kind (the `kind` meta entry) -> topic and schema name.
+const CHANNELS: [(&str, &str, &str); 3] = [
+    ("object", OBJECT_TOPIC, OBJECT_SCHEMA),
+    ("rigid_example", EXAMPLE_TOPIC, EXAMPLE_SCHEMA),
+    ("mpm_example", MPM_EXAMPLE_TOPIC, MPM_EXAMPLE_SCHEMA),
+];
 
 /// What every shard's metadata record says about the shard.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -37,22 +44,21 @@ impl ShardWriter {
             .library(format!("contactforge {}", env!("CARGO_PKG_VERSION")))
             .profile("")
             .create(BufWriter::new(file))?;
-        let schema = writer.add_schema(OBJECT_SCHEMA, "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
-        let objects = writer.add_channel(schema, OBJECT_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())?;
-        let mut examples = None;
+        // Channels in a fixed order of first use, so equal records give equal bytes.
+        let mut channels: Vec<(&str, u16)> = Vec::new();
         for (i, record) in records.iter().enumerate() {
-            let channel = match record.meta.get("kind").map(String::as_str) {
-                Some("object") => objects,
-                Some("rigid_example") => match examples {
-                    Some(c) => c,
-                    None => {
-                        let schema = writer.add_schema(EXAMPLE_SCHEMA, "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
-                        let c = writer.add_channel(schema, EXAMPLE_TOPIC, MESSAGE_ENCODING, &BTreeMap::new())?;
-                        examples = Some(c);
-                        c
-                    }
-                },
-                other => bail!("record {i} has unknown kind {other:?}"),
+            let kind = record.meta.get("kind").map(String::as_str).unwrap_or("");
+            let Some(&(_, topic, schema_name)) = CHANNELS.iter().find(|(k, _, _)| *k == kind) else {
+                bail!("record {i} has unknown kind {kind:?}");
+            };
+            let channel = match channels.iter().find(|(k, _)| *k == kind) {
+                Some(&(_, c)) => c,
+                None => {
+                    let schema = writer.add_schema(schema_name, "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
+                    let c = writer.add_channel(schema, topic, MESSAGE_ENCODING, &BTreeMap::new())?;
+                    channels.push((kind, c));
+                    c
+                }
             };
             let t = first_index + i as u64;
             let header = MessageHeader { channel_id: channel, sequence: i as u32, log_time: t, publish_time: t };
@@ -101,7 +107,7 @@ impl ShardReader {
         let mut index = Vec::new();
         for (ci, chunk) in summary.chunk_indexes.iter().enumerate() {
             for (channel, entries) in summary.read_message_indexes(&bytes, chunk)? {
-                if channel.topic == OBJECT_TOPIC || channel.topic == EXAMPLE_TOPIC {
+                if CHANNELS.iter().any(|(_, topic, _)| *topic == channel.topic) {
                     index.extend(entries.into_iter().map(|e| (ci, e)));
                 }
             }

@@ -76,7 +76,7 @@ impl Default for MpmParams {
             body_radius: 0.15,
             points: 2048,
             clusters: 100,
-            push_strain: [0.02, 0.1],
+            push_strain: [0.05, 0.3],
             push_cone_deg: 30.0,
             push_duration: [0.05, 0.15],
             settle_time: 0.3,
@@ -130,6 +130,9 @@ impl MpmParams {
         (super::sim::WALL_CELLS + 1) as f64 * self.dx()
     }
 }
+
+/// Gravity in the domain (y is up), m/s^2.
+pub const GRAVITY: [f64; 3] = [0.0, -9.8, 0.0];
 
 /// A body ready to simulate: particles, the tracked surface cloud and its clusters.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -276,7 +279,7 @@ fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) ->
         grid: params.grid,
         cfl: params.cfl,
         max_dt: params.max_dt,
-        gravity: [0.0, -9.8, 0.0],
+        gravity: GRAVITY,
         ground: Some(params.ground()),
         friction,
         damping: params.damping,

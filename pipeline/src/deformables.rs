@@ -1,0 +1,145 @@
+//! The MLS-MPM stage of a run: which bodies get deformable labels, computing them (cached per
+//! body), and turning them into shard records.
+
+use crate::cache::{key, Cache};
+use crate::objects::{load_finished, StageKeys};
+use crate::recipe::{Deformables, Recipe};
+use crate::sources::ObjectSpec;
+use contactforge_shards::MpmExampleRecord;
+use contactforge_stages::mesh::TriMesh;
+use contactforge_stages::mpm::labels::{self, body, rope_mesh, MpmLabels, MpmParams};
+use contactforge_stages::seed;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// One deformable body of a run.
+pub struct BodySpec {
+    pub id: String,
+    pub source: String,
+    kind: BodyKind,
+}
+
+enum BodyKind {
+    /// A recipe object: its prepared (watertight, unit-box) mesh, found through its cache keys.
+    Object(StageKeys),
+    Rope { radius: f64 },
+}
+
+/// Per-body entry of the run manifest.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct BodyEntry {
+    pub source: String,
+    /// done or failed
+    pub status: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    pub examples: usize,
+    /// Examples that ended early, with their reason.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub failed_examples: Vec<String>,
+    #[serde(default)]
+    pub cached: bool,
+}
+
+/// The bodies a recipe asks for: the first `objects` finished objects, then the ropes.
+pub fn bodies(recipe: &Recipe, d: &Deformables, finished: &[(&ObjectSpec, StageKeys)]) -> Vec<BodySpec> {
+    let mut out: Vec<BodySpec> = finished
+        .iter()
+        .filter(|(spec, _)| !spec.id.starts_with("articulated-") && !spec.id.starts_with("urdf-"))
+        .take(d.objects)
+        .map(|(spec, keys)| BodySpec { id: format!("mpm-{}", spec.id), source: spec.source.clone(), kind: BodyKind::Object(keys.clone()) })
+        .collect();
+    for i in 0..d.ropes {
+        let id = format!("rope-{i:03}");
+        let mut rng = seed::rng(seed::derive(recipe.seed, &[&id, "shape"]));
+        let [lo, hi] = d.rope_radius;
+        let radius = if hi > lo { rng.random_range(lo..hi) } else { lo };
+        out.push(BodySpec { source: format!("procedural:rope(length {:.3}, radius {radius:.4})", d.rope_length), id, kind: BodyKind::Rope { radius } });
+    }
+    out
+}
+
+/// Mesh and parameters for one body: ropes get a bounding radius of half their length.
+fn body_input(spec: &BodySpec, d: &Deformables, cache: &Cache) -> anyhow::Result<(TriMesh, MpmParams, String)> {
+    match &spec.kind {
+        BodyKind::Object(keys) => {
+            let f = load_finished(cache, keys)?;
+            Ok((f.prepared.mesh.clone(), d.params.clone(), f.prepared.mesh_hash.clone()))
+        }
+        BodyKind::Rope { radius } => {
+            let half = d.rope_length / 2.0;
+            let mesh = rope_mesh(2.0 * (half - radius), *radius);
+            let params = MpmParams { body_radius: half, ..d.params.clone() };
+            Ok((mesh, params, format!("rope {} {radius}", d.rope_length)))
+        }
+    }
+}
+
+/// What a finished body leaves for the shard writer: its cache key and example count.
+pub struct BodyDone {
+    pub key: String,
+    pub examples: usize,
+    pub failures: Vec<(u32, String)>,
+    pub cached: bool,
+}
+
+/// Computes (or finds in the cache) one body's labels.
+pub fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) -> anyhow::Result<BodyDone> {
+    let (mesh, params, content) = body_input(spec, d, cache)?;
+    let body_seed = seed::derive(recipe.seed, &[&spec.id]);
+    let k = key("mpm", &[&content, &serde_json::to_string(&params)?, &body_seed.to_string()]);
+    let (labels, cached) = cache.get_or("mpm", &k, || -> anyhow::Result<MpmLabels> {
+        let b = body(&mesh, &params, seed::derive(body_seed, &["body"])).map_err(|e| anyhow::anyhow!("body: {e}"))?;
+        Ok(labels::generate(&b, &params, body_seed))
+    })?;
+    Ok(BodyDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
+}
+
+pub fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {
+    cache.get("mpm", key).ok_or_else(|| anyhow::anyhow!("the cached mpm output {key} is missing or unreadable; delete it under <run>/cache/mpm/ and rerun"))
+}
+
+/// Shard records of one body's examples (its body is rebuilt: it is cheap and deterministic).
+pub fn records(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache, labels: &MpmLabels) -> anyhow::Result<Vec<MpmExampleRecord>> {
+    let (mesh, params, _) = body_input(spec, d, cache)?;
+    let body_seed = seed::derive(recipe.seed, &[&spec.id]);
+    let b = body(&mesh, &params, seed::derive(body_seed, &["body"])).map_err(|e| anyhow::anyhow!("body: {e}"))?;
+    Ok(labels
+        .examples
+        .iter()
+        .map(|x| MpmExampleRecord {
+            body_id: spec.id.clone(),
+            source: spec.source.clone(),
+            example_index: x.example_index,
+            seed: x.seed,
+            points: x.initial.clone(),
+            normals: b.normals.clone(),
+            cluster_ids: b.clusters.clone(),
+            target_points: x.target.clone(),
+            heatmap: x.heatmap.clone(),
+            force_map: x.force_map.clone(),
+            pushed_cluster: x.cluster as u32,
+            force: x.force,
+            push_duration: x.push_duration,
+            pushed_particles: x.pushed_particles,
+            youngs: x.material.youngs,
+            poisson: x.material.poisson,
+            density: x.material.density,
+            yield_stress: x.material.yield_stress.unwrap_or(0.0),
+            friction: x.friction,
+            dt: x.dt,
+            settle_steps: x.settle_steps,
+            steps: x.steps,
+            duration: x.duration,
+            at_rest: x.at_rest,
+            particles: b.positions.len() as u32,
+            particle_volume: b.particle_volume,
+            grid: params.grid as u32,
+            ground: params.ground(),
+            damping: params.damping,
+            gravity: labels::GRAVITY,
+            body_scale: b.scale,
+            body_offset: b.offset,
+        })
+        .collect())
+}
