@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Benchmarks: object stages (remesh, CoACD, end to end) and rigid labels (examples per
-# CPU-second per hand, IK against PyBullet). Installs the comparison packages into .venv.
-# usage: scripts/bench.sh [objects|labels|refine|all]   (default: all; needs ../shared/assets)
+# Benchmarks: object stages (remesh, CoACD, end to end), rigid labels (examples per
+# CPU-second per hand, IK against PyBullet), refinement, and MLS-MPM against Taichi. Installs the comparison packages into .venv.
+# usage: scripts/bench.sh [objects|labels|refine|mpm|all]   (default: all; needs ../shared/assets)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -21,4 +21,7 @@ fi
 if [ "$what" = refine ] || [ "$what" = all ]; then
   ./target/release/contactforge bench-refine "$assets/meshes" --objects 4 --examples 12 \
     --hand manifests/hands/leap_hand.toml --hand manifests/hands/panda_gripper.toml
+fi
+if [ "$what" = mpm ] || [ "$what" = all ]; then
+  ./target/release/contactforge bench-mpm
 fi

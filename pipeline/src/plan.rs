@@ -11,7 +11,13 @@ use crate::sources::{self, ObjectSpec, Origin};
 use crate::{python, worker};
 use crate::labels::scene_at;
 use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams};
+use contactforge_stages::mpm::{self, labels::MpmParams};
 use contactforge_stages::{procedural, regions, seed, surface};
+
+/// A one-thread pool, so CPU time measured around it is one core's work.
+fn pool1() -> anyhow::Result<rayon::ThreadPool> {
+    Ok(rayon::ThreadPoolBuilder::new().num_threads(1).build()?)
+}
 use std::path::Path;
 
 /// Median CoACD CPU-seconds per object at its default settings on ../shared/assets/meshes
@@ -46,6 +52,15 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             hands.iter().map(|h| h.model.name.as_str()).collect::<Vec<_>>().join(", ")
         );
     }
+    let bodies = recipe.deformables.as_ref().map_or(0, |d| d.objects.min(objects) + d.ropes);
+    let mpm_examples = recipe.deformables.as_ref().map_or(0, |d| bodies * d.params.examples);
+    if let Some(d) = &recipe.deformables {
+        println!(
+            "  deformable examples: at most {mpm_examples} ({} bodies: {} objects and {} ropes, {} pushes each, {} particles, {}^3 grid)",
+            bodies, d.objects.min(objects), d.ropes, d.params.examples, d.params.particles, d.params.grid
+        );
+    }
+    let records = records + mpm_examples;
     println!("  shards: about {} (of {} records each)", records.div_ceil(recipe.shard_size), recipe.shard_size);
 
     // Time every stage once on a procedural proxy object with the recipe's settings.
@@ -102,9 +117,24 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         }
     }
     let per_object = prepare_s + decompose_est + cloud_s + label_s;
-    let total = per_object * objects as f64;
+    let mut total = per_object * objects as f64;
+    if let Some(d) = &recipe.deformables {
+        // One material settled and one push on the proxy, scaled to the recipe's counts.
+        let probe = MpmParams { examples: 1, materials: 1, ..d.params.clone() };
+        let t = cpu_seconds(libc::RUSAGE_SELF);
+        let body = mpm::labels::body(&prepared.mesh, &probe, 5).map_err(|e| anyhow::anyhow!("deformable proxy: {e}"))?;
+        let out = pool1()?.install(|| mpm::labels::generate(&body, &probe, 6));
+        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
+        let work = (out.settle_particle_steps + out.push_particle_steps).max(1) as f64;
+        let per_body = dt * (out.settle_particle_steps as f64 * d.params.materials as f64 + out.push_particle_steps as f64 * d.params.examples as f64) / work;
+        println!(
+            "  deformables (MLS-MPM):        {:.1} CPU-s per push example, {:.0} CPU-s per body ({} materials settled, {} pushes)",
+            per_body / d.params.examples.max(1) as f64, per_body, d.params.materials, d.params.examples
+        );
+        total += per_body * bodies as f64;
+    }
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
-    println!("\nestimate: {per_object:.1} CPU-s per object, {} of CPU in all; about {} wall on this machine's {cores} cores", human(total), human(total / cores as f64));
+    println!("\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all; about {} wall on this machine's {cores} cores", human(total), human(total / cores as f64));
     Ok(())
 }

@@ -250,7 +250,9 @@ pub struct MpmLabels {
     pub examples: Vec<MpmExample>,
     /// Examples that ended early, with the reason (blow-up, non-finite state).
     pub failures: Vec<(u32, String)>,
-    pub particle_steps: u64,
+    /// Work done: particle-steps spent settling the materials, and pushing.
+    pub settle_particle_steps: u64,
+    pub push_particle_steps: u64,
 }
 
 struct Settled {
@@ -414,9 +416,9 @@ pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
         })
         .collect();
     let mut labels = MpmLabels::default();
-    labels.particle_steps = settled.iter().flatten().map(|s| s.sim.steps * s.sim.particles.len() as u64).sum();
+    labels.settle_particle_steps = settled.iter().flatten().map(|s| s.sim.steps * s.sim.particles.len() as u64).sum();
     for (index, result, steps) in outcomes {
-        labels.particle_steps += steps;
+        labels.push_particle_steps += steps;
         match result {
             Ok(x) => labels.examples.push(x),
             Err(reason) => labels.failures.push((index, reason)),
