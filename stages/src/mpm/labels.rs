@@ -76,7 +76,7 @@ impl Default for MpmParams {
             body_radius: 0.15,
             points: 2048,
             clusters: 100,
-            push_strain: [0.05, 0.3],
+            push_strain: [0.03, 0.15],
             push_cone_deg: 30.0,
             push_duration: [0.05, 0.15],
             settle_time: 0.3,
@@ -300,9 +300,36 @@ fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) ->
     Ok(Settled { sim, material, friction })
 }
 
-fn push_example(body: &Body, params: &MpmParams, settled: &Settled, index: u32, seed_value: u64) -> Result<MpmExample, String> {
+/// Halvings of the time step tried when a push outruns the grid (a particle faster than a
+/// cell per step) before the example is given up.
+const RETRIES: u32 = 2;
+
+/// One push; when it outruns the grid, the same push again with half the step (the draws come
+/// from the same seed, so only the integration changes), up to RETRIES times.
+fn push_with_retries(body: &Body, params: &MpmParams, settled: &Settled, index: u32, seed_value: u64) -> Result<MpmExample, String> {
+    let mut reasons = Vec::new();
+    for attempt in 0..=RETRIES {
+        match push_example(body, params, settled, index, seed_value, 0.5f64.powi(attempt as i32)) {
+            Ok(x) => return Ok(x),
+            Err(PushError::Unstable(why)) => reasons.push(why),
+            Err(PushError::Other(why)) => return Err(why),
+        }
+    }
+    Err(format!("{} (also at 1/2 and 1/4 of the step)", reasons[0]))
+}
+
+enum PushError {
+    Unstable(String),
+    Other(String),
+}
+
+fn push_example(body: &Body, params: &MpmParams, settled: &Settled, index: u32, seed_value: u64, dt_factor: f64) -> Result<MpmExample, PushError> {
     let mut rng = seed::rng(seed_value);
     let mut sim = settled.sim.clone();
+    if dt_factor != 1.0 {
+        let dt = sim.dt as f64 * dt_factor;
+        sim.set_dt(dt).map_err(PushError::Other)?;
+    }
     let settle_steps = sim.steps;
     let initial: Vec<[f32; 3]> = sim.tracers.iter().map(|t| [t[0] as f32, t[1] as f32, t[2] as f32]).collect();
     // Clusters lying on the ground cannot be pushed by a hand; choose among the others.
@@ -320,7 +347,7 @@ fn push_example(body: &Body, params: &MpmParams, settled: &Settled, index: u32, 
     let floor = params.ground() + 2.0 * params.dx();
     let candidates: Vec<usize> = (0..k).filter(|&c| count[c] > 0 && centroid[c][1] / count[c] as f64 > floor).collect();
     if candidates.is_empty() {
-        return Err("no surface cluster clear of the ground".into());
+        return Err(PushError::Other("no surface cluster clear of the ground".into()));
     }
     let cluster = candidates[rng.random_range(0..candidates.len())];
     let inward = crate::mesh::normalized(normal[cluster]);
@@ -329,8 +356,9 @@ fn push_example(body: &Body, params: &MpmParams, settled: &Settled, index: u32, 
     let force: [f64; 3] = direction.map(|d| d * magnitude);
     let push_duration = draw(params.push_duration, &mut rng);
 
-    // Pushed particles: those within a particle spacing and a half of the cluster's points.
-    let reach = 1.5 * body.spacing as f32;
+    // Pushed particles: those within 2.5 particle spacings of the cluster's points (a thin layer
+    // would take the whole force on a few particles and tear off).
+    let reach = 2.5 * body.spacing as f32;
     let mut pushed = 0u32;
     for particle in sim.particles.iter_mut() {
         let id = particle.id as usize;
@@ -338,13 +366,13 @@ fn push_example(body: &Body, params: &MpmParams, settled: &Settled, index: u32, 
         pushed += u32::from(particle.pushed);
     }
     if pushed == 0 {
-        return Err(format!("cluster {cluster} has no particle within {reach} of its points"));
+        return Err(PushError::Other(format!("cluster {cluster} has no particle within {reach} of its points")));
     }
     let start = sim.time;
     sim.push = Some(Push { total_force: SimVec::new(force[0] as Real, force[1] as Real, force[2] as Real), start, until: start + push_duration, profile: PushProfile::HalfSine });
     let mut at_rest = false;
     while sim.time - start < params.horizon {
-        let stats = sim.step().map_err(|e: Unstable| format!("pushing: {e}"))?;
+        let stats = sim.step().map_err(|e: Unstable| PushError::Unstable(format!("pushing: {e}")))?;
         if sim.time - start > push_duration && stats.max_speed < params.rest_speed {
             at_rest = true;
             break;
@@ -407,7 +435,7 @@ pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
             match &settled[m] {
                 Ok(s) => {
                     let example_seed = seed::derive(seed_value, &["example", &e.to_string()]);
-                    let result = push_example(body, params, s, index, example_seed);
+                    let result = push_with_retries(body, params, s, index, example_seed);
                     let steps = result.as_ref().map(|x| x.steps).unwrap_or(0);
                     (index, result, steps * s.sim.particles.len() as u64)
                 }
