@@ -6,3 +6,7 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 export PYO3_PYTHON="$PWD/.venv/bin/python"
 cargo test --release "$@"
+# The f64 build of the MLS-MPM simulator must keep passing its physical tests too.
+if [ $# -eq 0 ]; then
+  cargo test --release -p contactforge-stages --features mpm-f64 --test mpm --test mpm_labels
+fi

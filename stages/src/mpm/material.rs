@@ -72,6 +72,7 @@ impl Constitutive {
     /// Projects a trial deformation gradient back onto the yield surface (plastic flow keeps
     /// volume: only the deviatoric part of the log strain shrinks). Returns the new F and its
     /// decomposition, or `None` inside the yield surface.
+    #[inline(always)]
     pub fn plastic_projection(&self, svd: &Svd) -> Option<(Mat3, Svd)> {
         let radius = self.yield_strain?;
         // Inverted or crushed particles have no log strain; clamp them before taking logs.
@@ -89,6 +90,7 @@ impl Constitutive {
     }
 
     /// Kirchhoff stress tau = P F^T = 2 mu (F - R) F^T + lambda (J - 1) J I.
+    #[inline(always)]
     pub fn kirchhoff(&self, f: &Mat3, svd: &Svd) -> Mat3 {
         let r = svd.u * svd.v.transpose();
         let j = svd.sigma.product();

@@ -32,6 +32,7 @@ pub fn svd3(f: &Mat3) -> Svd {
 /// sweep restores float precision. Sweeps stop once the off-diagonal part is at rounding level,
 /// so cold or nearly degenerate cases still get up to the full count. `v` is updated in place;
 /// pass `renormalize` now and then (every few steps) to undo its rounding drift.
+#[inline(always)]
 pub fn svd3_warm(f: &Mat3, v: &mut Mat3, renormalize: bool) -> Svd {
     if renormalize {
         *v = orthonormalized(v);
@@ -42,6 +43,7 @@ pub fn svd3_warm(f: &Mat3, v: &mut Mat3, renormalize: bool) -> Svd {
 /// Off-diagonal mass, relative to the trace, below which a sweep changes nothing in f32/f64.
 const CONVERGED: Real = 4.0 * Real::EPSILON;
 
+#[inline(always)]
 fn decompose(f: &Mat3, v_io: &mut Mat3, max_sweeps: usize) -> Svd {
     let mut v = *v_io;
     // B = F V and S = B^T B = V^T F^T F V; each Jacobi rotation J turns them into B J and
@@ -120,6 +122,7 @@ fn jacobi_rotate(s: &mut Mat3, v: &mut Mat3, b: &mut Mat3, p: usize, q: usize) {
 /// rotation; its third column is the cross product of the first two, so a reflection in F shows
 /// as a negative third singular value. Degenerate columns (a crushed particle) get an arbitrary
 /// orthogonal direction.
+#[inline(always)]
 fn gram_schmidt_qr(b: &Mat3) -> (Mat3, Vec3) {
     let tiny = Real::MIN_POSITIVE.sqrt();
     let b0 = b.column(0).into_owned();
