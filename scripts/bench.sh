@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Benchmarks: object stages (remesh, CoACD, end to end), rigid labels (examples per
 # CPU-second per hand, IK against PyBullet), refinement, and MLS-MPM against Taichi. Installs the comparison packages into .venv.
-# usage: scripts/bench.sh [objects|labels|refine|mpm|all]   (default: all; needs ../shared/assets)
+# usage: scripts/bench.sh [objects|labels|refine|mpm|python|all]   (default: all; needs ../shared/assets)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -24,4 +24,10 @@ if [ "$what" = refine ] || [ "$what" = all ]; then
 fi
 if [ "$what" = mpm ] || [ "$what" = all ]; then
   ./target/release/contactforge bench-mpm
+fi
+if [ "$what" = python ] || [ "$what" = all ]; then
+  scripts/python_package.sh
+  [ -d runs/demo/shards ] || ./target/release/contactforge run manifests/demo.toml
+  .venv/bin/python scripts/bench_python_reader.py runs/demo/shards/shard-00000.mcap
+  .venv/bin/python scripts/bench_python_reader.py "$(ls runs/demo/shards/shard-*.mcap | tail -1)" --kind mpm_example
 fi

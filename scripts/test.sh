@@ -4,6 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
+scripts/python_package.sh   # the Python reader package, which the end-to-end tests use
 export PYO3_PYTHON="$PWD/.venv/bin/python"
 cargo test --release "$@"
 # The f64 build of the MLS-MPM simulator must keep passing its physical tests too.

@@ -421,3 +421,45 @@ fn urdf_articulated_objects_get_joint_space_labels() {
     assert_eq!(man["objects"]["drawer_urdf"]["status"], "done");
     check_shards(&out, &["--examples", "--articulated", "--hands", "forge_hand"]);
 }
+
+#[test]
+fn python_package_agrees_with_rust_and_mcap() {
+    let probe = Command::new(python()).args(["-c", "import contactforge"]).output().expect("python runs");
+    assert!(probe.status.success(), "the contactforge Python package is not installed in .venv (scripts/python_package.sh builds it): {}", text(&probe));
+    let dir = scratch("python");
+    let recipe = format!(
+        r#"
+name = "python"
+seed = 5
+shard_size = 6
+[[sources]]
+procedural = {{ count = 2 }}
+[scales]
+count = 2
+[decompose]
+enabled = false
+[labels]
+hands = ["{}"]
+[labels.params]
+examples = 2
+[deformables]
+ropes = 1
+[deformables.params]
+particles = 800
+examples = 3
+materials = 1
+horizon = 0.05
+settle_time = 0.02
+"#,
+        repo().join("manifests/hands/forge_hand.toml").display()
+    );
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let dump = out.join("rust-dump.jsonl");
+    rust_dump(&out, &dump);
+    let o = Command::new(python()).arg(repo().join("tests/python_reader.py")).arg(&out).arg(&dump).output().expect("python runs");
+    println!("{}", text(&o));
+    assert!(o.status.success(), "Python package checks failed:\n{}", text(&o));
+}

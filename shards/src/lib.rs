@@ -14,7 +14,7 @@ pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
 pub use deformable::MpmExampleRecord;
 pub use example::{ExampleRecord, HandRecord};
 pub use object::{ArticulationRecord, ObjectRecord};
-pub use tensors::{Record, Tensor};
+pub use tensors::{Layout, Record, Tensor};
 
 /// Topic and schema of object records.
 pub const OBJECT_TOPIC: &str = "/objects";

@@ -38,8 +38,9 @@ impl ShardWriter {
         let tmp = temp_path(path);
         let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .compression_level(3)
+            // LZ4, not zstd: random access decompresses one record per read, and LZ4 decodes
+            // several times faster for about 10 % larger shards (bench_python_reader.py).
+            .compression(Some(mcap::Compression::Lz4))
             .chunk_size(Some(CHUNK_BYTES))
             .library(format!("contactforge {}", env!("CARGO_PKG_VERSION")))
             .profile("")
@@ -84,35 +85,72 @@ impl ShardWriter {
     }
 }
 
+/// The payload of one message: its chunk decompressed in one call, then the message record
+/// read at its offset. (mcap's `Summary::seek_message` streams the chunk through its
+/// incremental reader, several times slower for the one-record chunks shards use.)
+fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry) -> anyhow::Result<Vec<u8>> {
+    let (start, end) = (index.chunk_start_offset as usize, (index.chunk_start_offset + index.chunk_length) as usize);
+    let body = file.get(start + 9..end).context("chunk index points outside the file")?;
+    let mcap::records::Record::Chunk { header, data } = mcap::parse_record(mcap::records::op::CHUNK, body)? else {
+        bail!("chunk index does not point at a chunk");
+    };
+    let size = header.uncompressed_size as usize;
+    let chunk: std::borrow::Cow<[u8]> = match header.compression.as_str() {
+        "" => data,
+        "zstd" => std::borrow::Cow::Owned(zstd::bulk::decompress(&data, size)?),
+        "lz4" => {
+            let mut out = Vec::with_capacity(size);
+            std::io::Read::read_to_end(&mut lz4::Decoder::new(&data[..])?, &mut out)?;
+            std::borrow::Cow::Owned(out)
+        }
+        other => bail!("unsupported chunk compression {other:?}"),
+    };
+    anyhow::ensure!(chunk.len() == size, "chunk decompressed to {} bytes, its header says {size}", chunk.len());
+    // A message record: opcode (1), length (8), channel id (2), sequence (4), log and publish
+    // times (8 + 8), then the payload.
+    let at = entry.offset as usize;
+    let head = chunk.get(at..at + 9).context("message offset outside its chunk")?;
+    anyhow::ensure!(head[0] == mcap::records::op::MESSAGE, "message index points at opcode {:#x}", head[0]);
+    let len = u64::from_le_bytes(head[1..9].try_into().unwrap()) as usize;
+    let record = chunk.get(at + 9..at + 9 + len).context("message runs past its chunk")?;
+    anyhow::ensure!(len >= 22, "message record of {len} bytes is too short");
+    anyhow::ensure!(u64::from_le_bytes(record[6..14].try_into().unwrap()) == entry.log_time, "message log time disagrees with its index");
+    Ok(record[22..].to_vec())
+}
+
 fn temp_path(path: &Path) -> PathBuf {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(format!(".tmp-{}", std::process::id()));
     path.with_file_name(name)
 }
 
-/// Random access to the records of one shard.
+/// Random access to the records of one shard. The file is memory-mapped, so opening many
+/// shards costs address space, not memory; shards are only ever replaced by rename, never
+/// rewritten in place, which is what makes the mapping safe to hold.
 pub struct ShardReader {
-    bytes: Vec<u8>,
+    bytes: memmap2::Mmap,
     summary: mcap::Summary,
-    /// (chunk index position, message index entry), in record order.
-    index: Vec<(usize, MessageIndexEntry)>,
+    /// (chunk index position, message index entry, record kind), in record order.
+    index: Vec<(usize, MessageIndexEntry, &'static str)>,
 }
 
 impl ShardReader {
     pub fn open(path: &Path) -> anyhow::Result<ShardReader> {
-        let bytes = std::fs::read(path).with_context(|| format!("cannot read shard {}", path.display()))?;
+        let file = std::fs::File::open(path).with_context(|| format!("cannot read shard {}", path.display()))?;
+        // SAFETY: see the type's comment; a shard file is never modified after its rename.
+        let bytes = unsafe { memmap2::Mmap::map(&file) }.with_context(|| format!("cannot map shard {}", path.display()))?;
         let summary = mcap::Summary::read(&bytes)
             .with_context(|| format!("{} is not a readable MCAP file", path.display()))?
             .with_context(|| format!("{} has no summary section (was it finished?)", path.display()))?;
         let mut index = Vec::new();
         for (ci, chunk) in summary.chunk_indexes.iter().enumerate() {
             for (channel, entries) in summary.read_message_indexes(&bytes, chunk)? {
-                if CHANNELS.iter().any(|(_, topic, _)| *topic == channel.topic) {
-                    index.extend(entries.into_iter().map(|e| (ci, e)));
+                if let Some(&(kind, _, _)) = CHANNELS.iter().find(|(_, topic, _)| *topic == channel.topic) {
+                    index.extend(entries.into_iter().map(|e| (ci, e, kind)));
                 }
             }
         }
-        index.sort_by_key(|(_, e)| e.log_time);
+        index.sort_by_key(|(_, e, _)| e.log_time);
         Ok(ShardReader { bytes, summary, index })
     }
 
@@ -125,11 +163,10 @@ impl ShardReader {
 
     /// The raw payload of record `i` (in shard order).
     pub fn payload(&self, i: usize) -> anyhow::Result<Vec<u8>> {
-        let Some((ci, entry)) = self.index.get(i) else {
+        let Some((ci, entry, _)) = self.index.get(i) else {
             bail!("record {i} out of range: the shard has {} records", self.len());
         };
-        let msg = self.summary.seek_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry)?;
-        Ok(msg.data.into_owned())
+        chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| format!("record {i}"))
     }
 
     pub fn record(&self, i: usize) -> anyhow::Result<Record> {
@@ -138,7 +175,13 @@ impl ShardReader {
 
     /// Global index (MCAP log time) of record `i`.
     pub fn global_index(&self, i: usize) -> Option<u64> {
-        self.index.get(i).map(|(_, e)| e.log_time)
+        self.index.get(i).map(|(_, e, _)| e.log_time)
+    }
+
+    /// Kind of record `i` (`object`, `rigid_example`, `mpm_example`), from its channel, without
+    /// decoding it.
+    pub fn kind(&self, i: usize) -> Option<&'static str> {
+        self.index.get(i).map(|(_, _, k)| *k)
     }
 
     /// The hand records attached to the shard, by name.

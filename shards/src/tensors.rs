@@ -80,6 +80,43 @@ pub struct Record {
     pub tensors: BTreeMap<String, Tensor>,
 }
 
+/// Where each tensor of an encoded record lies, without copying any data: what readers that
+/// hand the payload on whole (the Python package) need.
+pub struct Layout {
+    pub meta: BTreeMap<String, String>,
+    /// (name, dtype, shape, byte range in the payload), in name order.
+    pub tensors: Vec<(String, &'static str, Vec<usize>, std::ops::Range<usize>)>,
+}
+
+impl Layout {
+    pub fn parse(bytes: &[u8]) -> anyhow::Result<Layout> {
+        if bytes.len() < 8 {
+            bail!("record is {} bytes, shorter than its header length", bytes.len());
+        }
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let body_len = bytes.len().checked_sub(8 + n).context("record header runs past its end")?;
+        let header: Map<String, Value> = serde_json::from_slice(&bytes[8..8 + n]).context("record header is not JSON")?;
+        let mut layout = Layout { meta: BTreeMap::new(), tensors: Vec::new() };
+        for (name, v) in header {
+            if name == "__metadata__" {
+                layout.meta = serde_json::from_value(v).context("__metadata__ must map strings to strings")?;
+                continue;
+            }
+            let dtype = v["dtype"].as_str().and_then(static_dtype).with_context(|| format!("tensor {name}: bad dtype"))?;
+            let shape: Vec<usize> = serde_json::from_value(v["shape"].clone()).with_context(|| format!("tensor {name}: bad shape"))?;
+            let [a, b]: [usize; 2] = serde_json::from_value(v["data_offsets"].clone()).with_context(|| format!("tensor {name}: bad offsets"))?;
+            if a > b || b > body_len {
+                bail!("tensor {name}: offsets outside the record");
+            }
+            if shape.iter().product::<usize>() * dtype_size(dtype).unwrap() != b - a {
+                bail!("tensor {name}: shape {shape:?} does not match {} bytes", b - a);
+            }
+            layout.tensors.push((name, dtype, shape, 8 + n + a..8 + n + b));
+        }
+        Ok(layout)
+    }
+}
+
 impl Record {
     pub fn encode(&self) -> Vec<u8> {
         let mut header = Map::new();
@@ -108,26 +145,10 @@ impl Record {
     }
 
     pub fn decode(bytes: &[u8]) -> anyhow::Result<Record> {
-        if bytes.len() < 8 {
-            bail!("record is {} bytes, shorter than its header length", bytes.len());
-        }
-        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-        let body = bytes.get(8 + n..).context("record header runs past its end")?;
-        let header: Map<String, Value> = serde_json::from_slice(&bytes[8..8 + n]).context("record header is not JSON")?;
-        let mut record = Record::default();
-        for (name, v) in header {
-            if name == "__metadata__" {
-                record.meta = serde_json::from_value(v).context("__metadata__ must map strings to strings")?;
-                continue;
-            }
-            let dtype = v["dtype"].as_str().and_then(static_dtype).with_context(|| format!("tensor {name}: bad dtype"))?;
-            let shape: Vec<usize> = serde_json::from_value(v["shape"].clone()).with_context(|| format!("tensor {name}: bad shape"))?;
-            let [a, b]: [usize; 2] = serde_json::from_value(v["data_offsets"].clone()).with_context(|| format!("tensor {name}: bad offsets"))?;
-            let data = body.get(a..b).with_context(|| format!("tensor {name}: offsets outside the record"))?.to_vec();
-            if shape.iter().product::<usize>() * dtype_size(dtype).unwrap() != data.len() {
-                bail!("tensor {name}: shape {shape:?} does not match {} bytes", data.len());
-            }
-            record.tensors.insert(name, Tensor { dtype, shape, data });
+        let layout = Layout::parse(bytes)?;
+        let mut record = Record { meta: layout.meta, tensors: BTreeMap::new() };
+        for (name, dtype, shape, range) in layout.tensors {
+            record.tensors.insert(name, Tensor { dtype, shape, data: bytes[range].to_vec() });
         }
         Ok(record)
     }

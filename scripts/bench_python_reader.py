@@ -1,0 +1,66 @@
+"""Random-access reads of one shard from Python: the contactforge package against Foxglove's
+`mcap` package (its seeking reader, then the same numpy decoding), one thread, same indices.
+Also shard bytes per example against the raw payload bytes.
+
+usage: bench_python_reader.py SHARD [--reads N]
+"""
+import argparse
+import json
+import os
+import random
+import struct
+import time
+
+import numpy as np
+from mcap.reader import make_reader
+
+import contactforge
+
+DTYPES = {"F64": "<f8", "F32": "<f4", "U32": "<u4", "U16": "<u2", "U8": "u1"}
+
+
+def decode(payload):
+    (n,) = struct.unpack_from("<Q", payload, 0)
+    header = json.loads(payload[8 : 8 + n])
+    header.pop("__metadata__", None)
+    body = payload[8 + n :]
+    return {k: np.frombuffer(body[t["data_offsets"][0] : t["data_offsets"][1]], dtype=DTYPES[t["dtype"]]).reshape(t["shape"]) for k, t in header.items()}
+
+
+ap = argparse.ArgumentParser()
+ap.add_argument("shard")
+ap.add_argument("--reads", type=int, default=3000)
+ap.add_argument("--kind", default="rigid_example", help="record kind to read (object, rigid_example, mpm_example)")
+args = ap.parse_args()
+
+ds = contactforge.Dataset([args.shard], kind=args.kind)
+n = len(ds)
+if n == 0:
+    raise SystemExit(f"{args.shard} has no {args.kind} records")
+rng = random.Random(0)
+picks = [rng.randrange(n) for _ in range(args.reads)]
+# The same records' MCAP log times (their global indexes), for the seeking reader.
+times = [ds.shards[0].global_index(ds.locate(i)[1]) for i in picks]
+
+t = time.process_time()
+for i in picks:
+    ex = ds[i]
+ours = args.reads / (time.process_time() - t)
+
+with open(args.shard, "rb") as f:
+    reader = make_reader(f)
+    summary = reader.get_summary()
+    payload_bytes = sum(len(m.data) for _, _, m in reader.iter_messages())
+    records = sum(1 for _ in reader.iter_messages())
+    t = time.process_time()
+    for lt in times:
+        for _, _, m in reader.iter_messages(start_time=lt, end_time=lt + 1):
+            decode(m.data)
+    theirs = args.reads / (time.process_time() - t)
+
+size = os.path.getsize(args.shard)
+print(f"random access, one thread, {args.reads} reads of {n} {args.kind} records in {os.path.basename(args.shard)}:")
+print(f"  contactforge package: {ours:,.0f} examples per second (target >= 5,000)")
+print(f"  Foxglove mcap {getattr(__import__('mcap'), '__version__', '')} seeking reader + numpy decode: {theirs:,.0f} examples per second")
+print(f"  ratio: {ours / theirs:.1f}x")
+print(f"  shard bytes per record {size / records:,.0f} vs raw payload {payload_bytes / records:,.0f} ({size / payload_bytes:.2f}x: LZ4 chunks, indexes, hand attachments)")
