@@ -88,20 +88,20 @@ impl ShardWriter {
 /// The payload of one message: its chunk decompressed in one call, then the message record
 /// read at its offset. (mcap's `Summary::seek_message` streams the chunk through its
 /// incremental reader, several times slower for the one-record chunks shards use.)
-fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry) -> anyhow::Result<Vec<u8>> {
+fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
     let (start, end) = (index.chunk_start_offset as usize, (index.chunk_start_offset + index.chunk_length) as usize);
     let body = file.get(start + 9..end).context("chunk index points outside the file")?;
     let mcap::records::Record::Chunk { header, data } = mcap::parse_record(mcap::records::op::CHUNK, body)? else {
         bail!("chunk index does not point at a chunk");
     };
     let size = header.uncompressed_size as usize;
-    let chunk: std::borrow::Cow<[u8]> = match header.compression.as_str() {
-        "" => data,
-        "zstd" => std::borrow::Cow::Owned(zstd::bulk::decompress(&data, size)?),
+    let chunk: Vec<u8> = match header.compression.as_str() {
+        "" => data.into_owned(),
+        "zstd" => zstd::bulk::decompress(&data, size)?,
         "lz4" => {
             let mut out = Vec::with_capacity(size);
             std::io::Read::read_to_end(&mut lz4::Decoder::new(&data[..])?, &mut out)?;
-            std::borrow::Cow::Owned(out)
+            out
         }
         other => bail!("unsupported chunk compression {other:?}"),
     };
@@ -115,7 +115,7 @@ fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &Message
     let record = chunk.get(at + 9..at + 9 + len).context("message runs past its chunk")?;
     anyhow::ensure!(len >= 22, "message record of {len} bytes is too short");
     anyhow::ensure!(u64::from_le_bytes(record[6..14].try_into().unwrap()) == entry.log_time, "message log time disagrees with its index");
-    Ok(record[22..].to_vec())
+    Ok((chunk, at + 9 + 22..at + 9 + len))
 }
 
 fn temp_path(path: &Path) -> PathBuf {
@@ -163,6 +163,17 @@ impl ShardReader {
 
     /// The raw payload of record `i` (in shard order).
     pub fn payload(&self, i: usize) -> anyhow::Result<Vec<u8>> {
+        let Some((ci, entry, _)) = self.index.get(i) else {
+            bail!("record {i} out of range: the shard has {} records", self.len());
+        };
+        let (mut chunk, range) = chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| format!("record {i}"))?;
+        chunk.truncate(range.end);
+        Ok(chunk.split_off(range.start))
+    }
+
+    /// Like [`payload`](Self::payload) without the last copy: the decompressed chunk and the
+    /// byte range of record `i`'s payload in it.
+    pub fn payload_in_chunk(&self, i: usize) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
         let Some((ci, entry, _)) = self.index.get(i) else {
             bail!("record {i} out of range: the shard has {} records", self.len());
         };

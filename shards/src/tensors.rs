@@ -80,6 +80,46 @@ pub struct Record {
     pub tensors: BTreeMap<String, Tensor>,
 }
 
+/// The safetensors header, read straight into typed entries (a generic JSON value tree costs
+/// more than the rest of a random read).
+struct Header {
+    meta: BTreeMap<String, String>,
+    tensors: Vec<(String, TensorHeader)>,
+}
+
+#[derive(serde::Deserialize)]
+struct TensorHeader {
+    dtype: String,
+    shape: Vec<usize>,
+    data_offsets: [usize; 2],
+}
+
+impl<'de> serde::Deserialize<'de> for Header {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Header, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Header;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a safetensors header")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Header, A::Error> {
+                let mut h = Header { meta: BTreeMap::new(), tensors: Vec::new() };
+                while let Some(key) = map.next_key::<String>()? {
+                    if key == "__metadata__" {
+                        h.meta = map.next_value()?;
+                    } else {
+                        h.tensors.push((key, map.next_value()?));
+                    }
+                }
+                // Name order, as the writer sorts them (JSON object order is not guaranteed).
+                h.tensors.sort_by(|a, b| a.0.cmp(&b.0));
+                Ok(h)
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
 /// Where each tensor of an encoded record lies, without copying any data: what readers that
 /// hand the payload on whole (the Python package) need.
 pub struct Layout {
@@ -95,23 +135,18 @@ impl Layout {
         }
         let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
         let body_len = bytes.len().checked_sub(8 + n).context("record header runs past its end")?;
-        let header: Map<String, Value> = serde_json::from_slice(&bytes[8..8 + n]).context("record header is not JSON")?;
-        let mut layout = Layout { meta: BTreeMap::new(), tensors: Vec::new() };
-        for (name, v) in header {
-            if name == "__metadata__" {
-                layout.meta = serde_json::from_value(v).context("__metadata__ must map strings to strings")?;
-                continue;
-            }
-            let dtype = v["dtype"].as_str().and_then(static_dtype).with_context(|| format!("tensor {name}: bad dtype"))?;
-            let shape: Vec<usize> = serde_json::from_value(v["shape"].clone()).with_context(|| format!("tensor {name}: bad shape"))?;
-            let [a, b]: [usize; 2] = serde_json::from_value(v["data_offsets"].clone()).with_context(|| format!("tensor {name}: bad offsets"))?;
+        let header: Header = serde_json::from_slice(&bytes[8..8 + n]).context("record header is not JSON")?;
+        let mut layout = Layout { meta: header.meta, tensors: Vec::with_capacity(header.tensors.len()) };
+        for (name, t) in header.tensors {
+            let dtype = static_dtype(&t.dtype).with_context(|| format!("tensor {name}: bad dtype {}", t.dtype))?;
+            let [a, b] = t.data_offsets;
             if a > b || b > body_len {
                 bail!("tensor {name}: offsets outside the record");
             }
-            if shape.iter().product::<usize>() * dtype_size(dtype).unwrap() != b - a {
-                bail!("tensor {name}: shape {shape:?} does not match {} bytes", b - a);
+            if t.shape.iter().product::<usize>() * dtype_size(dtype).unwrap() != b - a {
+                bail!("tensor {name}: shape {:?} does not match {} bytes", t.shape, b - a);
             }
-            layout.tensors.push((name, dtype, shape, 8 + n + a..8 + n + b));
+            layout.tensors.push((name, dtype, t.shape, 8 + n + a..8 + n + b));
         }
         Ok(layout)
     }

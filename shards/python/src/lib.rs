@@ -54,15 +54,16 @@ impl Shard {
         if i >= self.reader.len() {
             return Err(PyIndexError::new_err(format!("record {i} out of range ({} records)", self.reader.len())));
         }
-        let (payload, layout) = py
-            .detach(|| -> anyhow::Result<(Vec<u8>, Layout)> {
-                let payload = self.reader.payload(i)?;
-                let layout = Layout::parse(&payload)?;
-                Ok((payload, layout))
+        let (chunk, range, layout) = py
+            .detach(|| -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>, Layout)> {
+                let (chunk, range) = self.reader.payload_in_chunk(i)?;
+                let layout = Layout::parse(&chunk[range.clone()])?;
+                Ok((chunk, range, layout))
             })
             .map_err(err)?;
+        let payload = &chunk[range];
         let tensors = layout.tensors.into_iter().map(|(name, dtype, shape, r)| (name, dtype, shape, r.start, r.end)).collect();
-        Ok((layout.meta, PyBytes::new(py, &payload), tensors))
+        Ok((layout.meta, PyBytes::new(py, payload), tensors))
     }
 
     /// Several records' tensors stacked: {name: (dtype, [n, *shape], bytes)}, for the `names`
