@@ -423,7 +423,7 @@ fn urdf_articulated_objects_get_joint_space_labels() {
 }
 
 #[test]
-fn python_package_agrees_with_rust_and_mcap() {
+fn python_package_export_and_pictures() {
     let probe = Command::new(python()).args(["-c", "import contactforge"]).output().expect("python runs");
     assert!(probe.status.success(), "the contactforge Python package is not installed in .venv (scripts/python_package.sh builds it): {}", text(&probe));
     let dir = scratch("python");
@@ -462,4 +462,28 @@ settle_time = 0.02
     let o = Command::new(python()).arg(repo().join("tests/python_reader.py")).arg(&out).arg(&dump).output().expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "Python package checks failed:\n{}", text(&o));
+
+    // ManiFM's layout, read back by a reader written against their field names.
+    let export = dir.join("manifm");
+    let mut args: Vec<String> = vec!["export".into(), "--format".into(), "manifm".into()];
+    let manifest = manifest(&out);
+    args.extend(manifest["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()));
+    args.push(export.to_string_lossy().into_owned());
+    let o = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", text(&o));
+    let o = Command::new(python()).arg(repo().join("tests/manifm_export.py")).arg(&export).arg(&out).output().expect("python runs");
+    println!("{}", text(&o));
+    assert!(o.status.success(), "ManiFM export checks failed:\n{}", text(&o));
+
+    // Spot-check pictures of every record kind: valid PNGs of the expected size, not blank.
+    let shard = out.join("shards/shard-00000.mcap");
+    for index in 0..3 {
+        let png = out.join(format!("record-{index}.png"));
+        let o = run(&["inspect", shard.to_str().unwrap(), "--index", &index.to_string(), "--png", png.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", text(&o));
+        let bytes = std::fs::read(&png).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is not a PNG", png.display());
+        assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 960);
+        assert!(bytes.len() > 2000, "{} looks blank ({} bytes)", png.display(), bytes.len());
+    }
 }

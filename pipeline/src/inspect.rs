@@ -2,6 +2,7 @@
 
 use crate::manifest::RunManifest;
 use crate::objects::Status;
+use crate::render;
 use contactforge_shards::{ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -162,4 +163,51 @@ fn print_object(obj: &ObjectRecord, global: u64, index: usize) {
 fn sha(data: &[u8]) -> String {
     use sha2::{Digest, Sha256};
     hex::encode(Sha256::digest(data))
+}
+
+/// `inspect --png`: draws record `index` (see `render`).
+pub fn picture(shard: &Path, index: usize, path: &Path) -> anyhow::Result<()> {
+    let reader = ShardReader::open(shard)?;
+    let record = reader.record(index)?;
+    let scene = match record.meta.get("kind").map(String::as_str) {
+        Some("rigid_example") => {
+            let e = ExampleRecord::from_record(&record)?;
+            // The example's cloud lives in its object record, earlier in the same shard.
+            let object = (0..index)
+                .rev()
+                .filter(|&i| reader.kind(i) == Some("object"))
+                .map(|i| reader.record(i).and_then(|r| ObjectRecord::from_record(&r)))
+                .find(|o| o.as_ref().map_or(true, |o| o.object_id == e.object_id && o.scale_index == e.scale_index))
+                .ok_or_else(|| anyhow::anyhow!("no object record for {} in {}", e.object_id, shard.display()))??;
+            let biggest = e.forces.iter().map(|f| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt()).fold(1e-9, f64::max);
+            render::Scene {
+                arrow_scale: (0.3 * object.scale_m / biggest) as f32,
+                arrows: e.contact_points.iter().zip(&e.forces).map(|(p, f)| (p.map(|c| c as f32), f.map(|c| c as f32))).collect(),
+                points: object.points,
+                heat: e.heatmap,
+                context: e.hand_points,
+            }
+        }
+        Some("mpm_example") => {
+            let e = MpmExampleRecord::from_record(&record)?;
+            let hot: Vec<usize> = (0..e.points.len()).filter(|&i| e.heatmap[i] > 0.0).collect();
+            let centroid: [f32; 3] = std::array::from_fn(|a| hot.iter().map(|&i| e.points[i][a]).sum::<f32>() / hot.len().max(1) as f32);
+            let norm = (e.force.iter().map(|f| f * f).sum::<f64>()).sqrt().max(1e-12);
+            render::Scene {
+                arrow_scale: (0.1 / norm) as f32,
+                // The arrow ends at the pushed cluster, pointing the way the force pushes.
+                arrows: vec![(std::array::from_fn(|a| centroid[a] - (e.force[a] * 0.1 / norm) as f32), e.force.map(|f| f as f32))],
+                points: e.points,
+                heat: e.heatmap,
+                context: e.target_points,
+            }
+        }
+        _ => {
+            let o = ObjectRecord::from_record(&record)?;
+            render::Scene { points: o.points, heat: vec![], context: vec![], arrows: vec![], arrow_scale: 1.0 }
+        }
+    };
+    render::write_png(&render::render(&scene), path)?;
+    println!("wrote {} ({} x {} px: {})", path.display(), render::PANEL * render::VIEWS.len(), render::PANEL, render::VIEWS.join(", "));
+    Ok(())
 }

@@ -7,6 +7,7 @@ mod bench_mpm;
 mod bench_refine;
 mod cache;
 mod deformables;
+mod export;
 mod hands;
 mod inspect;
 mod labels;
@@ -16,6 +17,7 @@ mod plan;
 mod python;
 mod recipe;
 mod refine_cmd;
+mod render;
 mod run;
 mod sources;
 mod urdf_objects;
@@ -39,7 +41,7 @@ use std::process::ExitCode;
         per-object status in <out>/run.json and writes <out>/shards/shard-*.mcap.\n\n\
         Runs are resumable: kill one at any moment and run the same command again; finished \
         work is reused and the shards come out byte-identical.",
-    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3\n  contactforge plan manifests/manifm-200k.toml --objects 700\n  contactforge hand manifests/hands/leap_hand.toml"
+    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3 --png example.png\n  contactforge plan manifests/manifm-200k.toml --objects 700\n  contactforge hand manifests/hands/leap_hand.toml"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -80,6 +82,11 @@ enum Command {
         /// Print the record as JSON (all values) instead of a summary.
         #[arg(long)]
         json: bool,
+        /// Also draw the record to this PNG: front, side and top views of the cloud coloured
+        /// by the contact heatmap, force arrows, the hand's points (or a deformable body's
+        /// target cloud) in light blue.
+        #[arg(long)]
+        png: Option<PathBuf>,
     },
     /// Measure the object stages on a folder of meshes: remesh CPU-s, faces and Hausdorff per
     /// object, CoACD CPU-s, and objects/hour end to end.
@@ -107,6 +114,17 @@ enum Command {
         /// Random joint configurations whose fingertips become IK targets.
         #[arg(long, default_value_t = 500)]
         ik_targets: usize,
+    },
+    /// Write shards in another dataset layout. `manifm`: ManiFM's rigid pickles (one per object,
+    /// scale and hand, their field names) and one pickle per deformable body, so their
+    /// training code can read the data.
+    #[command(after_help = "Example:\n  contactforge export --format manifm runs/demo/shards/*.mcap exports/demo")]
+    Export {
+        /// Shard files (e.g. runs/demo/shards/*.mcap), then the output folder.
+        #[arg(required = true, num_args = 2..)]
+        paths: Vec<PathBuf>,
+        #[arg(long, default_value = "manifm")]
+        format: String,
     },
     /// MLS-MPM speed: particle-steps per CPU-second on a 10k-particle plastic cube on a 64^3
     /// grid, next to the same scene in Taichi's CPU backend (scripts/bench.sh mpm installs it).
@@ -177,10 +195,17 @@ fn main() -> ExitCode {
         }),
         Command::Plan { recipe, objects } => plan::plan(&recipe, objects),
         Command::Status { run_dir } => inspect::status(&run_dir),
-        Command::Inspect { shard, index, json } => inspect::inspect(&shard, index, json),
+        Command::Inspect { shard, index, json, png } => inspect::inspect(&shard, index, json).and_then(|()| match png {
+            Some(path) => inspect::picture(&shard, index, &path),
+            None => Ok(()),
+        }),
         Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
         Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
+        }
+        Command::Export { mut paths, format } => {
+            let out = paths.pop().expect("clap requires two paths");
+            export::export(&paths, &format, &out)
         }
         Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
         Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
