@@ -134,8 +134,6 @@ fn ik_versus_pybullet(hand: &LoadedHand, count: usize) -> anyhow::Result<()> {
     println!("  contactforge DLS: {:.1} % within 5 mm, {:.3} ms per solve (median error {:.2e} m)", 100.0 * ours_yield, ours_ms, crate::bench::median(errors));
 
     // The same targets through PyBullet, as ManiFM called it.
-    let dir = std::env::temp_dir().join(format!("contactforge-ik-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
     let job = serde_json::json!({
         "urdf": hand.urdf.canonicalize()?.to_string_lossy(),
         "joints": m.kin.variables.iter().map(|v| &v.name).collect::<Vec<_>>(),
@@ -144,17 +142,13 @@ fn ik_versus_pybullet(hand: &LoadedHand, count: usize) -> anyhow::Result<()> {
         "tips": targets.iter().map(|(_, t, _)| m.kin.links[m.tips[*t].link].name.clone()).collect::<Vec<_>>(),
         "targets": targets.iter().map(|(_, _, p)| { let r = palm_in_root * Point3::from(p.coords); [r.x, r.y, r.z] }).collect::<Vec<_>>(),
     });
-    let job_path = dir.join("ik.json");
-    std::fs::write(&job_path, serde_json::to_vec(&job)?)?;
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/bench_pybullet_ik.py");
-    let python = crate::python::venv_python().ok_or_else(|| anyhow::anyhow!("no .venv python found (run scripts/setup.sh)"))?;
-    let out = std::process::Command::new(python).arg(script).arg(&job_path).output()?;
-    let _ = std::fs::remove_dir_all(&dir);
-    if !out.status.success() {
-        println!("  PyBullet: not measured ({}); scripts/bench.sh installs it", String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("failed"));
-        return Ok(());
-    }
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let r = match crate::bench::reference_script("bench_pybullet_ik.py", &job)? {
+        Ok(r) => r,
+        Err(why) => {
+            println!("  PyBullet: not measured ({why}); scripts/bench.sh installs it");
+            return Ok(());
+        }
+    };
     let pb_yield = r["within_5mm"].as_f64().unwrap_or(0.0);
     let pb_ms = r["ms_per_solve"].as_f64().unwrap_or(f64::NAN);
     println!("  PyBullet calculateInverseKinematics (1000 iterations, residual 1e-4, mid-range rest pose): {:.1} % within 5 mm, {:.3} ms per solve", 100.0 * pb_yield, pb_ms);

@@ -6,7 +6,6 @@ use crate::bench::cpu_seconds;
 use contactforge_stages::mpm::fill::lattice_box;
 use contactforge_stages::mpm::labels::{self, MpmParams};
 use contactforge_stages::mpm::{Material, Settings, Simulation};
-use std::path::Path;
 use std::time::Instant;
 
 pub struct BenchMpm {
@@ -65,8 +64,6 @@ pub fn bench_mpm(b: &BenchMpm) -> anyhow::Result<()> {
             b.threads, (count * b.steps) as f64 / cpu / 1e6, wall * 1e3 / b.steps as f64, wall1 / wall);
     }
 
-    let dir = std::env::temp_dir().join(format!("contactforge-mpm-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
     let job = serde_json::json!({
         "grid": settings.grid, "dt": sim.dt, "steps": b.steps, "warmup": WARMUP, "threads": 1,
         "positions": sim.particles.iter().map(|p| [p.x[0], p.x[1], p.x[2]]).collect::<Vec<_>>(),
@@ -74,17 +71,13 @@ pub fn bench_mpm(b: &BenchMpm) -> anyhow::Result<()> {
         "poisson": material.poisson, "yield_stress": material.yield_stress.unwrap_or(f64::INFINITY),
         "ground": settings.ground.unwrap_or(-1.0), "friction": settings.friction, "gravity": settings.gravity,
     });
-    let job_path = dir.join("mpm.json");
-    std::fs::write(&job_path, serde_json::to_vec(&job)?)?;
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/bench_taichi_mpm.py");
-    let python = crate::python::venv_python().ok_or_else(|| anyhow::anyhow!("no .venv python found (run scripts/setup.sh)"))?;
-    let out = std::process::Command::new(python).arg(script).arg(&job_path).output()?;
-    let _ = std::fs::remove_dir_all(&dir);
-    if !out.status.success() {
-        println!("  Taichi: not measured ({}); scripts/bench.sh mpm installs it", String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("failed"));
-        return label_cost();
-    }
-    let r: serde_json::Value = serde_json::from_slice(out.stdout.rsplit(|&c| c == b'\n').find(|l| !l.is_empty()).unwrap_or(&[]))?;
+    let r = match crate::bench::reference_script("bench_taichi_mpm.py", &job)? {
+        Ok(r) => r,
+        Err(why) => {
+            println!("  Taichi: not measured ({why}); scripts/bench.sh mpm installs it");
+            return label_cost();
+        }
+    };
     let theirs = r["particle_steps_per_cpu_s"].as_f64().unwrap_or(f64::NAN);
     println!("  Taichi {} CPU backend, 1 thread: {:.2} M particle-steps per CPU-second ({:.2} ms per step)",
         r["taichi"].as_str().unwrap_or("?"), theirs / 1e6, r["wall_s"].as_f64().unwrap_or(f64::NAN) * 1e3 / b.steps as f64);
