@@ -4,7 +4,7 @@
 use crate::cache::{key, Cache};
 use crate::objects::{load_finished, StageKeys};
 use crate::recipe::{Deformables, Recipe};
-use crate::sources::ObjectSpec;
+use crate::sources::{ObjectSpec, Origin};
 use contactforge_shards::MpmExampleRecord;
 use contactforge_stages::mesh::TriMesh;
 use contactforge_stages::mpm::labels::{self, body, rope_mesh, MpmLabels, MpmParams};
@@ -45,7 +45,8 @@ pub struct BodyEntry {
 pub fn bodies(recipe: &Recipe, d: &Deformables, finished: &[(&ObjectSpec, StageKeys)]) -> Vec<BodySpec> {
     let mut out: Vec<BodySpec> = finished
         .iter()
-        .filter(|(spec, _)| !spec.id.starts_with("articulated-") && !spec.id.starts_with("urdf-"))
+        // Articulated objects are two rigid parts and a joint, not one deformable body.
+        .filter(|(spec, _)| matches!(spec.origin, Origin::File(_) | Origin::Procedural(_)))
         .take(d.objects)
         .map(|(spec, keys)| BodySpec { id: format!("mpm-{}", spec.id), source: spec.source.clone(), kind: BodyKind::Object(keys.clone()) })
         .collect();
@@ -99,12 +100,10 @@ pub fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {
     cache.get("mpm", key).ok_or_else(|| anyhow::anyhow!("the cached mpm output {key} is missing or unreadable; delete it under <run>/cache/mpm/ and rerun"))
 }
 
-/// Shard records of one body's examples (its body is rebuilt: it is cheap and deterministic).
-pub fn records(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache, labels: &MpmLabels) -> anyhow::Result<Vec<MpmExampleRecord>> {
-    let (mesh, params, _) = body_input(spec, d, cache)?;
-    let body_seed = seed::derive(recipe.seed, &[&spec.id]);
-    let b = body(&mesh, &params, seed::derive(body_seed, &["body"])).map_err(|e| anyhow::anyhow!("body: {e}"))?;
-    Ok(labels
+/// Shard records of one body's examples.
+pub fn records(spec: &BodySpec, params: &MpmParams, labels: &MpmLabels) -> Vec<MpmExampleRecord> {
+    let b = &labels.body;
+    labels
         .examples
         .iter()
         .map(|x| MpmExampleRecord {
@@ -132,7 +131,7 @@ pub fn records(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache,
             steps: x.steps,
             duration: x.duration,
             at_rest: x.at_rest,
-            particles: b.positions.len() as u32,
+            particles: b.particles,
             particle_volume: b.particle_volume,
             grid: params.grid as u32,
             ground: params.ground(),
@@ -141,5 +140,5 @@ pub fn records(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache,
             body_scale: b.scale,
             body_offset: b.offset,
         })
-        .collect())
+        .collect()
 }

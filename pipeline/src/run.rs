@@ -284,7 +284,7 @@ fn write_shards(
                 let Some((body, done)) = bodies_left.next() else { break };
                 let d = recipe.deformables.as_ref().expect("bodies come from the deformables section");
                 let labels = deformables::load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
-                for r in deformables::records(body, recipe, d, cache, &labels)? {
+                for r in deformables::records(body, &d.params, &labels) {
                     pending.push_back(vec![r.to_record()]);
                 }
                 continue;

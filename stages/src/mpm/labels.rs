@@ -174,7 +174,7 @@ pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body,
     let filled = fill::fill(&placed, volume, params.particles, seed::derive(seed_value, &["fill"]))?;
     let cloud_params = CloudParams { points: params.points, oversampling: 8, regions: 1 };
     let cloud = surface::sample(&placed, &cloud_params, seed::derive(seed_value, &["cloud"]));
-    let clusters = regions::kmeans(&cloud.points.iter().map(|p| *p).collect::<Vec<[f64; 3]>>(), params.clusters, seed::derive(seed_value, &["clusters"]));
+    let clusters = regions::kmeans(&cloud.points, params.clusters, seed::derive(seed_value, &["clusters"]));
     let mut sizes = vec![0usize; params.clusters];
     for &k in &clusters {
         sizes[k as usize] += 1;
@@ -245,8 +245,20 @@ pub struct MpmExample {
     pub force_map: Vec<[f32; 3]>,
 }
 
+/// What records need to know about the body the examples came from.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BodySummary {
+    pub particles: u32,
+    pub particle_volume: f64,
+    pub scale: f64,
+    pub offset: [f64; 3],
+    pub normals: Vec<[f32; 3]>,
+    pub clusters: Vec<u16>,
+}
+
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MpmLabels {
+    pub body: BodySummary,
     pub examples: Vec<MpmExample>,
     /// Examples that ended early, with the reason (blow-up, non-finite state).
     pub failures: Vec<(u32, String)>,
@@ -443,7 +455,17 @@ pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
             }
         })
         .collect();
-    let mut labels = MpmLabels::default();
+    let mut labels = MpmLabels {
+        body: BodySummary {
+            particles: body.positions.len() as u32,
+            particle_volume: body.particle_volume,
+            scale: body.scale,
+            offset: body.offset,
+            normals: body.normals.clone(),
+            clusters: body.clusters.clone(),
+        },
+        ..MpmLabels::default()
+    };
     labels.settle_particle_steps = settled.iter().flatten().map(|s| s.sim.steps * s.sim.particles.len() as u64).sum();
     for (index, result, steps) in outcomes {
         labels.push_particle_steps += steps;
