@@ -9,6 +9,7 @@ pub mod decompose;
 pub mod grasp;
 pub mod hand;
 pub mod mass;
+pub mod cloth;
 pub mod mpm;
 pub mod mesh;
 pub mod normalize;

@@ -1,0 +1,217 @@
+//! The cloth time step: projective dynamics with the ground inside the iterations, then ground
+//! friction, self-collision, and the guards that end an example instead of a run.
+
+use super::collision::{apply_friction, clamp_to_plane, resolve_self_collisions, Plane};
+use super::mesh::ClothMesh;
+use super::solver::{Fabric, PdSystem};
+use super::V3;
+use serde::{Deserialize, Serialize};
+
+/// Lengths are in DiffCloth's units (its T-shirt asset is about 10 across), where its parameter
+/// ranges were tuned; gravity is 9.8 of those units per s².
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Settings {
+    /// Time step (s). DiffCloth's scenes use 1/30 to 1/180.
+    pub dt: f64,
+    /// Most local-global iterations per step.
+    pub iterations: usize,
+    /// A step has converged once no vertex moves more than this in one iteration (du).
+    pub tolerance: f64,
+    pub gravity: [f64; 3],
+    pub ground: Option<Plane>,
+    /// Cloth thickness (du): the gap kept between layers, and twice the gap to the ground.
+    pub thickness: f64,
+    pub self_collision: bool,
+    /// Gauss-Seidel sweeps over the self-collision contacts per step.
+    pub collision_passes: usize,
+    /// Velocity damping rate (1/s).
+    pub damping: f64,
+    /// A vertex faster than this (du/s) means the step blew up.
+    pub max_speed: f64,
+    /// A step that still moves a vertex this far (du) in its last iteration has not converged.
+    pub divergence: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            dt: 1.0 / 90.0,
+            iterations: 12,
+            tolerance: 1e-4,
+            gravity: [0.0, -9.8, 0.0],
+            ground: Some(Plane::horizontal(0.0)),
+            thickness: 0.05,
+            self_collision: true,
+            collision_passes: 4,
+            damping: 0.0,
+            max_speed: 100.0,
+            divergence: 0.5,
+        }
+    }
+}
+
+/// Why a simulation cannot go on.
+#[derive(Clone, Debug, PartialEq, thiserror::Error, Serialize, Deserialize)]
+pub enum Unstable {
+    #[error("non-finite vertex state at step {step}")]
+    NotFinite { step: usize },
+    #[error("vertex speed {speed:.2} du/s exceeds {limit:.2} du/s at step {step}: the step blew up")]
+    TooFast { step: usize, speed: f64, limit: f64 },
+    #[error("projective dynamics did not converge at step {step}: a vertex still moved {moved:.4} du in the last iteration")]
+    NotConverged { step: usize, moved: f64 },
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    pub iterations: usize,
+    pub converged: bool,
+    pub ground_contacts: usize,
+    pub self_contacts: usize,
+}
+
+pub struct ClothSim {
+    pub mesh: ClothMesh,
+    pub fabric: Fabric,
+    pub settings: Settings,
+    pub x: Vec<V3>,
+    pub v: Vec<V3>,
+    pub steps: usize,
+    system: PdSystem,
+    mass: Vec<f64>,
+    /// Target of each attached vertex for the next step.
+    targets: Vec<Option<V3>>,
+}
+
+impl ClothSim {
+    /// Starts at the rest shape (or `positions`), at rest.
+    pub fn new(mesh: ClothMesh, fabric: Fabric, settings: Settings, positions: Option<Vec<V3>>) -> ClothSim {
+        let x = positions.unwrap_or_else(|| mesh.rest.clone());
+        assert_eq!(x.len(), mesh.vertex_count());
+        let system = PdSystem::new(&mesh, &fabric, settings.dt);
+        let mass = mesh.vertex_areas().iter().map(|a| a * fabric.density).collect();
+        let n = x.len();
+        ClothSim { mesh, fabric, settings, v: vec![V3::zeros(); n], x, steps: 0, system, mass, targets: vec![None; n] }
+    }
+
+    pub fn mass(&self) -> &[f64] {
+        &self.mass
+    }
+
+    pub fn factor_nonzeros(&self) -> usize {
+        self.system.factor_nonzeros()
+    }
+
+    /// Attaches vertices to targets (replacing any earlier attachments); an empty list releases
+    /// the cloth. The factorization is redone only when the set of vertices changes.
+    pub fn attach(&mut self, attachments: &[(usize, V3)]) {
+        self.targets = vec![None; self.x.len()];
+        for &(i, p) in attachments {
+            self.targets[i] = Some(p);
+        }
+        let pinned: Vec<bool> = self.targets.iter().map(|t| t.is_some()).collect();
+        self.system.set_pinned(&pinned);
+    }
+
+    /// Moves the targets of the attached vertices without changing which are attached.
+    pub fn move_attachments(&mut self, targets: &[(usize, V3)]) {
+        for &(i, p) in targets {
+            assert!(self.targets[i].is_some(), "vertex {i} is not attached");
+            self.targets[i] = Some(p);
+        }
+    }
+
+    pub fn kinetic_energy(&self) -> f64 {
+        self.v.iter().zip(&self.mass).map(|(v, m)| 0.5 * m * v.norm_squared()).sum()
+    }
+
+    pub fn max_speed(&self) -> f64 {
+        self.v.iter().map(|v| v.norm()).fold(0.0, f64::max)
+    }
+
+    pub fn elastic_energy(&self) -> f64 {
+        self.system.elastic_energy(&self.x)
+    }
+
+    pub fn step(&mut self) -> Result<StepStats, Unstable> {
+        let dt = self.settings.dt;
+        let n = self.x.len();
+        let gravity = V3::from(self.settings.gravity);
+        let start = self.x.clone();
+        let pinned = self.system.pinned().to_vec();
+        let predicted: Vec<V3> = (0..n).map(|i| start[i] + self.v[i] * dt + gravity * (dt * dt)).collect();
+        let mut x: Vec<V3> = (0..n).map(|i| self.targets[i].unwrap_or(predicted[i])).collect();
+        let margin = 0.5 * self.settings.thickness;
+        let mut pushed = vec![0.0; n];
+        if let Some(plane) = &self.settings.ground {
+            clamp_to_plane(plane, margin, &mut x, &pinned, &mut pushed);
+        }
+        let constant = self.system.constant_rhs(&predicted, &x);
+        let mut stats = StepStats::default();
+        let mut moved = f64::INFINITY;
+        for _ in 0..self.settings.iterations {
+            moved = self.system.iterate(&constant, &mut x);
+            if let Some(plane) = &self.settings.ground {
+                clamp_to_plane(plane, margin, &mut x, &pinned, &mut pushed);
+            }
+            stats.iterations += 1;
+            if moved < self.settings.tolerance {
+                stats.converged = true;
+                break;
+            }
+        }
+        if !moved.is_finite() || x.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(Unstable::NotFinite { step: self.steps });
+        }
+        if moved > self.settings.divergence {
+            return Err(Unstable::NotConverged { step: self.steps, moved });
+        }
+        if let Some(plane) = &self.settings.ground {
+            apply_friction(plane, self.fabric.friction, &start, &mut x, &pushed);
+            stats.ground_contacts = pushed.iter().filter(|&&p| p > 0.0).count();
+        }
+        if self.settings.self_collision {
+            let inv_mass: Vec<f64> =
+                (0..n).map(|i| if pinned[i] { 0.0 } else { 1.0 / self.mass[i].max(1e-12) }).collect();
+            stats.self_contacts = resolve_self_collisions(
+                &self.mesh,
+                &start,
+                &mut x,
+                &inv_mass,
+                self.settings.thickness,
+                self.settings.collision_passes,
+            );
+            if let Some(plane) = &self.settings.ground {
+                clamp_to_plane(plane, margin, &mut x, &pinned, &mut pushed);
+            }
+        }
+        let keep = (1.0 - self.settings.damping * dt).max(0.0);
+        let mut fastest: f64 = 0.0;
+        for i in 0..n {
+            self.v[i] = (x[i] - start[i]) * (keep / dt);
+            fastest = fastest.max(self.v[i].norm());
+        }
+        self.x = x;
+        self.steps += 1;
+        if !fastest.is_finite() {
+            return Err(Unstable::NotFinite { step: self.steps - 1 });
+        }
+        if fastest > self.settings.max_speed {
+            return Err(Unstable::TooFast { step: self.steps - 1, speed: fastest, limit: self.settings.max_speed });
+        }
+        Ok(stats)
+    }
+
+    /// Largest relative edge stretch `|l − L| / L` over all edges.
+    pub fn max_edge_strain(&self) -> f64 {
+        self.mesh
+            .edges
+            .iter()
+            .map(|e| {
+                let rest = (self.mesh.rest[e.v[1] as usize] - self.mesh.rest[e.v[0] as usize]).norm();
+                let now = (self.x[e.v[1] as usize] - self.x[e.v[0] as usize]).norm();
+                (now - rest).abs() / rest
+            })
+            .fold(0.0, f64::max)
+    }
+}
