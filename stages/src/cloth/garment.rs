@@ -3,7 +3,7 @@
 //! vertex budget, normalized, laid front up.
 
 use super::decimate::decimate;
-use super::mesh::{largest_component, ClothMesh, ClothMeshError};
+use super::mesh::{largest_component, split_pinched_vertices, ClothMesh, ClothMeshError};
 use super::V3;
 use serde::{Deserialize, Serialize};
 
@@ -217,12 +217,15 @@ pub enum GarmentError {
     Decimation { budget: usize, left: usize },
 }
 
-/// Makes a garment simulation-ready: keeps the largest connected piece, checks it is a manifold
-/// (non-manifold input is an error, not something repaired silently), decimates it below the
+/// Makes a garment simulation-ready: keeps the largest connected piece, gives pinched vertices
+/// (two fans touching at a point, which moves no geometry) one copy per fan, checks the rest is a
+/// manifold (an edge on three or more triangles is an error, not something repaired), decimates it below the
 /// vertex budget, centres it, turns its thinnest principal axis up (+y, so a shirt lies front
 /// up) and scales its longest horizontal extent to `size`.
 pub fn prepare(vertices: &[V3], triangles: &[[u32; 3]], params: &GarmentParams) -> Result<ClothMesh, GarmentError> {
-    let (vertices, triangles) = largest_component(vertices, triangles);
+    let (mut vertices, mut triangles) = largest_component(vertices, triangles);
+    split_pinched_vertices(&mut vertices, &mut triangles);
+    let (vertices, triangles) = largest_component(&vertices, &triangles);
     let mesh = ClothMesh::new(vertices, triangles)?;
     let (vertices, triangles) = decimate(&mesh.rest, &mesh.triangles, params.max_vertices);
     if vertices.len() > params.max_vertices {

@@ -2,7 +2,7 @@
 //! the edges and the two-triangle bending stencils the solver needs.
 
 use super::V3;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 
 /// Why a mesh cannot be simulated as cloth.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -156,6 +156,68 @@ pub fn largest_component(vertices: &[V3], triangles: &[[u32; 3]]) -> (Vec<V3>, V
     compact(vertices.to_vec(), kept)
 }
 
+/// Gives each extra fan at a pinched vertex (fans of triangles touching only at that vertex) its
+/// own copy of the vertex. Geometry is unchanged; returns how many copies were made.
+pub fn split_pinched_vertices(vertices: &mut Vec<V3>, triangles: &mut [[u32; 3]]) -> usize {
+    let mut incident: Vec<Vec<usize>> = vec![Vec::new(); vertices.len()];
+    for (t, tri) in triangles.iter().enumerate() {
+        for &v in tri {
+            incident[v as usize].push(t);
+        }
+    }
+    let mut copies = 0;
+    for v in 0..incident.len() {
+        let faces = &incident[v];
+        let pieces = fans(v as u32, faces, triangles);
+        let first = pieces[0];
+        let mut new_id: BTreeMap<usize, u32> = BTreeMap::new();
+        for (i, &piece) in pieces.iter().enumerate() {
+            if piece == first {
+                continue;
+            }
+            let id = *new_id.entry(piece).or_insert_with(|| {
+                vertices.push(vertices[v]);
+                copies += 1;
+                (vertices.len() - 1) as u32
+            });
+            for w in triangles[faces[i]].iter_mut() {
+                if *w == v as u32 {
+                    *w = id;
+                }
+            }
+        }
+    }
+    copies
+}
+
+/// For the triangles `faces` around vertex v, the fan each belongs to (the lowest index in it),
+/// fans being joined through edges at v.
+fn fans(v: u32, faces: &[usize], triangles: &[[u32; 3]]) -> Vec<usize> {
+    let mut parent: Vec<usize> = (0..faces.len()).collect();
+    fn find(p: &mut [usize], mut x: usize) -> usize {
+        while p[x] != x {
+            p[x] = p[p[x]];
+            x = p[x];
+        }
+        x
+    }
+    let mut by_other: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    for (i, &f) in faces.iter().enumerate() {
+        for &w in &triangles[f] {
+            if w != v {
+                by_other.entry(w).or_default().push(i);
+            }
+        }
+    }
+    for list in by_other.values() {
+        for w in list.windows(2) {
+            let (a, b) = (find(&mut parent, w[0]), find(&mut parent, w[1]));
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    (0..faces.len()).map(|i| find(&mut parent, i)).collect()
+}
+
 fn compact(vertices: Vec<V3>, triangles: Vec<[u32; 3]>) -> (Vec<V3>, Vec<[u32; 3]>) {
     let mut map = vec![u32::MAX; vertices.len()];
     let mut kept = Vec::new();
@@ -235,42 +297,17 @@ fn orient(triangles: &mut [[u32; 3]], edges: &[Edge]) -> Result<(), ClothMeshErr
 /// A manifold vertex has its triangles in one fan (disk or half-disk): counting the pieces its
 /// incident triangles fall into through shared edges at the vertex must give one.
 fn check_vertex_fans(vertex_count: usize, triangles: &[[u32; 3]]) -> Result<(), ClothMeshError> {
-    let mut incident: Vec<Vec<u32>> = vec![Vec::new(); vertex_count];
+    let mut incident: Vec<Vec<usize>> = vec![Vec::new(); vertex_count];
     for (t, tri) in triangles.iter().enumerate() {
         for &v in tri {
-            incident[v as usize].push(t as u32);
+            incident[v as usize].push(t);
         }
     }
     for (v, faces) in incident.iter().enumerate() {
-        if faces.len() <= 1 {
-            continue;
-        }
-        // Union the incident faces through the other vertex of each edge at v.
-        let mut by_other: HashMap<u32, Vec<usize>> = HashMap::new();
-        for (i, &f) in faces.iter().enumerate() {
-            for &w in &triangles[f as usize] {
-                if w != v as u32 {
-                    by_other.entry(w).or_default().push(i);
-                }
-            }
-        }
-        let mut parent: Vec<usize> = (0..faces.len()).collect();
-        fn find(p: &mut [usize], mut x: usize) -> usize {
-            while p[x] != x {
-                p[x] = p[p[x]];
-                x = p[x];
-            }
-            x
-        }
-        for list in by_other.values() {
-            for w in list.windows(2) {
-                let (a, b) = (find(&mut parent, w[0]), find(&mut parent, w[1]));
-                parent[a.max(b)] = a.min(b);
-            }
-        }
-        let pieces = (0..faces.len()).filter(|&i| find(&mut parent, i) == i).count();
-        if pieces > 1 {
-            return Err(ClothMeshError::NonManifoldVertex(v as u32, pieces));
+        let pieces = fans(v as u32, faces, triangles);
+        let count = pieces.iter().enumerate().filter(|&(i, &p)| i == p).count();
+        if count > 1 {
+            return Err(ClothMeshError::NonManifoldVertex(v as u32, count));
         }
     }
     Ok(())

@@ -14,7 +14,7 @@
 pub mod collision;
 pub mod decimate;
 pub mod garment;
-// pub mod labels;
+pub mod labels;
 pub mod mesh;
 pub mod sim;
 pub mod solver;

@@ -149,11 +149,16 @@ impl ClothSim {
         let constant = self.system.constant_rhs(&predicted, &x);
         let mut stats = StepStats::default();
         let mut moved = f64::INFINITY;
+        let mut previous = x.clone();
         for _ in 0..self.settings.iterations {
-            moved = self.system.iterate(&constant, &mut x);
+            self.system.iterate(&constant, &mut x);
             if let Some(plane) = &self.settings.ground {
                 clamp_to_plane(plane, margin, &mut x, &pinned, &mut pushed);
             }
+            // Converged once the iterate (after contact) stops moving: a vertex held by the
+            // ground against a large force moves each solve but ends where it was.
+            moved = x.iter().zip(&previous).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+            previous.copy_from_slice(&x);
             stats.iterations += 1;
             if moved < self.settings.tolerance {
                 stats.converged = true;

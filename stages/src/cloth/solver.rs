@@ -236,8 +236,8 @@ impl PdSystem {
         rhs
     }
 
-    /// One local-global iteration from `x` in place; returns the largest vertex move.
-    pub fn iterate(&mut self, constant: &[V3], x: &mut [V3]) -> f64 {
+    /// One local-global iteration from `x` in place.
+    pub fn iterate(&mut self, constant: &[V3], x: &mut [V3]) {
         let mut rhs = Mat::<f64>::zeros(self.n, 3);
         let mut add = |i: u32, p: V3| {
             let i = i as usize;
@@ -284,13 +284,9 @@ impl PdSystem {
             Par::Seq,
             MemStack::new(&mut self.scratch),
         );
-        let mut moved: f64 = 0.0;
         for (i, xi) in x.iter_mut().enumerate() {
-            let new = V3::new(rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]);
-            moved = moved.max((new - *xi).amax());
-            *xi = new;
+            *xi = V3::new(rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]);
         }
-        moved
     }
 
     /// Elastic energy (stretch + bend) of a configuration, for tests and convergence figures.

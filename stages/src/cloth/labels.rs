@@ -1,0 +1,479 @@
+//! Contact labels for cloth (DESIGN.md §4, the paper's DiffCloth-like setup): a garment falls
+//! flat onto the ground, then one or two of its points are grasped and moved — a random drag, or
+//! a fold that carries keypoints of the outline (sleeves, hem corners) over a fold line — and
+//! released; the cloth is tracked until it is at rest. The grasp points are the contact
+//! heatmap, their motion the motion map, the displacement of the cloud the target.
+
+use super::mesh::ClothMesh;
+use super::sim::{ClothSim, Settings};
+use super::solver::Fabric;
+use super::V3;
+use crate::{seed, surface};
+use rand::Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClothParams {
+    /// Examples per garment.
+    pub examples: usize,
+    /// Fabrics per garment; each falls flat once and is shared by its examples.
+    pub materials: usize,
+    /// DiffCloth's parameter ranges: density uniform, stretch log-uniform, bend and friction
+    /// uniform.
+    pub density: [f64; 2],
+    pub stretch: [f64; 2],
+    pub bend: [f64; 2],
+    pub friction: [f64; 2],
+    /// Share of examples that are folds (the rest are drags).
+    pub fold_fraction: f64,
+    /// Grasp points per example, drawn uniformly in this range.
+    pub grasps: [usize; 2],
+    /// Drag distance and lift as fractions of the garment size.
+    pub drag_distance: [f64; 2],
+    pub lift: [f64; 2],
+    /// Mean speed of the grasped points along their path (du/s); sets how long a motion takes.
+    pub grasp_speed: [f64; 2],
+    /// Height of the garment's lowest point above the ground when it is dropped (du).
+    pub drop_height: f64,
+    /// Longest fall before the examples (s), and longest time after the release (s).
+    pub settle_time: f64,
+    pub release_time: f64,
+    /// The cloth counts as at rest once its RMS speed is below this (du/s).
+    pub rest_speed: f64,
+    /// Surface points tracked (the label cloud).
+    pub points: usize,
+    /// Width of the contact heatmap around a grasp point, as a fraction of the garment size.
+    pub heat_radius: f64,
+    pub settings: Settings,
+}
+
+impl Default for ClothParams {
+    fn default() -> Self {
+        ClothParams {
+            examples: 100,
+            materials: 10,
+            density: [0.05, 0.52],
+            stretch: [50.0, 3000.0],
+            bend: [0.0, 120.0],
+            friction: [0.0, 0.9],
+            fold_fraction: 0.5,
+            grasps: [1, 2],
+            drag_distance: [0.1, 0.4],
+            lift: [0.05, 0.2],
+            grasp_speed: [2.0, 4.0],
+            drop_height: 0.5,
+            settle_time: 3.0,
+            release_time: 1.5,
+            rest_speed: 0.05,
+            points: 2048,
+            heat_radius: 0.03,
+            settings: Settings::default(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Motion {
+    Drag,
+    Fold,
+}
+
+impl Motion {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Motion::Drag => "drag",
+            Motion::Fold => "fold",
+        }
+    }
+}
+
+/// A point fixed in the cloth: a triangle and barycentric weights.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SurfacePoint {
+    pub triangle: u32,
+    pub weights: [f64; 3],
+}
+
+/// The garment as the labels see it: its mesh and the tracked surface points.
+#[derive(Clone, Debug)]
+pub struct Garment {
+    pub name: String,
+    pub mesh: ClothMesh,
+    pub cloud: Vec<SurfacePoint>,
+    /// Boundary vertices extreme in one of 16 directions of the laid-flat outline.
+    pub keypoints: Vec<u32>,
+    /// Longest horizontal side (du).
+    pub size: f64,
+}
+
+impl Garment {
+    pub fn new(name: &str, mesh: ClothMesh, points: usize, seed_value: u64) -> Garment {
+        let cloud = sample_surface(&mesh, points, seed_value);
+        let keypoints = outline_keypoints(&mesh);
+        let (lo, hi) = bounds(&mesh.rest);
+        Garment { name: name.to_string(), size: (hi.x - lo.x).max(hi.z - lo.z), mesh, cloud, keypoints }
+    }
+
+    pub fn cloud_at(&self, x: &[V3]) -> Vec<V3> {
+        self.cloud
+            .iter()
+            .map(|p| {
+                let t = self.mesh.triangles[p.triangle as usize];
+                (0..3).map(|k| x[t[k] as usize] * p.weights[k]).sum()
+            })
+            .collect()
+    }
+}
+
+fn bounds(points: &[V3]) -> (V3, V3) {
+    points.iter().fold((V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.inf(p), hi.sup(p)))
+}
+
+/// Area-uniform samples on the rest mesh, thinned by farthest point sampling.
+fn sample_surface(mesh: &ClothMesh, points: usize, seed_value: u64) -> Vec<SurfacePoint> {
+    let mut rng = seed::rng(seed_value);
+    let mut cumulative = Vec::with_capacity(mesh.triangles.len());
+    let mut total = 0.0;
+    for t in 0..mesh.triangles.len() {
+        total += mesh.rest_area(t);
+        cumulative.push(total);
+    }
+    let dense: Vec<SurfacePoint> = (0..points * 6)
+        .map(|_| {
+            let r = rng.random::<f64>() * total;
+            let t = cumulative.partition_point(|&c| c < r).min(mesh.triangles.len() - 1);
+            let (mut u, mut v) = (rng.random::<f64>(), rng.random::<f64>());
+            if u + v > 1.0 {
+                (u, v) = (1.0 - u, 1.0 - v);
+            }
+            SurfacePoint { triangle: t as u32, weights: [1.0 - u - v, u, v] }
+        })
+        .collect();
+    let positions: Vec<[f64; 3]> = dense
+        .iter()
+        .map(|p| {
+            let t = mesh.triangles[p.triangle as usize];
+            let x: V3 = (0..3).map(|k| mesh.rest[t[k] as usize] * p.weights[k]).sum();
+            [x.x, x.y, x.z]
+        })
+        .collect();
+    surface::farthest_points(&positions, points).into_iter().map(|i| dense[i]).collect()
+}
+
+fn outline_keypoints(mesh: &ClothMesh) -> Vec<u32> {
+    let boundary = mesh.boundary_vertices();
+    let candidates: Vec<usize> = (0..mesh.rest.len()).filter(|&v| boundary[v]).collect();
+    let pool = if candidates.is_empty() { (0..mesh.rest.len()).collect() } else { candidates };
+    let mut keys: Vec<u32> = (0..16)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 16.0;
+            let d = V3::new(a.cos(), 0.0, a.sin());
+            *pool.iter().max_by(|&&i, &&j| mesh.rest[i].dot(&d).total_cmp(&mesh.rest[j].dot(&d)).then(j.cmp(&i))).unwrap() as u32
+        })
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys
+}
+
+/// One labeled example.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClothExample {
+    pub index: u32,
+    pub motion: Motion,
+    pub fabric: Fabric,
+    /// Cloud on the settled garment and at the end (du), point for point.
+    pub initial: Vec<[f32; 3]>,
+    pub target: Vec<[f32; 3]>,
+    /// Grasped vertices, the cloud points nearest to them, and each grasp's total motion.
+    pub grasp_vertices: Vec<u32>,
+    pub grasp_points: Vec<u32>,
+    pub grasp_motion: Vec<[f32; 3]>,
+    /// Contact heatmap over the cloud (1 at a grasp point, Gaussian falloff).
+    pub heatmap: Vec<f32>,
+    /// Per point: the motion of its nearest grasp, scaled by the heatmap.
+    pub motion_map: Vec<[f32; 3]>,
+    pub steps: u32,
+    pub duration: f64,
+    /// Whether the cloth came to rest before the release horizon.
+    pub at_rest: bool,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ClothLabels {
+    pub vertices: u32,
+    pub triangles: u32,
+    pub size: f64,
+    pub examples: Vec<ClothExample>,
+    /// Examples that ended early, with the reason.
+    pub failures: Vec<(u32, String)>,
+    /// Vertex-steps simulated (cost figures).
+    pub settle_vertex_steps: u64,
+    pub example_vertex_steps: u64,
+}
+
+fn draw_fabric(params: &ClothParams, rng: &mut impl Rng) -> Fabric {
+    let uniform = |rng: &mut dyn rand::RngCore, r: [f64; 2]| r[0] + (r[1] - r[0]) * rng.random::<f64>();
+    let log_uniform = |rng: &mut dyn rand::RngCore, r: [f64; 2]| (r[0].ln() + (r[1].ln() - r[0].ln()) * rng.random::<f64>()).exp();
+    Fabric {
+        density: uniform(rng, params.density),
+        stretch: log_uniform(rng, params.stretch),
+        bend: uniform(rng, params.bend),
+        friction: uniform(rng, params.friction),
+    }
+}
+
+fn rms_speed(sim: &ClothSim) -> f64 {
+    let mass: f64 = sim.mass().iter().sum();
+    (2.0 * sim.kinetic_energy() / mass.max(1e-30)).sqrt()
+}
+
+/// Drops the garment flat: lifted `drop_height` above the ground, falling until at rest.
+fn settle(garment: &Garment, params: &ClothParams, fabric: Fabric) -> Result<(Vec<V3>, u64), String> {
+    let (lo, _) = bounds(&garment.mesh.rest);
+    let ground = params.settings.ground.map(|g| g.offset).unwrap_or(0.0);
+    let lift = V3::new(0.0, ground + params.drop_height - lo.y, 0.0);
+    let start = garment.mesh.rest.iter().map(|p| p + lift).collect();
+    let mut sim = ClothSim::new(garment.mesh.clone(), fabric, params.settings.clone(), Some(start));
+    let max_steps = (params.settle_time / params.settings.dt).ceil() as usize;
+    let min_steps = (0.3 / params.settings.dt).ceil() as usize;
+    for step in 0..max_steps {
+        sim.step().map_err(|e| format!("settling: {e}"))?;
+        if step >= min_steps && rms_speed(&sim) < params.rest_speed {
+            break;
+        }
+    }
+    let steps = sim.steps as u64 * sim.x.len() as u64;
+    Ok((sim.x, steps))
+}
+
+/// Where each grasp goes over the motion: a function of the progress s in [0, 1].
+enum Plan {
+    /// Lift and translate: p(s) = p0 + d·e(s) + up·lift·sin(π e(s)).
+    Drag { offsets: Vec<V3>, lift: f64 },
+    /// Swing about the fold line (through `origin` along `axis`, on the ground) by π, pulled in by
+    /// a quarter at the top so the swinging part keeps slack.
+    Fold { origin: V3, axis: V3 },
+}
+
+fn ease(s: f64) -> f64 {
+    0.5 - 0.5 * (std::f64::consts::PI * s.clamp(0.0, 1.0)).cos()
+}
+
+impl Plan {
+    fn at(&self, k: usize, p0: V3, s: f64) -> V3 {
+        let e = ease(s);
+        match self {
+            Plan::Drag { offsets, lift } => p0 + offsets[k] * e + V3::y() * (lift * (std::f64::consts::PI * e).sin()),
+            Plan::Fold { origin, axis } => {
+                let rel = p0 - origin;
+                let along = axis * axis.dot(&rel);
+                let radial = (rel - along) * (1.0 - 0.25 * (std::f64::consts::PI * e).sin());
+                let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(*axis), std::f64::consts::PI * e);
+                origin + along + rot * radial
+            }
+        }
+    }
+}
+
+fn plan_example(
+    garment: &Garment,
+    params: &ClothParams,
+    x: &[V3],
+    motion: Motion,
+    rng: &mut impl Rng,
+) -> (Vec<usize>, Plan) {
+    let size = garment.size;
+    let count = rng.random_range(params.grasps[0]..=params.grasps[1].max(params.grasps[0])).max(1);
+    let uniform = |rng: &mut dyn rand::RngCore, r: [f64; 2]| r[0] + (r[1] - r[0]) * rng.random::<f64>();
+    let centre = x.iter().sum::<V3>() / x.len() as f64;
+    match motion {
+        Motion::Drag => {
+            // The first grasp anywhere on the upper layer; a second one at least a fifth of the
+            // size away. Both move by the same translation, turned a little about the vertical.
+            let upper: Vec<usize> = upper_layer(garment, x, 2.0 * params.settings.thickness);
+            let first = upper[rng.random_range(0..upper.len())];
+            let mut grasps = vec![first];
+            if count > 1 {
+                let far: Vec<usize> = upper.iter().copied().filter(|&v| (x[v] - x[first]).norm() > 0.2 * size).collect();
+                if !far.is_empty() {
+                    grasps.push(far[rng.random_range(0..far.len())]);
+                }
+            }
+            let angle = rng.random::<f64>() * std::f64::consts::TAU;
+            let distance = uniform(rng, params.drag_distance) * size;
+            let d = V3::new(angle.cos(), 0.0, angle.sin()) * distance;
+            let turn = nalgebra::Rotation3::from_axis_angle(&V3::y_axis(), (rng.random::<f64>() - 0.5) * 0.6);
+            let pivot = grasps.iter().map(|&v| x[v]).sum::<V3>() / grasps.len() as f64;
+            let offsets = grasps.iter().map(|&v| d + (turn * (x[v] - pivot) - (x[v] - pivot))).collect();
+            (grasps, Plan::Drag { offsets, lift: uniform(rng, params.lift) * size })
+        }
+        Motion::Fold => {
+            // A fold line across the garment; grasp the outline keypoints farthest on its far side.
+            let angle = rng.random::<f64>() * std::f64::consts::TAU;
+            let n = V3::new(angle.cos(), 0.0, angle.sin());
+            let reach = garment.keypoints.iter().map(|&k| (x[k as usize] - centre).dot(&n)).fold(0.0, f64::max);
+            let offset = uniform(rng, [-0.1, 0.4]) * reach;
+            let mut side: Vec<(f64, usize)> = garment
+                .keypoints
+                .iter()
+                .map(|&k| ((x[k as usize] - centre).dot(&n) - offset, k as usize))
+                .filter(|(d, _)| *d > 0.1 * size)
+                .collect();
+            side.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            let mut grasps: Vec<usize> = side.first().map(|s| vec![s.1]).unwrap_or_else(|| {
+                vec![(0..x.len()).max_by(|&i, &j| x[i].dot(&n).total_cmp(&x[j].dot(&n))).unwrap()]
+            });
+            if count > 1 {
+                if let Some(&(_, second)) = side.iter().find(|(_, k)| (x[*k] - x[grasps[0]]).norm() > 0.2 * size) {
+                    grasps.push(second);
+                }
+            }
+            let ground = params.settings.ground.map(|g| g.offset).unwrap_or(0.0);
+            let origin = V3::new(centre.x, ground, centre.z) + n * offset + V3::y() * params.settings.thickness;
+            (grasps, Plan::Fold { origin, axis: V3::y().cross(&n).normalize() })
+        }
+    }
+}
+
+/// Vertices not covered by another layer from above (the ones a gripper could reach).
+fn upper_layer(garment: &Garment, x: &[V3], tolerance: f64) -> Vec<usize> {
+    let cell = 2.0 * garment.mesh.mean_edge_length();
+    let key = |p: &V3| ((p.x / cell).floor() as i64, (p.z / cell).floor() as i64);
+    let mut top: std::collections::BTreeMap<(i64, i64), f64> = Default::default();
+    for p in x {
+        let e = top.entry(key(p)).or_insert(f64::NEG_INFINITY);
+        *e = e.max(p.y);
+    }
+    let up: Vec<usize> = (0..x.len()).filter(|&i| x[i].y >= top[&key(&x[i])] - tolerance).collect();
+    if up.is_empty() { (0..x.len()).collect() } else { up }
+}
+
+fn run_example(
+    garment: &Garment,
+    params: &ClothParams,
+    fabric: Fabric,
+    settled: &[V3],
+    index: u32,
+    seed_value: u64,
+) -> Result<(ClothExample, u64), String> {
+    let mut rng = seed::rng(seed_value);
+    let motion = if rng.random::<f64>() < params.fold_fraction { Motion::Fold } else { Motion::Drag };
+    let (grasps, plan) = plan_example(garment, params, settled, motion, &mut rng);
+    let speed = params.grasp_speed[0] + (params.grasp_speed[1] - params.grasp_speed[0]) * rng.random::<f64>();
+    let path: f64 = (0..grasps.len())
+        .map(|k| (1..=64).map(|i| (plan.at(k, settled[grasps[k]], i as f64 / 64.0) - plan.at(k, settled[grasps[k]], (i - 1) as f64 / 64.0)).norm()).sum::<f64>())
+        .fold(0.0, f64::max);
+    let move_time = (path / speed.max(1e-6)).max(0.3);
+    let dt = params.settings.dt;
+    let mut sim = ClothSim::new(garment.mesh.clone(), fabric, params.settings.clone(), Some(settled.to_vec()));
+    let starts: Vec<V3> = grasps.iter().map(|&v| settled[v]).collect();
+    sim.attach(&grasps.iter().zip(&starts).map(|(&v, &p)| (v, p)).collect::<Vec<_>>());
+    let move_steps = (move_time / dt).ceil().max(1.0) as usize;
+    for step in 1..=move_steps {
+        let s = step as f64 / move_steps as f64;
+        let targets: Vec<(usize, V3)> = grasps.iter().enumerate().map(|(k, &v)| (v, plan.at(k, starts[k], s))).collect();
+        sim.move_attachments(&targets);
+        sim.step().map_err(|e| format!("{} example {index}: {e}", motion.name()))?;
+    }
+    let released: Vec<V3> = grasps.iter().map(|&v| sim.x[v]).collect();
+    sim.attach(&[]);
+    let release_steps = (params.release_time / dt).ceil() as usize;
+    let mut at_rest = false;
+    for _ in 0..release_steps {
+        sim.step().map_err(|e| format!("{} example {index} after release: {e}", motion.name()))?;
+        if rms_speed(&sim) < params.rest_speed {
+            at_rest = true;
+            break;
+        }
+    }
+    let initial = garment.cloud_at(settled);
+    let target = garment.cloud_at(&sim.x);
+    let grasp_points: Vec<u32> = grasps
+        .iter()
+        .map(|&v| {
+            (0..initial.len()).min_by(|&i, &j| (initial[i] - settled[v]).norm().total_cmp(&(initial[j] - settled[v]).norm())).unwrap() as u32
+        })
+        .collect();
+    let grasp_motion: Vec<V3> = grasps.iter().enumerate().map(|(k, _)| released[k] - starts[k]).collect();
+    let sigma = params.heat_radius * garment.size;
+    let mut heatmap = vec![0f32; initial.len()];
+    let mut motion_map = vec![[0f32; 3]; initial.len()];
+    for (i, p) in initial.iter().enumerate() {
+        let (k, d) = grasp_points
+            .iter()
+            .enumerate()
+            .map(|(k, &g)| (k, (p - initial[g as usize]).norm()))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap();
+        let heat = (-(d * d) / (2.0 * sigma * sigma)).exp();
+        if heat > 1e-3 {
+            heatmap[i] = heat as f32;
+            let m = grasp_motion[k] * heat;
+            motion_map[i] = [m.x as f32, m.y as f32, m.z as f32];
+        }
+    }
+    let f32s = |v: &[V3]| v.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect::<Vec<_>>();
+    let example = ClothExample {
+        index,
+        motion,
+        fabric,
+        initial: f32s(&initial),
+        target: f32s(&target),
+        grasp_vertices: grasps.iter().map(|&v| v as u32).collect(),
+        grasp_points,
+        grasp_motion: f32s(&grasp_motion),
+        heatmap,
+        motion_map,
+        steps: sim.steps as u32,
+        duration: sim.steps as f64 * dt,
+        at_rest,
+    };
+    Ok((example, sim.steps as u64 * sim.x.len() as u64))
+}
+
+/// Labels for one garment: `materials` fabrics settled in parallel, then `examples` examples in
+/// parallel, each with its own seed, so the result is the same on any number of threads.
+pub fn generate(garment: &Garment, params: &ClothParams, seed_value: u64) -> ClothLabels {
+    let settled: Vec<(Fabric, Result<(Vec<V3>, u64), String>)> = (0..params.materials.max(1))
+        .into_par_iter()
+        .map(|m| {
+            let mut rng = seed::rng(seed::derive(seed_value, &["fabric", &m.to_string()]));
+            let fabric = draw_fabric(params, &mut rng);
+            (fabric, settle(garment, params, fabric))
+        })
+        .collect();
+    let outcomes: Vec<(u32, Result<(ClothExample, u64), String>)> = (0..params.examples)
+        .into_par_iter()
+        .map(|e| {
+            let m = e * settled.len() / params.examples.max(1);
+            let index = e as u32;
+            let (fabric, state) = &settled[m];
+            let result = match state {
+                Ok((x, _)) => run_example(garment, params, *fabric, x, index, seed::derive(seed_value, &["example", &e.to_string()])),
+                Err(reason) => Err(reason.clone()),
+            };
+            (index, result)
+        })
+        .collect();
+    let mut labels = ClothLabels {
+        vertices: garment.mesh.vertex_count() as u32,
+        triangles: garment.mesh.triangles.len() as u32,
+        size: garment.size,
+        settle_vertex_steps: settled.iter().filter_map(|(_, s)| s.as_ref().ok().map(|s| s.1)).sum(),
+        ..ClothLabels::default()
+    };
+    for (index, result) in outcomes {
+        match result {
+            Ok((example, cost)) => {
+                labels.example_vertex_steps += cost;
+                labels.examples.push(example);
+            }
+            Err(reason) => labels.failures.push((index, reason)),
+        }
+    }
+    labels
+}
