@@ -3,7 +3,7 @@
 use crate::manifest::RunManifest;
 use crate::objects::Status;
 use crate::render;
-use contactforge_shards::{ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
+use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -45,12 +45,15 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
             println!("    rejections (a pose can be counted more than once): {}", reasons.join(", "));
         }
     }
-    if !m.deformables.is_empty() {
-        let done: Vec<_> = m.deformables.values().filter(|b| b.status == "done").collect();
+    for (noun, jobs) in [("deformable bodies", &m.deformables), ("garments (cloth)", &m.cloth)] {
+        if jobs.is_empty() {
+            continue;
+        }
+        let done: Vec<_> = jobs.values().filter(|b| b.status == "done").collect();
         let examples: usize = done.iter().map(|b| b.examples).sum();
         let ended: usize = done.iter().map(|b| b.failed_examples.len()).sum();
-        println!("deformable bodies: {} total, {} done; {examples} examples, {ended} ended early", m.deformables.len(), done.len());
-        for (id, b) in &m.deformables {
+        println!("{noun}: {} total, {} done; {examples} examples, {ended} ended early", jobs.len(), done.len());
+        for (id, b) in jobs {
             match b.status.as_str() {
                 "failed" => println!("FAILED {id} ({}): {}", b.source, b.reason.as_deref().unwrap_or("?")),
                 _ => b.failed_examples.iter().for_each(|why| println!("  {id} {why}")),
@@ -91,6 +94,7 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     match record.meta.get("kind").map(String::as_str) {
         Some("rigid_example") => print_example(&ExampleRecord::from_record(&record)?, global, index),
         Some("mpm_example") => print_mpm(&MpmExampleRecord::from_record(&record)?, global, index),
+        Some("cloth_example") => print_cloth(&ClothExampleRecord::from_record(&record)?, global, index),
         _ => print_object(&ObjectRecord::from_record(&record)?, global, index),
     }
     for (k, t) in &record.tensors {
@@ -143,6 +147,24 @@ fn print_mpm(e: &MpmExampleRecord, global: u64, index: usize) {
         1e3 * motion.iter().sum::<f32>() / motion.len().max(1) as f32,
         1e3 * hot.iter().sum::<f32>() / hot.len().max(1) as f32,
         1e3 * motion.iter().cloned().fold(0.0, f32::max)
+    );
+}
+
+fn print_cloth(e: &ClothExampleRecord, global: u64, index: usize) {
+    println!("record {index} (global {global}): cloth {} example {} of garment {} ({})", e.motion, e.example_index, e.garment_id, e.source);
+    println!("  fabric      density {:.3}, stretch {:.1}, bend {:.2}, friction {:.3} (DiffCloth units)", e.density, e.stretch, e.bend, e.friction);
+    println!("  garment     {} vertices, {} triangles, {:.2} du across; dt {:.4} s, thickness {} du", e.vertices, e.triangles, e.garment_size, e.dt, e.thickness);
+    for (k, (p, m)) in e.grasp_points.iter().zip(&e.grasp_motion).enumerate() {
+        println!("  grasp {k}     cloud point {p} (vertex {}), moved ({:+.3}, {:+.3}, {:+.3}) du", e.grasp_vertices[k], m[0], m[1], m[2]);
+    }
+    let motion: Vec<f32> = e.points.iter().zip(&e.target_points).map(|(a, b)| (0..3).map(|i| (b[i] - a[i]).powi(2)).sum::<f32>().sqrt()).collect();
+    println!(
+        "  result      {} steps, {:.2} s, {}; mean point motion {:.3} du, max {:.3} du",
+        e.steps,
+        e.duration,
+        if e.at_rest { "at rest" } else { "still moving at the horizon" },
+        motion.iter().sum::<f32>() / motion.len().max(1) as f32,
+        motion.iter().cloned().fold(0.0, f32::max)
     );
 }
 
@@ -201,6 +223,12 @@ pub fn picture(shard: &Path, index: usize, path: &Path) -> anyhow::Result<()> {
                 heat: e.heatmap,
                 context: e.target_points,
             }
+        }
+        Some("cloth_example") => {
+            let e = ClothExampleRecord::from_record(&record)?;
+            // One arrow per grasp, from where it was taken to where it was let go.
+            let arrows = e.grasp_points.iter().zip(&e.grasp_motion).map(|(&g, m)| (e.points[g as usize], *m)).collect();
+            render::Scene { arrow_scale: 1.0, arrows, points: e.points, heat: e.heatmap, context: e.target_points }
         }
         _ => {
             let o = ObjectRecord::from_record(&record)?;

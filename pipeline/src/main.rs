@@ -2,10 +2,12 @@
 
 mod atomic;
 mod bench;
+mod bench_cloth;
 mod bench_labels;
 mod bench_mpm;
 mod bench_refine;
 mod cache;
+mod cloth;
 mod deformables;
 mod export;
 mod hands;
@@ -136,6 +138,18 @@ enum Command {
         #[arg(long, default_value_t = 2)]
         threads: usize,
     },
+    /// Cloth speed: milliseconds per step and vertex-iterations per CPU-second for a T-shirt of
+    /// about 1.5k vertices and a 3.5k-vertex garment with self-collision (DiffCloth: 164 ms per
+    /// step on a 1.4k-vertex shirt), and CPU-seconds per labelled drag or fold.
+    BenchCloth {
+        /// Folder with tshirt.obj and dress.obj (default: ../shared/assets/garments when present,
+        /// else procedural outlines of the same sizes).
+        #[arg(long)]
+        garments: Option<PathBuf>,
+        /// Measured steps per garment (a drop from 0.5 du onto the ground).
+        #[arg(long, default_value_t = 200)]
+        steps: usize,
+    },
     /// Re-derive every stored rigid label: NMS contacts from its heatmap, palm initialization,
     /// the friction-cone force step for its wrench, and a physics check in rapier; print success
     /// per hand with failure reasons and timings, and write a JSON report.
@@ -207,6 +221,7 @@ fn main() -> ExitCode {
             let out = paths.pop().expect("clap requires two paths");
             export::export(&paths, &format, &out)
         }
+        Command::BenchCloth { garments, steps } => bench_cloth::bench_cloth(&bench_cloth::BenchCloth { garments, steps }),
         Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
         Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
         Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),

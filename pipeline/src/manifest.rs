@@ -48,6 +48,9 @@ pub struct RunManifest {
     /// Deformable (MLS-MPM) bodies, when the recipe has a [deformables] section.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub deformables: BTreeMap<String, crate::deformables::BodyEntry>,
+    /// Garments, when the recipe has a [cloth] section.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub cloth: BTreeMap<String, crate::deformables::BodyEntry>,
     pub shards: Vec<ShardEntry>,
     /// True once every shard of the run has been written.
     pub complete: bool,

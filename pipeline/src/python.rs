@@ -59,6 +59,15 @@ pub fn coacd_library() -> anyhow::Result<PathBuf> {
 
 /// Load a mesh file with trimesh. Errors are one line naming the reason.
 pub fn load_mesh(path: &Path) -> anyhow::Result<TriMesh> {
+    load_with(path, false)
+}
+
+/// Like [`load_mesh`], also welding vertices that only texture seams or normals split (garments).
+pub fn load_mesh_welded(path: &Path) -> anyhow::Result<TriMesh> {
+    load_with(path, true)
+}
+
+fn load_with(path: &Path, weld: bool) -> anyhow::Result<TriMesh> {
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
     anyhow::ensure!(SUPPORTED.contains(&ext.as_str()), "unsupported file extension {ext:?} (supported: {})", SUPPORTED.join(", "));
     let meta = std::fs::metadata(path).with_context(|| "file not found or unreadable".to_string())?;
@@ -67,7 +76,7 @@ pub fn load_mesh(path: &Path) -> anyhow::Result<TriMesh> {
         static LOADER: OnceLock<Py<PyModule>> = OnceLock::new();
         let loader = py::module(py, &LOADER, include_str!("py/load.py"), c"contactforge_load")?;
         let (v, f): (Bound<PyBytes>, Bound<PyBytes>) =
-            loader.getattr("load")?.call1((path.to_string_lossy().into_owned(), ext))?.extract()?;
+            loader.getattr("load")?.call1((path.to_string_lossy().into_owned(), ext, weld))?.extract()?;
         Ok(TriMesh::from_bytes(v.as_bytes(), f.as_bytes()))
     })
 }

@@ -42,6 +42,10 @@ pub struct Recipe {
     /// 3D deformable labels (MLS-MPM pushes); without this section none are made.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deformables: Option<Deformables>,
+    /// Cloth labels (garments dropped flat, then dragged and folded); without this section none
+    /// are made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cloth: Option<Cloth>,
     /// Folder the recipe was read from; relative source paths start here.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -157,6 +161,39 @@ pub struct Deformables {
     pub params: MpmParams,
 }
 
+/// Garments for cloth labels: mesh files and/or procedural outlines, each labelled with
+/// `params.examples` drags and folds.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cloth {
+    /// Glob of garment mesh files, relative to the recipe's folder.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub glob: Option<String>,
+    /// Explicit garment mesh files, relative to the recipe's folder.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub files: Vec<String>,
+    /// Procedural garments: `per_outline` of each listed outline (rectangle, tshirt, trousers),
+    /// each with its own width-to-height ratio.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub outlines: Vec<contactforge_stages::cloth::garment::Outline>,
+    #[serde(default = "default_per_outline")]
+    pub per_outline: usize,
+    /// Triangle size of procedural garments (du; 0.3 gives about 500 vertices on a T-shirt).
+    #[serde(default = "default_outline_spacing")]
+    pub spacing: f64,
+    #[serde(default)]
+    pub garment: contactforge_stages::cloth::garment::GarmentParams,
+    #[serde(default)]
+    pub params: contactforge_stages::cloth::labels::ClothParams,
+}
+
+fn default_per_outline() -> usize {
+    1
+}
+fn default_outline_spacing() -> f64 {
+    0.3
+}
+
 fn default_rope_length() -> f64 {
     0.5
 }
@@ -264,6 +301,20 @@ impl Recipe {
             let [lo, hi] = d.rope_radius;
             if !(lo > 0.0 && hi >= lo && 4.0 * hi < d.rope_length && d.rope_length < 0.8) {
                 fail("deformables", format!("need 0 < rope_radius[0] <= rope_radius[1] < rope_length / 4 and rope_length < 0.8 (got {:?}, {})", d.rope_radius, d.rope_length))?;
+            }
+        }
+        if let Some(c) = &self.cloth {
+            if c.glob.is_none() && c.files.is_empty() && (c.outlines.is_empty() || c.per_outline == 0) {
+                fail("cloth", "name garments: `glob`, `files`, or `outlines` with per_outline >= 1".into())?;
+            }
+            if let Err(why) = c.params.validate() {
+                fail("cloth.params", why)?;
+            }
+            if !(c.spacing > 0.0 && c.garment.size > 0.0 && c.garment.max_vertices >= 16) {
+                fail("cloth", format!("need spacing > 0, garment.size > 0 and garment.max_vertices >= 16 (got {}, {}, {})", c.spacing, c.garment.size, c.garment.max_vertices))?;
+            }
+            if c.garment.size / c.spacing > 200.0 {
+                fail("cloth.spacing", format!("{} du on a {} du garment makes far over the vertex budget", c.spacing, c.garment.size))?;
             }
         }
         Ok(())

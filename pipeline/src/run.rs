@@ -2,6 +2,7 @@
 //! parallel, then write the shards in a fixed order from the results.
 
 use crate::atomic::RunLock;
+use crate::cloth::{self, GarmentSpec};
 use crate::deformables::{self, BodyDone, BodyEntry, BodySpec};
 use crate::hands::{self, LoadedHand};
 use crate::labels::{example_records, hand_record, Labeler};
@@ -108,48 +109,27 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     }
     let failed = specs.len() - ok.len();
 
-    // Deformable bodies come after the objects: some of them are those objects' meshes.
+    // Deformable bodies and garments come after the objects: some bodies are those objects'
+    // meshes. Each is one cached job; a failure is recorded and the run goes on.
     let mut bodies: Vec<(BodySpec, BodyDone)> = Vec::new();
     if let Some(d) = &recipe.deformables {
         let specs = deformables::bodies(&recipe, d, &ok);
-        let progress = Progress::new(specs.len(), "deformable bodies");
-        let results: Vec<(BodySpec, anyhow::Result<BodyDone>)> = pool.install(|| {
-            specs
-                .into_par_iter()
-                .map(|b| {
-                    let r = deformables::label_body(&b, &recipe, d, &cache);
-                    let status = match &r {
-                        Ok(done) if done.cached => "cached",
-                        Ok(_) => "done",
-                        Err(_) => "failed",
-                    };
-                    let reason = r.as_ref().err().map(|e| format!("{e:#}"));
-                    progress.finished(&b.id, &b.source, status, reason.as_deref());
-                    (b, r)
-                })
-                .collect()
+        let (done, entries) = run_jobs(&pool, specs, "deformable bodies", |b| (b.id.clone(), b.source.clone()), |b| {
+            deformables::label_body(b, &recipe, d, &cache)
         });
-        progress.done();
-        for (b, r) in results {
-            let mut entry = BodyEntry { source: b.source.clone(), ..Default::default() };
-            match r {
-                Ok(done) => {
-                    entry.status = "done".into();
-                    entry.examples = done.examples;
-                    entry.cached = done.cached;
-                    entry.failed_examples = done.failures.iter().map(|(i, why)| format!("example {i}: {why}")).collect();
-                    manifest.deformables.insert(b.id.clone(), entry);
-                    bodies.push((b, done));
-                }
-                Err(e) => {
-                    entry.status = "failed".into();
-                    entry.reason = Some(format!("{e:#}"));
-                    manifest.deformables.insert(b.id.clone(), entry);
-                }
-            }
-        }
+        manifest.deformables.extend(entries);
+        bodies = done;
     }
-    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &hands, &ok, &bodies, specs.len(), failed)?;
+    let mut garments: Vec<(GarmentSpec, BodyDone)> = Vec::new();
+    if let Some(c) = &recipe.cloth {
+        let specs = cloth::garments(&recipe, c)?;
+        let (done, entries) = run_jobs(&pool, specs, "garments", |g| (g.id.clone(), g.source.clone()), |g| {
+            cloth::label_garment(g, &recipe, c, &cache)
+        });
+        manifest.cloth.extend(entries);
+        garments = done;
+    }
+    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &hands, &ok, &bodies, &garments, specs.len(), failed)?;
     manifest.shards = shard_entries;
     manifest.complete = true;
     manifest.save(&run_dir)?;
@@ -240,13 +220,15 @@ fn write_shards(
     hands: &[LoadedHand],
     ok: &[(&ObjectSpec, StageKeys)],
     bodies: &[(BodySpec, BodyDone)],
+    garments: &[(GarmentSpec, BodyDone)],
     objects_total: usize,
     objects_failed: usize,
 ) -> anyhow::Result<(usize, Vec<ShardEntry>)> {
     let dir = run_dir.join("shards");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mpm_total: usize = bodies.iter().map(|(_, b)| b.examples).sum();
-    let records_total: usize = ok.iter().map(|(spec, keys)| scales_for(recipe, &spec.id).len() + keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum::<usize>() + mpm_total;
+    let cloth_total: usize = garments.iter().map(|(_, g)| g.examples).sum();
+    let records_total: usize = ok.iter().map(|(spec, keys)| scales_for(recipe, &spec.id).len() + keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum::<usize>() + mpm_total + cloth_total;
     let examples_total: usize = ok.iter().map(|(_, keys)| keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
     let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
     // An object record and the examples at its scale form a group that is never split, so every
@@ -256,7 +238,7 @@ fn write_shards(
     let group_sizes: Vec<usize> = ok
         .iter()
         .flat_map(|(spec, keys)| (0..scales_for(recipe, &spec.id).len()).map(move |i| 1 + keys.labels.iter().map(|k| k.counts[i]).sum::<usize>()))
-        .chain(std::iter::repeat_n(1, mpm_total))
+        .chain(std::iter::repeat_n(1, mpm_total + cloth_total))
         .collect();
     let mut plan: Vec<usize> = Vec::new(); // groups per shard
     let (mut groups_in, mut records_in) = (0, 0);
@@ -277,14 +259,23 @@ fn write_shards(
     let mut pending: std::collections::VecDeque<Vec<Record>> = std::collections::VecDeque::new();
     let mut objects = ok.iter();
     let mut bodies_left = bodies.iter();
+    let mut garments_left = garments.iter();
     let mut first = 0u64;
     for (k, &groups) in plan.iter().enumerate() {
         while pending.len() < groups {
             let Some((spec, keys)) = objects.next() else {
-                let Some((body, done)) = bodies_left.next() else { break };
-                let d = recipe.deformables.as_ref().expect("bodies come from the deformables section");
-                let labels = deformables::load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
-                for r in deformables::records(body, &d.params, &labels) {
+                if let Some((body, done)) = bodies_left.next() {
+                    let d = recipe.deformables.as_ref().expect("bodies come from the deformables section");
+                    let labels = deformables::load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
+                    for r in deformables::records(body, &d.params, &labels) {
+                        pending.push_back(vec![r.to_record()]);
+                    }
+                    continue;
+                }
+                let Some((garment, done)) = garments_left.next() else { break };
+                let c = recipe.cloth.as_ref().expect("garments come from the cloth section");
+                let labels = cloth::load(cache, &done.key).with_context(|| format!("garment {}", garment.id))?;
+                for r in cloth::records(garment, recipe, c, &labels) {
                     pending.push_back(vec![r.to_record()]);
                 }
                 continue;
@@ -316,6 +307,7 @@ fn write_shards(
         put("records_total", records_total.to_string());
         put("examples_total", examples_total.to_string());
         put("mpm_examples_total", mpm_total.to_string());
+        put("cloth_examples_total", cloth_total.to_string());
         put("hands", hands.iter().map(|h| h.model.name.clone()).collect::<Vec<_>>().join(","));
         put("objects_total", objects_total.to_string());
         put("objects_ok", ok.len().to_string());
@@ -333,6 +325,57 @@ fn write_shards(
         }
     }
     Ok((records_total, entries))
+}
+
+/// Runs one cached job per spec in parallel with progress, and returns the finished ones with
+/// the manifest entry of every spec (failures keep their reason; the run goes on).
+fn run_jobs<S: Send>(
+    pool: &rayon::ThreadPool,
+    specs: Vec<S>,
+    noun: &'static str,
+    names: impl Fn(&S) -> (String, String) + Sync,
+    job: impl Fn(&S) -> anyhow::Result<BodyDone> + Sync,
+) -> (Vec<(S, BodyDone)>, Vec<(String, BodyEntry)>) {
+    let progress = Progress::new(specs.len(), noun);
+    let results: Vec<(S, anyhow::Result<BodyDone>)> = pool.install(|| {
+        specs
+            .into_par_iter()
+            .map(|s| {
+                let r = job(&s);
+                let status = match &r {
+                    Ok(done) if done.cached => "cached",
+                    Ok(_) => "done",
+                    Err(_) => "failed",
+                };
+                let reason = r.as_ref().err().map(|e| format!("{e:#}"));
+                let (id, source) = names(&s);
+                progress.finished(&id, &source, status, reason.as_deref());
+                (s, r)
+            })
+            .collect()
+    });
+    progress.done();
+    let mut done = Vec::new();
+    let mut entries = Vec::new();
+    for (s, r) in results {
+        let (id, source) = names(&s);
+        let mut entry = BodyEntry { source, ..Default::default() };
+        match r {
+            Ok(d) => {
+                entry.status = "done".into();
+                entry.examples = d.examples;
+                entry.cached = d.cached;
+                entry.failed_examples = d.failures.iter().map(|(i, why)| format!("example {i}: {why}")).collect();
+                done.push((s, d));
+            }
+            Err(e) => {
+                entry.status = "failed".into();
+                entry.reason = Some(format!("{e:#}"));
+            }
+        }
+        entries.push((id, entry));
+    }
+    (done, entries)
 }
 
 /// Progress with rate and ETA: a bar on a terminal, one line per object otherwise.

@@ -4,6 +4,7 @@
 //! buffer ([`tensors`]); [`object`] and [`example`] map the record kinds to and from it (hands
 //! travel as attachments); [`mcap_io`] writes and reads shards. The full schema is in `shards/SCHEMA.md`.
 
+pub mod cloth;
 pub mod deformable;
 pub mod example;
 pub mod mcap_io;
@@ -11,6 +12,7 @@ pub mod object;
 pub mod tensors;
 
 pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
+pub use cloth::ClothExampleRecord;
 pub use deformable::MpmExampleRecord;
 pub use example::{ExampleRecord, HandRecord};
 pub use object::{ArticulationRecord, ObjectRecord};
@@ -25,6 +27,9 @@ pub const EXAMPLE_SCHEMA: &str = "contactforge.RigidExample.v1";
 /// Topic and schema of 3D deformable (MLS-MPM) example records.
 pub const MPM_EXAMPLE_TOPIC: &str = "/mpm_examples";
 pub const MPM_EXAMPLE_SCHEMA: &str = "contactforge.MpmExample.v1";
+/// Topic and schema of cloth example records.
+pub const CLOTH_EXAMPLE_TOPIC: &str = "/cloth_examples";
+pub const CLOTH_EXAMPLE_SCHEMA: &str = "contactforge.ClothExample.v1";
 /// Hands are attachments named `hands/<name>` with this media type.
 pub const HAND_MEDIA_TYPE: &str = "application/x-safetensors; schema=contactforge.Hand.v1";
 /// Payload encoding of every record channel.

@@ -1,7 +1,7 @@
 //! Writing and reading shard files.
 
 use crate::tensors::Record;
-use crate::{EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME, MPM_EXAMPLE_SCHEMA, MPM_EXAMPLE_TOPIC, OBJECT_SCHEMA, OBJECT_TOPIC};
+use crate::{CLOTH_EXAMPLE_SCHEMA, CLOTH_EXAMPLE_TOPIC, EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME, MPM_EXAMPLE_SCHEMA, MPM_EXAMPLE_TOPIC, OBJECT_SCHEMA, OBJECT_TOPIC};
 use anyhow::{bail, Context};
 use mcap::records::{MessageHeader, MessageIndexEntry, Metadata};
 use std::collections::BTreeMap;
@@ -13,10 +13,11 @@ use std::path::{Path, PathBuf};
 const CHUNK_BYTES: u64 = 32 * 1024;
 
 /// Record kind (the `kind` meta entry) -> topic and schema name.
-const CHANNELS: [(&str, &str, &str); 3] = [
+const CHANNELS: [(&str, &str, &str); 4] = [
     ("object", OBJECT_TOPIC, OBJECT_SCHEMA),
     ("rigid_example", EXAMPLE_TOPIC, EXAMPLE_SCHEMA),
     ("mpm_example", MPM_EXAMPLE_TOPIC, MPM_EXAMPLE_SCHEMA),
+    ("cloth_example", CLOTH_EXAMPLE_TOPIC, CLOTH_EXAMPLE_SCHEMA),
 ];
 
 /// What every shard's metadata record says about the shard.

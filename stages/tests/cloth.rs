@@ -195,3 +195,4 @@ fn same_start_same_bytes() {
     };
     assert_eq!(go(), go());
 }
+

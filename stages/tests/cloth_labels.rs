@@ -12,8 +12,10 @@ fn small_params() -> ClothParams {
         points: 256,
         // Light but hardly extensible fabrics, so folds fold (rather than drag a stiff sheet) and
         // the grasped point does not spring back on release.
-        bend: [0.0, 2.0],
+        bend: [0.001, 2.0],
         stretch: [1000.0, 3000.0],
+        // Enough ground friction that the cloth stops where it is let go (a slippery one glides on).
+        friction: [0.5, 0.9],
         ..ClothParams::default()
     }
 }

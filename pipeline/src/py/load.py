@@ -2,7 +2,7 @@
 import numpy as np
 
 
-def load(path, ext):
+def load(path, ext, weld=False):
     import trimesh
 
     try:
@@ -18,8 +18,13 @@ def load(path, ext):
         raise ValueError(f"file holds a {type(loaded).__name__}, not a triangle mesh")
     # Merge duplicate vertices (STL stores each triangle on its own) only when every coordinate
     # is finite: trimesh's processing would silently drop NaN/inf vertices, and we report them.
+    # `weld` also merges vertices split only by texture coordinates or normals (UV seams), which
+    # cloth needs: a seam must not cut the garment apart.
     if np.isfinite(loaded.vertices).all():
-        loaded.merge_vertices()
+        if weld:
+            loaded.merge_vertices(merge_tex=True, merge_norm=True)
+        else:
+            loaded.merge_vertices()
     v = np.ascontiguousarray(loaded.vertices, dtype="<f8")
     f = np.ascontiguousarray(loaded.faces, dtype="<u4")
     return v.tobytes(), f.tobytes()

@@ -126,11 +126,18 @@ pub(crate) fn closest_on_segments(p0: V3, p1: V3, q0: V3, q1: V3) -> (f64, f64) 
     (s, t)
 }
 
-/// Broad phase: a uniform grid over swept boxes, built from sorted (cell, element) keys so the
-/// candidate lists come out in the same order on every run.
+/// Broad phase: a uniform grid over swept boxes, hashed into buckets filled by a counting sort
+/// (linear time, elements in index order within a bucket), so candidate lists come out in the
+/// same order on every run without sorting.
 struct SweptGrid {
     cell: f64,
-    keys: Vec<(u64, u32)>,
+    mask: u64,
+    /// Bucket b holds entries[starts[b]..starts[b + 1]], each (cell key, element).
+    starts: Vec<u32>,
+    entries: Vec<(u64, u32)>,
+    /// Per element, the last query that reported it (dedupes without sorting).
+    seen: Vec<u32>,
+    query_id: u32,
 }
 
 fn cell_key(c: [i64; 3]) -> u64 {
@@ -144,25 +151,46 @@ fn cells_of(lo: V3, hi: V3, cell: f64) -> impl Iterator<Item = u64> {
     (a[0]..=b[0]).flat_map(move |i| (a[1]..=b[1]).flat_map(move |j| (a[2]..=b[2]).map(move |k| cell_key([i, j, k]))))
 }
 
+fn bucket(key: u64, mask: u64) -> usize {
+    (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32 & mask) as usize
+}
+
 impl SweptGrid {
     fn build(boxes: &[(V3, V3)], cell: f64) -> SweptGrid {
-        let mut keys = Vec::new();
-        for (e, (lo, hi)) in boxes.iter().enumerate() {
-            keys.extend(cells_of(*lo, *hi, cell).map(|k| (k, e as u32)));
+        let keys: Vec<(u64, u32)> =
+            boxes.iter().enumerate().flat_map(|(e, (lo, hi))| cells_of(*lo, *hi, cell).map(move |k| (k, e as u32))).collect();
+        let buckets = (2 * keys.len()).next_power_of_two().max(16);
+        let mask = (buckets - 1) as u64;
+        let mut starts = vec![0u32; buckets + 1];
+        for (k, _) in &keys {
+            starts[bucket(*k, mask) + 1] += 1;
         }
-        keys.sort_unstable();
-        SweptGrid { cell, keys }
+        for b in 0..buckets {
+            starts[b + 1] += starts[b];
+        }
+        let mut fill = starts.clone();
+        let mut entries = vec![(0u64, 0u32); keys.len()];
+        for (k, e) in keys {
+            let b = bucket(k, mask);
+            entries[fill[b] as usize] = (k, e);
+            fill[b] += 1;
+        }
+        SweptGrid { cell, mask, starts, entries, seen: vec![u32::MAX; boxes.len()], query_id: 0 }
     }
 
-    /// Elements whose cells meet the box, sorted and without repeats.
-    fn query(&self, lo: V3, hi: V3, out: &mut Vec<u32>) {
+    /// Elements whose cells meet the box, each once, in a fixed order.
+    fn query(&mut self, lo: V3, hi: V3, out: &mut Vec<u32>) {
         out.clear();
+        self.query_id = self.query_id.wrapping_add(1);
         for key in cells_of(lo, hi, self.cell) {
-            let start = self.keys.partition_point(|k| k.0 < key);
-            out.extend(self.keys[start..].iter().take_while(|k| k.0 == key).map(|k| k.1));
+            let b = bucket(key, self.mask);
+            for &(k, e) in &self.entries[self.starts[b] as usize..self.starts[b + 1] as usize] {
+                if k == key && self.seen[e as usize] != self.query_id {
+                    self.seen[e as usize] = self.query_id;
+                    out.push(e);
+                }
+            }
         }
-        out.sort_unstable();
-        out.dedup();
     }
 }
 
@@ -183,7 +211,7 @@ fn overlaps(a: &(V3, V3), b: &(V3, V3)) -> bool {
 /// One proximity constraint `Σ cᵢ xᵢ · n ≥ thickness` over four vertices (the first coefficient
 /// belongs to the vertex or first edge, the others carry the opposite sign).
 #[derive(Clone, Copy, Debug)]
-struct Contact {
+pub(crate) struct Contact {
     v: [u32; 4],
     c: [f64; 4],
     /// Reference direction from the start of the step; the pair must stay on this side.
@@ -194,7 +222,9 @@ struct Contact {
 
 /// Finds pairs closer than the thickness (or crossed since `start`) and pushes them apart with
 /// inverse-mass weighted position corrections, `passes` Gauss-Seidel sweeps in a fixed order.
-/// Returns the number of contacts found.
+/// After each sweep the ground (if any) pushes back what the sweep pushed into it, so a layer
+/// lying on the ground holds still and the layer above it is the one that moves.
+/// Returns the contacts found.
 pub(crate) fn resolve_self_collisions(
     mesh: &ClothMesh,
     start: &[V3],
@@ -202,28 +232,34 @@ pub(crate) fn resolve_self_collisions(
     inv_mass: &[f64],
     thickness: f64,
     passes: usize,
-) -> usize {
+    ground: Option<(&Plane, f64)>,
+) -> Vec<Contact> {
     let contacts = find_contacts(mesh, start, x, inv_mass, thickness);
+    let mut pushed = vec![0.0; x.len()];
+    let pinned: Vec<bool> = inv_mass.iter().map(|&w| w == 0.0).collect();
     for _ in 0..passes {
         let mut worst: f64 = 0.0;
         for contact in &contacts {
             worst = worst.max(project_contact(mesh, contact, x, inv_mass, thickness));
         }
+        if let Some((plane, margin)) = ground {
+            clamp_to_plane(plane, margin, x, &pinned, &mut pushed);
+        }
         if worst < 1e-3 * thickness {
             break;
         }
     }
-    contacts.len()
+    contacts
 }
 
 fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], thickness: f64) -> Vec<Contact> {
-    let cell = (mesh.mean_edge_length() * 1.5).max(2.0 * thickness);
+    let cell = mesh.mean_edge_length().max(2.0 * thickness);
     let tri_boxes: Vec<(V3, V3)> = mesh
         .triangles
         .iter()
         .map(|t| swept_box(t.iter().flat_map(|&v| [start[v as usize], x[v as usize]]), thickness))
         .collect();
-    let grid = SweptGrid::build(&tri_boxes, cell);
+    let mut grid = SweptGrid::build(&tri_boxes, cell);
     let mut contacts = Vec::new();
     let mut candidates = Vec::new();
     for v in 0..x.len() {
@@ -239,32 +275,48 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], thi
             }
             let [a0, b0, c0] = tri.map(|i| start[i as usize]);
             let n0 = (b0 - a0).cross(&(c0 - a0));
-            if n0.norm_squared() < 1e-30 {
+            let [a, b, c] = tri.map(|i| x[i as usize]);
+            let n = (b - a).cross(&(c - a));
+            if n0.norm_squared() < 1e-30 || n.norm_squared() < 1e-30 {
                 continue;
             }
-            let n0 = n0.normalize();
-            let side = if (start[v] - a0).dot(&n0) >= 0.0 { 1.0 } else { -1.0 };
-            let [a, b, c] = tri.map(|i| x[i as usize]);
+            let (n0, n) = (n0.normalize(), n.normalize());
             let w = closest_on_triangle(x[v], a, b, c);
             let q = a * w[0] + b * w[1] + c * w[2];
-            let n = (b - a).cross(&(c - a));
-            if n.norm_squared() < 1e-30 {
-                continue;
-            }
-            let n = n.normalize() * side;
-            let gap = (x[v] - q).dot(&n);
+            // The side comes from the start of the step when the vertex was then clearly off the
+            // triangle's plane (its offset mostly along the normal) and near enough to reach it
+            // within the step. Otherwise — arriving edge-on or around an edge — only a vertex over
+            // the triangle now is a contact, on the side it is on now.
+            let relative: V3 = (x[v] - start[v]) - (0..3).map(|k| (x[tri[k] as usize] - start[tri[k] as usize]) * w[k]).sum::<V3>();
+            let w0 = closest_on_triangle(start[v], a0, b0, c0);
+            let offset0 = start[v] - (a0 * w0[0] + b0 * w0[1] + c0 * w0[2]);
+            let before = offset0.dot(&n0);
+            let remembered = before.abs() > 0.25 * thickness
+                && before.abs() >= 0.5 * offset0.norm()
+                && offset0.norm() < 2.0 * thickness + relative.norm();
             let interior = w.iter().all(|&wi| wi > 1e-9);
-            if (x[v] - q).norm() < thickness || (gap < 0.0 && interior) {
+            let side = if remembered {
+                before.signum()
+            } else if interior {
+                if (x[v] - q).dot(&n) >= 0.0 { 1.0 } else { -1.0 }
+            } else {
+                continue;
+            };
+            let n = n * side;
+            let gap = (x[v] - q).dot(&n);
+            // A crossing this step can be at most as deep as the pair's relative motion; a deeper
+            // "crossing" is a triangle that turned over, not a vertex that went through.
+            let crossed = remembered && gap < 0.0 && interior && -gap < thickness + relative.norm();
+            if ((x[v] - q).norm() < thickness || crossed) && !touching_at_rest_vt(mesh, v, tri, thickness) {
                 contacts.push(Contact { v: [v as u32, tri[0], tri[1], tri[2]], c: [1.0, w[0], w[1], w[2]], n, triangle: true });
             }
         }
     }
-    let edge_boxes: Vec<(V3, V3)> = mesh
-        .edges
-        .iter()
-        .map(|e| swept_box(e.v.iter().flat_map(|&v| [start[v as usize], x[v as usize]]), thickness))
-        .collect();
-    let grid = SweptGrid::build(&edge_boxes, cell);
+    // Edge pairs only act when closer than the thickness now, so their boxes are the current
+    // positions padded by half of it (much tighter than swept boxes).
+    let edge_boxes: Vec<(V3, V3)> =
+        mesh.edges.iter().map(|e| swept_box(e.v.iter().map(|&v| x[v as usize]), 0.5 * thickness)).collect();
+    let mut grid = SweptGrid::build(&edge_boxes, cell);
     for (i, e) in mesh.edges.iter().enumerate() {
         grid.query(edge_boxes[i].0, edge_boxes[i].1, &mut candidates);
         for &j in candidates.iter().filter(|&&j| j as usize > i) {
@@ -282,10 +334,13 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], thi
             if d.norm() >= thickness {
                 continue;
             }
+            if touching_at_rest_ee(mesh, ids, thickness) {
+                continue;
+            }
             let [sp0, sp1, sq0, sq1] = ids.map(|k| start[k as usize]);
             let (s0, t0) = closest_on_segments(sp0, sp1, sq0, sq1);
             let d0 = (sp0 + (sp1 - sp0) * s0) - (sq0 + (sq1 - sq0) * t0);
-            let reference = if d0.norm_squared() > 1e-24 { d0 } else { d };
+            let reference = if d0.norm() > 0.25 * thickness { d0 } else { d };
             if reference.norm_squared() < 1e-24 {
                 continue;
             }
@@ -293,6 +348,20 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], thi
         }
     }
     contacts
+}
+
+/// Pairs already closer than the thickness in the rest shape (seams, tight folds of a draped
+/// garment) are not contacts: pushing them apart would fight the rest shape every step.
+fn touching_at_rest_vt(mesh: &ClothMesh, v: usize, tri: [u32; 3], thickness: f64) -> bool {
+    let [a, b, c] = tri.map(|i| mesh.rest[i as usize]);
+    let w = closest_on_triangle(mesh.rest[v], a, b, c);
+    (mesh.rest[v] - (a * w[0] + b * w[1] + c * w[2])).norm() < thickness
+}
+
+fn touching_at_rest_ee(mesh: &ClothMesh, ids: [u32; 4], thickness: f64) -> bool {
+    let [p0, p1, q0, q1] = ids.map(|k| mesh.rest[k as usize]);
+    let (s, t) = closest_on_segments(p0, p1, q0, q1);
+    ((p0 + (p1 - p0) * s) - (q0 + (q1 - q0) * t)).norm() < thickness
 }
 
 /// Moves the four vertices of one contact so its gap reaches the thickness; returns the

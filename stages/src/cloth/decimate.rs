@@ -143,13 +143,12 @@ impl State {
     }
 }
 
-/// Decimates to at most `max_vertices` vertices (fewer stay as they are). Returns the new
-/// vertices and triangles; the input must be a manifold, consistently oriented mesh.
-pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize) -> (Vec<V3>, Vec<[u32; 3]>) {
+/// Decimates to at most `max_vertices` vertices, then collapses edges shorter than
+/// `min_edge` × the mean edge length (slivers make tiny, stiff, light elements that contacts
+/// throw around). Returns the new vertices and triangles; the input must be a manifold,
+/// consistently oriented mesh.
+pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, min_edge: f64) -> (Vec<V3>, Vec<[u32; 3]>) {
     let n = vertices.len();
-    if n <= max_vertices {
-        return (vertices.to_vec(), triangles.to_vec());
-    }
     let mut state = State {
         x: vertices.to_vec(),
         faces: triangles.to_vec(),
@@ -204,7 +203,7 @@ pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize) ->
         }
     }
     let mut remaining = n;
-    while remaining > max_vertices {
+    while remaining > max_vertices && !heap.is_empty() {
         let Some(c) = heap.pop() else { break };
         if (state.version[c.u as usize], state.version[c.v as usize]) != c.stamp
             || state.vertex_faces[c.u as usize].is_empty()
@@ -220,6 +219,43 @@ pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize) ->
         remaining -= 1;
         for w in state.neighbours(c.u) {
             if let Some(next) = state.candidate(c.u, w) {
+                heap.push(next);
+            }
+        }
+    }
+    // Short edges, shortest first (cost = length), with the same safety checks.
+    let lengths: Vec<f64> = edge_count.keys().map(|&(p, q)| (vertices[p as usize] - vertices[q as usize]).norm()).collect();
+    let limit = min_edge * lengths.iter().sum::<f64>() / lengths.len().max(1) as f64;
+    let short = |state: &State, u: u32, v: u32| -> Option<Candidate> {
+        let len = (state.x[u as usize] - state.x[v as usize]).norm();
+        (len < limit).then(|| Candidate { cost: len, u: u.min(v), v: u.max(v), stamp: (state.version[u.min(v) as usize], state.version[u.max(v) as usize]) })
+    };
+    let mut heap: BinaryHeap<Candidate> = BinaryHeap::new();
+    for f in 0..state.faces.len() {
+        if !state.alive[f] {
+            continue;
+        }
+        let t = state.faces[f];
+        for k in 0..3 {
+            if let Some(c) = short(&state, t[k], t[(k + 1) % 3]) {
+                heap.push(c);
+            }
+        }
+    }
+    while let Some(c) = heap.pop() {
+        if (state.version[c.u as usize], state.version[c.v as usize]) != c.stamp
+            || state.vertex_faces[c.u as usize].is_empty()
+            || state.vertex_faces[c.v as usize].is_empty()
+        {
+            continue;
+        }
+        let Some(p) = state.target(c.u, c.v) else { continue };
+        if !state.can_collapse(c.u, c.v, p) {
+            continue;
+        }
+        state.collapse(c.u, c.v, p);
+        for w in state.neighbours(c.u) {
+            if let Some(next) = short(&state, c.u, w) {
                 heap.push(next);
             }
         }

@@ -201,11 +201,13 @@ pub struct GarmentParams {
     pub max_vertices: usize,
     /// Longest side of the garment once laid flat (du, DiffCloth's length unit).
     pub size: f64,
+    /// Edges shorter than this fraction of the mean edge are collapsed.
+    pub min_edge: f64,
 }
 
 impl Default for GarmentParams {
     fn default() -> Self {
-        GarmentParams { max_vertices: 3500, size: 10.0 }
+        GarmentParams { max_vertices: 3500, size: 10.0, min_edge: 0.3 }
     }
 }
 
@@ -227,7 +229,7 @@ pub fn prepare(vertices: &[V3], triangles: &[[u32; 3]], params: &GarmentParams) 
     split_pinched_vertices(&mut vertices, &mut triangles);
     let (vertices, triangles) = largest_component(&vertices, &triangles);
     let mesh = ClothMesh::new(vertices, triangles)?;
-    let (vertices, triangles) = decimate(&mesh.rest, &mesh.triangles, params.max_vertices);
+    let (vertices, triangles) = decimate(&mesh.rest, &mesh.triangles, params.max_vertices, params.min_edge);
     if vertices.len() > params.max_vertices {
         return Err(GarmentError::Decimation { budget: params.max_vertices, left: vertices.len() });
     }

@@ -20,8 +20,11 @@ pub struct ClothParams {
     pub examples: usize,
     /// Fabrics per garment; each falls flat once and is shared by its examples.
     pub materials: usize,
-    /// DiffCloth's parameter ranges: density uniform, stretch log-uniform, bend and friction
-    /// uniform.
+    /// DiffCloth's parameter ranges (DESIGN.md §4). Density and friction are drawn uniformly;
+    /// stretch and bend log-uniformly when their lower bound is above 0 (uniformly otherwise).
+    /// Bend is log-uniform because DiffCloth's own fabrics span 1e-5 to 1 and its stiff hat
+    /// 120: drawn uniformly over [0, 120], nearly every garment would be cardboard that slides
+    /// instead of folding.
     pub density: [f64; 2],
     pub stretch: [f64; 2],
     pub bend: [f64; 2],
@@ -56,7 +59,7 @@ impl Default for ClothParams {
             materials: 10,
             density: [0.05, 0.52],
             stretch: [50.0, 3000.0],
-            bend: [0.0, 120.0],
+            bend: [0.001, 120.0],
             friction: [0.0, 0.9],
             fold_fraction: 0.5,
             grasps: [1, 2],
@@ -71,6 +74,47 @@ impl Default for ClothParams {
             heat_radius: 0.03,
             settings: Settings::default(),
         }
+    }
+}
+
+impl ClothParams {
+    /// Checks ranges and settings; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let range = |name: &str, r: [f64; 2], lo: f64| {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] >= lo && r[0] <= r[1]) {
+                return Err(format!("{name} must be an increasing range of numbers >= {lo}, got {r:?}"));
+            }
+            Ok(())
+        };
+        range("density", self.density, 1e-6)?;
+        range("stretch", self.stretch, 1e-6)?;
+        range("bend", self.bend, 0.0)?;
+        range("friction", self.friction, 0.0)?;
+        range("drag_distance", self.drag_distance, 0.0)?;
+        range("lift", self.lift, 0.0)?;
+        range("grasp_speed", self.grasp_speed, 1e-6)?;
+        if self.grasps[0] == 0 || self.grasps[0] > self.grasps[1] {
+            return Err(format!("grasps must be an increasing range starting at 1 or more, got {:?}", self.grasps));
+        }
+        if !(0.0..=1.0).contains(&self.fold_fraction) {
+            return Err(format!("fold_fraction must be in [0, 1], got {}", self.fold_fraction));
+        }
+        if self.points == 0 || self.materials == 0 {
+            return Err("points and materials must be at least 1".into());
+        }
+        let s = &self.settings;
+        if !(s.dt > 0.0 && s.dt <= 0.1 && s.iterations > 0 && s.thickness > 0.0 && s.tolerance > 0.0) {
+            return Err(format!("settings need 0 < dt <= 0.1, iterations >= 1, thickness > 0, tolerance > 0 (got dt {}, iterations {}, thickness {})", s.dt, s.iterations, s.thickness));
+        }
+        if !(self.settle_time > 0.0 && self.release_time >= 0.0 && self.rest_speed > 0.0 && self.heat_radius > 0.0) {
+            return Err("settle_time, rest_speed and heat_radius must be positive, release_time >= 0".into());
+        }
+        Ok(())
+    }
+
+    /// Seed of example `index` of a garment whose labels use `garment_seed`.
+    pub fn example_seed(garment_seed: u64, index: usize) -> u64 {
+        seed::derive(garment_seed, &["example", &index.to_string()])
     }
 }
 
@@ -217,11 +261,17 @@ pub struct ClothLabels {
 
 fn draw_fabric(params: &ClothParams, rng: &mut impl Rng) -> Fabric {
     let uniform = |rng: &mut dyn rand::RngCore, r: [f64; 2]| r[0] + (r[1] - r[0]) * rng.random::<f64>();
-    let log_uniform = |rng: &mut dyn rand::RngCore, r: [f64; 2]| (r[0].ln() + (r[1].ln() - r[0].ln()) * rng.random::<f64>()).exp();
+    let log_uniform = |rng: &mut dyn rand::RngCore, r: [f64; 2]| {
+        if r[0] > 0.0 {
+            (r[0].ln() + (r[1].ln() - r[0].ln()) * rng.random::<f64>()).exp()
+        } else {
+            r[0] + (r[1] - r[0]) * rng.random::<f64>()
+        }
+    };
     Fabric {
         density: uniform(rng, params.density),
         stretch: log_uniform(rng, params.stretch),
-        bend: uniform(rng, params.bend),
+        bend: log_uniform(rng, params.bend),
         friction: uniform(rng, params.friction),
     }
 }
@@ -453,7 +503,7 @@ pub fn generate(garment: &Garment, params: &ClothParams, seed_value: u64) -> Clo
             let index = e as u32;
             let (fabric, state) = &settled[m];
             let result = match state {
-                Ok((x, _)) => run_example(garment, params, *fabric, x, index, seed::derive(seed_value, &["example", &e.to_string()])),
+                Ok((x, _)) => run_example(garment, params, *fabric, x, index, ClothParams::example_seed(seed_value, e)),
                 Err(reason) => Err(reason.clone()),
             };
             (index, result)

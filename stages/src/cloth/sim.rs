@@ -1,7 +1,7 @@
 //! The cloth time step: projective dynamics with the ground inside the iterations, then ground
 //! friction, self-collision, and the guards that end an example instead of a run.
 
-use super::collision::{apply_friction, clamp_to_plane, resolve_self_collisions, Plane};
+use super::collision::{apply_friction, clamp_to_plane, resolve_self_collisions, Contact, Plane};
 use super::mesh::ClothMesh;
 use super::solver::{Fabric, PdSystem};
 use super::V3;
@@ -23,7 +23,7 @@ pub struct Settings {
     /// Cloth thickness (du): the gap kept between layers, and twice the gap to the ground.
     pub thickness: f64,
     pub self_collision: bool,
-    /// Gauss-Seidel sweeps over the self-collision contacts per step.
+    /// Gauss-Seidel sweeps over the self-collision contacts per step (each followed by the ground).
     pub collision_passes: usize,
     /// Velocity damping rate (1/s).
     pub damping: f64,
@@ -77,6 +77,8 @@ pub struct ClothSim {
     pub x: Vec<V3>,
     pub v: Vec<V3>,
     pub steps: usize,
+    /// Seconds spent in the projective-dynamics solve and in self-collision (for benches).
+    pub phase_seconds: [f64; 2],
     system: PdSystem,
     mass: Vec<f64>,
     /// Target of each attached vertex for the next step.
@@ -91,7 +93,7 @@ impl ClothSim {
         let system = PdSystem::new(&mesh, &fabric, settings.dt);
         let mass = mesh.vertex_areas().iter().map(|a| a * fabric.density).collect();
         let n = x.len();
-        ClothSim { mesh, fabric, settings, v: vec![V3::zeros(); n], x, steps: 0, system, mass, targets: vec![None; n] }
+        ClothSim { mesh, fabric, settings, v: vec![V3::zeros(); n], x, steps: 0, phase_seconds: [0.0; 2], system, mass, targets: vec![None; n] }
     }
 
     pub fn mass(&self) -> &[f64] {
@@ -136,6 +138,7 @@ impl ClothSim {
     pub fn step(&mut self) -> Result<StepStats, Unstable> {
         let dt = self.settings.dt;
         let n = self.x.len();
+        let clock = std::time::Instant::now();
         let gravity = V3::from(self.settings.gravity);
         let start = self.x.clone();
         let pinned = self.system.pinned().to_vec();
@@ -175,27 +178,30 @@ impl ClothSim {
             apply_friction(plane, self.fabric.friction, &start, &mut x, &pushed);
             stats.ground_contacts = pushed.iter().filter(|&&p| p > 0.0).count();
         }
+        self.phase_seconds[0] += clock.elapsed().as_secs_f64();
+        let clock = std::time::Instant::now();
         if self.settings.self_collision {
             let inv_mass: Vec<f64> =
                 (0..n).map(|i| if pinned[i] { 0.0 } else { 1.0 / self.mass[i].max(1e-12) }).collect();
-            stats.self_contacts = resolve_self_collisions(
+            let contacts: Vec<Contact> = resolve_self_collisions(
                 &self.mesh,
                 &start,
                 &mut x,
                 &inv_mass,
                 self.settings.thickness,
                 self.settings.collision_passes,
+                self.settings.ground.as_ref().map(|p| (p, margin)),
             );
-            if let Some(plane) = &self.settings.ground {
-                clamp_to_plane(plane, margin, &mut x, &pinned, &mut pushed);
-            }
+            stats.self_contacts = contacts.len();
         }
+        self.phase_seconds[1] += clock.elapsed().as_secs_f64();
+        // As in position-based dynamics, velocity is the step's displacement, contact pushes
+        // included: a pair pushed apart moves apart instead of being pressed together again.
         let keep = (1.0 - self.settings.damping * dt).max(0.0);
-        let mut fastest: f64 = 0.0;
         for i in 0..n {
             self.v[i] = (x[i] - start[i]) * (keep / dt);
-            fastest = fastest.max(self.v[i].norm());
         }
+        let fastest = self.max_speed();
         self.x = x;
         self.steps += 1;
         if !fastest.is_finite() {

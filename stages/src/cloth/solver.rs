@@ -358,3 +358,4 @@ fn assemble(
     }
     (col_ptr, row_idx, values)
 }
+

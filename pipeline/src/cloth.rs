@@ -1,0 +1,145 @@
+//! The cloth stage of a run: which garments the recipe names, preparing and labelling each
+//! (cached per garment), and turning the labels into shard records.
+
+use crate::cache::{key, Cache};
+use crate::deformables::BodyDone;
+use crate::recipe::{Cloth, Recipe};
+use anyhow::Context;
+use contactforge_shards::ClothExampleRecord;
+use contactforge_stages::cloth::garment::{outline_mesh, prepare, Outline};
+use contactforge_stages::cloth::labels::{generate, ClothLabels, ClothParams, Garment};
+use contactforge_stages::cloth::V3;
+use contactforge_stages::seed;
+use rand::Rng;
+use sha2::{Digest, Sha256};
+use std::path::PathBuf;
+
+pub struct GarmentSpec {
+    pub id: String,
+    pub source: String,
+    kind: GarmentKind,
+}
+
+enum GarmentKind {
+    File(PathBuf),
+    /// An outline with its width stretched by `aspect`.
+    Outline { outline: Outline, aspect: f64 },
+}
+
+/// The garments of a recipe's `[cloth]` section: files (sorted, ids from their stems), then
+/// `per_outline` garments of each outline.
+pub fn garments(recipe: &Recipe, c: &Cloth) -> anyhow::Result<Vec<GarmentSpec>> {
+    let mut files: Vec<PathBuf> = c.files.iter().map(|f| recipe.base_dir.join(f)).collect();
+    if let Some(pattern) = &c.glob {
+        let full = recipe.base_dir.join(pattern);
+        let mut found: Vec<PathBuf> = glob::glob(&full.to_string_lossy())
+            .map_err(|e| anyhow::anyhow!("at `cloth.glob`: bad pattern {pattern:?}: {e}"))?
+            .filter_map(Result::ok)
+            .filter(|p| p.is_file())
+            .collect();
+        found.sort();
+        files.extend(found);
+    }
+    files.dedup();
+    let mut out: Vec<GarmentSpec> = Vec::new();
+    for f in files {
+        let stem = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "garment".into());
+        let mut id = format!("cloth-{stem}");
+        let mut k = 1;
+        while out.iter().any(|g| g.id == id) {
+            k += 1;
+            id = format!("cloth-{stem}-{k}");
+        }
+        out.push(GarmentSpec { id, source: f.to_string_lossy().into_owned(), kind: GarmentKind::File(f) });
+    }
+    for outline in &c.outlines {
+        for i in 0..c.per_outline {
+            let id = format!("cloth-{}-{i:03}", outline.name());
+            let mut rng = seed::rng(seed::derive(recipe.seed, &[&id, "shape"]));
+            let aspect = if i == 0 { 1.0 } else { rng.random_range(0.85..1.15) };
+            out.push(GarmentSpec {
+                source: format!("procedural:{}(aspect {aspect:.3}, spacing {})", outline.name(), c.spacing),
+                id,
+                kind: GarmentKind::Outline { outline: *outline, aspect },
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// The prepared garment and a string naming its content (file hash or outline), for the cache key.
+fn garment_input(spec: &GarmentSpec, c: &Cloth) -> anyhow::Result<(contactforge_stages::cloth::ClothMesh, String)> {
+    let (vertices, triangles, content) = match &spec.kind {
+        GarmentKind::File(path) => {
+            let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+            let mesh = crate::python::load_mesh_welded(path).with_context(|| format!("{}", path.display()))?;
+            let v: Vec<V3> = mesh.vertices.iter().map(|p| V3::new(p[0], p[1], p[2])).collect();
+            (v, mesh.faces, hex::encode(Sha256::digest(&bytes)))
+        }
+        GarmentKind::Outline { outline, aspect } => {
+            let (v, f) = outline_mesh(*outline, c.garment.size, c.spacing);
+            let v = v.into_iter().map(|p| V3::new(p.x * aspect, p.y, p.z)).collect();
+            (v, f, format!("outline {} {aspect} {}", outline.name(), c.spacing))
+        }
+    };
+    let mesh = prepare(&vertices, &triangles, &c.garment).map_err(|e| anyhow::anyhow!("{}: {e}", spec.source))?;
+    Ok((mesh, content))
+}
+
+pub fn garment_seed(recipe: &Recipe, spec: &GarmentSpec) -> u64 {
+    seed::derive(recipe.seed, &[&spec.id])
+}
+
+/// Computes (or finds in the cache) one garment's labels.
+pub fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cache) -> anyhow::Result<BodyDone> {
+    let (mesh, content) = garment_input(spec, c)?;
+    let garment_seed = garment_seed(recipe, spec);
+    let params = &c.params;
+    let k = key("cloth", &[&content, &serde_json::to_string(&c.garment)?, &serde_json::to_string(params)?, &garment_seed.to_string()]);
+    let (labels, cached) = cache.get_or("cloth", &k, || -> anyhow::Result<ClothLabels> {
+        let garment = Garment::new(&spec.id, mesh, params.points, seed::derive(garment_seed, &["cloud"]));
+        Ok(generate(&garment, params, garment_seed))
+    })?;
+    Ok(BodyDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
+}
+
+pub fn load(cache: &Cache, key: &str) -> anyhow::Result<ClothLabels> {
+    cache.get("cloth", key).ok_or_else(|| anyhow::anyhow!("the cached cloth output {key} is missing or unreadable; delete it under <run>/cache/cloth/ and rerun"))
+}
+
+/// Shard records of one garment's examples.
+pub fn records(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, labels: &ClothLabels) -> Vec<ClothExampleRecord> {
+    let garment_seed = garment_seed(recipe, spec);
+    let settings = &c.params.settings;
+    labels
+        .examples
+        .iter()
+        .map(|x| ClothExampleRecord {
+            garment_id: spec.id.clone(),
+            source: spec.source.clone(),
+            example_index: x.index,
+            seed: ClothParams::example_seed(garment_seed, x.index as usize),
+            motion: x.motion.name().into(),
+            points: x.initial.clone(),
+            target_points: x.target.clone(),
+            heatmap: x.heatmap.clone(),
+            motion_map: x.motion_map.clone(),
+            grasp_points: x.grasp_points.clone(),
+            grasp_vertices: x.grasp_vertices.clone(),
+            grasp_motion: x.grasp_motion.clone(),
+            density: x.fabric.density,
+            stretch: x.fabric.stretch,
+            bend: x.fabric.bend,
+            friction: x.fabric.friction,
+            dt: settings.dt,
+            thickness: settings.thickness,
+            steps: x.steps as u64,
+            duration: x.duration,
+            at_rest: x.at_rest,
+            vertices: labels.vertices,
+            triangles: labels.triangles,
+            garment_size: labels.size,
+            gravity: settings.gravity,
+        })
+        .collect()
+}

@@ -1,0 +1,126 @@
+//! Cloth example records (one drag or fold of one garment). See SCHEMA.md for every field.
+
+use crate::tensors::{Record, Tensor};
+use anyhow::Context;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClothExampleRecord {
+    /// `cloth-<name>` for garment files, `cloth-<outline>-<i>` for procedural outlines.
+    pub garment_id: String,
+    pub source: String,
+    pub example_index: u32,
+    pub seed: u64,
+    /// `drag` or `fold`.
+    pub motion: String,
+    /// Tracked surface cloud on the garment lying flat, in DiffCloth length units (du).
+    pub points: Vec<[f32; 3]>,
+    pub target_points: Vec<[f32; 3]>,
+    /// Contact heatmap: 1 at the grasp points, Gaussian falloff.
+    pub heatmap: Vec<f32>,
+    /// Per point: the motion of its nearest grasp, scaled by the heatmap.
+    pub motion_map: Vec<[f32; 3]>,
+    /// Cloud points nearest the grasped vertices, the vertices, and each grasp's motion (du).
+    pub grasp_points: Vec<u32>,
+    pub grasp_vertices: Vec<u32>,
+    pub grasp_motion: Vec<[f32; 3]>,
+    pub density: f64,
+    pub stretch: f64,
+    pub bend: f64,
+    pub friction: f64,
+    pub dt: f64,
+    pub thickness: f64,
+    pub steps: u64,
+    pub duration: f64,
+    pub at_rest: bool,
+    pub vertices: u32,
+    pub triangles: u32,
+    /// Longest side of the garment lying flat (du); `2 / garment_size` scales a cloud into the
+    /// 2-unit cube of the paper's cloth metrics.
+    pub garment_size: f64,
+    pub gravity: [f64; 3],
+}
+
+fn rows<const N: usize>(v: &[f32]) -> Vec<[f32; N]> {
+    v.chunks_exact(N).map(|c| std::array::from_fn(|i| c[i])).collect()
+}
+
+impl ClothExampleRecord {
+    pub fn to_record(&self) -> Record {
+        let mut r = Record::default();
+        for (k, v) in [
+            ("kind", "cloth_example".to_string()),
+            ("garment_id", self.garment_id.clone()),
+            ("source", self.source.clone()),
+            ("example_index", self.example_index.to_string()),
+            ("seed", self.seed.to_string()),
+            ("motion", self.motion.clone()),
+            ("steps", self.steps.to_string()),
+            ("length_unit", "du".to_string()),
+        ] {
+            r.meta.insert(k.into(), v);
+        }
+        let (n, k) = (self.points.len(), self.grasp_points.len());
+        let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<_>>();
+        let motion: Vec<f32> = self.points.iter().zip(&self.target_points).flat_map(|(a, b)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]]).collect();
+        let t = &mut r.tensors;
+        let mut put = |name: &str, v: Tensor| {
+            t.insert(name.into(), v);
+        };
+        let scalar = |v: f64| Tensor::f64(vec![], [v]);
+        put("points", Tensor::f32(vec![n, 3], flat(&self.points)));
+        put("target_points", Tensor::f32(vec![n, 3], flat(&self.target_points)));
+        put("target_motion", Tensor::f32(vec![n, 3], motion));
+        put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
+        put("motion_map", Tensor::f32(vec![n, 3], flat(&self.motion_map)));
+        put("grasp_points", Tensor::u32(vec![k], self.grasp_points.iter().copied()));
+        put("grasp_vertices", Tensor::u32(vec![k], self.grasp_vertices.iter().copied()));
+        put("grasp_motion", Tensor::f32(vec![k, 3], flat(&self.grasp_motion)));
+        put("density", scalar(self.density));
+        put("stretch", scalar(self.stretch));
+        put("bend", scalar(self.bend));
+        put("friction", scalar(self.friction));
+        put("dt", scalar(self.dt));
+        put("thickness", scalar(self.thickness));
+        put("duration", scalar(self.duration));
+        put("at_rest", Tensor::u8(vec![], [u8::from(self.at_rest)]));
+        put("vertices", Tensor::u32(vec![], [self.vertices]));
+        put("triangles", Tensor::u32(vec![], [self.triangles]));
+        put("garment_size", scalar(self.garment_size));
+        put("gravity", Tensor::f64(vec![3], self.gravity));
+        r
+    }
+
+    pub fn from_record(r: &Record) -> anyhow::Result<ClothExampleRecord> {
+        let f32s = |k: &str| r.tensor(k)?.as_f32();
+        let f64s = |k: &str| r.tensor(k)?.as_f64();
+        let scalar = |k: &str| -> anyhow::Result<f64> { f64s(k)?.first().copied().with_context(|| format!("{k} is empty")) };
+        let u32_scalar = |k: &str| -> anyhow::Result<u32> { r.tensor(k)?.as_u32()?.first().copied().with_context(|| format!("{k} is empty")) };
+        Ok(ClothExampleRecord {
+            garment_id: r.text("garment_id")?.into(),
+            source: r.text("source")?.into(),
+            example_index: r.text("example_index")?.parse().context("example_index")?,
+            seed: r.text("seed")?.parse().context("seed")?,
+            motion: r.text("motion")?.into(),
+            steps: r.text("steps")?.parse().context("steps")?,
+            points: rows(&f32s("points")?),
+            target_points: rows(&f32s("target_points")?),
+            heatmap: f32s("heatmap")?,
+            motion_map: rows(&f32s("motion_map")?),
+            grasp_points: r.tensor("grasp_points")?.as_u32()?,
+            grasp_vertices: r.tensor("grasp_vertices")?.as_u32()?,
+            grasp_motion: rows(&f32s("grasp_motion")?),
+            density: scalar("density")?,
+            stretch: scalar("stretch")?,
+            bend: scalar("bend")?,
+            friction: scalar("friction")?,
+            dt: scalar("dt")?,
+            thickness: scalar("thickness")?,
+            duration: scalar("duration")?,
+            at_rest: r.tensor("at_rest")?.as_u8()?.first().copied().unwrap_or(0) != 0,
+            vertices: u32_scalar("vertices")?,
+            triangles: u32_scalar("triangles")?,
+            garment_size: scalar("garment_size")?,
+            gravity: f64s("gravity")?.try_into().map_err(|_| anyhow::anyhow!("gravity must have 3 values"))?,
+        })
+    }
+}
