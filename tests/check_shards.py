@@ -37,6 +37,7 @@ SCHEMAS = {
     "/objects": ("contactforge.ObjectRecord.v1", "object"),
     "/examples": ("contactforge.RigidExample.v1", "rigid_example"),
     "/mpm_examples": ("contactforge.MpmExample.v1", "mpm_example"),
+    "/cloth_examples": ("contactforge.ClothExample.v1", "cloth_example"),
 }
 
 
@@ -235,6 +236,40 @@ def check_mpm(rid, meta, t, failures):
         failures.append(f"{rid}: no simulation steps or no pushed particles")
 
 
+def check_cloth(rid, meta, t, failures):
+    """A cloth example: shapes, motion = target - cloud, the heatmap is 1 at each grasp point and
+    falls off from it, the motion map carries each grasp's motion there, the cloth never goes
+    below the ground, the fabric lies in DiffCloth's ranges, and the start lies flat."""
+    pts, tgt = t["points"], t["target_points"]
+    n, k = len(pts), len(t["grasp_points"])
+    if pts.shape != (n, 3) or tgt.shape != (n, 3) or t["heatmap"].shape != (n,) or t["motion_map"].shape != (n, 3) \
+            or t["grasp_motion"].shape != (k, 3) or t["grasp_vertices"].shape != (k,) or k == 0:
+        failures.append(f"{rid}: inconsistent shapes")
+        return
+    if not np.array_equal(t["target_motion"], tgt - pts):
+        failures.append(f"{rid}: target_motion is not target_points - points")
+    heat = t["heatmap"]
+    for g, m in zip(t["grasp_points"], t["grasp_motion"]):
+        if abs(heat[g] - 1.0) > 1e-6 or np.abs(t["motion_map"][g] - m).max() > 1e-4:
+            failures.append(f"{rid}: grasp point {g} is not hot or does not carry its grasp's motion")
+    if heat.min() < 0 or heat.max() > 1 + 1e-6:
+        failures.append(f"{rid}: heatmap outside [0, 1]")
+    near = np.linalg.norm(pts[:, None, :] - pts[t["grasp_points"]][None, :, :], axis=2).min(axis=1)
+    order = np.argsort(near)
+    if np.any(np.diff(heat[order]) > 1e-6):
+        failures.append(f"{rid}: heatmap does not fall off with the distance to the nearest grasp")
+    margin = 0.5 * float(t["thickness"])
+    if min(pts[:, 1].min(), tgt[:, 1].min()) < -1e-6:
+        failures.append(f"{rid}: the cloth went below the ground")
+    if pts[:, 1].max() > 0.1 * float(t["garment_size"]):
+        failures.append(f"{rid}: the start is not lying flat (highest point {pts[:, 1].max():.3f} du)")
+    d, s, b, mu = (float(t[x]) for x in ("density", "stretch", "bend", "friction"))
+    if not (0 < d and 0 < s and 0 <= b and 0 <= mu):
+        failures.append(f"{rid}: fabric out of range (density {d}, stretch {s}, bend {b}, friction {mu})")
+    if meta.get("motion") not in ("drag", "fold") or int(meta["steps"]) <= 0 or margin <= 0:
+        failures.append(f"{rid}: bad motion kind, step count or thickness")
+
+
 def winding_numbers(v, f, q, chunk=256):
     """Generalized winding number of points q w.r.t. the closed mesh (v, f)."""
     tri = v[f]
@@ -262,6 +297,7 @@ def main():
     ap.add_argument("--hands", help="comma-separated hands that must each have examples")
     ap.add_argument("--articulated", action="store_true", help="require examples on articulated objects")
     ap.add_argument("--mpm", action="store_true", help="require and re-check deformable (MLS-MPM) examples")
+    ap.add_argument("--cloth", action="store_true", help="require and re-check cloth examples")
     args = ap.parse_args()
 
     import manifold3d as m3d
@@ -272,6 +308,7 @@ def main():
     records = read_all(args.shards, hands)
     examples = [r for r in records if r[3][0]["kind"] == "rigid_example"]
     mpm = [r for r in records if r[3][0]["kind"] == "mpm_example"]
+    cloth = [r for r in records if r[3][0]["kind"] == "cloth_example"]
     records = [r for r in records if r[3][0]["kind"] == "object"]
     if not records:
         failures.append("no records found")
@@ -414,6 +451,20 @@ def main():
             ):
                 failures.append(f"{rid}: Rust and Python readers disagree")
         check_mpm(rid, meta, t, failures)
+    for shard, seq, log_time, (meta, t) in cloth:
+        rid = f"{shard}#{seq} {meta['garment_id']}#{meta['example_index']}"
+        if rust:
+            d = rust.get((shard, seq))
+            if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
+                d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
+            ):
+                failures.append(f"{rid}: Rust and Python readers disagree")
+        check_cloth(rid, meta, t, failures)
+    if args.cloth:
+        if not cloth:
+            failures.append("no cloth examples")
+        else:
+            print(f"checked {len(cloth)} cloth examples from {len({m['garment_id'] for *_, (m, _) in cloth})} garments")
     if args.mpm:
         if not mpm:
             failures.append("no deformable examples")

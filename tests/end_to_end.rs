@@ -113,6 +113,15 @@ examples = 2
 materials = 1
 horizon = 0.1
 settle_time = 0.05
+[cloth]
+outlines = ["tshirt"]
+spacing = 1.0
+[cloth.params]
+examples = 2
+materials = 1
+points = 256
+settle_time = 0.6
+release_time = 0.3
 "#,
         repo().join("manifests/hands/forge_hand.toml").display()
     )
@@ -199,7 +208,7 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
         assert_eq!(na, nb);
         assert!(ba == bb, "{na} differs between the uninterrupted 1-thread run and the killed 2-thread run");
     }
-    check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand", "--articulated", "--mpm"]);
+    check_shards(&a, &["--pieces", "--normals", "--examples", "--hands", "forge_hand", "--articulated", "--mpm", "--cloth"]);
 
     // The rigid labels re-validate: force step for their wrench, then rapier reaches the target.
     let shards: Vec<String> = sa.iter().map(|(n, _)| a.join("shards").join(n).to_string_lossy().into_owned()).collect();
@@ -341,7 +350,11 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     std::fs::write(inp.join("flat.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n").unwrap();
     std::fs::write(inp.join("points.xyz"), "0 0 0\n").unwrap();
     write_big_sphere_stl(&inp.join("million.stl"), 500); // 2 * 500 * 1000 - 2 * 1000 = 998 k faces
-    let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[decompose]\nenabled = false\n";
+    // Garments: a non-manifold one (three triangles on one edge) fails with its reason, the
+    // procedural one is labelled.
+    std::fs::create_dir_all(dir.join("garments")).unwrap();
+    std::fs::write(dir.join("garments/book.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nv 0 -1 0\nf 1 2 3\nf 2 1 4\nf 1 2 5\n").unwrap();
+    let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[decompose]\nenabled = false\n[cloth]\nfiles = [\"garments/book.obj\"]\noutlines = [\"rectangle\"]\nspacing = 1.2\n[cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 0.3\nrelease_time = 0.2\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
     let out = dir.join("run");
     let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
@@ -372,6 +385,13 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     assert_eq!(big["status"], "done", "{big}");
     assert!(big["notes"].to_string().contains("simplified"), "{big}");
     assert_eq!(objects["s2-box-000"]["status"], "done");
+    let cloth = m["cloth"].as_object().unwrap();
+    let book = &cloth["cloth-book"];
+    assert_eq!(book["status"], "failed", "{book}");
+    let reason = book["reason"].as_str().unwrap();
+    assert!(reason.contains("book.obj") && reason.contains("non-manifold"), "garment reason {reason:?}");
+    assert_eq!(console.lines().filter(|l| l.starts_with("FAILED") && l.contains("book.obj")).count(), 1, "{console}");
+    assert_eq!(cloth["cloth-rectangle-000"]["status"], "done", "{}", cloth["cloth-rectangle-000"]);
 
     // A run where every object fails exits non-zero and says so.
     std::fs::write(dir.join("all_bad.toml"), "name = \"allbad\"\n[[sources]]\nfiles = [\"in/empty.obj\", \"in/nan.obj\"]\n").unwrap();
