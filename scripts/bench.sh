@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Benchmarks: object stages (remesh, CoACD, end to end), rigid labels (examples per
-# CPU-second per hand, IK against PyBullet), refinement, and MLS-MPM against Taichi. Installs the comparison packages into .venv.
-# usage: scripts/bench.sh [objects|labels|refine|mpm|python|all]   (default: all; needs ../shared/assets)
+# CPU-second per hand, IK against PyBullet), refinement, MLS-MPM against Taichi, and cloth. Installs the comparison packages into .venv.
+# usage: scripts/bench.sh [objects|labels|refine|mpm|cloth|python|all]   (default: all; needs ../shared/assets)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -24,6 +24,9 @@ if [ "$what" = refine ] || [ "$what" = all ]; then
 fi
 if [ "$what" = mpm ] || [ "$what" = all ]; then
   ./target/release/contactforge bench-mpm
+fi
+if [ "$what" = cloth ] || [ "$what" = all ]; then
+  ./target/release/contactforge bench-cloth --garments "$assets/garments"
 fi
 if [ "$what" = python ] || [ "$what" = all ]; then
   scripts/python_package.sh

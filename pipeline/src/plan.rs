@@ -60,7 +60,18 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             bodies, d.objects.min(objects), d.ropes, d.params.examples, d.params.particles, d.params.grid
         );
     }
-    let records = records + mpm_examples;
+    let garments = match &recipe.cloth {
+        Some(c) => crate::cloth::garments(&recipe, c)?.len(),
+        None => 0,
+    };
+    let cloth_examples = recipe.cloth.as_ref().map_or(0, |c| garments * c.params.examples);
+    if let Some(c) = &recipe.cloth {
+        println!(
+            "  cloth examples: at most {cloth_examples} ({garments} garments found now: files and {} procedural, {} drags and folds each, {} fabrics)",
+            c.outlines.len() * c.per_outline, c.params.examples, c.params.materials
+        );
+    }
+    let records = records + mpm_examples + cloth_examples;
     println!("  shards: about {} (of {} records each)", records.div_ceil(recipe.shard_size), recipe.shard_size);
 
     // Time every stage once on a procedural proxy object with the recipe's settings.
@@ -132,6 +143,27 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             per_body / d.params.examples.max(1) as f64, per_body, d.params.materials, d.params.examples
         );
         total += per_body * bodies as f64;
+    }
+    if let Some(c) = &recipe.cloth {
+        // One fabric settled and two examples on a procedural T-shirt at the recipe's spacing.
+        let probe = contactforge_stages::cloth::labels::ClothParams { examples: 2, materials: 1, ..c.params.clone() };
+        let (v, f) = contactforge_stages::cloth::garment::outline_mesh(contactforge_stages::cloth::garment::Outline::Tshirt, c.garment.size, c.spacing);
+        let mesh = contactforge_stages::cloth::garment::prepare(&v, &f, &c.garment).map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
+        let vertices = mesh.vertex_count();
+        let t = cpu_seconds(libc::RUSAGE_SELF);
+        let garment = contactforge_stages::cloth::labels::Garment::new("proxy", mesh, probe.points, 7);
+        let out = pool1()?.install(|| contactforge_stages::cloth::labels::generate(&garment, &probe, 8));
+        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
+        let work = (out.settle_vertex_steps + out.example_vertex_steps).max(1) as f64;
+        let per_garment = dt
+            * (out.settle_vertex_steps as f64 * c.params.materials as f64
+                + out.example_vertex_steps as f64 * c.params.examples as f64 / probe.examples as f64)
+            / work;
+        println!(
+            "  cloth:                        {:.1} CPU-s per example, {:.0} CPU-s per garment (a flat procedural T-shirt of {vertices} vertices; layered 3D garments cost several times more, see bench-cloth)",
+            per_garment / c.params.examples.max(1) as f64, per_garment
+        );
+        total += per_garment * garments as f64;
     }
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
