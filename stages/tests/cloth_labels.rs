@@ -82,3 +82,26 @@ fn same_seed_same_labels_on_any_thread_count() {
     assert!(one == two, "labels differ between 1 and 2 threads");
 }
 
+
+#[test]
+fn a_blow_up_ends_the_example_with_its_reason() {
+    // A speed limit no falling cloth can keep: settling fails for the fabric, and every example
+    // that uses it ends with the reason; the call itself returns normally.
+    let garment = tshirt();
+    let mut params = small_params();
+    params.examples = 2;
+    params.materials = 1;
+    params.settings.max_speed = 0.5;
+    let out = generate(&garment, &params, 3);
+    assert!(out.examples.is_empty());
+    assert_eq!(out.failures.len(), 2);
+    for (_, why) in &out.failures {
+        assert!(why.contains("settling") && why.contains("blew up"), "{why}");
+    }
+    // Non-finite input state is caught on the first step, naming the step.
+    use contactforge_stages::cloth::{ClothSim, Fabric, Settings, Unstable};
+    let mut bad = garment.mesh.rest.clone();
+    bad[0].x = f64::NAN;
+    let mut sim = ClothSim::new(garment.mesh.clone(), Fabric::default(), Settings::default(), Some(bad));
+    assert_eq!(sim.step().unwrap_err(), Unstable::NotFinite { step: 0 });
+}
