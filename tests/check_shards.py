@@ -442,23 +442,22 @@ def main():
             check_example(rid, meta, t, obj, hands.get(meta["hand"]), failures, trimesh, depth)
             if "joint_axis" in obj:
                 articulated_examples += 1
+    def agrees_with_rust(rid, shard, seq, log_time, meta, t):
+        d = rust.get((shard, seq))
+        if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
+            d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
+        ):
+            failures.append(f"{rid}: Rust and Python readers disagree")
+
     for shard, seq, log_time, (meta, t) in mpm:
         rid = f"{shard}#{seq} {meta['body_id']}#{meta['example_index']}"
         if rust:
-            d = rust.get((shard, seq))
-            if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
-                d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
-            ):
-                failures.append(f"{rid}: Rust and Python readers disagree")
+            agrees_with_rust(rid, shard, seq, log_time, meta, t)
         check_mpm(rid, meta, t, failures)
     for shard, seq, log_time, (meta, t) in cloth:
         rid = f"{shard}#{seq} {meta['garment_id']}#{meta['example_index']}"
         if rust:
-            d = rust.get((shard, seq))
-            if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
-                d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
-            ):
-                failures.append(f"{rid}: Rust and Python readers disagree")
+            agrees_with_rust(rid, shard, seq, log_time, meta, t)
         check_cloth(rid, meta, t, failures)
     if args.cloth:
         if not cloth:

@@ -1,6 +1,6 @@
 //! Cloth example records (one drag or fold of one garment). See SCHEMA.md for every field.
 
-use crate::tensors::{Record, Tensor};
+use crate::tensors::{rows, Record, Tensor};
 use anyhow::Context;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -38,10 +38,6 @@ pub struct ClothExampleRecord {
     /// 2-unit cube of the paper's cloth metrics.
     pub garment_size: f64,
     pub gravity: [f64; 3],
-}
-
-fn rows<const N: usize>(v: &[f32]) -> Vec<[f32; N]> {
-    v.chunks_exact(N).map(|c| std::array::from_fn(|i| c[i])).collect()
 }
 
 impl ClothExampleRecord {
@@ -92,9 +88,8 @@ impl ClothExampleRecord {
 
     pub fn from_record(r: &Record) -> anyhow::Result<ClothExampleRecord> {
         let f32s = |k: &str| r.tensor(k)?.as_f32();
-        let f64s = |k: &str| r.tensor(k)?.as_f64();
-        let scalar = |k: &str| -> anyhow::Result<f64> { f64s(k)?.first().copied().with_context(|| format!("{k} is empty")) };
-        let u32_scalar = |k: &str| -> anyhow::Result<u32> { r.tensor(k)?.as_u32()?.first().copied().with_context(|| format!("{k} is empty")) };
+        let scalar = |k: &str| r.f64_scalar(k);
+        let u32_scalar = |k: &str| r.u32_scalar(k);
         Ok(ClothExampleRecord {
             garment_id: r.text("garment_id")?.into(),
             source: r.text("source")?.into(),
@@ -116,11 +111,11 @@ impl ClothExampleRecord {
             dt: scalar("dt")?,
             thickness: scalar("thickness")?,
             duration: scalar("duration")?,
-            at_rest: r.tensor("at_rest")?.as_u8()?.first().copied().unwrap_or(0) != 0,
+            at_rest: r.flag("at_rest")?,
             vertices: u32_scalar("vertices")?,
             triangles: u32_scalar("triangles")?,
             garment_size: scalar("garment_size")?,
-            gravity: f64s("gravity")?.try_into().map_err(|_| anyhow::anyhow!("gravity must have 3 values"))?,
+            gravity: r.f64_array("gravity")?,
         })
     }
 }

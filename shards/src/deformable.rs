@@ -1,6 +1,6 @@
 //! 3D deformable example records (one push of one MLS-MPM body). See SCHEMA.md for every field.
 
-use crate::tensors::{Record, Tensor};
+use crate::tensors::{rows, Record, Tensor};
 use anyhow::Context;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -42,10 +42,6 @@ pub struct MpmExampleRecord {
     /// Body frame -> domain: x = scale * x_body + offset.
     pub body_scale: f64,
     pub body_offset: [f64; 3],
-}
-
-fn rows<const N: usize>(v: &[f32]) -> Vec<[f32; N]> {
-    v.chunks_exact(N).map(|c| std::array::from_fn(|i| c[i])).collect()
 }
 
 impl MpmExampleRecord {
@@ -102,10 +98,9 @@ impl MpmExampleRecord {
 
     pub fn from_record(r: &Record) -> anyhow::Result<MpmExampleRecord> {
         let f32s = |k: &str| r.tensor(k)?.as_f32();
-        let f64s = |k: &str| r.tensor(k)?.as_f64();
-        let scalar = |k: &str| -> anyhow::Result<f64> { f64s(k)?.first().copied().with_context(|| format!("{k} is empty")) };
-        let u32_scalar = |k: &str| -> anyhow::Result<u32> { r.tensor(k)?.as_u32()?.first().copied().with_context(|| format!("{k} is empty")) };
-        let three = |k: &str| -> anyhow::Result<[f64; 3]> { f64s(k)?.try_into().map_err(|_| anyhow::anyhow!("{k} must have 3 values")) };
+        let scalar = |k: &str| r.f64_scalar(k);
+        let u32_scalar = |k: &str| r.u32_scalar(k);
+        let three = |k: &str| r.f64_array::<3>(k);
         Ok(MpmExampleRecord {
             body_id: r.text("body_id")?.into(),
             source: r.text("source")?.into(),
@@ -130,7 +125,7 @@ impl MpmExampleRecord {
             friction: scalar("friction")?,
             dt: scalar("dt")?,
             duration: scalar("duration")?,
-            at_rest: r.tensor("at_rest")?.as_u8()?.first().copied().unwrap_or(0) != 0,
+            at_rest: r.flag("at_rest")?,
             particles: u32_scalar("particles")?,
             particle_volume: scalar("particle_volume")?,
             grid: u32_scalar("grid")?,

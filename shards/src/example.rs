@@ -1,7 +1,7 @@
 //! Rigid example records (one labelled grasp of one object at one scale by one hand) and hand
 //! records (one per hand, stored as a shard attachment). See SCHEMA.md for every field.
 
-use crate::tensors::{Record, Tensor};
+use crate::tensors::{rows, Record, Tensor};
 use anyhow::Context;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -36,10 +36,6 @@ pub struct ExampleRecord {
     pub joint: Option<([f64; 6], f64, f64)>,
     /// Force-closure certificate forces [K, 3], when the contacts are force closure.
     pub closure_forces: Option<Vec<[f64; 3]>>,
-}
-
-fn rows<T: Copy, const N: usize>(v: &[T]) -> Vec<[T; N]> {
-    v.chunks_exact(N).map(|c| std::array::from_fn(|i| c[i])).collect()
 }
 
 fn fixed<const N: usize>(v: Vec<f64>, name: &str) -> anyhow::Result<[f64; N]> {

@@ -194,6 +194,26 @@ impl Record {
     pub fn text(&self, key: &str) -> anyhow::Result<&str> {
         self.meta.get(key).map(String::as_str).with_context(|| format!("record has no metadata {key:?}"))
     }
+    /// The single value of a scalar F64 tensor.
+    pub fn f64_scalar(&self, name: &str) -> anyhow::Result<f64> {
+        self.tensor(name)?.as_f64()?.first().copied().with_context(|| format!("{name} is empty"))
+    }
+    pub fn u32_scalar(&self, name: &str) -> anyhow::Result<u32> {
+        self.tensor(name)?.as_u32()?.first().copied().with_context(|| format!("{name} is empty"))
+    }
+    /// A U8 scalar read as a flag (nonzero = true).
+    pub fn flag(&self, name: &str) -> anyhow::Result<bool> {
+        Ok(self.tensor(name)?.as_u8()?.first().copied().unwrap_or(0) != 0)
+    }
+    /// An F64 tensor of exactly `N` values.
+    pub fn f64_array<const N: usize>(&self, name: &str) -> anyhow::Result<[f64; N]> {
+        self.tensor(name)?.as_f64()?.try_into().map_err(|_| anyhow::anyhow!("{name} must have {N} values"))
+    }
+}
+
+/// Groups a flat tensor into rows of `N` (points, forces).
+pub(crate) fn rows<T: Copy, const N: usize>(v: &[T]) -> Vec<[T; N]> {
+    v.chunks_exact(N).map(|c| std::array::from_fn(|i| c[i])).collect()
 }
 
 #[cfg(test)]

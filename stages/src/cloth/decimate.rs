@@ -202,27 +202,7 @@ pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, mi
             heap.push(c);
         }
     }
-    let mut remaining = n;
-    while remaining > max_vertices && !heap.is_empty() {
-        let Some(c) = heap.pop() else { break };
-        if (state.version[c.u as usize], state.version[c.v as usize]) != c.stamp
-            || state.vertex_faces[c.u as usize].is_empty()
-            || state.vertex_faces[c.v as usize].is_empty()
-        {
-            continue;
-        }
-        let Some(p) = state.target(c.u, c.v) else { continue };
-        if !state.can_collapse(c.u, c.v, p) {
-            continue;
-        }
-        state.collapse(c.u, c.v, p);
-        remaining -= 1;
-        for w in state.neighbours(c.u) {
-            if let Some(next) = state.candidate(c.u, w) {
-                heap.push(next);
-            }
-        }
-    }
+    collapse_all(&mut state, heap, n.saturating_sub(max_vertices), |state, u, w| state.candidate(u, w));
     // Short edges, shortest first (cost = length), with the same safety checks.
     let lengths: Vec<f64> = edge_count.keys().map(|&(p, q)| (vertices[p as usize] - vertices[q as usize]).norm()).collect();
     let limit = min_edge * lengths.iter().sum::<f64>() / lengths.len().max(1) as f64;
@@ -242,7 +222,23 @@ pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, mi
             }
         }
     }
-    while let Some(c) = heap.pop() {
+    collapse_all(&mut state, heap, usize::MAX, short);
+    let kept: Vec<[u32; 3]> =
+        state.faces.iter().zip(&state.alive).filter(|(_, &alive)| alive).map(|(t, _)| *t).collect();
+    super::mesh::compact(state.x, kept)
+}
+
+/// Collapses up to `budget` edges, cheapest first, skipping stale and unsafe candidates and
+/// pushing the edges around each merged vertex as `next` rates them.
+fn collapse_all(
+    state: &mut State,
+    mut heap: BinaryHeap<Candidate>,
+    budget: usize,
+    next: impl Fn(&State, u32, u32) -> Option<Candidate>,
+) {
+    let mut done = 0;
+    while done < budget {
+        let Some(c) = heap.pop() else { break };
         if (state.version[c.u as usize], state.version[c.v as usize]) != c.stamp
             || state.vertex_faces[c.u as usize].is_empty()
             || state.vertex_faces[c.v as usize].is_empty()
@@ -254,27 +250,11 @@ pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, mi
             continue;
         }
         state.collapse(c.u, c.v, p);
+        done += 1;
         for w in state.neighbours(c.u) {
-            if let Some(next) = short(&state, c.u, w) {
-                heap.push(next);
+            if let Some(candidate) = next(state, c.u, w) {
+                heap.push(candidate);
             }
         }
     }
-    let kept: Vec<[u32; 3]> =
-        state.faces.iter().zip(&state.alive).filter(|(_, &alive)| alive).map(|(t, _)| *t).collect();
-    let mut map = vec![u32::MAX; n];
-    let mut out_vertices = Vec::new();
-    let out_faces = kept
-        .iter()
-        .map(|t| {
-            t.map(|v| {
-                if map[v as usize] == u32::MAX {
-                    map[v as usize] = out_vertices.len() as u32;
-                    out_vertices.push(state.x[v as usize]);
-                }
-                map[v as usize]
-            })
-        })
-        .collect();
-    (out_vertices, out_faces)
 }

@@ -218,7 +218,8 @@ fn fans(v: u32, faces: &[usize], triangles: &[[u32; 3]]) -> Vec<usize> {
     (0..faces.len()).map(|i| find(&mut parent, i)).collect()
 }
 
-fn compact(vertices: Vec<V3>, triangles: Vec<[u32; 3]>) -> (Vec<V3>, Vec<[u32; 3]>) {
+/// Drops unreferenced vertices, numbering the rest in order of first use.
+pub(crate) fn compact(vertices: Vec<V3>, triangles: Vec<[u32; 3]>) -> (Vec<V3>, Vec<[u32; 3]>) {
     let mut map = vec![u32::MAX; vertices.len()];
     let mut kept = Vec::new();
     let triangles = triangles
