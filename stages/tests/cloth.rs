@@ -96,8 +96,7 @@ fn friction_holds_below_the_friction_angle_and_slides_above() {
 /// the signed distance changes sign while the vertex projects inside the triangle both times.
 fn crossings(mesh: &ClothMesh, a: &[V3], b: &[V3]) -> usize {
     let mut count = 0;
-    for (t, tri) in mesh.triangles.iter().enumerate() {
-        let _ = t;
+    for tri in &mesh.triangles {
         let side = |x: &[V3], v: usize| -> Option<f64> {
             let [p, q, r] = tri.map(|i| x[i as usize]);
             let n = (q - p).cross(&(r - p));

@@ -25,10 +25,6 @@ impl Plane {
     pub fn unit_normal(&self) -> V3 {
         V3::from(self.normal).normalize()
     }
-
-    pub fn distance(&self, x: &V3) -> f64 {
-        self.unit_normal().dot(x) - self.offset
-    }
 }
 
 /// Pushes free vertices out of the plane to `margin` above it; returns for each vertex the
@@ -240,7 +236,7 @@ pub(crate) fn resolve_self_collisions(
     for _ in 0..passes {
         let mut worst: f64 = 0.0;
         for contact in &contacts {
-            worst = worst.max(project_contact(mesh, contact, x, inv_mass, thickness));
+            worst = worst.max(project_contact(contact, x, inv_mass, thickness));
         }
         if let Some((plane, margin)) = ground {
             clamp_to_plane(plane, margin, x, &pinned, &mut pushed);
@@ -366,8 +362,7 @@ fn touching_at_rest_ee(mesh: &ClothMesh, ids: [u32; 4], thickness: f64) -> bool 
 
 /// Moves the four vertices of one contact so its gap reaches the thickness; returns the
 /// correction made (0 when already apart).
-fn project_contact(mesh: &ClothMesh, contact: &Contact, x: &mut [V3], inv_mass: &[f64], thickness: f64) -> f64 {
-    let _ = mesh;
+fn project_contact(contact: &Contact, x: &mut [V3], inv_mass: &[f64], thickness: f64) -> f64 {
     let [i0, i1, i2, i3] = contact.v.map(|v| v as usize);
     let (n, sign) = if contact.triangle {
         let cur = (x[i2] - x[i1]).cross(&(x[i3] - x[i1]));
