@@ -87,7 +87,7 @@ fn friction_holds_below_the_friction_angle_and_slides_above() {
     let slid = slide(35.0, mu, 1.0);
     let a = 9.8 * (35f64.to_radians().sin() - mu * 35f64.to_radians().cos());
     let expected = 0.5 * a * 1.0 * 1.0;
-    println!("20°: {held:.5} m, 35°: {slid:.4} m (Coulomb: {expected:.4} m)");
+    println!("20°: {held:.5} du, 35°: {slid:.4} du (Coulomb: {expected:.4} du)");
     assert!(held.abs() < 1e-3, "the sheet slid {held:.5} m below the friction angle");
     assert!((slid - expected).abs() < 0.1 * expected, "slid {slid:.4} m, Coulomb predicts {expected:.4} m");
 }
