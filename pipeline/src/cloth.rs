@@ -67,23 +67,31 @@ pub fn garments(recipe: &Recipe, c: &Cloth) -> anyhow::Result<Vec<GarmentSpec>> 
     Ok(out)
 }
 
-/// The prepared garment and a string naming its content (file hash or outline), for the cache key.
-fn garment_input(spec: &GarmentSpec, c: &Cloth) -> anyhow::Result<(contactforge_stages::cloth::ClothMesh, String)> {
-    let (vertices, triangles, content) = match &spec.kind {
+/// A string naming the garment's content (file hash or outline), for the cache key; cheap, so
+/// a cached garment is never loaded or prepared again.
+fn garment_content(spec: &GarmentSpec, c: &Cloth) -> anyhow::Result<String> {
+    Ok(match &spec.kind {
         GarmentKind::File(path) => {
             let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+            hex::encode(Sha256::digest(&bytes))
+        }
+        GarmentKind::Outline { outline, aspect } => format!("outline {} {aspect} {}", outline.name(), c.spacing),
+    })
+}
+
+/// The garment made simulation-ready (loaded through trimesh for files).
+fn prepared_garment(spec: &GarmentSpec, c: &Cloth) -> anyhow::Result<contactforge_stages::cloth::ClothMesh> {
+    let (vertices, triangles) = match &spec.kind {
+        GarmentKind::File(path) => {
             let mesh = crate::python::load_mesh_welded(path).with_context(|| format!("{}", path.display()))?;
-            let v: Vec<V3> = mesh.vertices.iter().map(|p| V3::new(p[0], p[1], p[2])).collect();
-            (v, mesh.faces, hex::encode(Sha256::digest(&bytes)))
+            (mesh.vertices.iter().map(|p| V3::new(p[0], p[1], p[2])).collect::<Vec<_>>(), mesh.faces)
         }
         GarmentKind::Outline { outline, aspect } => {
             let (v, f) = outline_mesh(*outline, c.garment.size, c.spacing);
-            let v = v.into_iter().map(|p| V3::new(p.x * aspect, p.y, p.z)).collect();
-            (v, f, format!("outline {} {aspect} {}", outline.name(), c.spacing))
+            (v.into_iter().map(|p| V3::new(p.x * aspect, p.y, p.z)).collect(), f)
         }
     };
-    let mesh = prepare(&vertices, &triangles, &c.garment).map_err(|e| anyhow::anyhow!("{}: {e}", spec.source))?;
-    Ok((mesh, content))
+    prepare(&vertices, &triangles, &c.garment).map_err(|e| anyhow::anyhow!("{}: {e}", spec.source))
 }
 
 pub fn garment_seed(recipe: &Recipe, spec: &GarmentSpec) -> u64 {
@@ -92,12 +100,12 @@ pub fn garment_seed(recipe: &Recipe, spec: &GarmentSpec) -> u64 {
 
 /// Computes (or finds in the cache) one garment's labels.
 pub fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cache) -> anyhow::Result<BodyDone> {
-    let (mesh, content) = garment_input(spec, c)?;
+    let content = garment_content(spec, c)?;
     let garment_seed = garment_seed(recipe, spec);
     let params = &c.params;
     let k = key("cloth", &[&content, &serde_json::to_string(&c.garment)?, &serde_json::to_string(params)?, &garment_seed.to_string()]);
     let (labels, cached) = cache.get_or("cloth", &k, || -> anyhow::Result<ClothLabels> {
-        let garment = Garment::new(&spec.id, mesh, params.points, seed::derive(garment_seed, &["cloud"]));
+        let garment = Garment::new(&spec.id, prepared_garment(spec, c)?, params.points, seed::derive(garment_seed, &["cloud"]));
         Ok(generate(&garment, params, garment_seed))
     })?;
     Ok(BodyDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })

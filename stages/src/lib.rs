@@ -16,6 +16,7 @@ pub mod normalize;
 pub mod procedural;
 pub mod refine;
 pub mod py;
+pub mod ranges;
 pub mod regions;
 pub mod remesh;
 pub mod seed;

@@ -226,20 +226,21 @@ pub(crate) fn resolve_self_collisions(
     start: &[V3],
     x: &mut [V3],
     inv_mass: &[f64],
+    pinned: &[bool],
+    cell: f64,
     thickness: f64,
     passes: usize,
     ground: Option<(&Plane, f64)>,
 ) -> Vec<Contact> {
-    let contacts = find_contacts(mesh, start, x, inv_mass, thickness);
+    let contacts = find_contacts(mesh, start, x, inv_mass, cell, thickness);
     let mut pushed = vec![0.0; x.len()];
-    let pinned: Vec<bool> = inv_mass.iter().map(|&w| w == 0.0).collect();
     for _ in 0..passes {
         let mut worst: f64 = 0.0;
         for contact in &contacts {
             worst = worst.max(project_contact(contact, x, inv_mass, thickness));
         }
         if let Some((plane, margin)) = ground {
-            clamp_to_plane(plane, margin, x, &pinned, &mut pushed);
+            clamp_to_plane(plane, margin, x, pinned, &mut pushed);
         }
         if worst < 1e-3 * thickness {
             break;
@@ -248,8 +249,7 @@ pub(crate) fn resolve_self_collisions(
     contacts
 }
 
-fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], thickness: f64) -> Vec<Contact> {
-    let cell = mesh.mean_edge_length().max(2.0 * thickness);
+fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cell: f64, thickness: f64) -> Vec<Contact> {
     let tri_boxes: Vec<(V3, V3)> = mesh
         .triangles
         .iter()

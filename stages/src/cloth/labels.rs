@@ -80,12 +80,7 @@ impl Default for ClothParams {
 impl ClothParams {
     /// Checks ranges and settings; the message names the field.
     pub fn validate(&self) -> Result<(), String> {
-        let range = |name: &str, r: [f64; 2], lo: f64| {
-            if !(r[0].is_finite() && r[1].is_finite() && r[0] >= lo && r[0] <= r[1]) {
-                return Err(format!("{name} must be an increasing range of numbers >= {lo}, got {r:?}"));
-            }
-            Ok(())
-        };
+        let range = crate::ranges::check;
         range("density", self.density, 1e-6)?;
         range("stretch", self.stretch, 1e-6)?;
         range("bend", self.bend, 0.0)?;

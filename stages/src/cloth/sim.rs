@@ -81,6 +81,10 @@ pub struct ClothSim {
     pub phase_seconds: [f64; 2],
     system: PdSystem,
     mass: Vec<f64>,
+    /// 1 / mass, 0 for attached vertices (they do not yield to contacts); set by `attach`.
+    inv_mass: Vec<f64>,
+    /// Broad-phase cell of the self-collision grid, from the rest edge lengths.
+    collision_cell: f64,
     /// Target of each attached vertex for the next step.
     targets: Vec<Option<V3>>,
 }
@@ -91,9 +95,24 @@ impl ClothSim {
         let x = positions.unwrap_or_else(|| mesh.rest.clone());
         assert_eq!(x.len(), mesh.vertex_count());
         let system = PdSystem::new(&mesh, &fabric, settings.dt);
-        let mass = mesh.vertex_areas().iter().map(|a| a * fabric.density).collect();
+        let mass: Vec<f64> = mesh.vertex_areas().iter().map(|a| a * fabric.density).collect();
+        let inv_mass = mass.iter().map(|m| 1.0 / m.max(1e-12)).collect();
+        let collision_cell = mesh.mean_edge_length().max(2.0 * settings.thickness);
         let n = x.len();
-        ClothSim { mesh, fabric, settings, v: vec![V3::zeros(); n], x, steps: 0, phase_seconds: [0.0; 2], system, mass, targets: vec![None; n] }
+        ClothSim {
+            mesh,
+            fabric,
+            settings,
+            v: vec![V3::zeros(); n],
+            x,
+            steps: 0,
+            phase_seconds: [0.0; 2],
+            system,
+            mass,
+            inv_mass,
+            collision_cell,
+            targets: vec![None; n],
+        }
     }
 
     pub fn mass(&self) -> &[f64] {
@@ -112,6 +131,9 @@ impl ClothSim {
             self.targets[i] = Some(p);
         }
         let pinned: Vec<bool> = self.targets.iter().map(|t| t.is_some()).collect();
+        for (i, w) in self.inv_mass.iter_mut().enumerate() {
+            *w = if pinned[i] { 0.0 } else { 1.0 / self.mass[i].max(1e-12) };
+        }
         self.system.set_pinned(&pinned);
     }
 
@@ -181,13 +203,13 @@ impl ClothSim {
         self.phase_seconds[0] += clock.elapsed().as_secs_f64();
         let clock = std::time::Instant::now();
         if self.settings.self_collision {
-            let inv_mass: Vec<f64> =
-                (0..n).map(|i| if pinned[i] { 0.0 } else { 1.0 / self.mass[i].max(1e-12) }).collect();
             let contacts: Vec<Contact> = resolve_self_collisions(
                 &self.mesh,
                 &start,
                 &mut x,
-                &inv_mass,
+                &self.inv_mass,
+                &pinned,
+                self.collision_cell,
                 self.settings.thickness,
                 self.settings.collision_passes,
                 self.settings.ground.as_ref().map(|p| (p, margin)),

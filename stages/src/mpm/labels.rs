@@ -91,12 +91,7 @@ impl Default for MpmParams {
 
 impl MpmParams {
     pub fn validate(&self) -> Result<(), String> {
-        let range = |name: &str, r: [f64; 2], lo: f64| {
-            if !(r[0].is_finite() && r[1].is_finite() && r[0] >= lo && r[0] <= r[1]) {
-                return Err(format!("{name} must be an increasing range of numbers >= {lo}, got {r:?}"));
-            }
-            Ok(())
-        };
+        let range = crate::ranges::check;
         range("youngs", self.youngs, f64::MIN_POSITIVE)?;
         range("poisson", self.poisson, 0.0)?;
         if self.poisson[1] >= 0.5 {
