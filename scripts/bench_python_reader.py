@@ -39,8 +39,8 @@ if n == 0:
     raise SystemExit(f"{args.shard} has no {args.kind} records")
 rng = random.Random(0)
 picks = [rng.randrange(n) for _ in range(args.reads)]
-# The same records' MCAP log times (their global indexes), for the seeking reader.
-times = [ds.shards[0].global_index(ds.locate(i)[1]) for i in picks]
+# The same records' MCAP log times (their indexes in the shard), for the seeking reader.
+times = [ds.shards[0].log_time(ds.locate(i)[1]) for i in picks]
 
 t = time.process_time()
 for i in picks:

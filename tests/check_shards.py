@@ -61,8 +61,9 @@ def read_all(shard_dir, hands=None):
                 for a in reader.iter_attachments():
                     if a.name.startswith("hands/"):
                         hands[a.name[len("hands/"):]] = decode(a.data)
-    times = [r[2] for r in out]
-    assert times == list(range(len(out))), "global indexes must run 0..n-1 across shards"
+    for name in sorted({r[0] for r in out}):
+        times = [r[2] for r in out if r[0] == name]
+        assert times == list(range(len(times))), f"{name}: log times must run 0..n-1 in each shard"
     return out
 
 
@@ -338,7 +339,7 @@ def main():
             if d is None:
                 failures.append(f"{rid}: missing from the Rust dump")
             else:
-                if d["meta"] != meta or d["global_index"] != log_time:
+                if d["meta"] != meta or d["log_time"] != log_time:
                     failures.append(f"{rid}: metadata differs between Rust and Python readers")
                 for name, arr in t.items():
                     if d["tensors"][name]["sha256"] != hashlib.sha256(arr.tobytes()).hexdigest():
@@ -426,7 +427,7 @@ def main():
         per_hand[meta["hand"]] = per_hand.get(meta["hand"], 0) + 1
         if rust:
             d = rust.get((shard, seq))
-            if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
+            if d is None or d["meta"] != meta or d["log_time"] != log_time or any(
                 d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
             ):
                 failures.append(f"{rid}: Rust and Python readers disagree")
@@ -444,7 +445,7 @@ def main():
                 articulated_examples += 1
     def agrees_with_rust(rid, shard, seq, log_time, meta, t):
         d = rust.get((shard, seq))
-        if d is None or d["meta"] != meta or d["global_index"] != log_time or any(
+        if d is None or d["meta"] != meta or d["log_time"] != log_time or any(
             d["tensors"][n]["sha256"] != hashlib.sha256(a.tobytes()).hexdigest() for n, a in t.items()
         ):
             failures.append(f"{rid}: Rust and Python readers disagree")

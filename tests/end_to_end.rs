@@ -470,6 +470,15 @@ examples = 3
 materials = 1
 horizon = 0.05
 settle_time = 0.02
+[cloth]
+outlines = ["rectangle"]
+spacing = 1.5
+[cloth.params]
+examples = 2
+materials = 1
+points = 128
+settle_time = 0.3
+release_time = 0.2
 "#,
         repo().join("manifests/hands/forge_hand.toml").display()
     );
@@ -495,6 +504,29 @@ settle_time = 0.02
     println!("{}", text(&o));
     assert!(o.status.success(), "ManiFM export checks failed:\n{}", text(&o));
 
+    // The HTML report: its counts agree with the shards, every chart is there, the gallery's
+    // pictures are PNGs, and the sampled rigid labels re-validate.
+    let o = run(&["report", out.to_str().unwrap(), "--gallery", "4", "--hands-dir", repo().join("manifests/hands").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let html = std::fs::read_to_string(out.join("report/index.html")).unwrap();
+    let records: u64 = manifest["shards"].as_array().unwrap().iter().map(|s| s["records"].as_u64().unwrap()).sum();
+    assert!(text(&o).contains(&format!("{records} records")), "{}", text(&o));
+    for title in ["records per kind", "rigid examples per hand", "contact normal force", "friction-cone use", "wrench force", "push force", "examples per motion", "validated per hand"] {
+        assert!(html.contains(title), "the report has no chart titled {title:?}");
+    }
+    assert!(html.matches("<svg").count() >= 12, "too few charts");
+    let pictures: Vec<_> = std::fs::read_dir(out.join("report/gallery")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(pictures.len(), 4);
+    for p in &pictures {
+        let bytes = std::fs::read(p).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        assert!(html.contains(&format!("gallery/{}", p.file_name().unwrap().to_str().unwrap())));
+    }
+    // Every contact force of the run lies inside its friction cone, and the page says so.
+    let (inside, all) = html.split(" contact forces lie inside").next().unwrap().rsplit("<p>").next().unwrap().split_once(" of ").unwrap();
+    assert_eq!(inside, all, "the report counts contact forces outside their cone");
+    assert!(html.contains("sampled examples validate"));
+
     // Spot-check pictures of every record kind: valid PNGs of the expected size, not blank.
     let shard = out.join("shards/shard-00000.mcap");
     for index in 0..3 {
@@ -506,4 +538,83 @@ settle_time = 0.02
         assert_eq!(u32::from_be_bytes(bytes[16..20].try_into().unwrap()), 960);
         assert!(bytes.len() > 2000, "{} looks blank ({} bytes)", png.display(), bytes.len());
     }
+}
+
+#[test]
+fn ray_run_killed_midway_and_rerun_matches_a_single_machine_run() {
+    let probe = Command::new(python()).args(["-c", "import ray"]).output().expect("python runs");
+    assert!(probe.status.success(), "ray is not installed in .venv (scripts/setup.sh installs requirements.txt): {}", text(&probe));
+    let dir = scratch("ray");
+    // One object per shard (1 scale x (1 object record + 3 examples) = shard_size), then a
+    // rope's shard and a garment's: 8 shards, 4 per worker.
+    let recipe = format!(
+        r#"
+name = "ray"
+seed = 3
+shard_size = 4
+[[sources]]
+procedural = {{ count = 6 }}
+[scales]
+count = 1
+[decompose]
+enabled = false
+[labels]
+hands = ["{}"]
+[labels.params]
+examples = 3
+[deformables]
+ropes = 1
+[deformables.params]
+particles = 800
+examples = 2
+materials = 1
+horizon = 0.05
+settle_time = 0.02
+[cloth]
+outlines = ["rectangle"]
+spacing = 1.5
+[cloth.params]
+examples = 1
+materials = 1
+points = 128
+settle_time = 0.3
+release_time = 0.2
+"#,
+        repo().join("manifests/hands/forge_hand.toml").display()
+    );
+    let recipe_path = dir.join("recipe.toml");
+    std::fs::write(&recipe_path, recipe).unwrap();
+    let single = dir.join("single");
+    let o = run(&["run", recipe_path.to_str().unwrap(), "--out", single.to_str().unwrap(), "--threads", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(manifest(&single)["shards"].as_array().unwrap().len(), 8);
+
+    // Two workers writing their slices into separate directories also give the same files.
+    for i in 0..2 {
+        let part = dir.join(format!("part{i}"));
+        let o = run(&["run", recipe_path.to_str().unwrap(), "--out", part.to_str().unwrap(), "--shard", &format!("{i}/2")]);
+        assert!(o.status.success(), "{}", text(&o));
+        let files = shard_bytes(&part);
+        assert_eq!(files.len(), 4, "worker {i} of 2 should write 4 of the 8 shards");
+        for (name, bytes) in files {
+            let k: usize = name["shard-".len()..name.len() - ".mcap".len()].parse().unwrap();
+            assert_eq!(k % 2, i, "{name} does not belong to worker {i}");
+            assert!(bytes == std::fs::read(single.join("shards").join(&name)).unwrap(), "{name} differs from the single-machine run");
+        }
+    }
+    let bad = run(&["run", recipe_path.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--shard", "2/2"]);
+    assert!(!bad.status.success() && text(&bad).contains("is not i/n"), "{}", text(&bad));
+
+    let o = Command::new(python())
+        .arg(repo().join("tests/ray_kill_rerun.py"))
+        .args([&recipe_path, &single, &dir])
+        .arg("--binary")
+        .arg(exe())
+        .output()
+        .expect("python runs");
+    println!("{}", text(&o));
+    assert!(o.status.success(), "Ray kill-and-rerun check failed:\n{}", text(&o));
+    // `status` on the distributed run reads the workers' shard reports.
+    let st = run(&["status", dir.join("ray").to_str().unwrap()]);
+    assert!(st.status.success() && text(&st).contains("complete, 8 shards"), "{}", text(&st));
 }

@@ -45,7 +45,7 @@ for s, path in enumerate(ds.paths):
         i = ds.shard_starts[s] + r
         ex = ds[i]
         d = rust.get((name, r))
-        if d is None or d["meta"] != ex.meta or d["global_index"] != log_time or ds.shards[s].global_index(r) != log_time:
+        if d is None or d["meta"] != ex.meta or d["log_time"] != log_time or ds.shards[s].log_time(r) != log_time:
             failures.append(f"{name}#{r}: metadata or index differs from the Rust reader")
             continue
         if set(d["tensors"]) != set(ex):

@@ -25,22 +25,48 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 /// the process dies, so a killed run never leaves a stale lock behind.
 pub struct RunLock {
     _file: File,
+    _slice: Option<File>,
 }
 
 impl RunLock {
+    /// The whole directory, for a run that writes every shard (and `run.json`).
     pub fn acquire(run_dir: &Path) -> anyhow::Result<RunLock> {
-        std::fs::create_dir_all(run_dir).with_context(|| format!("cannot create {}", run_dir.display()))?;
-        let path = run_dir.join(".lock");
-        let file = File::options().create(true).truncate(false).write(true).open(&path)
-            .with_context(|| format!("cannot open {}", path.display()))?;
+        let file = Self::open(run_dir, ".lock")?;
         match file.try_lock() {
-            Ok(()) => Ok(RunLock { _file: file }),
+            Ok(()) => Ok(RunLock { _file: file, _slice: None }),
             Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!(
                 "another contactforge run is using {} (lock {} is held); wait for it or choose another --out",
                 run_dir.display(),
-                path.display()
+                run_dir.join(".lock").display()
             ),
-            Err(std::fs::TryLockError::Error(e)) => Err(e).with_context(|| format!("cannot lock {}", path.display())),
+            Err(std::fs::TryLockError::Error(e)) => Err(e).with_context(|| format!("cannot lock {}", run_dir.join(".lock").display())),
         }
+    }
+
+    /// One worker's slice (`--shard i/n`): the directory lock is shared with the other workers
+    /// (a whole run still excludes them all) and the slice's own lock is exclusive, so the
+    /// same slice never runs twice at once.
+    pub fn acquire_slice(run_dir: &Path, slice: &str) -> anyhow::Result<RunLock> {
+        let file = Self::open(run_dir, ".lock")?;
+        match file.try_lock_shared() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                anyhow::bail!("a whole contactforge run is using {}; wait for it or choose another --out", run_dir.display())
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(e).with_context(|| format!("cannot lock {}", run_dir.join(".lock").display())),
+        }
+        let name = format!(".lock-shard-{}", slice.replace('/', "-of-"));
+        let own = Self::open(run_dir, &name)?;
+        match own.try_lock() {
+            Ok(()) => Ok(RunLock { _file: file, _slice: Some(own) }),
+            Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!("another worker is already running --shard {slice} in {}", run_dir.display()),
+            Err(std::fs::TryLockError::Error(e)) => Err(e).with_context(|| format!("cannot lock {}", run_dir.join(&name).display())),
+        }
+    }
+
+    fn open(run_dir: &Path, name: &str) -> anyhow::Result<File> {
+        std::fs::create_dir_all(run_dir).with_context(|| format!("cannot create {}", run_dir.display()))?;
+        let path = run_dir.join(name);
+        File::options().create(true).truncate(false).write(true).open(&path).with_context(|| format!("cannot open {}", path.display()))
     }
 }

@@ -105,7 +105,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir)?;
     std::fs::write(&recipe_path, recipe_text)?;
     let t = std::time::Instant::now();
-    let s = run(&recipe_path, &RunOptions { out: Some(dir.join("run")), threads: 0 })?;
+    let s = run(&recipe_path, &RunOptions { out: Some(dir.join("run")), threads: 0, slice: crate::layout::Slice::WHOLE })?;
     let wall = t.elapsed().as_secs_f64();
     println!("\nend to end ({} objects, {} records, all cores): {:.1} s wall, {:.0} objects/hour", s.ok, s.records, wall, s.ok as f64 / wall * 3600.0);
     let _ = std::fs::remove_dir_all(&dir);

@@ -2,7 +2,7 @@
 //! body), and turning them into shard records.
 
 use crate::cache::{key, Cache};
-use crate::objects::{load_finished, StageKeys};
+use crate::objects::prepared_cached;
 use crate::recipe::{Deformables, Recipe};
 use crate::sources::{ObjectSpec, Origin};
 use contactforge_shards::MpmExampleRecord;
@@ -20,8 +20,8 @@ pub struct BodySpec {
 }
 
 enum BodyKind {
-    /// A recipe object: its prepared (watertight, unit-box) mesh, found through its cache keys.
-    Object(StageKeys),
+    /// A recipe object: its prepared (watertight, unit-box) mesh, from the cache or computed.
+    Object(Box<ObjectSpec>),
     Rope { radius: f64 },
 }
 
@@ -41,14 +41,16 @@ pub struct BodyEntry {
     pub cached: bool,
 }
 
-/// The bodies a recipe asks for: the first `objects` finished objects, then the ropes.
-pub fn bodies(recipe: &Recipe, d: &Deformables, finished: &[(&ObjectSpec, StageKeys)]) -> Vec<BodySpec> {
-    let mut out: Vec<BodySpec> = finished
+/// The bodies a recipe asks for: the first `objects` mesh objects of the run (in id order,
+/// whether or not their rigid stages succeed), then the ropes. The list depends on the recipe
+/// alone, so the layout of shards is known before any work runs.
+pub fn bodies(recipe: &Recipe, d: &Deformables, objects: &[ObjectSpec]) -> Vec<BodySpec> {
+    let mut out: Vec<BodySpec> = objects
         .iter()
         // Articulated objects are two rigid parts and a joint, not one deformable body.
-        .filter(|(spec, _)| matches!(spec.origin, Origin::File(_) | Origin::Procedural(_)))
+        .filter(|spec| matches!(spec.origin, Origin::File(_) | Origin::Procedural(_)))
         .take(d.objects)
-        .map(|(spec, keys)| BodySpec { id: format!("mpm-{}", spec.id), source: spec.source.clone(), kind: BodyKind::Object(keys.clone()) })
+        .map(|spec| BodySpec { id: format!("mpm-{}", spec.id), source: spec.source.clone(), kind: BodyKind::Object(Box::new(spec.clone())) })
         .collect();
     for i in 0..d.ropes {
         let id = format!("rope-{i:03}");
@@ -61,11 +63,11 @@ pub fn bodies(recipe: &Recipe, d: &Deformables, finished: &[(&ObjectSpec, StageK
 }
 
 /// Mesh and parameters for one body: ropes get a bounding radius of half their length.
-fn body_input(spec: &BodySpec, d: &Deformables, cache: &Cache) -> anyhow::Result<(TriMesh, MpmParams, String)> {
+fn body_input(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) -> anyhow::Result<(TriMesh, MpmParams, String)> {
     match &spec.kind {
-        BodyKind::Object(keys) => {
-            let f = load_finished(cache, keys)?;
-            Ok((f.prepared.mesh.clone(), d.params.clone(), f.prepared.mesh_hash.clone()))
+        BodyKind::Object(object) => {
+            let p = prepared_cached(object, recipe, cache)?;
+            Ok((p.mesh, d.params.clone(), p.mesh_hash))
         }
         BodyKind::Rope { radius } => {
             let half = d.rope_length / 2.0;
@@ -86,7 +88,7 @@ pub struct BodyDone {
 
 /// Computes (or finds in the cache) one body's labels.
 pub fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) -> anyhow::Result<BodyDone> {
-    let (mesh, params, content) = body_input(spec, d, cache)?;
+    let (mesh, params, content) = body_input(spec, recipe, d, cache)?;
     let body_seed = seed::derive(recipe.seed, &[&spec.id]);
     let k = key("mpm", &[&content, &serde_json::to_string(&params)?, &body_seed.to_string()]);
     let (labels, cached) = cache.get_or("mpm", &k, || -> anyhow::Result<MpmLabels> {

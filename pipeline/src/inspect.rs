@@ -1,5 +1,6 @@
 //! `status` and `inspect`: reading run directories and shards for people.
 
+use anyhow::Context;
 use crate::manifest::RunManifest;
 use crate::objects::Status;
 use crate::render;
@@ -73,7 +74,7 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     let record = reader.record(index)?;
     if json {
         let v = serde_json::json!({
-            "global_index": reader.global_index(index),
+            "log_time": reader.log_time(index),
             "meta": record.meta,
             "tensors": record.tensors.iter().map(|(k, t)| (k.clone(), serde_json::json!({
                 "dtype": t.dtype, "shape": t.shape, "sha256": sha(&t.data),
@@ -90,12 +91,11 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     for (name, _) in reader.hands()? {
         println!("  hand attachment: {name}");
     }
-    let global = reader.global_index(index).unwrap_or(0);
     match record.meta.get("kind").map(String::as_str) {
-        Some("rigid_example") => print_example(&ExampleRecord::from_record(&record)?, global, index),
-        Some("mpm_example") => print_mpm(&MpmExampleRecord::from_record(&record)?, global, index),
-        Some("cloth_example") => print_cloth(&ClothExampleRecord::from_record(&record)?, global, index),
-        _ => print_object(&ObjectRecord::from_record(&record)?, global, index),
+        Some("rigid_example") => print_example(&ExampleRecord::from_record(&record)?, index),
+        Some("mpm_example") => print_mpm(&MpmExampleRecord::from_record(&record)?, index),
+        Some("cloth_example") => print_cloth(&ClothExampleRecord::from_record(&record)?, index),
+        _ => print_object(&ObjectRecord::from_record(&record)?, index),
     }
     for (k, t) in &record.tensors {
         println!("  tensor {k:<20} {} {:?}", t.dtype, t.shape);
@@ -103,8 +103,8 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_example(e: &ExampleRecord, global: u64, index: usize) {
-    println!("record {index} (global {global}): rigid example {} of object {} at scale {} by {}", e.example_index, e.object_id, e.scale_index, e.hand);
+fn print_example(e: &ExampleRecord, index: usize) {
+    println!("record {index}: rigid example {} of object {} at scale {} by {}", e.example_index, e.object_id, e.scale_index, e.hand);
     let p = &e.palm_pose;
     println!("  palm        at ({:+.4}, {:+.4}, {:+.4}) m, quaternion xyzw ({:+.3}, {:+.3}, {:+.3}, {:+.3})", p[0], p[1], p[2], p[3], p[4], p[5], p[6]);
     println!("  joints      {:?}", e.joint_pos.iter().map(|q| (q * 1000.0).round() / 1000.0).collect::<Vec<_>>());
@@ -130,8 +130,8 @@ fn print_example(e: &ExampleRecord, global: u64, index: usize) {
     println!("  heatmap     {} of {} points above 0.5; region mask covers {}", hot, e.heatmap.len(), e.region_mask.iter().filter(|&&m| m > 0).count());
 }
 
-fn print_mpm(e: &MpmExampleRecord, global: u64, index: usize) {
-    println!("record {index} (global {global}): deformable example {} of body {} ({})", e.example_index, e.body_id, e.source);
+fn print_mpm(e: &MpmExampleRecord, index: usize) {
+    println!("record {index}: deformable example {} of body {} ({})", e.example_index, e.body_id, e.source);
     let kind = if e.yield_stress > 0.0 { format!("plastic, yield stress {:.1}", e.yield_stress) } else { "elastic".into() };
     println!("  material    E {:.1}, nu {:.3}, density {}, {kind}; ground friction {:.3}", e.youngs, e.poisson, e.density, e.friction);
     println!("  body        {} particles on a {}^3 grid, dt {:.2e} s, settled in {} steps", e.particles, e.grid, e.dt, e.settle_steps);
@@ -150,8 +150,8 @@ fn print_mpm(e: &MpmExampleRecord, global: u64, index: usize) {
     );
 }
 
-fn print_cloth(e: &ClothExampleRecord, global: u64, index: usize) {
-    println!("record {index} (global {global}): cloth {} example {} of garment {} ({})", e.motion, e.example_index, e.garment_id, e.source);
+fn print_cloth(e: &ClothExampleRecord, index: usize) {
+    println!("record {index}: cloth {} example {} of garment {} ({})", e.motion, e.example_index, e.garment_id, e.source);
     println!("  fabric      density {:.3}, stretch {:.1}, bend {:.2}, friction {:.3} (DiffCloth units)", e.density, e.stretch, e.bend, e.friction);
     println!("  garment     {} vertices, {} triangles, {:.2} du across; dt {:.4} s, thickness {} du", e.vertices, e.triangles, e.garment_size, e.dt, e.thickness);
     for (k, (p, m)) in e.grasp_points.iter().zip(&e.grasp_motion).enumerate() {
@@ -168,8 +168,8 @@ fn print_cloth(e: &ClothExampleRecord, global: u64, index: usize) {
     );
 }
 
-fn print_object(obj: &ObjectRecord, global: u64, index: usize) {
-    println!("record {index} (global {global}): object {} at scale {:.4} m", obj.object_id, obj.scale_m);
+fn print_object(obj: &ObjectRecord, index: usize) {
+    println!("record {index}: object {} at scale {:.4} m", obj.object_id, obj.scale_m);
     println!("  source      {} (sha256 {}..)", obj.source, &obj.source_hash[..12]);
     println!("  remesh      {}; mesh {} vertices, {} faces", obj.remesh_route, obj.mesh_vertices.len(), obj.mesh_faces.len());
     println!("  mass        {:.6} kg, volume {:.3e} m^3, density {}", obj.mass_kg, obj.volume_m3, obj.density);
@@ -190,8 +190,16 @@ fn sha(data: &[u8]) -> String {
 /// `inspect --png`: draws record `index` (see `render`).
 pub fn picture(shard: &Path, index: usize, path: &Path) -> anyhow::Result<()> {
     let reader = ShardReader::open(shard)?;
+    let scene = scene(&reader, index).with_context(|| format!("{} record {index}", shard.display()))?;
+    render::write_png(&render::render(&scene), path)?;
+    println!("wrote {} ({} x {} px: {})", path.display(), render::PANEL * render::VIEWS.len(), render::PANEL, render::VIEWS.join(", "));
+    Ok(())
+}
+
+/// What `render` draws for record `index` of a shard.
+pub fn scene(reader: &ShardReader, index: usize) -> anyhow::Result<render::Scene> {
     let record = reader.record(index)?;
-    let scene = match record.meta.get("kind").map(String::as_str) {
+    Ok(match record.meta.get("kind").map(String::as_str) {
         Some("rigid_example") => {
             let e = ExampleRecord::from_record(&record)?;
             // The example's cloud lives in its object record, earlier in the same shard.
@@ -200,7 +208,7 @@ pub fn picture(shard: &Path, index: usize, path: &Path) -> anyhow::Result<()> {
                 .filter(|&i| reader.kind(i) == Some("object"))
                 .map(|i| reader.record(i).and_then(|r| ObjectRecord::from_record(&r)))
                 .find(|o| o.as_ref().map_or(true, |o| o.object_id == e.object_id && o.scale_index == e.scale_index))
-                .ok_or_else(|| anyhow::anyhow!("no object record for {} in {}", e.object_id, shard.display()))??;
+                .ok_or_else(|| anyhow::anyhow!("no object record for {} before it in the shard", e.object_id))??;
             let biggest = e.forces.iter().map(|f| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt()).fold(1e-9, f64::max);
             render::Scene {
                 arrow_scale: (0.3 * object.scale_m / biggest) as f32,
@@ -234,8 +242,5 @@ pub fn picture(shard: &Path, index: usize, path: &Path) -> anyhow::Result<()> {
             let o = ObjectRecord::from_record(&record)?;
             render::Scene { points: o.points, heat: vec![], context: vec![], arrows: vec![], arrow_scale: 1.0 }
         }
-    };
-    render::write_png(&render::render(&scene), path)?;
-    println!("wrote {} ({} x {} px: {})", path.display(), render::PANEL * render::VIEWS.len(), render::PANEL, render::VIEWS.join(", "));
-    Ok(())
+    })
 }

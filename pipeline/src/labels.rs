@@ -35,12 +35,11 @@ pub struct ScaleLabels {
     pub stats: Stats,
 }
 
-/// Where one hand's labels for an object sit in the cache, and how many per scale.
+/// Where one hand's labels for an object sit in the cache.
 #[derive(Clone, Debug)]
 pub struct HandLabelKey {
     pub hand: usize,
     pub key: String,
-    pub counts: Vec<usize>,
     pub stats: Stats,
 }
 
@@ -105,7 +104,7 @@ pub fn label_object(
         all_cached &= cached;
         let mut stats = Stats::default();
         per_scale.iter().for_each(|s| stats.add(&s.stats));
-        out.push(HandLabelKey { hand: h, key: k, counts: per_scale.iter().map(|s| s.grasps.len()).collect(), stats });
+        out.push(HandLabelKey { hand: h, key: k, stats });
     }
     Ok((out, all_cached))
 }

@@ -13,6 +13,7 @@ mod export;
 mod hands;
 mod inspect;
 mod labels;
+mod layout;
 mod manifest;
 mod objects;
 mod plan;
@@ -20,8 +21,10 @@ mod python;
 mod recipe;
 mod refine_cmd;
 mod render;
+mod report;
 mod run;
 mod sources;
+mod svg;
 mod urdf_objects;
 mod validate;
 mod worker;
@@ -42,8 +45,9 @@ use std::process::ExitCode;
         every hand in manifests/hands/), caches each stage's output under <out>/cache, records \
         per-object status in <out>/run.json and writes <out>/shards/shard-*.mcap.\n\n\
         Runs are resumable: kill one at any moment and run the same command again; finished \
-        work is reused and the shards come out byte-identical.",
-    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3 --png example.png\n  contactforge plan manifests/manifm-200k.toml --objects 700\n  contactforge hand manifests/hands/leap_hand.toml"
+        work is reused and the shards come out byte-identical. `run --shard i/n` splits a run \
+        over n machines (scripts/ray_generate.py drives it on Ray).",
+    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3 --png example.png\n  contactforge report runs/demo\n  contactforge plan manifests/manifm-200k.toml --objects 700\n  contactforge hand manifests/hands/leap_hand.toml"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -62,6 +66,12 @@ enum Command {
         /// Worker threads (default: all cores). Results do not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Distributed generation: compute only the shards k with k % n == i (i counts from
+        /// 0). Workers may share one --out or write to separate ones; either way every shard
+        /// is byte-identical to a single-machine run's, and a shard already written is skipped,
+        /// so a retried or rerun worker only does what is missing. See the README.
+        #[arg(long, value_name = "i/n")]
+        shard: Option<layout::Slice>,
     },
     /// Print what a recipe will produce (objects, records, examples, shards) and an estimated
     /// CPU time, timing each stage once on a procedural proxy object. Nothing is written.
@@ -89,6 +99,25 @@ enum Command {
         /// target cloud) in light blue.
         #[arg(long)]
         png: Option<PathBuf>,
+    },
+    /// Write a static HTML page about a run: records per kind, hand and object; force, friction
+    /// cone, wrench, deformable and cloth distributions; re-validation of a sample of rigid
+    /// labels; failures; a gallery of rendered examples. Open <out>/index.html in a browser.
+    #[command(after_help = "Example:\n  contactforge report runs/demo && xdg-open runs/demo/report/index.html")]
+    Report {
+        run_dir: PathBuf,
+        /// Folder for index.html and gallery/ (default: <run_dir>/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Pictures in the gallery, shared among rigid, deformable and cloth examples.
+        #[arg(long, default_value_t = 12)]
+        gallery: usize,
+        /// Rigid examples to re-validate (evenly spaced over the run; about 10 ms each).
+        #[arg(long, default_value_t = 200)]
+        validate: usize,
+        /// Where hand configs named like the shards' hands live (for palm initialization).
+        #[arg(long, default_value = "manifests/hands")]
+        hands_dir: PathBuf,
     },
     /// Measure the object stages on a folder of meshes: remesh CPU-s, faces and Hausdorff per
     /// object, CoACD CPU-s, and objects/hour end to end.
@@ -201,18 +230,23 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     python::init();
     let result = match cli.command {
-        Command::Run { recipe, out, threads } => run::run(&recipe, &run::RunOptions { out, threads }).map(|s| {
-            println!(
-                "{} objects done, {} failed; {} records in {} shards under {}",
-                s.ok, s.failed, s.records, s.shards, s.run_dir.join("shards").display()
-            );
-        }),
+        Command::Run { recipe, out, threads, shard } => {
+            let slice = shard.unwrap_or(layout::Slice::WHOLE);
+            run::run(&recipe, &run::RunOptions { out, threads, slice }).map(|s| {
+                let whose = if slice.is_whole() { String::new() } else { format!(" (shard slice {slice}, {} already written)", s.skipped) };
+                println!(
+                    "{} objects done, {} failed; {} records in {} shards under {}{whose}",
+                    s.ok, s.failed, s.records, s.shards, s.run_dir.join("shards").display()
+                );
+            })
+        }
         Command::Plan { recipe, objects } => plan::plan(&recipe, objects),
         Command::Status { run_dir } => inspect::status(&run_dir),
         Command::Inspect { shard, index, json, png } => inspect::inspect(&shard, index, json).and_then(|()| match png {
             Some(path) => inspect::picture(&shard, index, &path),
             None => Ok(()),
         }),
+        Command::Report { run_dir, out, gallery, validate, hands_dir } => report::report(&report::ReportOptions { run_dir, out, gallery, validate, hands_dir }),
         Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
         Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })

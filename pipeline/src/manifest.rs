@@ -2,10 +2,13 @@
 //!
 //! It is written whole (atomically) when a run starts, with every object pending, and when it
 //! ends. In between, each finished object appends one line to `<run>/objects.jsonl`, so the
-//! cost per object stays constant however large the run; [`RunManifest::load`] overlays those
-//! lines, which is how `status` shows a run in progress or one that was killed.
+//! cost per object stays constant however large the run, and each written shard leaves its
+//! report under `<run>/units/`. [`RunManifest::load`] overlays both, which is how `status`
+//! shows a run in progress, one that was killed, or one written by distributed workers
+//! (`run --shard i/n`), which never write `run.json` past its first, all-pending version.
 
 use crate::atomic::write_atomic;
+use crate::layout::Slice;
 use crate::objects::StageReport;
 use contactforge_stages::grasp::Stats;
 use serde::{Deserialize, Serialize};
@@ -65,16 +68,39 @@ impl RunManifest {
         let bytes = std::fs::read(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e} (is this a run directory?)", path.display()))?;
         let mut m: RunManifest = serde_json::from_slice(&bytes).map_err(|e| anyhow::anyhow!("{} is not a run manifest: {e}", path.display()))?;
         if !m.complete {
-            if let Ok(f) = File::open(EventLog::path(run_dir)) {
-                // A line torn by a kill does not parse and is skipped.
-                for line in BufReader::new(f).lines().map_while(Result::ok) {
-                    if let Ok(event) = serde_json::from_str::<ObjectEvent>(&line) {
-                        m.objects.insert(event.id, event.entry);
-                    }
+            m.overlay_progress(run_dir);
+        }
+        Ok(m)
+    }
+
+    /// What a run in progress, a killed run or the workers of a distributed run have finished
+    /// so far: the per-object event logs, then the reports of written shards (which are final).
+    fn overlay_progress(&mut self, run_dir: &Path) {
+        let mut logs: Vec<PathBuf> = std::fs::read_dir(run_dir)
+            .map(|d| d.filter_map(Result::ok).map(|e| e.path()).collect())
+            .unwrap_or_default();
+        logs.retain(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("objects") && n.ends_with(".jsonl")));
+        logs.sort();
+        for log in logs {
+            let Ok(f) = File::open(&log) else { continue };
+            // A line torn by a kill does not parse and is skipped.
+            for line in BufReader::new(f).lines().map_while(Result::ok) {
+                if let Ok(event) = serde_json::from_str::<ObjectEvent>(&line) {
+                    self.objects.insert(event.id, event.entry);
                 }
             }
         }
-        Ok(m)
+        let reports: Vec<_> = crate::layout::unit_reports(run_dir).into_iter().filter(|(_, r)| r.recipe_hash == self.recipe_hash).collect();
+        for (_, r) in &reports {
+            self.objects.extend(r.objects.clone());
+            self.deformables.extend(r.deformables.clone());
+            self.cloth.extend(r.cloth.clone());
+        }
+        let count = reports.first().map_or(0, |(_, r)| r.shard_count);
+        if count > 0 && reports.len() == count && reports.iter().enumerate().all(|(i, (k, r))| *k == i && r.shard_count == count) {
+            self.shards = reports.iter().map(|(k, r)| ShardEntry { file: format!("shards/{}", crate::layout::Layout::file_name(*k)), records: r.records }).collect();
+            self.complete = true;
+        }
     }
     pub fn save(&self, run_dir: &Path) -> anyhow::Result<()> {
         write_atomic(&Self::path(run_dir), &serde_json::to_vec_pretty(self)?)
@@ -97,13 +123,17 @@ pub struct EventLog {
 }
 
 impl EventLog {
-    pub fn path(run_dir: &Path) -> PathBuf {
-        run_dir.join("objects.jsonl")
+    /// `objects.jsonl` for a whole run, `objects-shard-<i>-of-<n>.jsonl` for one worker's slice.
+    pub fn path(run_dir: &Path, slice: Option<Slice>) -> PathBuf {
+        match slice {
+            None => run_dir.join("objects.jsonl"),
+            Some(s) => run_dir.join(format!("objects-shard-{}-of-{}.jsonl", s.index, s.count)),
+        }
     }
 
     /// Start a fresh log (a new run reports its own objects, cached or not).
-    pub fn create(run_dir: &Path) -> anyhow::Result<EventLog> {
-        let path = Self::path(run_dir);
+    pub fn create(run_dir: &Path, slice: Option<Slice>) -> anyhow::Result<EventLog> {
+        let path = Self::path(run_dir, slice);
         let file = File::create(&path).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
         Ok(EventLog { file })
     }

@@ -196,7 +196,7 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         let source_hash = rec.step("load", t, source_hash(spec).map(|h| (h, false)))?;
 
         let t = Instant::now();
-        let prep_key = key("prepare", &[&source_hash, &json(&recipe.objects), &json(&recipe.remesh)]);
+        let prep_key = prepare_key(&source_hash, recipe);
         let prepared = rec.step("prepare", t, get_or_remember_failure(cache, "prepare", &prep_key, || prepare(spec, recipe)))?;
 
         let t = Instant::now();
@@ -250,6 +250,18 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         Ok((keys, prepared.notes))
     })();
     ObjectRun { stages: rec.stages, result }
+}
+
+fn prepare_key(source_hash: &str, recipe: &Recipe) -> String {
+    key("prepare", &[source_hash, &json(&recipe.objects), &json(&recipe.remesh)])
+}
+
+/// Only the load and prepare stages of one object, through the cache: for work that needs the
+/// watertight mesh but not the decomposition, cloud or labels (deformable bodies).
+pub fn prepared_cached(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache) -> anyhow::Result<Prepared> {
+    let source_hash = source_hash(spec).map_err(|e| e.context(spec.source.clone()))?;
+    let (prepared, _) = get_or_remember_failure(cache, "prepare", &prepare_key(&source_hash, recipe), || prepare(spec, recipe))?;
+    Ok(prepared)
 }
 
 fn json<T: Serialize>(v: &T) -> String {

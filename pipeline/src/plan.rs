@@ -72,7 +72,13 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         );
     }
     let records = records + mpm_examples + cloth_examples;
-    println!("  shards: about {} (of {} records each)", records.div_ceil(recipe.shard_size), recipe.shard_size);
+    println!("  records: at most {records}");
+    let layout = crate::layout::Layout::new(&recipe, objects, bodies, garments);
+    println!(
+        "  shards: {} (up to {} records each; `run --shard i/n` gives worker i the shards k with k % n == i)",
+        layout.len(),
+        recipe.shard_size
+    );
 
     // Time every stage once on a procedural proxy object with the recipe's settings.
     println!("\ntiming each stage once on a procedural proxy (a mug: concave, with a handle), this machine, one thread:");

@@ -3,7 +3,6 @@
 //! the contact heatmap (grey = 0 through yellow to red = 1), forces are arrows, the hand (or the
 //! deformable body's target cloud) is drawn in light blue behind them.
 
-use std::io::BufWriter;
 use std::path::Path;
 
 pub const PANEL: usize = 320;
@@ -140,17 +139,19 @@ pub fn render(scene: &Scene) -> Image {
     img
 }
 
-pub fn write_png(img: &Image, path: &Path) -> anyhow::Result<()> {
-    let tmp = path.with_extension("png.tmp");
-    {
-        let file = std::fs::File::create(&tmp).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", tmp.display()))?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), img.width as u32, img.height as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.write_header()?.write_image_data(&img.rgb)?;
-    }
-    std::fs::rename(&tmp, path)?;
+/// The image as PNG bytes.
+pub fn encode_png(img: &Image, out: &mut Vec<u8>) -> anyhow::Result<()> {
+    let mut enc = png::Encoder::new(out, img.width as u32, img.height as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()?.write_image_data(&img.rgb)?;
     Ok(())
+}
+
+pub fn write_png(img: &Image, path: &Path) -> anyhow::Result<()> {
+    let mut bytes = Vec::new();
+    encode_png(img, &mut bytes)?;
+    crate::atomic::write_atomic(path, &bytes)
 }
 
 #[cfg(test)]

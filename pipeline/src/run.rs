@@ -4,9 +4,11 @@
 use crate::atomic::RunLock;
 use crate::cloth::{self, GarmentSpec};
 use crate::deformables::{self, BodyDone, BodyEntry, BodySpec};
+use std::collections::BTreeMap;
 use crate::hands::{self, LoadedHand};
 use crate::labels::{example_records, hand_record, Labeler};
 use crate::cache::{Cache, CODE_VERSION};
+use crate::layout::{Layout, Part, Slice, UnitReport};
 use crate::manifest::{EventLog, ObjectEntry, RunManifest, ShardEntry};
 use crate::objects::{load_finished, run_object, Finished, StageKeys, Status};
 use contactforge_shards::Record;
@@ -26,6 +28,8 @@ use std::time::Instant;
 pub struct RunOptions {
     pub out: Option<PathBuf>,
     pub threads: usize,
+    /// Which shards this process computes (`--shard i/n`); the whole run by default.
+    pub slice: Slice,
 }
 
 pub struct RunSummary {
@@ -34,29 +38,60 @@ pub struct RunSummary {
     pub failed: usize,
     pub records: usize,
     pub shards: usize,
+    /// Shards of this slice that were already written and were skipped.
+    pub skipped: usize,
 }
 
 pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> {
     let recipe = Recipe::load(recipe_path)?;
     let run_dir = opts.out.clone().unwrap_or_else(|| recipe.output.clone());
-    let _lock = RunLock::acquire(&run_dir)?;
+    let slice = opts.slice;
+    let _lock = if slice.is_whole() { RunLock::acquire(&run_dir)? } else { RunLock::acquire_slice(&run_dir, &slice.to_string())? };
     let specs = sources::expand(&recipe)?;
     anyhow::ensure!(!specs.is_empty(), "the recipe's sources match no objects");
+    let body_specs = recipe.deformables.as_ref().map(|d| deformables::bodies(&recipe, d, &specs)).unwrap_or_default();
+    let garment_specs = match &recipe.cloth {
+        Some(c) => cloth::garments(&recipe, c)?,
+        None => Vec::new(),
+    };
+    let layout = Layout::new(&recipe, specs.len(), body_specs.len(), garment_specs.len());
+    let recipe_hash = recipe.hash();
     let cache = Cache::new(run_dir.join("cache"));
     let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
+
+    // A shard already written for this recipe and code is skipped; its report stands in.
+    let mut reports: BTreeMap<usize, UnitReport> = BTreeMap::new();
+    let mut todo: Vec<usize> = Vec::new();
+    for k in (0..layout.len()).filter(|&k| slice.owns(k)) {
+        match UnitReport::finished(&run_dir, k, &recipe_hash, layout.len()) {
+            Some(r) => {
+                reports.insert(k, r);
+            }
+            None => todo.push(k),
+        }
+    }
+    let skipped = reports.len();
+    if skipped > 0 {
+        eprintln!("{skipped} of this run's shards are already written; skipping their work");
+    }
+    let items = |part: Part| -> Vec<usize> { todo.iter().map(|&k| &layout.units[k]).filter(|u| u.part == part).flat_map(|u| u.items.clone()).collect() };
 
     let mut manifest = RunManifest {
         recipe: recipe_path.to_string_lossy().into_owned(),
         recipe_name: recipe.name.clone(),
-        recipe_hash: recipe.hash(),
+        recipe_hash: recipe_hash.clone(),
         code_version: CODE_VERSION.into(),
         seed: recipe.seed,
         threads,
         objects: specs.iter().map(|s| (s.id.clone(), ObjectEntry { source: s.source.clone(), status: "pending".into(), ..Default::default() })).collect(),
         ..Default::default()
     };
-    manifest.save(&run_dir)?;
-    let events = Mutex::new(EventLog::create(&run_dir)?);
+    // Workers of a distributed run share one directory: only a whole run owns `run.json`,
+    // and workers write it once, with everything pending, for `status` to start from.
+    if slice.is_whole() || !RunManifest::path(&run_dir).exists() {
+        manifest.save(&run_dir)?;
+    }
+    let events = Mutex::new(EventLog::create(&run_dir, (!slice.is_whole()).then_some(slice))?);
 
     // Hands are loaded once; a broken hand config stops the run before any object work.
     let hands: Vec<LoadedHand> = match &recipe.labels {
@@ -65,12 +100,14 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     };
     let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l, recipe.seed));
 
-    let progress = Progress::new(specs.len(), "objects");
+    let object_items = items(Part::Objects);
+    let progress = Progress::new(object_items.len(), "objects");
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let results: Vec<(ObjectEntry, Option<StageKeys>)> = pool.install(|| {
-        specs
+        object_items
             .par_iter()
-            .map(|spec| {
+            .map(|&j| {
+                let spec = &specs[j];
                 let outcome = run_object(spec, &recipe, &cache, labeler.as_ref());
                 let mut entry = ObjectEntry {
                     source: spec.source.clone(),
@@ -101,43 +138,68 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
             .collect()
     });
     progress.done();
+    let objects: BTreeMap<usize, (ObjectEntry, Option<StageKeys>)> = object_items.iter().copied().zip(results).collect();
 
-    let mut ok: Vec<(&ObjectSpec, StageKeys)> = Vec::new();
-    for (spec, (entry, keys)) in specs.iter().zip(results) {
-        manifest.objects.insert(spec.id.clone(), entry);
-        ok.extend(keys.map(|k| (spec, k)));
-    }
-    let failed = specs.len() - ok.len();
+    // Deformable bodies and garments: each is one cached job; a failure is recorded and the
+    // run goes on.
+    let bodies: BTreeMap<usize, (BodyEntry, Option<BodyDone>)> = match &recipe.deformables {
+        Some(d) => run_jobs(&pool, items(Part::Bodies), "deformable bodies", |j| (body_specs[j].id.clone(), body_specs[j].source.clone()), |j| {
+            deformables::label_body(&body_specs[j], &recipe, d, &cache)
+        }),
+        None => BTreeMap::new(),
+    };
+    let garments: BTreeMap<usize, (BodyEntry, Option<BodyDone>)> = match &recipe.cloth {
+        Some(c) => run_jobs(&pool, items(Part::Garments), "garments", |j| (garment_specs[j].id.clone(), garment_specs[j].source.clone()), |j| {
+            cloth::label_garment(&garment_specs[j], &recipe, c, &cache)
+        }),
+        None => BTreeMap::new(),
+    };
 
-    // Deformable bodies and garments come after the objects: some bodies are those objects'
-    // meshes. Each is one cached job; a failure is recorded and the run goes on.
-    let mut bodies: Vec<(BodySpec, BodyDone)> = Vec::new();
-    if let Some(d) = &recipe.deformables {
-        let specs = deformables::bodies(&recipe, d, &ok);
-        let (done, entries) = run_jobs(&pool, specs, "deformable bodies", |b| (b.id.clone(), b.source.clone()), |b| {
-            deformables::label_body(b, &recipe, d, &cache)
-        });
-        manifest.deformables.extend(entries);
-        bodies = done;
+    let writer = UnitWriter { recipe: &recipe, recipe_hash: &recipe_hash, run_dir: &run_dir, cache: &cache, hands: &hands, layout: &layout, specs: &specs, body_specs: &body_specs, garment_specs: &garment_specs };
+    let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
+    for &k in &todo {
+        let report = writer.write(k, &objects, &bodies, &garments, &hand_records)?;
+        reports.insert(k, report);
     }
-    let mut garments: Vec<(GarmentSpec, BodyDone)> = Vec::new();
-    if let Some(c) = &recipe.cloth {
-        let specs = cloth::garments(&recipe, c)?;
-        let (done, entries) = run_jobs(&pool, specs, "garments", |g| (g.id.clone(), g.source.clone()), |g| {
-            cloth::label_garment(g, &recipe, c, &cache)
-        });
-        manifest.cloth.extend(entries);
-        garments = done;
-    }
-    let (records, shard_entries) = write_shards(&recipe, &run_dir, &cache, &hands, &ok, &bodies, &garments, specs.len(), failed)?;
-    manifest.shards = shard_entries;
-    manifest.complete = true;
-    manifest.save(&run_dir)?;
-    let summary = RunSummary { run_dir, ok: ok.len(), failed, records, shards: manifest.shards.len() };
-    if summary.ok == 0 {
-        anyhow::bail!("all {} objects failed; see {}", specs.len(), RunManifest::path(&summary.run_dir).display());
+
+    let ok = reports.values().flat_map(|r| r.objects.values()).filter(|o| o.status == "done").count();
+    let failed = reports.values().flat_map(|r| r.objects.values()).filter(|o| o.status == "failed").count();
+    let records = reports.values().map(|r| r.records).sum();
+    let summary = RunSummary { run_dir: run_dir.clone(), ok, failed, records, shards: reports.len(), skipped };
+    if slice.is_whole() {
+        for r in reports.values() {
+            manifest.objects.extend(r.objects.clone());
+            manifest.deformables.extend(r.deformables.clone());
+            manifest.cloth.extend(r.cloth.clone());
+        }
+        manifest.shards = reports.iter().map(|(&k, r)| ShardEntry { file: format!("shards/{}", Layout::file_name(k)), records: r.records }).collect();
+        manifest.complete = true;
+        manifest.save(&run_dir)?;
+        remove_leftovers(&run_dir, layout.len());
+        if ok == 0 {
+            anyhow::bail!("all {} objects failed; see {}", specs.len(), RunManifest::path(&run_dir).display());
+        }
     }
     Ok(summary)
+}
+
+/// Shards (and their reports) beyond this layout, from an earlier, larger run of the directory,
+/// would mix into readers' globs; temporary files are what a killed write leaves.
+fn remove_leftovers(run_dir: &Path, shard_count: usize) {
+    for (folder, prefix, suffix) in [("shards", "shard-", ".mcap"), ("units", "shard-", ".json")] {
+        let Ok(dir) = std::fs::read_dir(run_dir.join(folder)) else { continue };
+        for entry in dir.filter_map(Result::ok) {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let index = name.strip_prefix(prefix).and_then(|s| s.strip_suffix(suffix)).and_then(|s| s.parse::<usize>().ok());
+            let stale = match index {
+                Some(k) => k >= shard_count,
+                None => name.starts_with(prefix) && name.contains(".tmp-"),
+            };
+            if stale {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
 }
 
 /// Sizes for one object: the recipe's list, or sorted uniform draws from the object's seed.
@@ -211,171 +273,150 @@ fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<Objec
         .collect()
 }
 
-/// Write the shards in object-id order, reading each object's outputs back from the cache, so
-/// memory holds one shard's records at a time.
-fn write_shards(
-    recipe: &Recipe,
-    run_dir: &Path,
-    cache: &Cache,
-    hands: &[LoadedHand],
-    ok: &[(&ObjectSpec, StageKeys)],
-    bodies: &[(BodySpec, BodyDone)],
-    garments: &[(GarmentSpec, BodyDone)],
-    objects_total: usize,
-    objects_failed: usize,
-) -> anyhow::Result<(usize, Vec<ShardEntry>)> {
-    let dir = run_dir.join("shards");
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let mpm_total: usize = bodies.iter().map(|(_, b)| b.examples).sum();
-    let cloth_total: usize = garments.iter().map(|(_, g)| g.examples).sum();
-    let records_total: usize = ok.iter().map(|(spec, keys)| scales_for(recipe, &spec.id).len() + keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum::<usize>() + mpm_total + cloth_total;
-    let examples_total: usize = ok.iter().map(|(_, keys)| keys.labels.iter().flat_map(|k| &k.counts).sum::<usize>()).sum();
-    let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
-    // An object record and the examples at its scale form a group that is never split, so every
-    // shard can be read on its own. Shards take whole groups up to `shard_size` records (a
-    // bigger group gets a shard of its own).
-    // Deformable examples carry their own cloud, so each is a group of one, after the objects.
-    let group_sizes: Vec<usize> = ok
-        .iter()
-        .flat_map(|(spec, keys)| (0..scales_for(recipe, &spec.id).len()).map(move |i| 1 + keys.labels.iter().map(|k| k.counts[i]).sum::<usize>()))
-        .chain(std::iter::repeat_n(1, mpm_total + cloth_total))
-        .collect();
-    let mut plan: Vec<usize> = Vec::new(); // groups per shard
-    let (mut groups_in, mut records_in) = (0, 0);
-    for &size in &group_sizes {
-        if records_in > 0 && records_in + size > recipe.shard_size {
-            plan.push(groups_in);
-            (groups_in, records_in) = (0, 0);
-        }
-        groups_in += 1;
-        records_in += size;
-    }
-    if groups_in > 0 {
-        plan.push(groups_in);
-    }
-    let shard_count = plan.len();
-    let recipe_hash = recipe.hash();
-    let mut entries = Vec::new();
-    let mut pending: std::collections::VecDeque<Vec<Record>> = std::collections::VecDeque::new();
-    let mut objects = ok.iter();
-    let mut bodies_left = bodies.iter();
-    let mut garments_left = garments.iter();
-    let mut first = 0u64;
-    for (k, &groups) in plan.iter().enumerate() {
-        while pending.len() < groups {
-            let Some((spec, keys)) = objects.next() else {
-                if let Some((body, done)) = bodies_left.next() {
+/// Everything needed to turn one unit's finished work into its shard and report.
+struct UnitWriter<'a> {
+    recipe: &'a Recipe,
+    recipe_hash: &'a str,
+    run_dir: &'a Path,
+    cache: &'a Cache,
+    hands: &'a [LoadedHand],
+    layout: &'a Layout,
+    specs: &'a [ObjectSpec],
+    body_specs: &'a [BodySpec],
+    garment_specs: &'a [GarmentSpec],
+}
+
+type Jobs = BTreeMap<usize, (BodyEntry, Option<BodyDone>)>;
+
+impl UnitWriter<'_> {
+    /// Shard `k` from its items' outputs, read back from the cache; then its report. An object
+    /// record is followed by the examples at its scale, hand by hand, so every shard can be
+    /// read on its own; deformable examples carry their own cloud, one record each.
+    fn write(&self, k: usize, objects: &BTreeMap<usize, (ObjectEntry, Option<StageKeys>)>, bodies: &Jobs, garments: &Jobs, hand_records: &[(String, Record)]) -> anyhow::Result<UnitReport> {
+        let (recipe, cache, hands) = (self.recipe, self.cache, self.hands);
+        let unit = &self.layout.units[k];
+        let mut report = UnitReport { recipe_hash: self.recipe_hash.to_string(), code_version: CODE_VERSION.into(), shard_count: self.layout.len(), ..Default::default() };
+        let mut records: Vec<Record> = Vec::new();
+        let mut failed = 0;
+        for j in unit.items.clone() {
+            match unit.part {
+                Part::Objects => {
+                    let spec = &self.specs[j];
+                    let (entry, keys) = &objects[&j];
+                    report.objects.insert(spec.id.clone(), entry.clone());
+                    let Some(keys) = keys else {
+                        failed += 1;
+                        continue;
+                    };
+                    let f = load_finished(cache, keys).with_context(|| format!("object {}", spec.id))?;
+                    let object_seed = seed::derive(recipe.seed, &[&spec.id]);
+                    for (i, object) in object_records(recipe, spec, &f).iter().enumerate() {
+                        records.push(object.to_record());
+                        let examples = example_records(hands, &keys.labels, cache, &spec.id, object_seed, i, &f.cloud.cloud.points, &f.cloud.regions, &f.cloud.part_ids, object.scale_m)?;
+                        records.extend(examples.iter().map(|e| e.to_record()));
+                    }
+                }
+                Part::Bodies => {
+                    let body = &self.body_specs[j];
+                    let (entry, done) = &bodies[&j];
+                    report.deformables.insert(body.id.clone(), entry.clone());
+                    let Some(done) = done else {
+                        failed += 1;
+                        continue;
+                    };
                     let d = recipe.deformables.as_ref().expect("bodies come from the deformables section");
                     let labels = deformables::load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
-                    for r in deformables::records(body, &d.params, &labels) {
-                        pending.push_back(vec![r.to_record()]);
-                    }
-                    continue;
+                    records.extend(deformables::records(body, &d.params, &labels).iter().map(|r| r.to_record()));
                 }
-                let Some((garment, done)) = garments_left.next() else { break };
-                let c = recipe.cloth.as_ref().expect("garments come from the cloth section");
-                let labels = cloth::load(cache, &done.key).with_context(|| format!("garment {}", garment.id))?;
-                for r in cloth::records(garment, recipe, c, &labels) {
-                    pending.push_back(vec![r.to_record()]);
+                Part::Garments => {
+                    let garment = &self.garment_specs[j];
+                    let (entry, done) = &garments[&j];
+                    report.cloth.insert(garment.id.clone(), entry.clone());
+                    let Some(done) = done else {
+                        failed += 1;
+                        continue;
+                    };
+                    let c = recipe.cloth.as_ref().expect("garments come from the cloth section");
+                    let labels = cloth::load(cache, &done.key).with_context(|| format!("garment {}", garment.id))?;
+                    records.extend(cloth::records(garment, recipe, c, &labels).iter().map(|r| r.to_record()));
                 }
-                continue;
-            };
-            let f = load_finished(cache, keys).with_context(|| format!("object {}", spec.id))?;
-            let object_seed = seed::derive(recipe.seed, &[&spec.id]);
-            // Each object record is followed by the examples at its scale, hand by hand.
-            for (i, object) in object_records(recipe, spec, &f).iter().enumerate() {
-                let mut group = vec![object.to_record()];
-                let examples = example_records(hands, &keys.labels, cache, &spec.id, object_seed, i, &f.cloud.cloud.points, &f.cloud.regions, &f.cloud.part_ids, object.scale_m)?;
-                group.extend(examples.iter().map(|e| e.to_record()));
-                pending.push_back(group);
             }
         }
-        let chunk: Vec<Record> = pending.drain(..groups.min(pending.len())).flatten().collect();
-        let name = format!("shard-{k:05}.mcap");
         let mut meta = ShardMeta::default();
         let mut put = |key: &str, v: String| {
             meta.entries.insert(key.into(), v);
         };
         put("recipe_name", recipe.name.clone());
-        put("recipe_hash", recipe_hash.clone());
+        put("recipe_hash", self.recipe_hash.to_string());
         put("code_version", CODE_VERSION.into());
         put("seed", recipe.seed.to_string());
         put("shard_index", k.to_string());
-        put("shard_count", shard_count.to_string());
-        put("records", chunk.len().to_string());
-        put("first_index", first.to_string());
-        put("records_total", records_total.to_string());
-        put("examples_total", examples_total.to_string());
-        put("mpm_examples_total", mpm_total.to_string());
-        put("cloth_examples_total", cloth_total.to_string());
+        put("shard_count", self.layout.len().to_string());
+        put("records", records.len().to_string());
+        put("part", unit.part.as_str().into());
+        put("items", format!("{}..{}", unit.items.start, unit.items.end));
+        put("items_failed", failed.to_string());
         put("hands", hands.iter().map(|h| h.model.name.clone()).collect::<Vec<_>>().join(","));
-        put("objects_total", objects_total.to_string());
-        put("objects_ok", ok.len().to_string());
-        put("objects_failed", objects_failed.to_string());
-        ShardWriter::write(&dir.join(&name), &meta, first, &chunk, &hand_records)?;
-        entries.push(ShardEntry { file: format!("shards/{name}"), records: chunk.len() });
-        first += chunk.len() as u64;
-    }
-    // Shards left from an earlier, larger run of this directory would mix into readers' globs.
-    for entry in std::fs::read_dir(&dir)?.filter_map(Result::ok) {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let wanted = entries.iter().any(|e| e.file == format!("shards/{name}"));
-        if name.starts_with("shard-") && !wanted {
-            let _ = std::fs::remove_file(entry.path());
+        let path = Layout::shard_path(self.run_dir, k);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         }
+        ShardWriter::write(&path, &meta, &records, hand_records)?;
+        report.records = records.len();
+        report.save(self.run_dir, k)?;
+        Ok(report)
     }
-    Ok((records_total, entries))
 }
 
-/// Runs one cached job per spec in parallel with progress, and returns the finished ones with
-/// the manifest entry of every spec (failures keep their reason; the run goes on).
-fn run_jobs<S: Send>(
+/// Runs one cached job per item in parallel with progress; every item gets its manifest entry
+/// (a failure keeps its reason; the run goes on) and, when it finished, what it left.
+fn run_jobs(
     pool: &rayon::ThreadPool,
-    specs: Vec<S>,
+    items: Vec<usize>,
     noun: &'static str,
-    names: impl Fn(&S) -> (String, String) + Sync,
-    job: impl Fn(&S) -> anyhow::Result<BodyDone> + Sync,
-) -> (Vec<(S, BodyDone)>, Vec<(String, BodyEntry)>) {
-    let progress = Progress::new(specs.len(), noun);
-    let results: Vec<(S, anyhow::Result<BodyDone>)> = pool.install(|| {
-        specs
+    names: impl Fn(usize) -> (String, String) + Sync,
+    job: impl Fn(usize) -> anyhow::Result<BodyDone> + Sync,
+) -> Jobs {
+    let progress = Progress::new(items.len(), noun);
+    let results: Vec<(usize, anyhow::Result<BodyDone>)> = pool.install(|| {
+        items
             .into_par_iter()
-            .map(|s| {
-                let r = job(&s);
+            .map(|j| {
+                let r = job(j);
                 let status = match &r {
                     Ok(done) if done.cached => "cached",
                     Ok(_) => "done",
                     Err(_) => "failed",
                 };
                 let reason = r.as_ref().err().map(|e| format!("{e:#}"));
-                let (id, source) = names(&s);
+                let (id, source) = names(j);
                 progress.finished(&id, &source, status, reason.as_deref());
-                (s, r)
+                (j, r)
             })
             .collect()
     });
     progress.done();
-    let mut done = Vec::new();
-    let mut entries = Vec::new();
-    for (s, r) in results {
-        let (id, source) = names(&s);
-        let mut entry = BodyEntry { source, ..Default::default() };
-        match r {
-            Ok(d) => {
-                entry.status = "done".into();
-                entry.examples = d.examples;
-                entry.cached = d.cached;
-                entry.failed_examples = d.failures.iter().map(|(i, why)| format!("example {i}: {why}")).collect();
-                done.push((s, d));
-            }
-            Err(e) => {
-                entry.status = "failed".into();
-                entry.reason = Some(format!("{e:#}"));
-            }
-        }
-        entries.push((id, entry));
-    }
-    (done, entries)
+    results
+        .into_iter()
+        .map(|(j, r)| {
+            let mut entry = BodyEntry { source: names(j).1, ..Default::default() };
+            let done = match r {
+                Ok(d) => {
+                    entry.status = "done".into();
+                    entry.examples = d.examples;
+                    entry.cached = d.cached;
+                    entry.failed_examples = d.failures.iter().map(|(i, why)| format!("example {i}: {why}")).collect();
+                    Some(d)
+                }
+                Err(e) => {
+                    entry.status = "failed".into();
+                    entry.reason = Some(format!("{e:#}"));
+                    None
+                }
+            };
+            (j, (entry, done))
+        })
+        .collect()
 }
 
 /// Progress with rate and ETA: a bar on a terminal, one line per object otherwise.

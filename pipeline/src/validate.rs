@@ -26,13 +26,13 @@ struct Tally {
 }
 
 #[derive(Serialize)]
-struct ExampleResult {
+pub struct ExampleResult {
     shard: String,
     index: usize,
     object_id: String,
-    hand: String,
-    validated: bool,
-    reason: Option<String>,
+    pub hand: String,
+    pub validated: bool,
+    pub reason: Option<String>,
     wrench_residual: f64,
     physics_mean_error_m: f64,
     nms_recall: f64,
@@ -77,10 +77,7 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
                         skipped_articulated += 1;
                         continue;
                     }
-                    let hand = loaded.entry(e.hand.clone()).or_insert_with(|| {
-                        let config = hands_dir.join(format!("{}.toml", e.hand));
-                        config.exists().then(|| hands::load(&config, 0).ok()).flatten()
-                    });
+                    let hand = loaded.entry(e.hand.clone()).or_insert_with(|| hand_by_name(hands_dir, &e.hand));
                     results.push(validate_one(&name, i, obj, &e, hand.as_ref()));
                 }
                 _ => {}
@@ -123,7 +120,14 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
     Ok(())
 }
 
-fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>) -> ExampleResult {
+/// The hand config named like a shard's hand, when `hands_dir` has it (palm initialization
+/// needs its kinematics; the other checks do not).
+pub fn hand_by_name(hands_dir: &Path, name: &str) -> Option<LoadedHand> {
+    let config = hands_dir.join(format!("{name}.toml"));
+    config.exists().then(|| hands::load(&config, 0).ok()).flatten()
+}
+
+pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>) -> ExampleResult {
     let p3 = |v: &[f32; 3]| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
     let points: Vec<Point3<f64>> = obj.points.iter().map(p3).collect();
     let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();

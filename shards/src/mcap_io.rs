@@ -33,9 +33,10 @@ pub struct ShardWriter;
 
 impl ShardWriter {
     /// Write a complete shard atomically: into `<path>.tmp-<pid>`, fsync, then rename.
-    /// `first_index` is the global index of the first record (its MCAP log time). Records go
-    /// to the channel of their `kind`; `hands` become attachments named `hands/<name>`.
-    pub fn write(path: &Path, meta: &ShardMeta, first_index: u64, records: &[Record], hands: &[(String, Record)]) -> anyhow::Result<()> {
+    /// A record's MCAP log time is its index in the shard: a shard never depends on how many
+    /// records other shards hold, so shards of one run can be written on different machines.
+    /// Records go to the channel of their `kind`; `hands` become attachments named `hands/<name>`.
+    pub fn write(path: &Path, meta: &ShardMeta, records: &[Record], hands: &[(String, Record)]) -> anyhow::Result<()> {
         let tmp = temp_path(path);
         let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut writer = mcap::WriteOptions::new()
@@ -62,14 +63,14 @@ impl ShardWriter {
                     c
                 }
             };
-            let t = first_index + i as u64;
+            let t = i as u64;
             let header = MessageHeader { channel_id: channel, sequence: i as u32, log_time: t, publish_time: t };
             writer.write_to_known_channel(&header, &record.encode())?;
         }
         for (name, hand) in hands {
             writer.attach(&mcap::Attachment {
-                log_time: first_index,
-                create_time: first_index,
+                log_time: 0,
+                create_time: 0,
                 name: format!("hands/{name}"),
                 media_type: HAND_MEDIA_TYPE.into(),
                 data: std::borrow::Cow::Owned(hand.encode()),
@@ -185,8 +186,8 @@ impl ShardReader {
         Record::decode(&self.payload(i)?).with_context(|| format!("record {i}"))
     }
 
-    /// Global index (MCAP log time) of record `i`.
-    pub fn global_index(&self, i: usize) -> Option<u64> {
+    /// MCAP log time of record `i`: its index in the shard, as written.
+    pub fn log_time(&self, i: usize) -> Option<u64> {
         self.index.get(i).map(|(_, e, _)| e.log_time)
     }
 

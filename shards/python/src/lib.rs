@@ -43,8 +43,9 @@ impl Shard {
         (0..self.reader.len()).map(|i| self.reader.kind(i).unwrap_or("")).collect()
     }
 
-    fn global_index(&self, i: usize) -> PyResult<u64> {
-        self.reader.global_index(i).ok_or_else(|| PyIndexError::new_err(format!("record {i} out of range ({} records)", self.reader.len())))
+    /// MCAP log time of record `i` (its index in the shard).
+    fn log_time(&self, i: usize) -> PyResult<u64> {
+        self.reader.log_time(i).ok_or_else(|| PyIndexError::new_err(format!("record {i} out of range ({} records)", self.reader.len())))
     }
 
     /// Record `i` as (metadata, payload bytes, [(name, dtype, shape, begin, end)]): the
