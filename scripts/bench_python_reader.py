@@ -16,6 +16,8 @@ from mcap.reader import make_reader
 
 import contactforge
 
+# The record channels (a shard may also carry Foxglove channels drawn from them).
+RECORD_TOPICS = ["/objects", "/examples", "/mpm_examples", "/cloth_examples"]
 DTYPES = {"F64": "<f8", "F32": "<f4", "U32": "<u4", "U16": "<u2", "U8": "u1"}
 
 
@@ -50,11 +52,11 @@ ours = args.reads / (time.process_time() - t)
 with open(args.shard, "rb") as f:
     reader = make_reader(f)
     summary = reader.get_summary()
-    payload_bytes = sum(len(m.data) for _, _, m in reader.iter_messages())
-    records = sum(1 for _ in reader.iter_messages())
+    payload_bytes = sum(len(m.data) for _, _, m in reader.iter_messages(topics=RECORD_TOPICS))
+    records = sum(1 for _ in reader.iter_messages(topics=RECORD_TOPICS))
     t = time.process_time()
     for lt in times:
-        for _, _, m in reader.iter_messages(start_time=lt, end_time=lt + 1):
+        for _, _, m in reader.iter_messages(topics=RECORD_TOPICS, start_time=lt, end_time=lt + 1):
             decode(m.data)
     theirs = args.reads / (time.process_time() - t)
 

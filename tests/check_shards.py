@@ -50,13 +50,15 @@ def read_all(shard_dir, hands=None):
             summary = reader.get_summary()
             meta_records = list(reader.iter_metadata())
             assert any(m.name == "contactforge.shard" for m in meta_records), f"{path}: no shard metadata"
-            for schema, channel, message in reader.iter_messages(log_time_order=True):
+            # Only the record channels: optional Foxglove channels are drawn from them.
+            for schema, channel, message in reader.iter_messages(topics=list(SCHEMAS), log_time_order=True):
                 assert channel.message_encoding == "safetensors"
                 assert schema.name == SCHEMAS[channel.topic][0], (channel.topic, schema.name)
                 rec = decode(message.data)
                 assert rec[0]["kind"] == SCHEMAS[channel.topic][1]
                 out.append((os.path.basename(path), message.sequence, message.log_time, rec))
-            assert summary is not None and summary.statistics.message_count == sum(1 for r in out if r[0] == os.path.basename(path))
+            records = sum(1 for r in out if r[0] == os.path.basename(path))
+            assert summary is not None and sum(n for c, n in summary.statistics.channel_message_counts.items() if summary.channels[c].topic in SCHEMAS) == records
             if hands is not None:
                 for a in reader.iter_attachments():
                     if a.name.startswith("hands/"):

@@ -452,6 +452,7 @@ fn python_package_export_and_pictures() {
 name = "python"
 seed = 5
 shard_size = 6
+foxglove = true
 [[sources]]
 procedural = {{ count = 2 }}
 [scales]

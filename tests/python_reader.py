@@ -7,6 +7,7 @@
 3. The epoch order covers every example exactly once over 2 ranks x 2 workers, is balanced,
    repeats for the same (seed, epoch) and changes with the epoch.
 4. The package imports without torch.
+5. The Foxglove channels (recipe `foxglove = true`) draw every example as its record says.
 
 usage: python_reader.py RUN_DIR RUST_DUMP
 """
@@ -40,7 +41,7 @@ seen = 0
 for s, path in enumerate(ds.paths):
     name = os.path.basename(path)
     with open(path, "rb") as f:
-        messages = [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(log_time_order=True)]
+        messages = [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(topics=list(check_shards.SCHEMAS), log_time_order=True)]
     for r, (log_time, payload) in enumerate(messages):
         i = ds.shard_starts[s] + r
         ex = ds[i]
@@ -89,6 +90,57 @@ for epoch in range(3):
 if slot_indices(lengths, 7, 0, 0, 2, 0, 2) == slot_indices(lengths, 7, 1, 0, 2, 0, 2):
     failures.append("the order does not change between epochs")
 
+# 5. Foxglove channels (the recipe sets `foxglove = true`): each example is drawn at its index
+# in seconds; the cloud's contact field is its heatmap, its arrows start at the contact points
+# and point along the forces.
+import base64  # noqa: E402
+
+drawn = 0
+for s, path in enumerate(ds.paths):
+    with open(path, "rb") as f:
+        fox = {}
+        for schema, channel, m in make_reader(f).iter_messages(topics=["/foxglove/cloud", "/foxglove/forces", "/foxglove/target", "/foxglove/hand"]):
+            if channel.message_encoding != "json" or schema.encoding != "jsonschema" or not schema.name.startswith("foxglove."):
+                failures.append(f"{path}: {channel.topic} is not a JSON channel with a Foxglove schema")
+            fox[(channel.topic, m.log_time)] = json.loads(m.data)
+    for r in range(ds.shard_lengths()[s]):
+        ex = ds[ds.shard_starts[s] + r]
+        if ex.kind == "object":
+            continue
+        t = r * 1_000_000_000
+        cloud, forces = fox.get(("/foxglove/cloud", t)), fox.get(("/foxglove/forces", t))
+        if cloud is None or forces is None or ("/foxglove/target", t) not in fox:
+            failures.append(f"{path}#{r}: {ex.kind} has no Foxglove cloud, target or forces at {r} s")
+            continue
+        names = [fl["name"] for fl in cloud["fields"]]
+        data = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, cloud["point_stride"] // 4)
+        if names != ["x", "y", "z", "contact"] or not np.array_equal(data[:, 3], ex["heatmap"]):
+            failures.append(f"{path}#{r}: the Foxglove contact field is not the heatmap")
+        arrows = forces["entities"][0]["arrows"]
+        if ex.kind == "rigid_example":
+            starts, vectors = ex["contact_points"], ex["forces"]
+            if ("/foxglove/hand", t) not in fox:
+                failures.append(f"{path}#{r}: no Foxglove hand points")
+        elif ex.kind == "cloth_example":
+            starts, vectors = ex["points"][ex["grasp_points"]], ex["grasp_motion"]
+        else:
+            starts, vectors = None, ex["force"][None, :]
+        if len(arrows) != len(vectors):
+            failures.append(f"{path}#{r}: {len(arrows)} Foxglove arrows for {len(vectors)} forces")
+            continue
+        for k, a in enumerate(arrows):
+            q = a["pose"]["orientation"]
+            x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+            along = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
+            v = np.asarray(vectors[k], dtype=np.float64)
+            p = a["pose"]["position"]
+            if not np.allclose(along, v / np.linalg.norm(v), atol=1e-6) or (starts is not None and not np.allclose([p["x"], p["y"], p["z"]], starts[k], atol=1e-5)):
+                failures.append(f"{path}#{r}: Foxglove arrow {k} does not start at its point along its force")
+        drawn += 1
+if drawn == 0:
+    failures.append("no example is drawn on the Foxglove channels")
+
+print(f"python package: {drawn} examples drawn on Foxglove channels agree with their records")
 print(f"python package: {seen} records agree with the Rust reader and Foxglove's mcap; batches and epoch orders checked")
 for line in failures:
     print("FAIL", line)

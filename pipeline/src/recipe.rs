@@ -25,6 +25,10 @@ pub struct Recipe {
     /// Records per shard file (whole object-and-examples groups, so a shard may hold fewer).
     #[serde(default = "default_shard_size")]
     pub shard_size: usize,
+    /// Also draw every example on Foxglove channels (`foxglove.PointCloud` with a `contact`
+    /// field, `foxglove.SceneUpdate` force arrows), to open a shard in Foxglove or Lichtblick.
+    #[serde(default)]
+    pub foxglove: bool,
     pub sources: Vec<Source>,
     #[serde(default)]
     pub scales: Scales,

@@ -7,6 +7,7 @@
 pub mod cloth;
 pub mod deformable;
 pub mod example;
+pub mod foxglove;
 pub mod mcap_io;
 pub mod object;
 pub mod tensors;

@@ -36,7 +36,9 @@ impl ShardWriter {
     /// A record's MCAP log time is its index in the shard: a shard never depends on how many
     /// records other shards hold, so shards of one run can be written on different machines.
     /// Records go to the channel of their `kind`; `hands` become attachments named `hands/<name>`.
-    pub fn write(path: &Path, meta: &ShardMeta, records: &[Record], hands: &[(String, Record)]) -> anyhow::Result<()> {
+    /// With `foxglove`, the examples are also drawn on Foxglove channels ([`crate::foxglove`]),
+    /// after all records, so they never share a chunk with one.
+    pub fn write(path: &Path, meta: &ShardMeta, records: &[Record], hands: &[(String, Record)], foxglove: bool) -> anyhow::Result<()> {
         let tmp = temp_path(path);
         let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut writer = mcap::WriteOptions::new()
@@ -67,6 +69,9 @@ impl ShardWriter {
             let header = MessageHeader { channel_id: channel, sequence: i as u32, log_time: t, publish_time: t };
             writer.write_to_known_channel(&header, &record.encode())?;
         }
+        if foxglove {
+            write_foxglove(&mut writer, records)?;
+        }
         for (name, hand) in hands {
             writer.attach(&mcap::Attachment {
                 log_time: 0,
@@ -85,6 +90,43 @@ impl ShardWriter {
         std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} into place", tmp.display()))?;
         Ok(())
     }
+}
+
+fn write_foxglove<W: std::io::Write + std::io::Seek>(writer: &mut mcap::Writer<W>, records: &[Record]) -> anyhow::Result<()> {
+    use crate::foxglove::{self as fg, CLOUD_TOPIC, FORCES_TOPIC, HAND_TOPIC, POINT_CLOUD_SCHEMA, SCENE_UPDATE_SCHEMA, TARGET_TOPIC};
+    let mut channels: BTreeMap<&str, (u16, u32)> = BTreeMap::new(); // topic: (channel, next sequence)
+    let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
+    for (i, view) in fg::views(records)? {
+        let t = i as u64 * 1_000_000_000;
+        let extent = fg::extent(&view.cloud);
+        let mut messages = vec![(CLOUD_TOPIC, POINT_CLOUD_SCHEMA, fg::point_cloud(t, &view.cloud, Some(("contact", &view.heat))))];
+        messages.push((TARGET_TOPIC, POINT_CLOUD_SCHEMA, fg::point_cloud(t, &view.target, None)));
+        if !view.hand.is_empty() {
+            messages.push((HAND_TOPIC, POINT_CLOUD_SCHEMA, fg::point_cloud(t, &view.hand, None)));
+        }
+        messages.push((FORCES_TOPIC, SCENE_UPDATE_SCHEMA, fg::arrows(t, &view.arrows, extent)));
+        for (topic, schema_name, data) in messages {
+            let (channel, sequence) = match channels.get_mut(topic) {
+                Some(c) => c,
+                None => {
+                    let schema = match schemas.get(schema_name) {
+                        Some(&id) => id,
+                        None => {
+                            let id = writer.add_schema(schema_name, "jsonschema", fg::schema(schema_name).as_bytes())?;
+                            schemas.insert(schema_name, id);
+                            id
+                        }
+                    };
+                    let c = writer.add_channel(schema, topic, "json", &BTreeMap::new())?;
+                    channels.entry(topic).or_insert((c, 0))
+                }
+            };
+            let header = MessageHeader { channel_id: *channel, sequence: *sequence, log_time: t, publish_time: t };
+            writer.write_to_known_channel(&header, &data)?;
+            *sequence += 1;
+        }
+    }
+    Ok(())
 }
 
 /// The payload of one message: its chunk decompressed in one call, then the message record
