@@ -31,6 +31,7 @@ fi
 if [ "$what" = python ] || [ "$what" = all ]; then
   scripts/python_package.sh
   [ -d runs/demo/shards ] || ./target/release/contactforge run manifests/demo.toml
-  .venv/bin/python scripts/bench_python_reader.py runs/demo/shards/shard-00000.mcap
-  .venv/bin/python scripts/bench_python_reader.py "$(ls runs/demo/shards/shard-*.mcap | tail -1)" --kind mpm_example
+  for kind in rigid_example mpm_example cloth_example; do
+    .venv/bin/python scripts/bench_python_reader.py runs/demo/shards --kind "$kind"
+  done
 fi

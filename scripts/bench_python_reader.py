@@ -2,9 +2,10 @@
 `mcap` package (its seeking reader, then the same numpy decoding), one thread, same indices.
 Also shard bytes per example against the raw payload bytes.
 
-usage: bench_python_reader.py SHARD [--reads N]
+usage: bench_python_reader.py SHARD_OR_SHARDS_DIR [--kind KIND] [--reads N]
 """
 import argparse
+import glob
 import json
 import os
 import random
@@ -30,10 +31,15 @@ def decode(payload):
 
 
 ap = argparse.ArgumentParser()
-ap.add_argument("shard")
+ap.add_argument("shard", help="a shard, or a shards folder (its first shard holding --kind records is used)")
 ap.add_argument("--reads", type=int, default=3000)
-ap.add_argument("--kind", default="rigid_example", help="record kind to read (object, rigid_example, mpm_example)")
+ap.add_argument("--kind", default="rigid_example", help="record kind to read (object, rigid_example, mpm_example, cloth_example)")
 args = ap.parse_args()
+if os.path.isdir(args.shard):
+    found = [p for p in sorted(glob.glob(os.path.join(args.shard, "shard-*.mcap"))) if len(contactforge.Dataset([p], kind=args.kind)) > 0]
+    if not found:
+        raise SystemExit(f"no shard under {args.shard} has {args.kind} records")
+    args.shard = found[0]
 
 ds = contactforge.Dataset([args.shard], kind=args.kind)
 n = len(ds)

@@ -8,6 +8,7 @@ pub mod cloth;
 pub mod deformable;
 pub mod example;
 pub mod foxglove;
+mod lz4_frame;
 pub mod mcap_io;
 pub mod object;
 pub mod tensors;

@@ -129,29 +129,37 @@ fn write_foxglove<W: std::io::Write + std::io::Seek>(writer: &mut mcap::Writer<W
     Ok(())
 }
 
-/// The payload of one message: its chunk decompressed in one call, then the message record
-/// read at its offset. (mcap's `Summary::seek_message` streams the chunk through its
-/// incremental reader, several times slower for the one-record chunks shards use.)
-fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
+/// The compressed bytes, compression and decompressed size of a chunk.
+fn chunk_body<'a>(file: &'a [u8], index: &mcap::records::ChunkIndex) -> anyhow::Result<(std::borrow::Cow<'a, [u8]>, String, usize)> {
     let (start, end) = (index.chunk_start_offset as usize, (index.chunk_start_offset + index.chunk_length) as usize);
     let body = file.get(start + 9..end).context("chunk index points outside the file")?;
     let mcap::records::Record::Chunk { header, data } = mcap::parse_record(mcap::records::op::CHUNK, body)? else {
         bail!("chunk index does not point at a chunk");
     };
-    let size = header.uncompressed_size as usize;
-    let chunk: Vec<u8> = match header.compression.as_str() {
-        "" => data.into_owned(),
-        "zstd" => zstd::bulk::decompress(&data, size)?,
-        "lz4" => {
-            let mut out = Vec::with_capacity(size);
-            std::io::Read::read_to_end(&mut lz4::Decoder::new(&data[..])?, &mut out)?;
-            out
+    Ok((data, header.compression, header.uncompressed_size as usize))
+}
+
+/// A chunk decompressed in one call into `out` (its decompressed size), then the byte range of
+/// the payload of the message at `entry`. (mcap's `Summary::seek_message` streams the chunk
+/// through its incremental reader, several times slower for the one-record chunks shards use.)
+fn chunk_message_into(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry, out: &mut [u8]) -> anyhow::Result<std::ops::Range<usize>> {
+    let (data, compression, size) = chunk_body(file, index)?;
+    anyhow::ensure!(out.len() == size, "chunk buffer of {} bytes for a chunk of {size}", out.len());
+    match compression.as_str() {
+        "" => {
+            anyhow::ensure!(data.len() == size, "uncompressed chunk of {} bytes, its header says {size}", data.len());
+            out.copy_from_slice(&data);
         }
+        "zstd" => {
+            let n = zstd::bulk::decompress_to_buffer(&data, out)?;
+            anyhow::ensure!(n == size, "chunk decompressed to {n} bytes, its header says {size}");
+        }
+        "lz4" => crate::lz4_frame::decompress_into(&data, out)?,
         other => bail!("unsupported chunk compression {other:?}"),
-    };
-    anyhow::ensure!(chunk.len() == size, "chunk decompressed to {} bytes, its header says {size}", chunk.len());
+    }
     // A message record: opcode (1), length (8), channel id (2), sequence (4), log and publish
     // times (8 + 8), then the payload.
+    let chunk = &*out;
     let at = entry.offset as usize;
     let head = chunk.get(at..at + 9).context("message offset outside its chunk")?;
     anyhow::ensure!(head[0] == mcap::records::op::MESSAGE, "message index points at opcode {:#x}", head[0]);
@@ -159,7 +167,13 @@ fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &Message
     let record = chunk.get(at + 9..at + 9 + len).context("message runs past its chunk")?;
     anyhow::ensure!(len >= 22, "message record of {len} bytes is too short");
     anyhow::ensure!(u64::from_le_bytes(record[6..14].try_into().unwrap()) == entry.log_time, "message log time disagrees with its index");
-    Ok((chunk, at + 9 + 22..at + 9 + len))
+    Ok(at + 9 + 22..at + 9 + len)
+}
+
+fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
+    let mut out = vec![0; index.uncompressed_size as usize];
+    let range = chunk_message_into(file, index, entry, &mut out)?;
+    Ok((out, range))
 }
 
 fn temp_path(path: &Path) -> PathBuf {
@@ -222,6 +236,24 @@ impl ShardReader {
             bail!("record {i} out of range: the shard has {} records", self.len());
         };
         chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| format!("record {i}"))
+    }
+
+    /// Decompressed size of the chunk holding record `i`: the buffer [`payload_into`](Self::payload_into) needs.
+    pub fn chunk_len(&self, i: usize) -> anyhow::Result<usize> {
+        let Some((ci, _, _)) = self.index.get(i) else {
+            bail!("record {i} out of range: the shard has {} records", self.len());
+        };
+        Ok(self.summary.chunk_indexes[*ci].uncompressed_size as usize)
+    }
+
+    /// Decompress the chunk of record `i` into `out` (of [`chunk_len`](Self::chunk_len) bytes)
+    /// and return where the record's payload sits in it: readers that own a buffer (a Python
+    /// `bytes` object) get the record with no copy at all.
+    pub fn payload_into(&self, i: usize, out: &mut [u8]) -> anyhow::Result<std::ops::Range<usize>> {
+        let Some((ci, entry, _)) = self.index.get(i) else {
+            bail!("record {i} out of range: the shard has {} records", self.len());
+        };
+        chunk_message_into(&self.bytes, &self.summary.chunk_indexes[*ci], entry, out).with_context(|| format!("record {i}"))
     }
 
     pub fn record(&self, i: usize) -> anyhow::Result<Record> {

@@ -48,23 +48,31 @@ impl Shard {
         self.reader.log_time(i).ok_or_else(|| PyIndexError::new_err(format!("record {i} out of range ({} records)", self.reader.len())))
     }
 
-    /// Record `i` as (metadata, payload bytes, [(name, dtype, shape, begin, end)]): the
-    /// decompressed payload crosses into Python once and every tensor is a range of it.
+    /// Record `i` as (metadata, chunk bytes, [(name, dtype, shape, begin, end)]): the record's
+    /// decompressed chunk is the one buffer, and every tensor is a range of it.
     #[allow(clippy::type_complexity)]
     fn record<'py>(&self, py: Python<'py>, i: usize) -> PyResult<(BTreeMap<String, String>, Bound<'py, PyBytes>, Vec<(String, &'static str, Vec<usize>, usize, usize)>)> {
         if i >= self.reader.len() {
             return Err(PyIndexError::new_err(format!("record {i} out of range ({} records)", self.reader.len())));
         }
-        let (chunk, range, layout) = py
-            .detach(|| -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>, Layout)> {
-                let (chunk, range) = self.reader.payload_in_chunk(i)?;
-                let layout = Layout::parse(&chunk[range.clone()])?;
-                Ok((chunk, range, layout))
-            })
-            .map_err(err)?;
-        let payload = &chunk[range];
-        let tensors = layout.tensors.into_iter().map(|(name, dtype, shape, r)| (name, dtype, shape, r.start, r.end)).collect();
-        Ok((layout.meta, PyBytes::new(py, payload), tensors))
+        // The record's chunk is decompressed straight into a new `bytes` object, without the
+        // GIL; every tensor is then a range of it (offsets from the chunk's start).
+        let size = self.reader.chunk_len(i).map_err(err)?;
+        let mut parsed: Option<(std::ops::Range<usize>, Layout)> = None;
+        let bytes = PyBytes::new_with(py, size, |buf| {
+            parsed = Some(
+                py.detach(|| -> anyhow::Result<(std::ops::Range<usize>, Layout)> {
+                    let range = self.reader.payload_into(i, buf)?;
+                    let layout = Layout::parse(&buf[range.clone()])?;
+                    Ok((range, layout))
+                })
+                .map_err(err)?,
+            );
+            Ok(())
+        })?;
+        let (range, layout) = parsed.expect("new_with ran its initializer");
+        let tensors = layout.tensors.into_iter().map(|(name, dtype, shape, r)| (name, dtype, shape, range.start + r.start, range.start + r.end)).collect();
+        Ok((layout.meta, bytes, tensors))
     }
 
     /// Several records' tensors stacked: {name: (dtype, [n, *shape], bytes)}, for the `names`

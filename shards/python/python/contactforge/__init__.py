@@ -21,6 +21,7 @@ __all__ = ["Dataset", "Example", "Shard", "open_shards"]
 
 _DTYPES = {"F64": "<f8", "F32": "<f4", "U32": "<u4", "U16": "<u2", "U8": "u1", "I64": "<i8", "I32": "<i4"}
 _SIZES = {"F64": 8, "F32": 4, "U32": 4, "U16": 2, "U8": 1, "I64": 8, "I32": 4}
+_NUMPY_DTYPES = {k: np.dtype(v) for k, v in _DTYPES.items()}
 
 
 def _array(dtype, shape, data):
@@ -87,12 +88,11 @@ class Dataset:
 
     def __getitem__(self, i):
         s, r = self.locate(i)
-        meta, payload, layout = self.shards[s].record(r)
-        # Every tensor is a read-only view into the one payload buffer.
-        return Example(meta, {
-            name: np.frombuffer(payload, _DTYPES[dtype], (end - begin) // _SIZES[dtype], begin).reshape(shape)
-            for name, dtype, shape, begin, end in layout
-        })
+        meta, chunk, layout = self.shards[s].record(r)
+        # Every tensor is a read-only view into the one chunk buffer (np.ndarray over a buffer
+        # costs half of np.frombuffer + reshape, which matters at thousands of reads a second).
+        ndarray, dtypes = np.ndarray, _NUMPY_DTYPES
+        return Example(meta, {name: ndarray(shape, dtypes[dtype], chunk, begin) for name, dtype, shape, begin, _ in layout})
 
     def batch(self, indices, names=None):
         """Stacked arrays {name: array[len(indices), ...]} for records of one kind and size."""
