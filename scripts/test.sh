@@ -3,7 +3,7 @@
 # and the end-to-end tests in tests/, which also call tests/check_shards.py).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-scripts/setup.sh
+scripts/setup.sh requirements-test.txt   # + torch, for the PyTorch wrapper test
 scripts/python_package.sh   # the Python reader package, which the end-to-end tests use
 export PYO3_PYTHON="$PWD/.venv/bin/python"
 cargo test --release "$@"

@@ -492,6 +492,10 @@ release_time = 0.2
     let o = Command::new(python()).arg(repo().join("tests/python_reader.py")).arg(&out).arg(&dump).output().expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "Python package checks failed:\n{}", text(&o));
+    // The PyTorch wrappers with real DataLoader worker processes (scripts/test.sh installs torch).
+    let o = Command::new(python()).arg(repo().join("tests/torch_loader.py")).arg(&out).output().expect("python runs");
+    println!("{}", text(&o));
+    assert!(o.status.success(), "PyTorch wrapper checks failed (torch comes from requirements-test.txt):\n{}", text(&o));
 
     // ManiFM's layout, read back by a reader written against their field names.
     let export = dir.join("manifm");
@@ -504,6 +508,38 @@ release_time = 0.2
     let o = Command::new(python()).arg(repo().join("tests/manifm_export.py")).arg(&export).arg(&out).output().expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "ManiFM export checks failed:\n{}", text(&o));
+
+    // `refine` on one stored label given as files (what a network's output would be): with the
+    // mesh it refines; the pose never penetrates and the forces stay in their friction cones.
+    let input = dir.join("refine-input.json");
+    let o = Command::new(python())
+        .args(["-c", r#"
+import json, sys, contactforge
+ds = contactforge.Dataset(sys.argv[1])
+obj = next(ds[i] for i in range(len(ds)) if ds[i].kind == "object")
+ex = next(ds[i] for i in range(len(ds)) if ds[i].kind == "rigid_example" and ds[i].meta["object_id"] == obj.meta["object_id"] and ds[i].meta["scale_index"] == obj.meta["scale_index"])
+json.dump({"points": obj["points"].tolist(), "normals": obj["normals"].tolist(), "heatmap": ex["heatmap"].tolist(), "wrench": ex["wrench"].tolist(),
+           "friction": float(ex["friction"]), "mesh": {"vertices": obj["mesh_vertices"].tolist(), "faces": obj["mesh_faces"].tolist()}}, open(sys.argv[2], "w"))
+"#])
+        .arg(&out)
+        .arg(&input)
+        .output()
+        .expect("python runs");
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run(&["refine", input.to_str().unwrap(), "--hand", repo().join("manifests/hands/forge_hand.toml").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let refined: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = &refined["refined"];
+    assert!(r["penetration"].as_f64().unwrap() <= 1e-3, "refine returned a penetrating pose: {r}");
+    let mu = 0.0f64.max(serde_json::from_slice::<serde_json::Value>(&std::fs::read(&input).unwrap()).unwrap()["friction"].as_f64().unwrap());
+    for (f, n) in r["forces"].as_array().unwrap().iter().zip(r["contact_normals"].as_array().unwrap()) {
+        let f: Vec<f64> = f.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let n: Vec<f64> = n.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let fn_ = (0..3).map(|a| f[a] * n[a]).sum::<f64>();
+        let ft = (0..3).map(|a| (f[a] - fn_ * n[a]).powi(2)).sum::<f64>().sqrt();
+        assert!(fn_ >= -1e-9 && ft <= mu * fn_ + 1e-6, "a refined force leaves its friction cone: {f:?} at normal {n:?}");
+    }
+    assert_eq!(r["forces"].as_array().unwrap().len(), refined["contacts"].as_array().unwrap().len());
 
     // The HTML report: its counts agree with the shards, every chart is there, the gallery's
     // pictures are PNGs, and the sampled rigid labels re-validate.

@@ -1,10 +1,14 @@
 //! `contactforge refine <input.json> --hand <config>`: one input from outside (a trained
 //! network's output, say): an object cloud with inward normals, a contact heatmap, a target
-//! wrench (or none for force closure) and a friction coefficient. Prints NMS contacts, the
-//! initialized palm pose with its fingertip assignment, and friction-cone forces for the wrench.
+//! wrench (or none for force closure) and a friction coefficient, and optionally the object's
+//! mesh. Prints NMS contacts, the initialized palm pose with its fingertip assignment, and
+//! friction-cone forces for the wrench at the contacts; with a mesh, also the iterative
+//! wrench-based refinement from there (palm pose, joints, forces, residual), which needs the
+//! surface's exact distance.
 
 use crate::hands;
-use contactforge_stages::refine::{init, nms, wrench};
+use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::refine::{init, nms, optimize, wrench};
 use nalgebra::{Point3, Vector3, Vector6};
 use serde::Deserialize;
 use std::path::Path;
@@ -20,6 +24,16 @@ struct Input {
     wrench: Option<[f64; 6]>,
     #[serde(default = "default_friction")]
     friction: f64,
+    /// The object's surface, in the cloud's frame: enables the refinement.
+    #[serde(default)]
+    mesh: Option<MeshInput>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MeshInput {
+    vertices: Vec<[f64; 3]>,
+    faces: Vec<[u32; 3]>,
 }
 
 fn default_friction() -> f64 {
@@ -51,6 +65,31 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
     let step = wrench::solve(&cp, &cn, inp.friction, &Point3::origin(), target.as_ref()).ok_or_else(|| anyhow::anyhow!("the force step did not solve"))?;
     let t = start.palm_pose.translation.vector;
     let q = start.palm_pose.rotation.coords;
+    let refined = match &inp.mesh {
+        Some(m) => {
+            let mesh = contactforge_stages::mesh::TriMesh { vertices: m.vertices.clone(), faces: m.faces.clone() };
+            // Mass and inertia do not enter the refinement; the scene needs some.
+            let cell = contactforge_stages::grasp::grid_cell(&hand.model, &contactforge_stages::grasp::LabelParams::default());
+            let scene = Scene::new(&mesh, &inp.points, &inp.normals, &vec![0; inp.points.len()], 1.0, [[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 1e-3]], cell)
+                .map_err(|e| anyhow::anyhow!("{}: mesh: {e}", input.display()))?;
+            let r = optimize::refine(&scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &cp, inp.friction, target.as_ref(), &optimize::RefineParams::default());
+            let (rt, rq) = (r.palm_pose.translation.vector, r.palm_pose.rotation.coords);
+            serde_json::json!({
+                "converged": r.converged,
+                "iterations": r.iterations,
+                "palm_pose": [rt.x, rt.y, rt.z, rq[0], rq[1], rq[2], rq[3]],
+                "joints": r.q,
+                "contact_points": r.contact_points.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
+                "contact_normals": r.contact_normals.iter().map(|n| [n.x, n.y, n.z]).collect::<Vec<_>>(),
+                "forces": r.forces.iter().map(|f| [f.x, f.y, f.z]).collect::<Vec<_>>(),
+                "wrench_residual": r.residual,
+                "fingertip_distance_max": r.contact_error,
+                "penetration": r.penetration,
+                "retreated": r.retreated,
+            })
+        }
+        None => serde_json::json!(null),
+    };
     let out = serde_json::json!({
         "contacts": contacts,
         "fingertips": start.assignment,
@@ -59,7 +98,8 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
         "forces": step.forces.iter().map(|f| [f.x, f.y, f.z]).collect::<Vec<_>>(),
         "wrench_residual": step.residual,
         "mode": if target.is_some() { "task" } else { "force_closure" },
-        "note": "joint angles are not refined yet: palm pose from fingertip fitting, forces from the exact-cone SOCP",
+        "refined": refined,
+        "note": if inp.mesh.is_some() { "palm_pose and forces above: initialization and the force step at the NMS contacts; refined: the iterative refinement from there, fingers starting at rest" } else { "no mesh given: palm pose from fingertip fitting, forces from the exact-cone SOCP at the NMS contacts (add \"mesh\": {vertices, faces} to refine joints and pose)" },
     });
     println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())

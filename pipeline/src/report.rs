@@ -43,8 +43,8 @@ struct Stats {
     cloth_motions: BTreeMap<String, usize>,
     cloth_stretch: Vec<f64>,
     cloth_at_rest: (usize, usize),
-    /// (hand, validated, reason)
-    validation: Vec<(String, bool, Option<String>)>,
+    /// (hand, validated, reason, recovered from the heatmap alone)
+    validation: Vec<(String, bool, Option<String>, Option<bool>)>,
     articulated: usize,
 }
 
@@ -100,8 +100,9 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
                             stats.articulated += 1;
                         } else if let Some(obj) = objects.get(&(e.object_id.clone(), e.scale_index)) {
                             let hand = hands.entry(e.hand.clone()).or_insert_with(|| validate::hand_by_name(&opts.hands_dir, &e.hand));
-                            let r = validate::validate_one(&name, i, obj, &e, hand.as_ref());
-                            stats.validation.push((r.hand, r.validated, r.reason));
+                            let scene = hand.as_ref().and_then(|h| validate::scene_of(obj, h).ok());
+                            let r = validate::validate_one(&name, i, obj, &e, hand.as_ref(), scene.as_ref());
+                            stats.validation.push((r.hand, r.validated, r.reason, r.recovered));
                         }
                     }
                 }
@@ -110,7 +111,7 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
                 _ => {}
             }
         }
-        if shards.len() >= 10 && (s + 1) % (shards.len() / 10) == 0 {
+        if shards.len() >= 50 && (s + 1) % (shards.len() / 10) == 0 {
             eprintln!("read {} of {} shards", s + 1, shards.len());
         }
     }
@@ -273,11 +274,12 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
     if st.validation.is_empty() {
         h += "<p>No rigid examples to validate.</p>";
     } else {
-        let mut per_hand: BTreeMap<&str, (usize, usize, BTreeMap<&str, usize>)> = BTreeMap::new();
-        for (hand, ok, why) in &st.validation {
+        let mut per_hand: BTreeMap<&str, (usize, usize, BTreeMap<&str, usize>, usize)> = BTreeMap::new();
+        for (hand, ok, why, recovered) in &st.validation {
             let e = per_hand.entry(hand).or_default();
             e.0 += usize::from(*ok);
             e.1 += 1;
+            e.3 += usize::from(*recovered == Some(true));
             if let Some(why) = why {
                 *e.2.entry(why).or_default() += 1;
             }
@@ -286,8 +288,9 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         let _ = write!(h, "<p>{ok} of {} sampled examples validate ({:.1} %){}.</p><div class=\"charts\">", st.validation.len(), pct(ok, st.validation.len()),
             if st.articulated > 0 { format!("; {} articulated examples in the sample are not validated (joint-space refinement is not implemented)", st.articulated) } else { String::new() });
         h += &bars("validated per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.0, e.1))).collect::<Vec<_>>());
-        h += "</div><ul>";
-        for (hand, (_, _, reasons)) in &per_hand {
+        h += &bars("recovered from the heatmap alone per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.3, e.1))).collect::<Vec<_>>());
+        h += "</div><p>Validated: the force step at the stored contacts reproduces the stored wrench and rapier moves the object onto the target within 1 mm. Recovered: NMS contacts from the heatmap, palm initialization, refinement from the rest pose, and the same physics check with the refined forces.</p><ul>";
+        for (hand, (_, _, reasons, _)) in &per_hand {
             for (why, n) in reasons {
                 let _ = write!(h, "<li class=\"bad\">{}: {n} failed: {}</li>", escape(hand), escape(why));
             }

@@ -1,10 +1,17 @@
 //! `contactforge validate <shards...>`: re-derive every stored rigid label through the
-//! refinement steps — NMS contacts from the stored heatmap, palm initialization from them, the
-//! friction-cone force step for the stored wrench, and the physics check in rapier — and write
-//! a report (success per hand and object, failure reasons, timings).
+//! refinement steps and write a report (success per hand and object, failure reasons, timings).
+//!
+//! Two questions per label. *Is it achievable?* The friction-cone force step at its stored
+//! contacts reproduces its wrench, and those forces move the object (true mass and inertia, in
+//! rapier) onto its target cloud: that is `validated`. *Can it be recovered from its heatmap
+//! alone?* NMS contacts from the heatmap, palm initialization from them, the iterative
+//! wrench-based refinement from there (fingers at rest), and the physics check with the refined
+//! forces at the refined contacts: that is `recovered`.
 
 use crate::hands::{self, LoadedHand};
 use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
+use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::refine::optimize::{refine, RefineParams};
 use contactforge_stages::refine::{init, nms, physics, wrench};
 use nalgebra::{Matrix3, Point3, Vector3, Vector6};
 use serde::Serialize;
@@ -23,6 +30,9 @@ struct Tally {
     examples: usize,
     validated: usize,
     failures: BTreeMap<String, usize>,
+    /// Recovered from the heatmap alone (NMS, initialization, refinement, physics).
+    recovered: usize,
+    recovery_failures: BTreeMap<String, usize>,
 }
 
 #[derive(Serialize)]
@@ -33,6 +43,11 @@ pub struct ExampleResult {
     pub hand: String,
     pub validated: bool,
     pub reason: Option<String>,
+    /// None when the hand's config is not at hand (no kinematics to refine with).
+    pub recovered: Option<bool>,
+    pub recovery_reason: Option<String>,
+    refine_iterations: usize,
+    ms_refine: f64,
     wrench_residual: f64,
     physics_mean_error_m: f64,
     nms_recall: f64,
@@ -46,6 +61,7 @@ pub struct ExampleResult {
 struct Report {
     examples: usize,
     validated: usize,
+    recovered: usize,
     skipped_articulated: usize,
     per_hand: BTreeMap<String, Tally>,
     per_object: BTreeMap<String, Tally>,
@@ -60,6 +76,7 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
     for shard in shards {
         let reader = ShardReader::open(shard)?;
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
+        let mut scenes: BTreeMap<(String, u32, String), Result<Scene, String>> = BTreeMap::new();
         let name = shard.file_name().unwrap_or_default().to_string_lossy().into_owned();
         for i in 0..reader.len() {
             let record = reader.record(i)?;
@@ -78,13 +95,17 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
                         continue;
                     }
                     let hand = loaded.entry(e.hand.clone()).or_insert_with(|| hand_by_name(hands_dir, &e.hand));
-                    results.push(validate_one(&name, i, obj, &e, hand.as_ref()));
+                    let scene = match hand.as_ref() {
+                        Some(h) => Some(scenes.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_insert_with(|| scene_of(obj, h)).as_ref().map_err(|e| anyhow::anyhow!("{name} record {i}: {e}"))?),
+                        None => None,
+                    };
+                    results.push(validate_one(&name, i, obj, &e, hand.as_ref(), scene));
                 }
                 _ => {}
             }
         }
     }
-    let mut report = Report { examples: results.len(), validated: 0, skipped_articulated, per_hand: BTreeMap::new(), per_object: BTreeMap::new(), median_ms: BTreeMap::new(), results: Vec::new() };
+    let mut report = Report { examples: results.len(), validated: 0, recovered: 0, skipped_articulated, per_hand: BTreeMap::new(), per_object: BTreeMap::new(), median_ms: BTreeMap::new(), results: Vec::new() };
     for r in &results {
         for tally in [report.per_hand.entry(r.hand.clone()).or_default(), report.per_object.entry(r.object_id.clone()).or_default()] {
             tally.examples += 1;
@@ -93,10 +114,16 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
             } else {
                 *tally.failures.entry(r.reason.clone().unwrap_or_default()).or_default() += 1;
             }
+            match r.recovered {
+                Some(true) => tally.recovered += 1,
+                Some(false) => *tally.recovery_failures.entry(r.recovery_reason.clone().unwrap_or_default()).or_default() += 1,
+                None => {}
+            }
         }
         report.validated += usize::from(r.validated);
+        report.recovered += usize::from(r.recovered == Some(true));
     }
-    for (label, get) in [("force_step", (|r: &ExampleResult| r.ms_force) as fn(&ExampleResult) -> f64), ("physics", |r| r.ms_physics), ("init", |r| r.ms_init)] {
+    for (label, get) in [("force_step", (|r: &ExampleResult| r.ms_force) as fn(&ExampleResult) -> f64), ("physics", |r| r.ms_physics), ("init", |r| r.ms_init), ("refine", |r| r.ms_refine)] {
         report.median_ms.insert(label.into(), crate::bench::median(results.iter().map(get).collect()));
     }
     let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
@@ -108,10 +135,17 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
             println!("    {n} failed: {why}");
         }
     }
+    println!("recovered {} of {} from their heatmap alone (NMS, palm initialization, refinement from the rest pose, physics) ({:.1} %)", report.recovered, report.examples, pct(report.recovered, report.examples));
+    for (h, t) in &report.per_hand {
+        println!("  {h}: {} of {} ({:.1} %)", t.recovered, t.examples, pct(t.recovered, t.examples));
+        for (why, n) in &t.recovery_failures {
+            println!("    {n} not recovered: {why}");
+        }
+    }
     let recall = results.iter().map(|r| r.nms_recall).sum::<f64>() / results.len().max(1) as f64;
     let ious: Vec<f64> = results.iter().filter_map(|r| r.init_iou).collect();
     println!("  heatmap NMS recovers {:.1} % of the stored contacts; palm initialization median IoU {:.3} ({} examples)", 100.0 * recall, crate::bench::median(ious.clone()), ious.len());
-    println!("  median ms per example: force step {:.3}, physics {:.3}, initialization {:.3}", report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["init"]);
+    println!("  median ms per example: force step {:.3}, physics {:.3}, initialization {:.3}, refinement {:.1}", report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["init"], report.median_ms["refine"]);
     report.results = results;
     if let Some(path) = report_path {
         crate::atomic::write_atomic(path, &serde_json::to_vec_pretty(&report)?)?;
@@ -127,7 +161,52 @@ pub fn hand_by_name(hands_dir: &Path, name: &str) -> Option<LoadedHand> {
     config.exists().then(|| hands::load(&config, 0).ok()).flatten()
 }
 
-pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>) -> ExampleResult {
+/// The label scene of an object record for a hand: its mesh, cloud, mass and inertia.
+pub fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, String> {
+    let mesh = contactforge_stages::mesh::TriMesh { vertices: obj.mesh_vertices.iter().map(|v| v.map(f64::from)).collect(), faces: obj.mesh_faces.clone() };
+    let points: Vec<[f64; 3]> = obj.points.iter().map(|p| p.map(f64::from)).collect();
+    let normals: Vec<[f64; 3]> = obj.normals.iter().map(|n| n.map(f64::from)).collect();
+    let inertia = std::array::from_fn(|r| std::array::from_fn(|c| obj.inertia[3 * r + c]));
+    let cell = contactforge_stages::grasp::grid_cell(&hand.model, &contactforge_stages::grasp::LabelParams::default());
+    Scene::new(&mesh, &points, &normals, &obj.region_ids, obj.mass_kg, inertia, cell)
+}
+
+/// Steps 1-4 from the heatmap alone: refine from the initialized palm pose with the fingers at
+/// rest towards the stored wrench, then the physics check with the refined forces. Returns
+/// (recovered, reason, iterations, ms).
+fn recover(scene: &Scene, hand: &LoadedHand, start: &init::Init, goals: &[Point3<f64>], e: &ExampleRecord, obj: &ObjectRecord, target: &[Point3<f64>]) -> (bool, Option<String>, usize, f64) {
+    let w = Vector6::from_row_slice(&e.wrench);
+    let t = Instant::now();
+    let r = refine(scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, goals, e.friction, Some(&w), &RefineParams::default());
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    // A refinement that stops short of a 1e-6 wrench residual with its fingertips on the surface
+    // still recovers the label when its forces produce the target motion: physics decides (a
+    // grasp of one or two contacts seldom matches all six wrench components exactly once its
+    // contacts moved from the stored ones).
+    if r.retreated {
+        return (false, Some("refinement: every grasp it reached penetrates the object".into()), r.iterations, ms);
+    }
+    if r.contact_error >= RefineParams::default().contact_distance {
+        return (false, Some("refinement: fingertips did not reach the surface".into()), r.iterations, ms);
+    }
+    if r.penetration > RefineParams::default().penetration_tolerance {
+        return (false, Some("refinement: the hand penetrates the object".into()), r.iterations, ms);
+    }
+    if hand.model.self_collides(&hand.model.poses(&r.q)) {
+        return (false, Some("refinement: fingers collide".into()), r.iterations, ms);
+    }
+    let inertia = Matrix3::from_row_slice(&obj.inertia);
+    let points: Vec<Point3<f64>> = scene.points.clone();
+    let check = physics::check(&points, target, obj.mass_kg, &inertia, &r.contact_points, &r.forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    if check.success {
+        (true, None, r.iterations, ms)
+    } else {
+        let residual = if r.converged { String::new() } else { format!(" (wrench residual {:.1e})", r.residual) };
+        (false, Some(format!("physics with the refined forces: mean point distance above {} mm{}", PHYSICS_TOLERANCE * 1e3, if residual.is_empty() { "" } else { " after an unconverged refinement" })), r.iterations, ms)
+    }
+}
+
+pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
     let p3 = |v: &[f32; 3]| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
     let points: Vec<Point3<f64>> = obj.points.iter().map(p3).collect();
     let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
@@ -143,8 +222,21 @@ pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRe
 
     // 2. Palm initialization from those contacts (needs the hand's kinematics).
     let t = Instant::now();
-    let init_iou = hand.and_then(|h| init::initialize(&h.model, &points, &normals, &e.heatmap, &picked, extent / 25.0)).map(|i| i.iou);
+    let start = hand.and_then(|h| init::initialize(&h.model, &points, &normals, &e.heatmap, &picked, extent / 25.0));
+    let init_iou = start.as_ref().map(|i| i.iou);
     let ms_init = t.elapsed().as_secs_f64() * 1e3;
+    let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
+
+    // Recovery from the heatmap alone (refinement, then physics with its forces).
+    let (recovered, recovery_reason, refine_iterations, ms_refine) = match (hand, scene, &start) {
+        (Some(h), Some(sc), Some(st)) => {
+            let goals: Vec<Point3<f64>> = picked.iter().map(|&p| points[p]).collect();
+            let (ok, why, it, ms) = recover(sc, h, st, &goals, e, obj, &target);
+            (Some(ok), why, it, ms)
+        }
+        (Some(_), Some(_), None) => (Some(false), Some("palm initialization found no pose".into()), 0, 0.0),
+        _ => (None, None, 0, 0.0),
+    };
 
     // 3. Force step at the stored contacts for the stored wrench.
     let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
@@ -160,6 +252,10 @@ pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRe
         hand: e.hand.clone(),
         validated: false,
         reason: None,
+        recovered,
+        recovery_reason,
+        refine_iterations,
+        ms_refine,
         wrench_residual: f64::NAN,
         physics_mean_error_m: f64::NAN,
         nms_recall,
@@ -178,7 +274,6 @@ pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRe
         return result;
     }
     // 4. Physics: those forces, the true mass and inertia, the motion's horizon.
-    let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
     let inertia = Matrix3::from_row_slice(&obj.inertia);
     let t = Instant::now();
     let check = physics::check(&points, &target, obj.mass_kg, &inertia, &contacts, &step.forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);

@@ -60,6 +60,9 @@ pub struct Refined {
     pub converged: bool,
     /// Deepest hand sample inside the object at the returned pose (m, at most the tolerance).
     pub penetration: f64,
+    /// The refinement ended in a penetrating pose and fell back to the last one that kept
+    /// out: the pose and joints are that one's, and there is no grasp (no forces or contacts).
+    pub retreated: bool,
 }
 
 /// Refine from `palm_pose`, joints `q` and `tips[k]` touching near contact `k`, towards the
@@ -138,7 +141,7 @@ pub fn refine(
                 converged = false;
             }
         }
-        last = Some(Refined { palm_pose, q: q.clone(), forces, contact_points, contact_normals: normals, residual, contact_error, iterations: it, converged, penetration });
+        last = Some(Refined { palm_pose, q: q.clone(), forces, contact_points, contact_normals: normals, residual, contact_error, iterations: it, converged, penetration, retreated: false });
         if converged || it == params.max_iterations {
             break;
         }
@@ -163,6 +166,7 @@ pub fn refine(
         iterations: 0,
         converged: false,
         penetration: f64::NAN,
+        retreated: false,
     });
     if out.penetration.is_nan() {
         out.penetration = depth_at(&out.palm_pose, &out.q);
@@ -175,6 +179,11 @@ pub fn refine(
                 out.palm_pose = pose;
                 out.q = qs;
                 out.penetration = depth;
+                out.retreated = true;
+                out.forces.clear();
+                out.contact_points.clear();
+                out.contact_normals.clear();
+                out.contact_error = f64::INFINITY;
             }
             None => out.penetration = f64::INFINITY,
         }

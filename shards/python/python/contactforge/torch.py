@@ -8,7 +8,8 @@ package does not).
         for example in torch.utils.data.DataLoader(ds, batch_size=None, num_workers=2): ...
 
 Each (DDP rank, DataLoader worker) reads its own part of `contactforge.sampling.slot_indices`,
-so every example is seen exactly once per epoch.
+so every example is seen exactly once per epoch. An item is a dict of tensors (the record's)
+plus `index`, the record's position in the `Dataset`.
 """
 import numpy as np
 import torch
@@ -18,9 +19,11 @@ from . import Dataset
 from .sampling import slot_indices
 
 
-def _tensors(example):
+def _tensors(example, index):
     # Arrays from the reader are read-only views; torch wants writable memory.
-    return {k: torch.from_numpy(np.array(v)) for k, v in example.items()}
+    out = {k: torch.from_numpy(np.array(v)) for k, v in example.items()}
+    out["index"] = index
+    return out
 
 
 class ShardDataset(torch.utils.data.Dataset):
@@ -33,7 +36,7 @@ class ShardDataset(torch.utils.data.Dataset):
         return len(self.data)
 
     def __getitem__(self, i):
-        return _tensors(self.data[i])
+        return _tensors(self.data[i], i)
 
 
 class ShardIterableDataset(torch.utils.data.IterableDataset):
@@ -57,4 +60,4 @@ class ShardIterableDataset(torch.utils.data.IterableDataset):
 
     def __iter__(self):
         for i in self.indices():
-            yield _tensors(self.data[i])
+            yield _tensors(self.data[i], i)
