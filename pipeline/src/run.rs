@@ -342,6 +342,20 @@ impl UnitWriter<'_> {
                 }
             }
         }
+        let meta = self.shard_meta(k, records.len(), failed);
+        let path = Layout::shard_path(self.run_dir, k);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        ShardWriter::write(&path, &meta, &records, hand_records, recipe.foxglove)?;
+        report.records = records.len();
+        report.save(self.run_dir, k)?;
+        Ok(report)
+    }
+
+    /// The metadata record of shard `k`.
+    fn shard_meta(&self, k: usize, records: usize, failed: usize) -> ShardMeta {
+        let (recipe, unit) = (self.recipe, &self.layout.units[k]);
         let mut meta = ShardMeta::default();
         let mut put = |key: &str, v: String| {
             meta.entries.insert(key.into(), v);
@@ -352,19 +366,12 @@ impl UnitWriter<'_> {
         put("seed", recipe.seed.to_string());
         put("shard_index", k.to_string());
         put("shard_count", self.layout.len().to_string());
-        put("records", records.len().to_string());
+        put("records", records.to_string());
         put("part", unit.part.as_str().into());
         put("items", format!("{}..{}", unit.items.start, unit.items.end));
         put("items_failed", failed.to_string());
-        put("hands", hands.iter().map(|h| h.model.name.clone()).collect::<Vec<_>>().join(","));
-        let path = Layout::shard_path(self.run_dir, k);
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        }
-        ShardWriter::write(&path, &meta, &records, hand_records, recipe.foxglove)?;
-        report.records = records.len();
-        report.save(self.run_dir, k)?;
-        Ok(report)
+        put("hands", self.hands.iter().map(|h| h.model.name.clone()).collect::<Vec<_>>().join(","));
+        meta
     }
 }
 
