@@ -43,7 +43,7 @@ struct Stats {
     cloth_motions: BTreeMap<String, usize>,
     cloth_stretch: Vec<f64>,
     cloth_at_rest: (usize, usize),
-    /// (hand, validated, reason, recovered from the heatmap alone)
+    /// (hand, validated, reason, recovered from the heatmap alone; None: not tried)
     validation: Vec<(String, bool, Option<String>, Option<bool>)>,
     articulated: usize,
 }
@@ -95,15 +95,16 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
                 Some("rigid_example") => {
                     let e = ExampleRecord::from_record(&record)?;
                     stats.add_rigid(&e);
-                    if to_validate.contains(&(s, i)) {
-                        if e.joint.is_some() {
+                    if let (true, Some(obj)) = (to_validate.contains(&(s, i)), objects.get(&(e.object_id.clone(), e.scale_index))) {
+                        let r = if e.joint.is_some() {
                             stats.articulated += 1;
-                        } else if let Some(obj) = objects.get(&(e.object_id.clone(), e.scale_index)) {
+                            validate::validate_joint(&name, i, obj, &e)
+                        } else {
                             let hand = hands.entry(e.hand.clone()).or_insert_with(|| validate::hand_by_name(&opts.hands_dir, &e.hand));
                             let scene = hand.as_ref().and_then(|h| validate::scene_of(obj, h).ok());
-                            let r = validate::validate_one(&name, i, obj, &e, hand.as_ref(), scene.as_ref());
-                            stats.validation.push((r.hand, r.validated, r.reason, r.recovered));
-                        }
+                            validate::validate_one(&name, i, obj, &e, hand.as_ref(), scene.as_ref())
+                        };
+                        stats.validation.push((r.hand, r.validated, r.reason, r.recovered));
                     }
                 }
                 Some("mpm_example") => stats.add_mpm(&MpmExampleRecord::from_record(&record)?),
@@ -274,23 +275,25 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
     if st.validation.is_empty() {
         h += "<p>No rigid examples to validate.</p>";
     } else {
-        let mut per_hand: BTreeMap<&str, (usize, usize, BTreeMap<&str, usize>, usize)> = BTreeMap::new();
+        // (validated, examples, failure reasons, recovered, recovery tried)
+        let mut per_hand: BTreeMap<&str, (usize, usize, BTreeMap<&str, usize>, usize, usize)> = BTreeMap::new();
         for (hand, ok, why, recovered) in &st.validation {
             let e = per_hand.entry(hand).or_default();
             e.0 += usize::from(*ok);
             e.1 += 1;
             e.3 += usize::from(*recovered == Some(true));
+            e.4 += usize::from(recovered.is_some());
             if let Some(why) = why {
                 *e.2.entry(why).or_default() += 1;
             }
         }
         let ok: usize = per_hand.values().map(|e| e.0).sum();
         let _ = write!(h, "<p>{ok} of {} sampled examples validate ({:.1} %){}.</p><div class=\"charts\">", st.validation.len(), pct(ok, st.validation.len()),
-            if st.articulated > 0 { format!("; {} articulated examples in the sample are not validated (joint-space refinement is not implemented)", st.articulated) } else { String::new() });
+            if st.articulated > 0 { format!("; {} of them are on articulated objects, checked in joint space and not recovered (the refinement has no joint-space mode)", st.articulated) } else { String::new() });
         h += &bars("validated per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.0, e.1))).collect::<Vec<_>>());
-        h += &bars("recovered from the heatmap alone per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.3, e.1))).collect::<Vec<_>>());
+        h += &bars("recovered from the heatmap alone per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.3, e.4))).collect::<Vec<_>>());
         h += "</div><p>Validated: the force step at the stored contacts reproduces the stored wrench and rapier moves the object onto the target within 1 mm. Recovered: NMS contacts from the heatmap, palm initialization, refinement from the rest pose, and the same physics check with the refined forces.</p><ul>";
-        for (hand, (_, _, reasons, _)) in &per_hand {
+        for (hand, (_, _, reasons, _, _)) in &per_hand {
             for (why, n) in reasons {
                 let _ = write!(h, "<li class=\"bad\">{}: {n} failed: {}</li>", escape(hand), escape(why));
             }

@@ -62,7 +62,8 @@ struct Report {
     examples: usize,
     validated: usize,
     recovered: usize,
-    skipped_articulated: usize,
+    /// Of `examples`, those on articulated objects (validated in joint space, not recovered).
+    articulated: usize,
     per_hand: BTreeMap<String, Tally>,
     per_object: BTreeMap<String, Tally>,
     median_ms: BTreeMap<String, f64>,
@@ -72,7 +73,7 @@ struct Report {
 pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>) -> anyhow::Result<()> {
     let mut loaded: BTreeMap<String, Option<LoadedHand>> = BTreeMap::new();
     let mut results = Vec::new();
-    let mut skipped_articulated = 0;
+    let mut articulated = 0;
     for shard in shards {
         let reader = ShardReader::open(shard)?;
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
@@ -91,7 +92,8 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
                         anyhow::bail!("{name} record {i}: example before its object record (shards must be whole)");
                     };
                     if e.joint.is_some() {
-                        skipped_articulated += 1;
+                        articulated += 1;
+                        results.push(validate_joint(&name, i, obj, &e));
                         continue;
                     }
                     let hand = loaded.entry(e.hand.clone()).or_insert_with(|| hand_by_name(hands_dir, &e.hand));
@@ -105,7 +107,7 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
             }
         }
     }
-    let mut report = Report { examples: results.len(), validated: 0, recovered: 0, skipped_articulated, per_hand: BTreeMap::new(), per_object: BTreeMap::new(), median_ms: BTreeMap::new(), results: Vec::new() };
+    let mut report = Report { examples: results.len(), validated: 0, recovered: 0, articulated, per_hand: BTreeMap::new(), per_object: BTreeMap::new(), median_ms: BTreeMap::new(), results: Vec::new() };
     for r in &results {
         for tally in [report.per_hand.entry(r.hand.clone()).or_default(), report.per_object.entry(r.object_id.clone()).or_default()] {
             tally.examples += 1;
@@ -128,21 +130,25 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
     }
     let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
     println!("validated {} of {} rigid examples ({:.1} %){}", report.validated, report.examples, pct(report.validated, report.examples),
-        if skipped_articulated > 0 { format!("; {skipped_articulated} articulated examples not validated (joint-space refinement is not implemented yet)") } else { String::new() });
+        if articulated > 0 { format!("; {articulated} of them on articulated objects, checked in joint space") } else { String::new() });
     for (h, t) in &report.per_hand {
         println!("  {h}: {} of {} ({:.1} %)", t.validated, t.examples, pct(t.validated, t.examples));
         for (why, n) in &t.failures {
             println!("    {n} failed: {why}");
         }
     }
-    println!("recovered {} of {} from their heatmap alone (NMS, palm initialization, refinement from the rest pose, physics) ({:.1} %)", report.recovered, report.examples, pct(report.recovered, report.examples));
+    let attempted = results.iter().filter(|r| r.recovered.is_some()).count();
+    println!("recovered {} of {attempted} from their heatmap alone (NMS, palm initialization, refinement from the rest pose, physics) ({:.1} %){}", report.recovered, pct(report.recovered, attempted),
+        if articulated > 0 { format!("; the {articulated} articulated ones are not tried (the refinement has no joint-space mode)") } else { String::new() });
     for (h, t) in &report.per_hand {
-        println!("  {h}: {} of {} ({:.1} %)", t.recovered, t.examples, pct(t.recovered, t.examples));
+        let tried = t.recovered + t.recovery_failures.values().sum::<usize>();
+        println!("  {h}: {} of {tried} ({:.1} %)", t.recovered, pct(t.recovered, tried));
         for (why, n) in &t.recovery_failures {
             println!("    {n} not recovered: {why}");
         }
     }
-    let recall = results.iter().map(|r| r.nms_recall).sum::<f64>() / results.len().max(1) as f64;
+    let recalls: Vec<f64> = results.iter().map(|r| r.nms_recall).filter(|r| r.is_finite()).collect();
+    let recall = recalls.iter().sum::<f64>() / recalls.len().max(1) as f64;
     let ious: Vec<f64> = results.iter().filter_map(|r| r.init_iou).collect();
     println!("  heatmap NMS recovers {:.1} % of the stored contacts; palm initialization median IoU {:.3} ({} examples)", 100.0 * recall, crate::bench::median(ious.clone()), ious.len());
     println!("  median ms per example: force step {:.3}, physics {:.3}, initialization {:.3}, refinement {:.1}", report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["init"], report.median_ms["refine"]);
@@ -204,6 +210,87 @@ fn recover(scene: &Scene, hand: &LoadedHand, start: &init::Init, goals: &[Point3
         let residual = if r.converged { String::new() } else { format!(" (wrench residual {:.1e})", r.residual) };
         (false, Some(format!("physics with the refined forces: mean point distance above {} mm{}", PHYSICS_TOLERANCE * 1e3, if residual.is_empty() { "" } else { " after an unconverged refinement" })), r.iterations, ms)
     }
+}
+
+impl ExampleResult {
+    fn new(shard: &str, index: usize, e: &ExampleRecord) -> ExampleResult {
+        ExampleResult {
+            shard: shard.into(),
+            index,
+            object_id: e.object_id.clone(),
+            hand: e.hand.clone(),
+            validated: false,
+            reason: None,
+            recovered: None,
+            recovery_reason: None,
+            refine_iterations: 0,
+            ms_refine: 0.0,
+            wrench_residual: f64::NAN,
+            physics_mean_error_m: f64::NAN,
+            nms_recall: f64::NAN,
+            init_iou: None,
+            ms_force: 0.0,
+            ms_physics: 0.0,
+            ms_init: 0.0,
+        }
+    }
+}
+
+/// An articulated label, in joint space: the force step at its stored contacts reproduces its
+/// wrench; that wrench's generalized force about the object's joint (recomputed from the
+/// joint's axis and origin) is the stored effort; and rapier, with the base fixed and the part
+/// on the joint, moves the cloud onto the target within 1 mm under those forces.
+pub fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
+    let mut result = ExampleResult::new(shard, index, e);
+    let (Some(a), Some((_, effort, _))) = (&obj.articulation, &e.joint) else {
+        result.reason = Some("articulated example on an object record without a joint".into());
+        return result;
+    };
+    let points: Vec<Point3<f64>> = obj.points.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+    let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
+    let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
+    let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
+    let w = Vector6::from_row_slice(&e.wrench);
+    let t = Instant::now();
+    let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), Some(&w));
+    result.ms_force = t.elapsed().as_secs_f64() * 1e3;
+    let Some(step) = step else {
+        result.reason = Some("force step: solver failed".into());
+        return result;
+    };
+    result.wrench_residual = step.residual / w.norm().max(1e-12);
+    if result.wrench_residual > WRENCH_TOLERANCE {
+        result.reason = Some(format!("force step cannot reach the wrench within {WRENCH_TOLERANCE:e} (relative)"));
+        return result;
+    }
+    let revolute = a.joint_kind == "revolute";
+    let axis = Vector3::from(a.joint_axis).normalize();
+    let origin = Point3::from(a.joint_origin);
+    let projection = if revolute { [origin.coords.cross(&axis).as_slice(), axis.as_slice()].concat() } else { [axis.as_slice(), &[0.0; 3]].concat() };
+    let recomputed: f64 = projection.iter().zip(e.wrench.iter()).map(|(p, w)| p * w).sum();
+    if (recomputed - effort).abs() > 1e-9 * effort.abs().max(1e-9) {
+        result.reason = Some(format!("the wrench's generalized force about the joint is {recomputed:.6e}, the label says {effort:.6e}"));
+        return result;
+    }
+    let body = physics::JointBody {
+        revolute,
+        axis,
+        origin,
+        part_mass: a.part_mass_kg,
+        part_com: Point3::from(a.part_com),
+        part_inertia: Matrix3::from_row_slice(&a.part_inertia),
+    };
+    let part: Vec<bool> = a.part_ids.iter().map(|&p| p == 1).collect();
+    let t = Instant::now();
+    let check = physics::check_joint(&points, &part, &target, &body, &contacts, &step.forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    result.ms_physics = t.elapsed().as_secs_f64() * 1e3;
+    result.physics_mean_error_m = check.mean_error;
+    if check.success {
+        result.validated = true;
+    } else {
+        result.reason = Some(format!("joint physics: mean point distance {:.2} mm above {} mm", check.mean_error * 1e3, PHYSICS_TOLERANCE * 1e3));
+    }
+    result
 }
 
 pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
