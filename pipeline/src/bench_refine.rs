@@ -1,6 +1,7 @@
 //! `contactforge bench-refine`: the paper's Table II protocol on our own labels. For each
 //! ground-truth grasp: palm moved 30 cm back, turned by a random rotation of up to 60 degrees and
-//! shifted by up to 5 cm, fingers at rest; refine towards the label's target wrench
+//! shifted by up to 5 cm, fingers at rest (a failed attempt is retried once from the palm pose
+//! fitting the rest fingertips onto the contacts); refine towards the label's target wrench
 //! (task-oriented) and towards force closure; success = converged (wrench residual < 1e-6,
 //! fingertips within 5 mm of the surface), no hand sample deeper than 1 mm in the object, and no
 //! finger-finger sphere collision.
@@ -9,7 +10,7 @@ use crate::bench::median;
 use crate::hands::{self, LoadedHand};
 use crate::labels::scene_at;
 use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
-use contactforge_stages::refine::optimize::{refine, RefineParams};
+use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
 use contactforge_stages::seed;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 use rand::Rng;
@@ -19,7 +20,8 @@ use std::time::Instant;
 pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: usize, examples: usize) -> anyhow::Result<()> {
     let (recipe, objects_ready) = crate::bench_labels::preprocess(meshes, objects)?;
     println!("refinement, Table II protocol: {} objects x 2 scales, up to {examples} ground-truth grasps each", objects);
-    println!("(start: palm 30 cm back along its approach axis, random rotation <= 60 deg, shift <= 5 cm, fingers at rest)");
+    println!("(start: palm 30 cm back along its approach axis, random rotation <= 60 deg, shift <= 5 cm, fingers at rest;");
+    println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts)");
     for h in hands_cfg {
         let hand: LoadedHand = hands::load(h, 0)?;
         let params = LabelParams { examples, ..LabelParams::default() };
@@ -52,7 +54,7 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                 };
                 for (mode, target) in modes {
                     let t0 = Instant::now();
-                    let r = refine(scene, &hand.model, start, hand.model.rest.clone(), &tips, &goals, g.friction, target.as_ref(), &RefineParams::default());
+                    let r = refine_with_restart(scene, &hand.model, start, hand.model.rest.clone(), &tips, &goals, g.friction, target.as_ref(), &RefineParams::default());
                     ms.push(t0.elapsed().as_secs_f64() * 1e3);
                     let world: Vec<Isometry3<f64>> = hand.model.poses(&r.q).into_iter().map(|p| r.palm_pose * p).collect();
                     let depth = (0..hand.model.kin.links.len())

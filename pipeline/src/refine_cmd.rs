@@ -72,7 +72,7 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
             let cell = contactforge_stages::grasp::grid_cell(&hand.model, &contactforge_stages::grasp::LabelParams::default());
             let scene = Scene::new(&mesh, &inp.points, &inp.normals, &vec![0; inp.points.len()], 1.0, [[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 1e-3]], cell)
                 .map_err(|e| anyhow::anyhow!("{}: mesh: {e}", input.display()))?;
-            let r = optimize::refine(&scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &cp, inp.friction, target.as_ref(), &optimize::RefineParams::default());
+            let r = optimize::refine_with_restart(&scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &cp, inp.friction, target.as_ref(), &optimize::RefineParams::default());
             let (rt, rq) = (r.palm_pose.translation.vector, r.palm_pose.rotation.coords);
             serde_json::json!({
                 "converged": r.converged,

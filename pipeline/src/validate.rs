@@ -11,7 +11,7 @@
 use crate::hands::{self, LoadedHand};
 use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
 use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::refine::optimize::{refine, RefineParams};
+use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
 use contactforge_stages::refine::{init, nms, physics, wrench};
 use nalgebra::{Matrix3, Point3, Vector3, Vector6};
 use serde::Serialize;
@@ -183,7 +183,7 @@ pub fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, String> 
 fn recover(scene: &Scene, hand: &LoadedHand, start: &init::Init, goals: &[Point3<f64>], e: &ExampleRecord, obj: &ObjectRecord, target: &[Point3<f64>]) -> (bool, Option<String>, usize, f64) {
     let w = Vector6::from_row_slice(&e.wrench);
     let t = Instant::now();
-    let r = refine(scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, goals, e.friction, Some(&w), &RefineParams::default());
+    let r = refine_with_restart(scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, goals, e.friction, Some(&w), &RefineParams::default());
     let ms = t.elapsed().as_secs_f64() * 1e3;
     // A refinement that stops short of a 1e-6 wrench residual with its fingertips on the surface
     // still recovers the label when its forces produce the target motion: physics decides (a

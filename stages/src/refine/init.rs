@@ -68,6 +68,28 @@ fn assignments(k: usize, t: usize) -> Vec<Vec<usize>> {
     out
 }
 
+/// The palm pose that puts the rest-pose fingertips `assignment[k]` on contact `k` (points with
+/// their inward normals), anchored behind the contacts: the palm origin sits as far from them
+/// as the fingertips are from it at rest, opposite to the mean inward normal, its approach axis
+/// pointing in, so one or two contacts still fix a pose.
+pub fn fit(hand: &HandModel, contacts: &[Point3<f64>], normals: &[Vector3<f64>], assignment: &[usize]) -> Isometry3<f64> {
+    let rest = hand.poses(&hand.rest);
+    let mut from: Vec<Point3<f64>> = assignment.iter().map(|&t| hand.tip_position(&rest, t)).collect();
+    let mut to: Vec<Point3<f64>> = contacts.iter().zip(normals).zip(assignment).map(|((p, n), &t)| p - n * hand.tips[t].radius).collect();
+    let mut w = vec![1.0; from.len()];
+    let mean_n = normals.iter().sum::<Vector3<f64>>().normalize();
+    let centroid = Point3::from(from.iter().map(|p| p.coords).sum::<Vector3<f64>>() / from.len() as f64);
+    let reach = centroid.coords.norm();
+    let to_centroid = Point3::from(to.iter().map(|p| p.coords).sum::<Vector3<f64>>() / to.len() as f64);
+    from.push(Point3::origin());
+    to.push(to_centroid - mean_n * reach);
+    w.push(0.5);
+    from.push(Point3::from(hand.approach.into_inner() * reach));
+    to.push(to_centroid);
+    w.push(0.25);
+    kabsch(&from, &to, &w)
+}
+
 /// The best-scoring palm pose over all assignments of fingertips to `contacts`.
 pub fn initialize(hand: &HandModel, points: &[Point3<f64>], normals: &[Vector3<f64>], heat: &[f32], contacts: &[usize], sigma: f64) -> Option<Init> {
     if contacts.is_empty() || contacts.len() > hand.tips.len() {
@@ -75,25 +97,11 @@ pub fn initialize(hand: &HandModel, points: &[Point3<f64>], normals: &[Vector3<f
     }
     let rest = hand.poses(&hand.rest);
     let tips: Vec<Point3<f64>> = (0..hand.tips.len()).map(|t| hand.tip_position(&rest, t)).collect();
-    let targets: Vec<Point3<f64>> = contacts.iter().map(|&i| points[i] - normals[i] * 0.0).collect();
-    let mean_n = contacts.iter().map(|&i| normals[i]).sum::<Vector3<f64>>().normalize();
     let mut best: Option<Init> = None;
+    let contact_points: Vec<Point3<f64>> = contacts.iter().map(|&i| points[i]).collect();
+    let contact_normals: Vec<Vector3<f64>> = contacts.iter().map(|&i| normals[i]).collect();
     for assignment in assignments(contacts.len(), hand.tips.len()) {
-        let mut from: Vec<Point3<f64>> = assignment.iter().map(|&t| tips[t]).collect();
-        let mut to: Vec<Point3<f64>> = targets.iter().enumerate().map(|(k, p)| p - normals[contacts[k]] * hand.tips[assignment[k]].radius).collect();
-        let mut w = vec![1.0; from.len()];
-        // Anchor: the palm origin sits behind the contacts, as far as the fingertips are
-        // from it at rest, opposite to the mean inward normal; its approach axis points in.
-        let centroid = Point3::from(from.iter().map(|p| p.coords).sum::<Vector3<f64>>() / from.len() as f64);
-        let reach = centroid.coords.norm();
-        let to_centroid = Point3::from(to.iter().map(|p| p.coords).sum::<Vector3<f64>>() / to.len() as f64);
-        from.push(Point3::origin());
-        to.push(to_centroid - mean_n * reach);
-        w.push(0.5);
-        from.push(Point3::from(hand.approach.into_inner() * reach));
-        to.push(to_centroid);
-        w.push(0.25);
-        let pose = kabsch(&from, &to, &w);
+        let pose = fit(hand, &contact_points, &contact_normals, &assignment);
         let fitted: Vec<Point3<f64>> = assignment.iter().map(|&t| pose * tips[t]).collect();
         let predicted: Vec<f32> = points
             .iter()

@@ -191,6 +191,38 @@ pub fn refine(
     out
 }
 
+/// [`refine`], and when that does not converge to a collision-free grasp, once more from the
+/// palm pose that fits the rest-pose fingertips onto the goals ([`super::init::fit`]) with the
+/// fingers at rest. A start far off (30 cm away and turned, as in the paper's Table II) can
+/// leave the fingers caught on the wrong side; the fitted pose starts them at their contacts.
+/// Returns the converged attempt, or the first one.
+#[allow(clippy::too_many_arguments)]
+pub fn refine_with_restart(
+    scene: &Scene,
+    hand: &HandModel,
+    palm_pose: Isometry3<f64>,
+    q: Vec<f64>,
+    tips: &[usize],
+    goals: &[Point3<f64>],
+    mu: f64,
+    target: Option<&Vector6<f64>>,
+    params: &RefineParams,
+) -> Refined {
+    let good = |r: &Refined| r.converged && !hand.self_collides(&hand.poses(&r.q));
+    let first = refine(scene, hand, palm_pose, q, tips, goals, mu, target, params);
+    if good(&first) {
+        return first;
+    }
+    let normals: Vec<Vector3<f64>> = goals.iter().map(|g| scene.nearest_point(g).map_or(Vector3::zeros(), |(i, _)| scene.normals[i])).collect();
+    let fitted = super::init::fit(hand, goals, &normals, tips);
+    let second = refine(scene, hand, fitted, hand.rest.clone(), tips, goals, mu, target, params);
+    if good(&second) {
+        second
+    } else {
+        first
+    }
+}
+
 /// d(point)/d[palm translation, palm rotation (about the palm origin), joints], 3 x (6 + dof).
 fn point_jacobian(hand: &HandModel, world: &[Isometry3<f64>], link: usize, p: &Point3<f64>, origin: &Point3<f64>) -> DMatrix<f64> {
     let dof = hand.kin.dof();
