@@ -236,6 +236,27 @@ impl ExampleResult {
     }
 }
 
+/// The force step at the stored contacts for the stored wrench. Records its time and relative
+/// residual in `result`, and the reason when it fails.
+fn stored_force_step(e: &ExampleRecord, result: &mut ExampleResult) -> Option<(Vec<Point3<f64>>, wrench::ForceStep)> {
+    let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
+    let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
+    let w = Vector6::from_row_slice(&e.wrench);
+    let t = Instant::now();
+    let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), Some(&w));
+    result.ms_force = t.elapsed().as_secs_f64() * 1e3;
+    let Some(step) = step else {
+        result.reason = Some("force step: solver failed".into());
+        return None;
+    };
+    result.wrench_residual = step.residual / w.norm().max(1e-12);
+    if result.wrench_residual > WRENCH_TOLERANCE {
+        result.reason = Some(format!("force step cannot reach the wrench within {WRENCH_TOLERANCE:e} (relative)"));
+        return None;
+    }
+    Some((contacts, step))
+}
+
 /// An articulated label, in joint space: the force step at its stored contacts reproduces its
 /// wrench; that wrench's generalized force about the object's joint (recomputed from the
 /// joint's axis and origin) is the stored effort; and rapier, with the base fixed and the part
@@ -248,21 +269,7 @@ pub fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &Example
     };
     let points: Vec<Point3<f64>> = obj.points.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
     let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
-    let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
-    let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
-    let w = Vector6::from_row_slice(&e.wrench);
-    let t = Instant::now();
-    let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), Some(&w));
-    result.ms_force = t.elapsed().as_secs_f64() * 1e3;
-    let Some(step) = step else {
-        result.reason = Some("force step: solver failed".into());
-        return result;
-    };
-    result.wrench_residual = step.residual / w.norm().max(1e-12);
-    if result.wrench_residual > WRENCH_TOLERANCE {
-        result.reason = Some(format!("force step cannot reach the wrench within {WRENCH_TOLERANCE:e} (relative)"));
-        return result;
-    }
+    let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
     let revolute = a.joint_kind == "revolute";
     let axis = Vector3::from(a.joint_axis).normalize();
     let origin = Point3::from(a.joint_origin);
@@ -325,41 +332,10 @@ pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRe
         _ => (None, None, 0, 0.0),
     };
 
+    let mut result = ExampleResult { recovered, recovery_reason, refine_iterations, ms_refine, nms_recall, init_iou, ms_init, ..ExampleResult::new(shard, index, e) };
+
     // 3. Force step at the stored contacts for the stored wrench.
-    let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
-    let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
-    let w = Vector6::from_row_slice(&e.wrench);
-    let t = Instant::now();
-    let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), Some(&w));
-    let ms_force = t.elapsed().as_secs_f64() * 1e3;
-    let mut result = ExampleResult {
-        shard: shard.into(),
-        index,
-        object_id: e.object_id.clone(),
-        hand: e.hand.clone(),
-        validated: false,
-        reason: None,
-        recovered,
-        recovery_reason,
-        refine_iterations,
-        ms_refine,
-        wrench_residual: f64::NAN,
-        physics_mean_error_m: f64::NAN,
-        nms_recall,
-        init_iou,
-        ms_force,
-        ms_physics: 0.0,
-        ms_init,
-    };
-    let Some(step) = step else {
-        result.reason = Some("force step: solver failed".into());
-        return result;
-    };
-    result.wrench_residual = step.residual / w.norm().max(1e-12);
-    if result.wrench_residual > WRENCH_TOLERANCE {
-        result.reason = Some(format!("force step cannot reach the wrench within {WRENCH_TOLERANCE:e} (relative)"));
-        return result;
-    }
+    let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
     // 4. Physics: those forces, the true mass and inertia, the motion's horizon.
     let inertia = Matrix3::from_row_slice(&obj.inertia);
     let t = Instant::now();

@@ -33,12 +33,7 @@ pub fn check(
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::ZERO;
     world.integration_parameters.dt = (dt / steps as f64) as f32;
-    let i = Matrix::from_cols_array(&[
-        inertia[(0, 0)] as f32, inertia[(1, 0)] as f32, inertia[(2, 0)] as f32,
-        inertia[(0, 1)] as f32, inertia[(1, 1)] as f32, inertia[(2, 1)] as f32,
-        inertia[(0, 2)] as f32, inertia[(1, 2)] as f32, inertia[(2, 2)] as f32,
-    ]);
-    let props = MassProperties::with_inertia_matrix(Vector::ZERO, mass as f32, i);
+    let props = MassProperties::with_inertia_matrix(Vector::ZERO, mass as f32, to_rapier(inertia));
     let body = RigidBodyBuilder::dynamic().additional_mass_properties(props).can_sleep(false).build();
     let handle = world.insert_body(body);
     {
@@ -50,9 +45,24 @@ pub fn check(
         world.step();
     }
     let pose = *world.bodies[handle].position();
+    compare(points, target, |_| true, &pose, tolerance)
+}
+
+fn to_rapier(m: &Matrix3<f64>) -> Matrix {
+    Matrix::from_cols_array(&[
+        m[(0, 0)] as f32, m[(1, 0)] as f32, m[(2, 0)] as f32,
+        m[(0, 1)] as f32, m[(1, 1)] as f32, m[(2, 1)] as f32,
+        m[(0, 2)] as f32, m[(1, 2)] as f32, m[(2, 2)] as f32,
+    ])
+}
+
+/// Distances from the points moved by `pose` (those for which `moves` says so; the others
+/// stay) to their targets.
+fn compare(points: &[Point3<f64>], target: &[Point3<f64>], moves: impl Fn(usize) -> bool, pose: &Pose, tolerance: f64) -> PhysicsCheck {
     let (mut sum, mut max) = (0.0f64, 0.0f64);
-    for (p, t) in points.iter().zip(target) {
-        let moved = pose.transform_point(Vector::new(p.x as f32, p.y as f32, p.z as f32));
+    for (i, (p, t)) in points.iter().zip(target).enumerate() {
+        let q = Vector::new(p.x as f32, p.y as f32, p.z as f32);
+        let moved = if moves(i) { pose.transform_point(q) } else { q };
         let d = ((moved.x as f64 - t.x).powi(2) + (moved.y as f64 - t.y).powi(2) + (moved.z as f64 - t.z).powi(2)).sqrt();
         sum += d;
         max = max.max(d);
@@ -94,13 +104,7 @@ pub fn check_joint(
     world.gravity = Vector::ZERO;
     world.integration_parameters.dt = (dt / steps as f64) as f32;
     let base = world.insert_body(RigidBodyBuilder::fixed().build());
-    let m = &joint.part_inertia;
-    let i = Matrix::from_cols_array(&[
-        m[(0, 0)] as f32, m[(1, 0)] as f32, m[(2, 0)] as f32,
-        m[(0, 1)] as f32, m[(1, 1)] as f32, m[(2, 1)] as f32,
-        m[(0, 2)] as f32, m[(1, 2)] as f32, m[(2, 2)] as f32,
-    ]);
-    let props = MassProperties::with_inertia_matrix(v(joint.part_com.coords), joint.part_mass as f32, i);
+    let props = MassProperties::with_inertia_matrix(v(joint.part_com.coords), joint.part_mass as f32, to_rapier(&joint.part_inertia));
     let moving = world.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(props).can_sleep(false).build());
     let (axis, anchor) = (v(joint.axis.normalize()), v(joint.origin.coords));
     if joint.revolute {
@@ -122,16 +126,7 @@ pub fn check_joint(
         world.step();
     }
     let pose = *world.bodies[moving].position();
-    let (mut sum, mut max) = (0.0f64, 0.0f64);
-    for ((p, t), &on_part) in points.iter().zip(target).zip(part) {
-        let q = Vector::new(p.x as f32, p.y as f32, p.z as f32);
-        let moved = if on_part { pose.transform_point(q) } else { q };
-        let d = ((moved.x as f64 - t.x).powi(2) + (moved.y as f64 - t.y).powi(2) + (moved.z as f64 - t.z).powi(2)).sqrt();
-        sum += d;
-        max = max.max(d);
-    }
-    let mean_error = sum / points.len().max(1) as f64;
-    PhysicsCheck { mean_error, max_error: max, success: mean_error <= tolerance }
+    compare(points, target, |i| part[i], &pose, tolerance)
 }
 
 #[cfg(test)]
