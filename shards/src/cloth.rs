@@ -1,6 +1,6 @@
 //! Cloth example records (one drag or fold of one garment). See SCHEMA.md for every field.
 
-use crate::tensors::{rows, Record, Tensor};
+use crate::tensors::{displacements, rows, Record, Tensor};
 use anyhow::Context;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -42,8 +42,7 @@ pub struct ClothExampleRecord {
 
 impl ClothExampleRecord {
     pub fn to_record(&self) -> Record {
-        let mut r = Record::default();
-        for (k, v) in [
+        let mut r = Record::with_meta([
             ("kind", "cloth_example".to_string()),
             ("garment_id", self.garment_id.clone()),
             ("source", self.source.clone()),
@@ -52,37 +51,23 @@ impl ClothExampleRecord {
             ("motion", self.motion.clone()),
             ("steps", self.steps.to_string()),
             ("length_unit", "du".to_string()),
-        ] {
-            r.meta.insert(k.into(), v);
-        }
+        ]);
         let (n, k) = (self.points.len(), self.grasp_points.len());
-        let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<_>>();
-        let motion: Vec<f32> = self.points.iter().zip(&self.target_points).flat_map(|(a, b)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]]).collect();
-        let t = &mut r.tensors;
-        let mut put = |name: &str, v: Tensor| {
-            t.insert(name.into(), v);
-        };
-        let scalar = |v: f64| Tensor::f64(vec![], [v]);
-        put("points", Tensor::f32(vec![n, 3], flat(&self.points)));
-        put("target_points", Tensor::f32(vec![n, 3], flat(&self.target_points)));
-        put("target_motion", Tensor::f32(vec![n, 3], motion));
-        put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
-        put("motion_map", Tensor::f32(vec![n, 3], flat(&self.motion_map)));
-        put("grasp_points", Tensor::u32(vec![k], self.grasp_points.iter().copied()));
-        put("grasp_vertices", Tensor::u32(vec![k], self.grasp_vertices.iter().copied()));
-        put("grasp_motion", Tensor::f32(vec![k, 3], flat(&self.grasp_motion)));
-        put("density", scalar(self.density));
-        put("stretch", scalar(self.stretch));
-        put("bend", scalar(self.bend));
-        put("friction", scalar(self.friction));
-        put("dt", scalar(self.dt));
-        put("thickness", scalar(self.thickness));
-        put("duration", scalar(self.duration));
-        put("at_rest", Tensor::u8(vec![], [u8::from(self.at_rest)]));
-        put("vertices", Tensor::u32(vec![], [self.vertices]));
-        put("triangles", Tensor::u32(vec![], [self.triangles]));
-        put("garment_size", scalar(self.garment_size));
-        put("gravity", Tensor::f64(vec![3], self.gravity));
+        r.put_rows("points", &self.points);
+        r.put_rows("target_points", &self.target_points);
+        r.put("target_motion", Tensor::f32(vec![n, 3], displacements(&self.points, &self.target_points)));
+        r.put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
+        r.put_rows("motion_map", &self.motion_map);
+        r.put("grasp_points", Tensor::u32(vec![k], self.grasp_points.iter().copied()));
+        r.put("grasp_vertices", Tensor::u32(vec![k], self.grasp_vertices.iter().copied()));
+        r.put_rows("grasp_motion", &self.grasp_motion);
+        for (name, v) in [("density", self.density), ("stretch", self.stretch), ("bend", self.bend), ("friction", self.friction), ("dt", self.dt), ("thickness", self.thickness), ("duration", self.duration), ("garment_size", self.garment_size)] {
+            r.put_f64(name, v);
+        }
+        r.put_flag("at_rest", self.at_rest);
+        r.put_u32("vertices", self.vertices);
+        r.put_u32("triangles", self.triangles);
+        r.put("gravity", Tensor::f64(vec![3], self.gravity));
         r
     }
 

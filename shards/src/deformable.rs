@@ -1,6 +1,6 @@
 //! 3D deformable example records (one push of one MLS-MPM body). See SCHEMA.md for every field.
 
-use crate::tensors::{rows, Record, Tensor};
+use crate::tensors::{displacements, rows, Record, Tensor};
 use anyhow::Context;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -46,8 +46,7 @@ pub struct MpmExampleRecord {
 
 impl MpmExampleRecord {
     pub fn to_record(&self) -> Record {
-        let mut r = Record::default();
-        for (k, v) in [
+        let mut r = Record::with_meta([
             ("kind", "mpm_example".to_string()),
             ("body_id", self.body_id.clone()),
             ("source", self.source.clone()),
@@ -55,44 +54,39 @@ impl MpmExampleRecord {
             ("seed", self.seed.to_string()),
             ("settle_steps", self.settle_steps.to_string()),
             ("steps", self.steps.to_string()),
-        ] {
-            r.meta.insert(k.into(), v);
-        }
+        ]);
         let n = self.points.len();
-        let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<_>>();
-        let motion: Vec<f32> = self.points.iter().zip(&self.target_points).flat_map(|(a, b)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]]).collect();
-        let t = &mut r.tensors;
-        let mut put = |name: &str, v: Tensor| {
-            t.insert(name.into(), v);
-        };
-        let scalar = |v: f64| Tensor::f64(vec![], [v]);
-        put("points", Tensor::f32(vec![n, 3], flat(&self.points)));
-        put("normals", Tensor::f32(vec![n, 3], flat(&self.normals)));
-        put("cluster_ids", Tensor::u16(vec![n], self.cluster_ids.iter().copied()));
-        put("target_points", Tensor::f32(vec![n, 3], flat(&self.target_points)));
-        put("target_motion", Tensor::f32(vec![n, 3], motion));
-        put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
-        put("force_map", Tensor::f32(vec![n, 3], flat(&self.force_map)));
-        put("pushed_cluster", Tensor::u32(vec![], [self.pushed_cluster]));
-        put("force", Tensor::f64(vec![3], self.force));
-        put("push_duration", scalar(self.push_duration));
-        put("pushed_particles", Tensor::u32(vec![], [self.pushed_particles]));
-        put("youngs", scalar(self.youngs));
-        put("poisson", scalar(self.poisson));
-        put("density", scalar(self.density));
-        put("yield_stress", scalar(self.yield_stress));
-        put("friction", scalar(self.friction));
-        put("dt", scalar(self.dt));
-        put("duration", scalar(self.duration));
-        put("at_rest", Tensor::u8(vec![], [u8::from(self.at_rest)]));
-        put("particles", Tensor::u32(vec![], [self.particles]));
-        put("particle_volume", scalar(self.particle_volume));
-        put("grid", Tensor::u32(vec![], [self.grid]));
-        put("ground", scalar(self.ground));
-        put("damping", scalar(self.damping));
-        put("gravity", Tensor::f64(vec![3], self.gravity));
-        put("body_scale", scalar(self.body_scale));
-        put("body_offset", Tensor::f64(vec![3], self.body_offset));
+        r.put_rows("points", &self.points);
+        r.put_rows("normals", &self.normals);
+        r.put("cluster_ids", Tensor::u16(vec![n], self.cluster_ids.iter().copied()));
+        r.put_rows("target_points", &self.target_points);
+        r.put("target_motion", Tensor::f32(vec![n, 3], displacements(&self.points, &self.target_points)));
+        r.put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
+        r.put_rows("force_map", &self.force_map);
+        r.put_u32("pushed_cluster", self.pushed_cluster);
+        r.put_u32("pushed_particles", self.pushed_particles);
+        r.put_u32("particles", self.particles);
+        r.put_u32("grid", self.grid);
+        for (name, v) in [
+            ("push_duration", self.push_duration),
+            ("youngs", self.youngs),
+            ("poisson", self.poisson),
+            ("density", self.density),
+            ("yield_stress", self.yield_stress),
+            ("friction", self.friction),
+            ("dt", self.dt),
+            ("duration", self.duration),
+            ("particle_volume", self.particle_volume),
+            ("ground", self.ground),
+            ("damping", self.damping),
+            ("body_scale", self.body_scale),
+        ] {
+            r.put_f64(name, v);
+        }
+        r.put_flag("at_rest", self.at_rest);
+        for (name, v) in [("force", self.force), ("gravity", self.gravity), ("body_offset", self.body_offset)] {
+            r.put(name, Tensor::f64(vec![3], v));
+        }
         r
     }
 

@@ -44,51 +44,42 @@ fn fixed<const N: usize>(v: Vec<f64>, name: &str) -> anyhow::Result<[f64; N]> {
 
 impl ExampleRecord {
     pub fn to_record(&self) -> Record {
-        let mut r = Record::default();
-        for (k, v) in [
+        let mut r = Record::with_meta([
             ("kind", "rigid_example".to_string()),
             ("object_id", self.object_id.clone()),
             ("scale_index", self.scale_index.to_string()),
             ("hand", self.hand.clone()),
             ("example_index", self.example_index.to_string()),
             ("seed", self.seed.to_string()),
-        ] {
-            r.meta.insert(k.into(), v);
-        }
+        ]);
         let k = self.contact_ids.len();
         let n = self.heatmap.len();
-        let flat3 = |v: &[[f64; 3]]| v.iter().flatten().copied().collect::<Vec<_>>();
-        let t = &mut r.tensors;
-        let mut put = |name: &str, v: Tensor| {
-            t.insert(name.into(), v);
-        };
-        put("palm_pose", Tensor::f64(vec![7], self.palm_pose));
-        put("joint_pos", Tensor::f64(vec![self.joint_pos.len()], self.joint_pos.iter().copied()));
-        put("contact_ids", Tensor::u32(vec![k], self.contact_ids.iter().copied()));
-        put("fingertip_ids", Tensor::u32(vec![k], self.fingertip_ids.iter().copied()));
-        put("contact_points", Tensor::f64(vec![k, 3], flat3(&self.contact_points)));
-        put("contact_normals", Tensor::f64(vec![k, 3], flat3(&self.contact_normals)));
-        put("fingertip_points", Tensor::f64(vec![k, 3], flat3(&self.fingertip_points)));
-        put("forces", Tensor::f64(vec![k, 3], flat3(&self.forces)));
-        put("friction", Tensor::f64(vec![], [self.friction]));
-        put("wrench", Tensor::f64(vec![6], self.wrench));
-        put("target_wrench", Tensor::f64(vec![6], self.target_wrench));
-        put("dt", Tensor::f64(vec![], [self.dt]));
-        put("translation", Tensor::f64(vec![3], self.translation));
-        put("rotation", Tensor::f64(vec![3], self.rotation));
-        put("target_motion", Tensor::f32(vec![n, 3], self.target_motion.iter().flatten().copied()));
-        put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
-        put("force_map", Tensor::f32(vec![n, 3], self.force_map.iter().flatten().copied()));
-        put("region_mask", Tensor::u8(vec![n], self.region_mask.iter().copied()));
-        put("hand_points", Tensor::f32(vec![self.hand_points.len(), 3], self.hand_points.iter().flatten().copied()));
-        put("penetration", Tensor::f64(vec![], [self.penetration]));
-        put("force_closure", Tensor::u8(vec![], [u8::from(self.closure_forces.is_some())]));
-        let zeros = vec![[0.0; 3]; k];
-        put("closure_forces", Tensor::f64(vec![k, 3], flat3(self.closure_forces.as_ref().unwrap_or(&zeros))));
+        r.put("palm_pose", Tensor::f64(vec![7], self.palm_pose));
+        r.put("joint_pos", Tensor::f64(vec![self.joint_pos.len()], self.joint_pos.iter().copied()));
+        r.put("contact_ids", Tensor::u32(vec![k], self.contact_ids.iter().copied()));
+        r.put("fingertip_ids", Tensor::u32(vec![k], self.fingertip_ids.iter().copied()));
+        r.put_rows_f64("contact_points", &self.contact_points);
+        r.put_rows_f64("contact_normals", &self.contact_normals);
+        r.put_rows_f64("fingertip_points", &self.fingertip_points);
+        r.put_rows_f64("forces", &self.forces);
+        r.put_f64("friction", self.friction);
+        r.put("wrench", Tensor::f64(vec![6], self.wrench));
+        r.put("target_wrench", Tensor::f64(vec![6], self.target_wrench));
+        r.put_f64("dt", self.dt);
+        r.put("translation", Tensor::f64(vec![3], self.translation));
+        r.put("rotation", Tensor::f64(vec![3], self.rotation));
+        r.put_rows("target_motion", &self.target_motion);
+        r.put("heatmap", Tensor::f32(vec![n], self.heatmap.iter().copied()));
+        r.put_rows("force_map", &self.force_map);
+        r.put("region_mask", Tensor::u8(vec![n], self.region_mask.iter().copied()));
+        r.put_rows("hand_points", &self.hand_points);
+        r.put_f64("penetration", self.penetration);
+        r.put_flag("force_closure", self.closure_forces.is_some());
+        r.put_rows_f64("closure_forces", self.closure_forces.as_deref().unwrap_or(&vec![[0.0; 3]; k]));
         if let Some((projection, effort, displacement)) = &self.joint {
-            put("joint_projection", Tensor::f64(vec![6], *projection));
-            put("joint_effort", Tensor::f64(vec![], [*effort]));
-            put("joint_displacement", Tensor::f64(vec![], [*displacement]));
+            r.put("joint_projection", Tensor::f64(vec![6], *projection));
+            r.put_f64("joint_effort", *effort);
+            r.put_f64("joint_displacement", *displacement);
         }
         r
     }
@@ -152,8 +143,7 @@ pub struct HandRecord {
 
 impl HandRecord {
     pub fn to_record(&self) -> Record {
-        let mut r = Record::default();
-        for (k, v) in [
+        let mut r = Record::with_meta([
             ("kind", "hand".to_string()),
             ("name", self.name.clone()),
             ("urdf", self.urdf.clone()),
@@ -161,17 +151,12 @@ impl HandRecord {
             ("palm_link", self.palm_link.clone()),
             ("joint_names", self.joint_names.join(",")),
             ("fingertip_links", self.fingertip_links.join(",")),
-        ] {
-            r.meta.insert(k.into(), v);
+        ]);
+        for (name, v) in [("lower", &self.lower), ("upper", &self.upper), ("rest", &self.rest), ("fingertip_radius", &self.fingertip_radius)] {
+            r.put(name, Tensor::f64(vec![v.len()], v.iter().copied()));
         }
-        let d = self.rest.len();
-        let t = &mut r.tensors;
-        t.insert("lower".into(), Tensor::f64(vec![d], self.lower.iter().copied()));
-        t.insert("upper".into(), Tensor::f64(vec![d], self.upper.iter().copied()));
-        t.insert("rest".into(), Tensor::f64(vec![d], self.rest.iter().copied()));
-        t.insert("fingertip_radius".into(), Tensor::f64(vec![self.fingertip_radius.len()], self.fingertip_radius.iter().copied()));
-        t.insert("points".into(), Tensor::f32(vec![self.points.len(), 3], self.points.iter().flatten().copied()));
-        t.insert("normals".into(), Tensor::f32(vec![self.normals.len(), 3], self.normals.iter().flatten().copied()));
+        r.put_rows("points", &self.points);
+        r.put_rows("normals", &self.normals);
         r
     }
 }

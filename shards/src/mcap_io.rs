@@ -229,15 +229,6 @@ impl ShardReader {
         Ok(chunk.split_off(range.start))
     }
 
-    /// Like [`payload`](Self::payload) without the last copy: the decompressed chunk and the
-    /// byte range of record `i`'s payload in it.
-    pub fn payload_in_chunk(&self, i: usize) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
-        let Some((ci, entry, _)) = self.index.get(i) else {
-            bail!("record {i} out of range: the shard has {} records", self.len());
-        };
-        chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| format!("record {i}"))
-    }
-
     /// Decompressed size of the chunk holding record `i`: the buffer [`payload_into`](Self::payload_into) needs.
     pub fn chunk_len(&self, i: usize) -> anyhow::Result<usize> {
         let Some((ci, _, _)) = self.index.get(i) else {

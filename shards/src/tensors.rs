@@ -188,6 +188,33 @@ impl Record {
         Ok(record)
     }
 
+    /// A record with these metadata entries (`kind`, ids, seed, ...) and no tensors yet.
+    pub fn with_meta<'a>(entries: impl IntoIterator<Item = (&'a str, String)>) -> Record {
+        Record { meta: entries.into_iter().map(|(k, v)| (k.to_string(), v)).collect(), tensors: BTreeMap::new() }
+    }
+    pub fn put(&mut self, name: &str, t: Tensor) {
+        self.tensors.insert(name.into(), t);
+    }
+    /// A scalar F64 tensor (what [`f64_scalar`](Self::f64_scalar) reads).
+    pub fn put_f64(&mut self, name: &str, v: f64) {
+        self.put(name, Tensor::f64(vec![], [v]));
+    }
+    pub fn put_u32(&mut self, name: &str, v: u32) {
+        self.put(name, Tensor::u32(vec![], [v]));
+    }
+    /// A U8 scalar flag (what [`flag`](Self::flag) reads).
+    pub fn put_flag(&mut self, name: &str, v: bool) {
+        self.put(name, Tensor::u8(vec![], [u8::from(v)]));
+    }
+    /// Rows of three F32 (points, normals, motions) as an [n, 3] tensor.
+    pub fn put_rows(&mut self, name: &str, v: &[[f32; 3]]) {
+        self.put(name, Tensor::f32(vec![v.len(), 3], v.iter().flatten().copied()));
+    }
+    /// Rows of three F64 (contact points, forces) as an [n, 3] tensor.
+    pub fn put_rows_f64(&mut self, name: &str, v: &[[f64; 3]]) {
+        self.put(name, Tensor::f64(vec![v.len(), 3], v.iter().flatten().copied()));
+    }
+
     pub fn tensor(&self, name: &str) -> anyhow::Result<&Tensor> {
         self.tensors.get(name).with_context(|| format!("record has no tensor {name:?}"))
     }
@@ -209,6 +236,11 @@ impl Record {
     pub fn f64_array<const N: usize>(&self, name: &str) -> anyhow::Result<[f64; N]> {
         self.tensor(name)?.as_f64()?.try_into().map_err(|_| anyhow::anyhow!("{name} must have {N} values"))
     }
+}
+
+/// `to - from` per point, flat (a target cloud's motion).
+pub(crate) fn displacements(from: &[[f32; 3]], to: &[[f32; 3]]) -> Vec<f32> {
+    from.iter().zip(to).flat_map(|(a, b)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]]).collect()
 }
 
 /// Groups a flat tensor into rows of `N` (points, forces).
