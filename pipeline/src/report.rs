@@ -58,7 +58,13 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
 
     // Which records get validated and drawn, evenly spaced over each kind (kinds come from
     // the channels, without decoding).
-    let positions = |kind: &str| -> Vec<(usize, usize)> { readers.iter().enumerate().flat_map(|(s, r)| (0..r.len()).filter(move |&i| r.kind(i) == Some(kind)).map(move |i| (s, i))).collect() };
+    let mut by_kind: BTreeMap<&str, Vec<(usize, usize)>> = BTreeMap::new();
+    for (s, r) in readers.iter().enumerate() {
+        for i in 0..r.len() {
+            by_kind.entry(r.kind(i).unwrap_or("")).or_default().push((s, i));
+        }
+    }
+    let positions = |kind: &str| by_kind.get(kind).cloned().unwrap_or_default();
     let spread = |all: Vec<(usize, usize)>, n: usize| -> Vec<(usize, usize)> {
         if all.len() <= n {
             return all;
@@ -79,8 +85,9 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
     }
 
     let mut stats = Stats::default();
-    let mut hands: BTreeMap<String, Option<crate::hands::LoadedHand>> = BTreeMap::new();
+    let mut validator = validate::Validator::new(&opts.hands_dir);
     for (s, reader) in readers.iter().enumerate() {
+        validator.next_shard();
         let name = shards[s].file_name().unwrap_or_default().to_string_lossy().into_owned();
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
         for i in 0..reader.len() {
@@ -96,14 +103,8 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
                     let e = ExampleRecord::from_record(&record)?;
                     stats.add_rigid(&e);
                     if let (true, Some(obj)) = (to_validate.contains(&(s, i)), objects.get(&(e.object_id.clone(), e.scale_index))) {
-                        let r = if e.joint.is_some() {
-                            stats.articulated += 1;
-                            validate::validate_joint(&name, i, obj, &e)
-                        } else {
-                            let hand = hands.entry(e.hand.clone()).or_insert_with(|| validate::hand_by_name(&opts.hands_dir, &e.hand));
-                            let scene = hand.as_ref().and_then(|h| validate::scene_of(obj, h).ok());
-                            validate::validate_one(&name, i, obj, &e, hand.as_ref(), scene.as_ref())
-                        };
+                        stats.articulated += usize::from(e.joint.is_some());
+                        let r = validator.check(&name, i, obj, &e);
                         stats.validation.push((r.hand, r.validated, r.reason, r.recovered));
                     }
                 }

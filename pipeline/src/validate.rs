@@ -70,14 +70,52 @@ struct Report {
     results: Vec<ExampleResult>,
 }
 
+/// Validates the rigid examples of one shard after another, keeping what they share: hands
+/// (loaded once, by name) and, within a shard, each object record's label scene per hand.
+pub struct Validator<'a> {
+    hands_dir: &'a Path,
+    hands: BTreeMap<String, Option<LoadedHand>>,
+    scenes: BTreeMap<(String, u32, String), Result<Scene, String>>,
+}
+
+impl<'a> Validator<'a> {
+    pub fn new(hands_dir: &'a Path) -> Validator<'a> {
+        Validator { hands_dir, hands: BTreeMap::new(), scenes: BTreeMap::new() }
+    }
+
+    /// Call before the examples of another shard: its object records are other ones.
+    pub fn next_shard(&mut self) {
+        self.scenes.clear();
+    }
+
+    /// Example `index` of shard `shard`, whose object record is `obj`: in joint space on
+    /// articulated objects, else the label check and the recovery from its heatmap. An object
+    /// whose mesh makes no label scene fails its examples with that reason.
+    pub fn check(&mut self, shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
+        if e.joint.is_some() {
+            return validate_joint(shard, index, obj, e);
+        }
+        let hands_dir = self.hands_dir;
+        let hand = self.hands.entry(e.hand.clone()).or_insert_with(|| hand_by_name(hands_dir, &e.hand)).as_ref();
+        let scene = match hand {
+            Some(h) => match self.scenes.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_insert_with(|| scene_of(obj, h)) {
+                Ok(scene) => Some(&*scene),
+                Err(why) => return ExampleResult { reason: Some(format!("label scene: {why}")), ..ExampleResult::new(shard, index, e) },
+            },
+            None => None,
+        };
+        validate_one(shard, index, obj, e, hand, scene)
+    }
+}
+
 pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>) -> anyhow::Result<()> {
-    let mut loaded: BTreeMap<String, Option<LoadedHand>> = BTreeMap::new();
+    let mut validator = Validator::new(hands_dir);
     let mut results = Vec::new();
     let mut articulated = 0;
     for shard in shards {
         let reader = ShardReader::open(shard)?;
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
-        let mut scenes: BTreeMap<(String, u32, String), Result<Scene, String>> = BTreeMap::new();
+        validator.next_shard();
         let name = shard.file_name().unwrap_or_default().to_string_lossy().into_owned();
         for i in 0..reader.len() {
             let record = reader.record(i)?;
@@ -91,17 +129,8 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
                     let Some(obj) = objects.get(&(e.object_id.clone(), e.scale_index)) else {
                         anyhow::bail!("{name} record {i}: example before its object record (shards must be whole)");
                     };
-                    if e.joint.is_some() {
-                        articulated += 1;
-                        results.push(validate_joint(&name, i, obj, &e));
-                        continue;
-                    }
-                    let hand = loaded.entry(e.hand.clone()).or_insert_with(|| hand_by_name(hands_dir, &e.hand));
-                    let scene = match hand.as_ref() {
-                        Some(h) => Some(scenes.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_insert_with(|| scene_of(obj, h)).as_ref().map_err(|e| anyhow::anyhow!("{name} record {i}: {e}"))?),
-                        None => None,
-                    };
-                    results.push(validate_one(&name, i, obj, &e, hand.as_ref(), scene));
+                    articulated += usize::from(e.joint.is_some());
+                    results.push(validator.check(&name, i, obj, &e));
                 }
                 _ => {}
             }
@@ -162,13 +191,13 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
 
 /// The hand config named like a shard's hand, when `hands_dir` has it (palm initialization
 /// needs its kinematics; the other checks do not).
-pub fn hand_by_name(hands_dir: &Path, name: &str) -> Option<LoadedHand> {
+fn hand_by_name(hands_dir: &Path, name: &str) -> Option<LoadedHand> {
     let config = hands_dir.join(format!("{name}.toml"));
     config.exists().then(|| hands::load(&config, 0).ok()).flatten()
 }
 
 /// The label scene of an object record for a hand: its mesh, cloud, mass and inertia.
-pub fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, String> {
+fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, String> {
     let mesh = contactforge_stages::mesh::TriMesh { vertices: obj.mesh_vertices.iter().map(|v| v.map(f64::from)).collect(), faces: obj.mesh_faces.clone() };
     let points: Vec<[f64; 3]> = obj.points.iter().map(|p| p.map(f64::from)).collect();
     let normals: Vec<[f64; 3]> = obj.normals.iter().map(|n| n.map(f64::from)).collect();
@@ -261,7 +290,7 @@ fn stored_force_step(e: &ExampleRecord, result: &mut ExampleResult) -> Option<(V
 /// wrench; that wrench's generalized force about the object's joint (recomputed from the
 /// joint's axis and origin) is the stored effort; and rapier, with the base fixed and the part
 /// on the joint, moves the cloud onto the target within 1 mm under those forces.
-pub fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
+fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
     let mut result = ExampleResult::new(shard, index, e);
     let (Some(a), Some((_, effort, _))) = (&obj.articulation, &e.joint) else {
         result.reason = Some("articulated example on an object record without a joint".into());
@@ -300,7 +329,7 @@ pub fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &Example
     result
 }
 
-pub fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
+fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
     let p3 = |v: &[f32; 3]| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
     let points: Vec<Point3<f64>> = obj.points.iter().map(p3).collect();
     let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();

@@ -30,9 +30,7 @@ pub fn check(
     let force: Vector3<f64> = forces.iter().sum();
     let torque: Vector3<f64> = contacts.iter().zip(forces).map(|(p, f)| p.coords.cross(f)).sum();
     let v = |x: Vector3<f64>| Vector::new(x.x as f32, x.y as f32, x.z as f32);
-    let mut world = PhysicsWorld::new();
-    world.gravity = Vector::ZERO;
-    world.integration_parameters.dt = (dt / steps as f64) as f32;
+    let mut world = empty_world(dt, steps);
     let props = MassProperties::with_inertia_matrix(Vector::ZERO, mass as f32, to_rapier(inertia));
     let body = RigidBodyBuilder::dynamic().additional_mass_properties(props).can_sleep(false).build();
     let handle = world.insert_body(body);
@@ -46,6 +44,14 @@ pub fn check(
     }
     let pose = *world.bodies[handle].position();
     compare(points, target, |_| true, &pose, tolerance)
+}
+
+/// No gravity (the labels' motions come from the contact forces alone), `steps` steps over `dt`.
+fn empty_world(dt: f64, steps: usize) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::ZERO;
+    world.integration_parameters.dt = (dt / steps as f64) as f32;
+    world
 }
 
 fn to_rapier(m: &Matrix3<f64>) -> Matrix {
@@ -100,9 +106,7 @@ pub fn check_joint(
     tolerance: f64,
 ) -> PhysicsCheck {
     let v = |x: Vector3<f64>| Vector::new(x.x as f32, x.y as f32, x.z as f32);
-    let mut world = PhysicsWorld::new();
-    world.gravity = Vector::ZERO;
-    world.integration_parameters.dt = (dt / steps as f64) as f32;
+    let mut world = empty_world(dt, steps);
     let base = world.insert_body(RigidBodyBuilder::fixed().build());
     let props = MassProperties::with_inertia_matrix(v(joint.part_com.coords), joint.part_mass as f32, to_rapier(&joint.part_inertia));
     let moving = world.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(props).can_sleep(false).build());
