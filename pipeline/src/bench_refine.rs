@@ -2,13 +2,20 @@
 //! ground-truth grasp: palm moved 30 cm back, turned by a random rotation of up to 60 degrees and
 //! shifted by up to 5 cm, fingers at rest (a failed attempt is retried once from the palm pose
 //! fitting the rest fingertips onto the contacts); refine towards the label's target wrench
-//! (task-oriented) and towards force closure; success = converged (wrench residual < 1e-6,
-//! fingertips within 5 mm of the surface), no hand sample deeper than 1 mm in the object, and no
-//! finger-finger sphere collision.
+//! (task-oriented) and towards force closure. Success is the paper's rigid success: fingertips
+//! within 5 mm of the surface, no hand sample deeper than 1 mm in the object, no finger-finger
+//! sphere collision, and (task-oriented) the refined forces push the object in rapier onto the
+//! target cloud within 1 mm mean distance; force closure, having no motion, must converge
+//! (wrench residual < 1e-6). The share of task-oriented refinements that also converge is
+//! printed too.
 
 use crate::bench::median;
 use crate::hands::{self, LoadedHand};
 use crate::labels::scene_at;
+use crate::validate::{PHYSICS_STEPS, PHYSICS_TOLERANCE};
+use contactforge_stages::refine::physics;
+use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::grasp::Grasp;
 use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
 use contactforge_stages::seed;
@@ -17,11 +24,12 @@ use rand::Rng;
 use std::path::PathBuf;
 use std::time::Instant;
 
-pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: usize, examples: usize) -> anyhow::Result<()> {
+pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: usize, examples: usize, list_failures: bool) -> anyhow::Result<()> {
     let (recipe, objects_ready) = crate::bench_labels::preprocess(meshes, objects)?;
     println!("refinement, Table II protocol: {} objects x 2 scales, up to {examples} ground-truth grasps each", objects);
     println!("(start: palm 30 cm back along its approach axis, random rotation <= 60 deg, shift <= 5 cm, fingers at rest;");
-    println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts)");
+ println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts;");
+    println!(" success: on the surface, penetration <= 1 mm, no finger collision, and physics reaches the target within 1 mm (task) or the residual < 1e-6 (force closure))");
     for h in hands_cfg {
         let hand: LoadedHand = hands::load(h, 0)?;
         let params = LabelParams { examples, ..LabelParams::default() };
@@ -34,7 +42,7 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
             }
         }
         let mut rng = seed::rng(9);
-        let (mut ok_task, mut ok_fc, mut n, mut n_fc) = (0, 0, 0, 0);
+        let (mut ok_task, mut ok_fc, mut n, mut n_fc, mut converged_task) = (0, 0, 0, 0, 0);
         let mut ms = Vec::new();
         let mut reasons = std::collections::BTreeMap::<&str, usize>::new();
         for scene in &scenes {
@@ -62,27 +70,55 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                         .map(|(l, p)| -scene.signed_distance(&(world[l] * p)))
                         .fold(0.0, f64::max);
                     let crossed = hand.model.self_collides(&hand.model.poses(&r.q));
-                    let success = r.converged && depth <= 1e-3 && !crossed;
+                    let on_surface = !r.retreated && r.contact_error < RefineParams::default().contact_distance;
+                    // The paper's rigid success: a penetration-free grasp whose forces move the
+                    // object onto the target. Task-oriented refinement aims at the unit wrench,
+                    // so its forces are scaled by the label's wrench norm for the push. Force
+                    // closure has no motion to reach: there it must converge.
+                    let reached = match target {
+                        Some(_) if on_surface => {
+                            let scale = Vector6::from_row_slice(&g.wrench).norm();
+                            let forces: Vec<Vector3<f64>> = r.forces.iter().map(|f| f * scale).collect();
+                            let check = physics::check(&scene.points, &targets_of(scene, g), scene.mass, &scene.inertia, &r.contact_points, &forces, g.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+                            check.success
+                        }
+                        Some(_) => false,
+                        None => r.converged,
+                    };
+                    let success = on_surface && reached && depth <= 1e-3 && !crossed;
+                    if mode == "task" && r.converged && depth <= 1e-3 && !crossed {
+                        converged_task += 1;
+                    }
                     if success {
                         if mode == "task" { ok_task += 1 } else { ok_fc += 1 }
                     } else {
-                        let why = if !r.converged && r.contact_error >= 5e-3 {
+                        let why = if r.retreated {
+                            "no penetration-free grasp reached"
+                        } else if !on_surface {
                             "fingertips off the surface"
-                        } else if !r.converged {
-                            "wrench residual"
+                        } else if depth > 1e-3 {
+                            "penetration"
                         } else if crossed {
                             "finger-finger collision"
+                        } else if mode == "task" {
+                            "physics misses the target"
                         } else {
-                            "penetration"
+                            "wrench residual"
                         };
                         *reasons.entry(why).or_default() += 1;
+                        if list_failures {
+                            let off: Vec<String> = r.contact_points.iter().zip(&goals).map(|(a, b)| format!("{:.1}", (a - b).norm() * 1e3)).collect();
+                            println!("  failed {mode}: {why}; {} contacts, wrench residual {:.1e}, fingertips within {:.1} mm of the surface, {} iterations, penetration {:.2} mm, contacts [{}] mm from their goals",
+                                tips.len(), r.residual, r.contact_error * 1e3, r.iterations, r.penetration * 1e3, off.join(", "));
+                        }
                     }
                 }
             }
         }
         let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
-        println!("\n{}: success task-oriented {:.1} % of {n} grasps, force closure {:.1} % of the {n_fc} force-closure ones (paper, LeapHand: 91.9 / 95.1 %; target >= 95 / 95); median {:.1} ms per refinement (target <= 50)",
+        println!("\n{}: success task-oriented {:.1} % of {n} grasps, force closure {:.1} % of the {n_fc} force-closure ones (paper, LeapHand: 91.9 / 95.1 %; our target for LeapHand >= 95 / 95); median {:.1} ms per refinement (target <= 50)",
             hand.model.name, pct(ok_task, n), pct(ok_fc, n_fc), median(ms));
+        println!("  task-oriented refinements that also reach a wrench residual below 1e-6: {:.1} %", pct(converged_task, n));
         println!("  failures: {}", reasons.iter().map(|(r, c)| format!("{r} {c}")).collect::<Vec<_>>().join(", "));
     }
     Ok(())
@@ -95,4 +131,10 @@ fn perturb(truth: &Isometry3<f64>, hand: &LoadedHand, rng: &mut impl Rng) -> Iso
     let shift = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize() * rng.random_range(0.0..0.05);
     let origin = Point3::from(truth.translation.vector) - approach * 0.3 + shift;
     Isometry3::from_parts(Translation3::from(origin.coords), turn * truth.rotation)
+}
+
+/// The label's target cloud: every scene point moved by the grasp's rigid motion.
+fn targets_of(scene: &Scene, g: &Grasp) -> Vec<Point3<f64>> {
+    let rotation = UnitQuaternion::from_scaled_axis(Vector3::from(g.rotation));
+    scene.points.iter().map(|p| rotation * p + Vector3::from(g.translation)).collect()
 }

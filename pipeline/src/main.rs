@@ -211,6 +211,10 @@ enum Command {
         objects: usize,
         #[arg(long, default_value_t = 4)]
         examples: usize,
+        /// Print every failed refinement: mode, contacts, residual, fingertip distance,
+        /// iterations, penetration, and how far each contact ended from its goal.
+        #[arg(long)]
+        list_failures: bool,
     },
     /// Load a hand config (manifests/hands/*.toml) and print its model: joints, limits, rest
     /// pose, fingertips, finger groups, collision geometry.
@@ -259,7 +263,7 @@ fn main() -> ExitCode {
         Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
         Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
         Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),
-        Command::BenchRefine { meshes, hands, objects, examples } => bench_refine::bench_refine(&meshes, &hands, objects, examples),
+        Command::BenchRefine { meshes, hands, objects, examples, list_failures } => bench_refine::bench_refine(&meshes, &hands, objects, examples, list_failures),
         Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };

@@ -22,8 +22,8 @@ use std::time::Instant;
 /// A label validates when the force step reproduces its wrench this closely (relative) ...
 const WRENCH_TOLERANCE: f64 = 1e-6;
 /// ... and those forces move the object onto the target cloud within this mean distance (m).
-const PHYSICS_TOLERANCE: f64 = 1e-3;
-const PHYSICS_STEPS: usize = 200;
+pub(crate) const PHYSICS_TOLERANCE: f64 = 1e-3;
+pub(crate) const PHYSICS_STEPS: usize = 200;
 
 #[derive(Default, Serialize)]
 struct Tally {

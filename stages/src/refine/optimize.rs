@@ -7,12 +7,14 @@
 
 use super::wrench::grasp_map;
 use crate::grasp::forces::tangent_basis;
-use crate::grasp::links_depth;
 use crate::grasp::scene::Scene;
 use crate::hand::HandModel;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+
+/// Below this wrench residual the forces are re-solved alone at the current contacts.
+const POLISH_BELOW: f64 = 1e-3;
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -31,9 +33,10 @@ pub struct RefineParams {
     pub step_translation: f64,
     pub step_rotation: f64,
     pub step_joint: f64,
-    /// Hand spheres are kept this far out of the object (m): they sit inside their links, whose
-    /// surface reaches a little beyond them.
-    pub clearance: f64,
+    /// Hand collision samples closer to the surface than this (m) are constrained ...
+    pub sample_margin: f64,
+    /// ... to sink at most this deep (m); the label generator allows 0.8 mm.
+    pub sample_allowance: f64,
     /// Deepest a contacting fingertip may sink into the surface at convergence (m).
     pub tip_penetration: f64,
     /// No returned pose has a hand sample deeper than this in the object (m).
@@ -42,10 +45,11 @@ pub struct RefineParams {
 
 impl Default for RefineParams {
     fn default() -> Self {
-        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, clearance: 0.004, tip_penetration: 5e-4, penetration_tolerance: 1e-3 }
+        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, sample_margin: 0.01, sample_allowance: 8e-4, tip_penetration: 5e-4, penetration_tolerance: 1e-3 }
     }
 }
 
+#[derive(Clone, Debug)]
 pub struct Refined {
     pub palm_pose: Isometry3<f64>,
     pub q: Vec<f64>,
@@ -67,6 +71,11 @@ pub struct Refined {
 
 /// Refine from `palm_pose`, joints `q` and `tips[k]` touching near contact `k`, towards the
 /// wrench `target` (`None`: force closure, w = 0 with normal parts summing to 1).
+///
+/// Returns the first iterate that converges; else the best grasp met on the way (fingertips
+/// on the surface, no hand sample deeper than the tolerance, no finger-finger collision, the
+/// lowest wrench residual), unconverged; else the last iterate when it keeps out of the
+/// object, or the last pose that did, `retreated` and without a grasp.
 #[allow(clippy::too_many_arguments)]
 pub fn refine(
     scene: &Scene,
@@ -82,120 +91,204 @@ pub fn refine(
     let dof = hand.kin.dof();
     let k = tips.len();
     let w = target.copied().unwrap_or_else(Vector6::zeros);
+    let mut best: Option<Refined> = None;
     let mut last: Option<Refined> = None;
-    let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
-    let depth_at = |pose: &Isometry3<f64>, q: &[f64]| {
-        let world: Vec<Isometry3<f64>> = hand.poses(q).into_iter().map(|p| pose * p).collect();
-        links_depth(scene, hand, &world, &all_links)
-    };
     // The last pose known to keep out of the object; a penetrating end falls back to it.
-    let start_depth = depth_at(&palm_pose, &q);
-    let mut safe = (start_depth <= params.penetration_tolerance).then(|| (palm_pose, q.clone(), start_depth));
+    let mut safe: Option<(Isometry3<f64>, Vec<f64>, f64)> = None;
+    let mut known = SampleDistances::new(hand);
     for it in 0..=params.max_iterations {
         let world: Vec<Isometry3<f64>> = hand.poses(&q).into_iter().map(|p| palm_pose * p).collect();
         let origin = Point3::from(palm_pose.translation.vector);
-        // Fingertip contacts: centre, surface distance of the tip sphere, outward gradient.
-        let mut contact_points = Vec::with_capacity(k);
-        let mut normals = Vec::with_capacity(k);
-        let mut phis = Vec::with_capacity(k);
-        let mut grads = Vec::with_capacity(k);
-        let mut jacs = Vec::with_capacity(k);
-        let mut centres = Vec::with_capacity(k);
-        for &t in tips {
-            let tip = &hand.tips[t];
-            let c = world[tip.link] * tip.offset;
-            let (d, proj) = scene.closest(&c);
-            let away = c - proj;
-            let g = if away.norm() > 1e-12 { away.normalize() * d.signum() } else { -scene.normals[scene.nearest_point(&c).map_or(0, |x| x.0)] };
-            phis.push(d - tip.radius);
-            grads.push(g);
-            normals.push(-g);
-            contact_points.push(c - g * tip.radius);
-            jacs.push(point_jacobian(hand, &world, tip.link, &c, &origin));
-            centres.push(c);
-        }
+        let tip_contacts = TipContacts::at(scene, hand, &world, &origin, tips);
         // Where each tip centre should go: its radius out from the goal contact point.
-        let aims: Vec<Vector3<f64>> = (0..k).map(|kk| {
-            let goal = goals[kk];
-            let n_goal = scene.nearest_point(&goal).map_or(Vector3::zeros(), |(i, _)| scene.normals[i]);
-            (goal - n_goal * hand.tips[tips[kk]].radius) - centres[kk]
-        }).collect();
-        let contact_error = phis.iter().map(|p| p.abs()).fold(0.0, f64::max);
+        let aims: Vec<Vector3<f64>> = (0..k)
+            .map(|kk| {
+                let goal = goals[kk];
+                let n_goal = scene.nearest_point(&goal).map_or(Vector3::zeros(), |(i, _)| scene.normals[i]);
+                (goal - n_goal * hand.tips[tips[kk]].radius) - tip_contacts.centres[kk]
+            })
+            .collect();
+        let samples = SampleRows::at(scene, hand, &world, &origin, &mut known, params);
+        if samples.depth <= params.penetration_tolerance {
+            safe = Some((palm_pose, q.clone(), samples.depth));
+        }
+        let contact_error = tip_contacts.phis.iter().map(|p| p.abs()).fold(0.0, f64::max);
         // A fingertip may hover up to `contact_distance` away, but not sink in further than
         // the penetration tolerance.
-        let deepest_tip = phis.iter().copied().fold(0.0, f64::min);
-        // The force step at the current contacts tells the residual of this configuration.
-        let g_map = grasp_map(&contact_points, &Point3::origin());
-        let Some((dx, forces)) = subproblem(scene, hand, &world, &origin, &q, tips, &phis, &grads, &jacs, &aims, &normals, &g_map, mu, &w, target.is_none(), params) else {
+        let deepest_tip = tip_contacts.phis.iter().copied().fold(0.0, f64::min);
+        let g_map = grasp_map(&tip_contacts.points, &Point3::origin());
+        let Some((dx, forces)) = subproblem(hand, &world, &origin, &q, tips, &tip_contacts, &aims, &samples, &g_map, mu, &w, target.is_none(), params) else {
             break;
         };
         let fvec = nalgebra::DVector::from_iterator(3 * k, forces.iter().flat_map(|f| [f.x, f.y, f.z]));
-        let residual = (&g_map * fvec - w).norm();
-        let mut converged = residual < params.residual && contact_error < params.contact_distance && deepest_tip > -params.tip_penetration;
-        let mut penetration = f64::NAN;
-        if converged || it == params.max_iterations {
-            penetration = depth_at(&palm_pose, &q);
-            if penetration <= params.penetration_tolerance {
-                safe = Some((palm_pose, q.clone(), penetration));
-            } else {
-                converged = false;
+        let mut residual = (&g_map * fvec - w).norm();
+        let mut forces = forces;
+        // Near convergence, the configuration's residual is the force step's alone: in the
+        // joint subproblem the wrench term shares the solver's relative accuracy with the
+        // contact terms, which leaves it a few 1e-6 short when fingertips still hover.
+        if residual >= params.residual && residual < POLISH_BELOW {
+            if let Some(step) = super::wrench::solve(&tip_contacts.points, &tip_contacts.normals, mu, &Point3::origin(), target) {
+                if step.residual < residual {
+                    residual = step.residual;
+                    forces = step.forces;
+                }
             }
         }
-        last = Some(Refined { palm_pose, q: q.clone(), forces, contact_points, contact_normals: normals, residual, contact_error, iterations: it, converged, penetration, retreated: false });
-        if converged || it == params.max_iterations {
+        let grasp = contact_error < params.contact_distance
+            && deepest_tip > -params.tip_penetration
+            && samples.depth <= params.penetration_tolerance
+            && !hand.self_collides(&world);
+        let current = Refined {
+            palm_pose,
+            q: q.clone(),
+            forces: forces.clone(),
+            contact_points: tip_contacts.points,
+            contact_normals: tip_contacts.normals,
+            residual,
+            contact_error,
+            iterations: it,
+            converged: grasp && residual < params.residual,
+            penetration: samples.depth,
+            retreated: false,
+        };
+        if current.converged {
+            return current;
+        }
+        if grasp && best.as_ref().is_none_or(|b| residual < b.residual) {
+            best = Some(Refined { iterations: it, ..current.clone() });
+        }
+        last = Some(current);
+        if it == params.max_iterations {
             break;
         }
         // Apply the step: palm twist about the palm origin, then the joints.
         let dp = Vector3::new(dx[0], dx[1], dx[2]);
-        let dth = Vector3::new(dx[3], dx[4], dx[5]);
-        let rot = UnitQuaternion::from_scaled_axis(dth);
+        let rot = UnitQuaternion::from_scaled_axis(Vector3::new(dx[3], dx[4], dx[5]));
         palm_pose = Isometry3::from_parts(Translation3::from(palm_pose.translation.vector + dp), rot * palm_pose.rotation);
         for v in 0..dof {
             q[v] += dx[6 + v];
         }
         hand.kin.clamp(&mut q);
     }
-    let mut out = last.unwrap_or(Refined {
-        palm_pose,
-        q: q.clone(),
+    let iterations = last.as_ref().map_or(0, |l| l.iterations);
+    if let Some(b) = best {
+        return Refined { iterations, ..b };
+    }
+    if let Some(l) = last.filter(|l| l.penetration <= params.penetration_tolerance) {
+        return l;
+    }
+    // Never hand back a penetrating pose: return the last one that kept out, without a grasp.
+    let (pose, qs, depth, retreated) = match safe {
+        Some((pose, qs, depth)) => (pose, qs, depth, true),
+        None => (palm_pose, q, f64::INFINITY, false),
+    };
+    Refined {
+        palm_pose: pose,
+        q: qs,
         forces: Vec::new(),
         contact_points: Vec::new(),
         contact_normals: Vec::new(),
         residual: f64::INFINITY,
         contact_error: f64::INFINITY,
-        iterations: 0,
+        iterations,
         converged: false,
-        penetration: f64::NAN,
-        retreated: false,
-    });
-    if out.penetration.is_nan() {
-        out.penetration = depth_at(&out.palm_pose, &out.q);
+        penetration: depth,
+        retreated,
     }
-    if out.penetration > params.penetration_tolerance {
-        // Never hand back a penetrating pose: return the last one that kept out (unconverged).
-        out.converged = false;
-        match safe {
-            Some((pose, qs, depth)) => {
-                out.palm_pose = pose;
-                out.q = qs;
-                out.penetration = depth;
-                out.retreated = true;
-                out.forces.clear();
-                out.contact_points.clear();
-                out.contact_normals.clear();
-                out.contact_error = f64::INFINITY;
-            }
-            None => out.penetration = f64::INFINITY,
+}
+
+/// The contacting fingertips at one configuration: sphere centres, where they touch (object
+/// frame), inward normals there, signed surface distances of the spheres, and the gradients
+/// of those distances in [palm twist, joints].
+struct TipContacts {
+    centres: Vec<Point3<f64>>,
+    points: Vec<Point3<f64>>,
+    normals: Vec<Vector3<f64>>,
+    phis: Vec<f64>,
+    /// Outward surface gradient at each tip.
+    grads: Vec<Vector3<f64>>,
+    jacobians: Vec<DMatrix<f64>>,
+}
+
+impl TipContacts {
+    fn at(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], origin: &Point3<f64>, tips: &[usize]) -> TipContacts {
+        let mut out = TipContacts { centres: Vec::new(), points: Vec::new(), normals: Vec::new(), phis: Vec::new(), grads: Vec::new(), jacobians: Vec::new() };
+        for &t in tips {
+            let tip = &hand.tips[t];
+            let c = world[tip.link] * tip.offset;
+            let (d, proj) = scene.closest(&c);
+            let away = c - proj;
+            let g = if away.norm() > 1e-12 { away.normalize() * d.signum() } else { -scene.normals[scene.nearest_point(&c).map_or(0, |x| x.0)] };
+            out.phis.push(d - tip.radius);
+            out.grads.push(g);
+            out.normals.push(-g);
+            out.points.push(c - g * tip.radius);
+            out.jacobians.push(point_jacobian(hand, world, tip.link, &c, origin));
+            out.centres.push(c);
         }
+        out
     }
-    out
+}
+
+/// Linearized non-penetration of the hand's collision samples near the surface, the very
+/// points the penetration check judges: row `a` and bound `b` say `a' dx <= b`. Also the
+/// deepest sample (m, 0 when none is inside), which is the configuration's penetration.
+struct SampleRows {
+    rows: Vec<(nalgebra::DVector<f64>, f64)>,
+    depth: f64,
+}
+
+/// Where each collision sample was when its surface distance was last computed, and that
+/// distance. The signed distance is 1-Lipschitz, so a sample that has since moved by `m`
+/// is still at least `d - m` out: while that exceeds the margin it needs no new query, which
+/// spares most queries once the steps get small.
+struct SampleDistances {
+    seen: Vec<Vec<(Point3<f64>, f64)>>,
+}
+
+impl SampleDistances {
+    fn new(hand: &HandModel) -> SampleDistances {
+        SampleDistances { seen: hand.link_points.iter().map(|pts| vec![(Point3::origin(), f64::NEG_INFINITY); pts.len()]).collect() }
+    }
+}
+
+impl SampleRows {
+    fn at(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], origin: &Point3<f64>, known: &mut SampleDistances, params: &RefineParams) -> SampleRows {
+        let mut out = SampleRows { rows: Vec::new(), depth: 0.0 };
+        for link in 0..hand.kin.links.len() {
+            let Some((centre, reach)) = hand.link_bounds[link] else { continue };
+            if scene.signed_distance(&(world[link] * centre)) > reach + params.sample_margin {
+                continue;
+            }
+            for (sample, seen) in hand.link_points[link].iter().zip(known.seen[link].iter_mut()) {
+                let c = world[link] * sample;
+                if seen.1 - (c - seen.0).norm() > params.sample_margin {
+                    continue;
+                }
+                let (d, proj) = scene.closest(&c);
+                *seen = (c, d);
+                out.depth = out.depth.max(-d);
+                let away = c - proj;
+                if d > params.sample_margin || away.norm() < 1e-12 {
+                    continue;
+                }
+                // d + g' J dx >= -allowance. A sample already deeper must not get deeper, so
+                // dx = 0 always satisfies every row and the subproblem stays feasible.
+                let g = away.normalize() * d.signum();
+                let bound = (d + params.sample_allowance).max(0.0);
+                let a = point_jacobian(hand, world, link, &c, origin).transpose() * g;
+                out.rows.push((-a, bound));
+            }
+        }
+        out
+    }
 }
 
 /// [`refine`], and when that does not converge to a collision-free grasp, once more from the
 /// palm pose that fits the rest-pose fingertips onto the goals ([`super::init::fit`]) with the
 /// fingers at rest. A start far off (30 cm away and turned, as in the paper's Table II) can
 /// leave the fingers caught on the wrong side; the fitted pose starts them at their contacts.
-/// Returns the converged attempt, or the first one.
+/// Returns the converged attempt, else the better of the two.
 #[allow(clippy::too_many_arguments)]
 pub fn refine_with_restart(
     scene: &Scene,
@@ -208,18 +301,26 @@ pub fn refine_with_restart(
     target: Option<&Vector6<f64>>,
     params: &RefineParams,
 ) -> Refined {
-    let good = |r: &Refined| r.converged && !hand.self_collides(&hand.poses(&r.q));
     let first = refine(scene, hand, palm_pose, q, tips, goals, mu, target, params);
-    if good(&first) {
+    if first.converged {
         return first;
     }
     let normals: Vec<Vector3<f64>> = goals.iter().map(|g| scene.nearest_point(g).map_or(Vector3::zeros(), |(i, _)| scene.normals[i])).collect();
     let fitted = super::init::fit(hand, goals, &normals, tips);
     let second = refine(scene, hand, fitted, hand.rest.clone(), tips, goals, mu, target, params);
-    if good(&second) {
+    // Converged beats a grasp that stopped short, which beats none; then the lower residual.
+    let rank = |r: &Refined| (r.converged, r.has_grasp(params), -r.residual);
+    if rank(&second) > rank(&first) {
         second
     } else {
         first
+    }
+}
+
+impl Refined {
+    /// Fingertips on the surface, with forces, at a pose that keeps out of the object.
+    pub fn has_grasp(&self, params: &RefineParams) -> bool {
+        !self.retreated && !self.forces.is_empty() && self.contact_error < params.contact_distance && self.penetration <= params.penetration_tolerance
     }
 }
 
@@ -240,17 +341,14 @@ fn point_jacobian(hand: &HandModel, world: &[Isometry3<f64>], link: usize, p: &P
 
 #[allow(clippy::too_many_arguments)]
 fn subproblem(
-    scene: &Scene,
     hand: &HandModel,
     world: &[Isometry3<f64>],
     origin: &Point3<f64>,
     q: &[f64],
     tips: &[usize],
-    phis: &[f64],
-    grads: &[Vector3<f64>],
-    jacs: &[DMatrix<f64>],
+    contacts: &TipContacts,
     aims: &[Vector3<f64>],
-    normals: &[Vector3<f64>],
+    samples: &SampleRows,
     g_map: &DMatrix<f64>,
     mu: f64,
     w: &Vector6<f64>,
@@ -261,13 +359,17 @@ fn subproblem(
     let nx = 6 + dof;
     let k = tips.len();
     let n = nx + 3 * k;
+    let (phis, grads, jacs, normals) = (&contacts.phis, &contacts.grads, &contacts.jacobians, &contacts.normals);
     // Objective 1/2 x'Px + q'x: ||G f - w||^2 + rho sum (phi_k + g_k' J_k dx)^2 + eps |dx|^2.
     let mut p = DMatrix::zeros(n, n);
     let mut lin = nalgebra::DVector::zeros(n);
-    let gtg = g_map.transpose() * g_map;
-    p.view_mut((nx, nx), (3 * k, 3 * k)).copy_from(&(gtg * 2.0));
-    let gw = g_map.transpose() * w * -2.0;
-    lin.rows_mut(nx, 3 * k).copy_from(&gw);
+    // The wrench residual at the current contacts: linear in the forces. (Linearizing it in
+    // the pose as well, through the torque arms, was tried: it pulled tips off their goals
+    // and lowered the Table II success rates, so the pose follows the contact terms alone.)
+    let mut a_wrench = DMatrix::zeros(6, n);
+    a_wrench.view_mut((0, nx), (6, 3 * k)).copy_from(g_map);
+    p += a_wrench.transpose() * &a_wrench * 2.0;
+    lin += a_wrench.transpose() * w * -2.0;
     for kk in 0..k {
         let a = jacs[kk].transpose() * grads[kk]; // nx
         let outer = &a * a.transpose() * (2.0 * params.contact_weight);
@@ -322,26 +424,9 @@ fn subproblem(
         push(&mut rows, &mut b, &[(6 + v, -1.0)], q[v] - var.lower);
         nonneg += 2;
     }
-    let contact_links: Vec<usize> = tips.iter().map(|&t| hand.tips[t].link).collect();
-    for sphere in &hand.spheres {
-        if contact_links.contains(&sphere.link) {
-            continue;
-        }
-        let c = world[sphere.link] * sphere.center;
-        let (d, proj) = scene.closest(&c);
-        let gap = d - sphere.radius - params.clearance;
-        if gap > 0.03 {
-            continue;
-        }
-        let away = c - proj;
-        if away.norm() < 1e-12 {
-            continue;
-        }
-        let g = away.normalize() * d.signum();
-        let a = point_jacobian(hand, world, sphere.link, &c, origin).transpose() * g;
-        // gap + a' dx >= 0  ->  (-a') dx + s = gap
-        let coeffs: Vec<(usize, f64)> = (0..nx).map(|i| (i, -a[i])).collect();
-        push(&mut rows, &mut b, &coeffs, gap);
+    for (a, bound) in &samples.rows {
+        let coeffs: Vec<(usize, f64)> = (0..nx).map(|i| (i, a[i])).collect();
+        push(&mut rows, &mut b, &coeffs, *bound);
         nonneg += 1;
     }
     // Finger against finger: keep self-collision sphere pairs apart, linearized along the line
