@@ -19,7 +19,7 @@ if [ "$what" = labels ] || [ "$what" = all ]; then
     --hand manifests/hands/kinova_3f.toml --hand manifests/hands/forge_hand.toml
 fi
 if [ "$what" = refine ] || [ "$what" = all ]; then
-  ./target/release/contactforge bench-refine "$assets/meshes" --objects 4 --examples 12 \
+  ./target/release/contactforge bench-refine "$assets/meshes" --objects 10 --examples 12 \
     --hand manifests/hands/leap_hand.toml --hand manifests/hands/panda_gripper.toml
 fi
 if [ "$what" = mpm ] || [ "$what" = all ]; then

@@ -442,13 +442,18 @@ fn urdf_articulated_objects_get_joint_space_labels() {
     check_shards(&out, &["--examples", "--articulated", "--hands", "forge_hand"]);
     // Every joint-space label re-validates: force step for its wrench, its generalized force
     // about the joint, and rapier with the part on the joint reaching the target within 1 mm.
-    let mut args = vec!["validate".to_string(), "--report".into(), out.join("validation.json").to_string_lossy().into_owned()];
+    let hands_dir = repo().join("manifests/hands").to_string_lossy().into_owned();
+    let mut args = vec!["validate".to_string(), "--report".into(), out.join("validation.json").to_string_lossy().into_owned(), "--hands-dir".into(), hands_dir];
     args.extend(man["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()));
     let v = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(v.status.success(), "{}", text(&v));
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("validation.json")).unwrap()).unwrap();
     assert!(report["articulated"].as_u64().unwrap() > 0 && report["articulated"] == report["examples"], "{}", text(&v));
     assert_eq!(report["validated"], report["examples"], "joint-space labels fail to validate:\n{}", text(&v));
+    // Recovery in joint space: NMS, initialization, refinement towards the generalized force,
+    // and the joint physics with the refined forces.
+    let recovered = report["recovered"].as_u64().unwrap();
+    assert!(recovered * 4 >= report["examples"].as_u64().unwrap() * 3, "few joint-space labels recovered from their heatmap:\n{}", text(&v));
 }
 
 #[test]

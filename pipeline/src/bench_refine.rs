@@ -14,6 +14,7 @@ use crate::hands::{self, LoadedHand};
 use crate::labels::scene_at;
 use crate::validate::{PHYSICS_STEPS, PHYSICS_TOLERANCE};
 use contactforge_stages::refine::physics;
+use contactforge_stages::refine::wrench::Aim;
 use contactforge_stages::grasp::scene::Scene;
 use contactforge_stages::grasp::Grasp;
 use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
@@ -54,15 +55,16 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                 let goals: Vec<Point3<f64>> = g.contact_points.iter().map(|p| Point3::from(*p)).collect();
                 n += 1;
                 // Force closure is asked only of grasps whose contacts admit it.
-                let modes: Vec<(&str, Option<Vector6<f64>>)> = if g.closure_forces.is_some() {
+                let task = Aim::Wrench(Vector6::from_row_slice(&g.target_wrench));
+                let modes: Vec<(&str, Aim)> = if g.closure_forces.is_some() {
                     n_fc += 1;
-                    vec![("task", Some(Vector6::from_row_slice(&g.target_wrench))), ("closure", None)]
+                    vec![("task", task), ("closure", Aim::ForceClosure)]
                 } else {
-                    vec![("task", Some(Vector6::from_row_slice(&g.target_wrench)))]
+                    vec![("task", task)]
                 };
-                for (mode, target) in modes {
+                for (mode, aim) in modes {
                     let t0 = Instant::now();
-                    let r = refine_with_restart(scene, &hand.model, start, hand.model.rest.clone(), &tips, &goals, g.friction, target.as_ref(), &RefineParams::default());
+                    let r = refine_with_restart(scene, &hand.model, start, hand.model.rest.clone(), &tips, &goals, g.friction, &aim, &RefineParams::default());
                     ms.push(t0.elapsed().as_secs_f64() * 1e3);
                     let world: Vec<Isometry3<f64>> = hand.model.poses(&r.q).into_iter().map(|p| r.palm_pose * p).collect();
                     let depth = (0..hand.model.kin.links.len())
@@ -75,15 +77,14 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                     // object onto the target. Task-oriented refinement aims at the unit wrench,
                     // so its forces are scaled by the label's wrench norm for the push. Force
                     // closure has no motion to reach: there it must converge.
-                    let reached = match target {
-                        Some(_) if on_surface => {
+                    let reached = match aim {
+                        Aim::Wrench(_) if on_surface => {
                             let scale = Vector6::from_row_slice(&g.wrench).norm();
                             let forces: Vec<Vector3<f64>> = r.forces.iter().map(|f| f * scale).collect();
                             let check = physics::check(&scene.points, &targets_of(scene, g), scene.mass, &scene.inertia, &r.contact_points, &forces, g.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
                             check.success
                         }
-                        Some(_) => false,
-                        None => r.converged,
+                        _ => r.converged,
                     };
                     let success = on_surface && reached && depth <= 1e-3 && !crossed;
                     if mode == "task" && r.converged && depth <= 1e-3 && !crossed {
@@ -116,8 +117,9 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
             }
         }
         let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
-        println!("\n{}: success task-oriented {:.1} % of {n} grasps, force closure {:.1} % of the {n_fc} force-closure ones (paper, LeapHand: 91.9 / 95.1 %; our target for LeapHand >= 95 / 95); median {:.1} ms per refinement (target <= 50)",
-            hand.model.name, pct(ok_task, n), pct(ok_fc, n_fc), median(ms));
+        let closure = if n_fc == 0 { "no force-closure grasps among them".to_string() } else { format!("force closure {:.1} % of the {n_fc} force-closure ones", pct(ok_fc, n_fc)) };
+        println!("\n{}: success task-oriented {:.1} % of {n} grasps, {closure} (paper, LeapHand: 91.9 / 95.1 %; our target for LeapHand >= 95 / 95); median {:.1} ms per refinement (target <= 50)",
+            hand.model.name, pct(ok_task, n), median(ms));
         println!("  task-oriented refinements that also reach a wrench residual below 1e-6: {:.1} %", pct(converged_task, n));
         println!("  failures: {}", reasons.iter().map(|(r, c)| format!("{r} {c}")).collect::<Vec<_>>().join(", "));
     }

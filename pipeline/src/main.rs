@@ -193,8 +193,11 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
     },
-    /// Refine one input given as a JSON file ({points, normals, heatmap, wrench?, friction?}):
-    /// NMS contacts, palm initialization, friction-cone forces for the wrench (or force closure).
+    /// Refine one input given as a JSON file ({points, normals, heatmap, wrench? or joint?,
+    /// friction?, mesh?}): NMS contacts, palm initialization, friction-cone forces for the
+    /// wrench (none: force closure; joint {projection, effort}: an articulated object's
+    /// generalized force); with the object's mesh {vertices, faces}, the iterative refinement
+    /// of palm pose, joints and forces.
     Refine {
         input: PathBuf,
         /// Hand config (manifests/hands/*.toml).

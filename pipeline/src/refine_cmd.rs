@@ -1,7 +1,7 @@
 //! `contactforge refine <input.json> --hand <config>`: one input from outside (a trained
 //! network's output, say): an object cloud with inward normals, a contact heatmap, a target
-//! wrench (or none for force closure) and a friction coefficient, and optionally the object's
-//! mesh. Prints NMS contacts, the initialized palm pose with its fingertip assignment, and
+//! wrench (none for force closure, or a generalized force about an articulated object's
+//! joint) and a friction coefficient, and optionally the object's mesh. Prints NMS contacts, the initialized palm pose with its fingertip assignment, and
 //! friction-cone forces for the wrench at the contacts; with a mesh, also the iterative
 //! wrench-based refinement from there (palm pose, joints, forces, residual), which needs the
 //! surface's exact distance.
@@ -22,11 +22,23 @@ struct Input {
     /// Target wrench about the cloud's origin; absent for force closure (w = 0, normalized).
     #[serde(default)]
     wrench: Option<[f64; 6]>,
+    /// Articulated objects, instead of `wrench`: reach the generalized force `effort` about the
+    /// joint, `projection . wrench` (for a revolute joint with unit axis a through o:
+    /// [o x a, a]; prismatic: [a, 0]).
+    #[serde(default)]
+    joint: Option<JointInput>,
     #[serde(default = "default_friction")]
     friction: f64,
     /// The object's surface, in the cloud's frame: enables the refinement.
     #[serde(default)]
     mesh: Option<MeshInput>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JointInput {
+    projection: [f64; 6],
+    effort: f64,
 }
 
 #[derive(Deserialize)]
@@ -61,8 +73,13 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
     let start = init::initialize(&hand.model, &points, &normals, &inp.heatmap, &contacts, extent / 25.0).ok_or_else(|| anyhow::anyhow!("palm initialization failed"))?;
     let cp: Vec<Point3<f64>> = contacts.iter().map(|&i| points[i]).collect();
     let cn: Vec<Vector3<f64>> = contacts.iter().map(|&i| normals[i]).collect();
-    let target = inp.wrench.map(|w| Vector6::from_row_slice(&w));
-    let step = wrench::solve(&cp, &cn, inp.friction, &Point3::origin(), target.as_ref()).ok_or_else(|| anyhow::anyhow!("the force step did not solve"))?;
+    let aim = match (&inp.wrench, &inp.joint) {
+        (Some(_), Some(_)) => anyhow::bail!("{}: give either `wrench` or `joint`, not both", input.display()),
+        (Some(w), None) => wrench::Aim::Wrench(Vector6::from_row_slice(w)),
+        (None, Some(j)) => wrench::Aim::Joint { projection: Vector6::from_row_slice(&j.projection), effort: j.effort },
+        (None, None) => wrench::Aim::ForceClosure,
+    };
+    let step = wrench::solve(&cp, &cn, inp.friction, &Point3::origin(), &aim).ok_or_else(|| anyhow::anyhow!("the force step did not solve"))?;
     let t = start.palm_pose.translation.vector;
     let q = start.palm_pose.rotation.coords;
     let refined = match &inp.mesh {
@@ -72,7 +89,7 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
             let cell = contactforge_stages::grasp::grid_cell(&hand.model, &contactforge_stages::grasp::LabelParams::default());
             let scene = Scene::new(&mesh, &inp.points, &inp.normals, &vec![0; inp.points.len()], 1.0, [[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 1e-3]], cell)
                 .map_err(|e| anyhow::anyhow!("{}: mesh: {e}", input.display()))?;
-            let r = optimize::refine_with_restart(&scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &cp, inp.friction, target.as_ref(), &optimize::RefineParams::default());
+            let r = optimize::refine_with_restart(&scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &cp, inp.friction, &aim, &optimize::RefineParams::default());
             let (rt, rq) = (r.palm_pose.translation.vector, r.palm_pose.rotation.coords);
             serde_json::json!({
                 "converged": r.converged,
@@ -97,7 +114,7 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
         "init_iou": start.iou,
         "forces": step.forces.iter().map(|f| [f.x, f.y, f.z]).collect::<Vec<_>>(),
         "wrench_residual": step.residual,
-        "mode": if target.is_some() { "task" } else { "force_closure" },
+        "mode": match aim { wrench::Aim::Wrench(_) => "task", wrench::Aim::ForceClosure => "force_closure", wrench::Aim::Joint { .. } => "joint" },
         "refined": refined,
         "note": if inp.mesh.is_some() { "palm_pose and forces above: initialization and the force step at the NMS contacts; refined: the iterative refinement from there, fingers starting at rest" } else { "no mesh given: palm pose from fingertip fitting, forces from the exact-cone SOCP at the NMS contacts (add \"mesh\": {vertices, faces} to refine joints and pose)" },
     });

@@ -290,7 +290,7 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         }
         let ok: usize = per_hand.values().map(|e| e.0).sum();
         let _ = write!(h, "<p>{ok} of {} sampled examples validate ({:.1} %){}.</p><div class=\"charts\">", st.validation.len(), pct(ok, st.validation.len()),
-            if st.articulated > 0 { format!("; {} of them are on articulated objects, checked in joint space and not recovered (the refinement has no joint-space mode)", st.articulated) } else { String::new() });
+            if st.articulated > 0 { format!("; {} of them are on articulated objects, validated and recovered in joint space", st.articulated) } else { String::new() });
         h += &bars("validated per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.0, e.1))).collect::<Vec<_>>());
         h += &bars("recovered from the heatmap alone per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.3, e.4))).collect::<Vec<_>>());
         h += "</div><p>Validated: the force step at the stored contacts reproduces the stored wrench and rapier moves the object onto the target within 1 mm. Recovered: NMS contacts from the heatmap, palm initialization, refinement from the rest pose, and the same physics check with the refined forces.</p><ul>";

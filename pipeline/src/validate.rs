@@ -11,7 +11,7 @@
 use crate::hands::{self, LoadedHand};
 use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
 use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
+use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
 use contactforge_stages::refine::{init, nms, physics, wrench};
 use nalgebra::{Matrix3, Point3, Vector3, Vector6};
 use serde::Serialize;
@@ -41,6 +41,8 @@ pub struct ExampleResult {
     index: usize,
     object_id: String,
     pub hand: String,
+    /// On an articulated object: validated and recovered in joint space.
+    pub articulated: bool,
     pub validated: bool,
     pub reason: Option<String>,
     /// None when the hand's config is not at hand (no kinematics to refine with).
@@ -92,9 +94,6 @@ impl<'a> Validator<'a> {
     /// articulated objects, else the label check and the recovery from its heatmap. An object
     /// whose mesh makes no label scene fails its examples with that reason.
     pub fn check(&mut self, shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
-        if e.joint.is_some() {
-            return validate_joint(shard, index, obj, e);
-        }
         let hands_dir = self.hands_dir;
         let hand = self.hands.entry(e.hand.clone()).or_insert_with(|| hand_by_name(hands_dir, &e.hand)).as_ref();
         let scene = match hand {
@@ -104,7 +103,11 @@ impl<'a> Validator<'a> {
             },
             None => None,
         };
-        validate_one(shard, index, obj, e, hand, scene)
+        if e.joint.is_some() {
+            validate_joint(shard, index, obj, e, hand, scene)
+        } else {
+            validate_one(shard, index, obj, e, hand, scene)
+        }
     }
 }
 
@@ -168,7 +171,14 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
     }
     let attempted = results.iter().filter(|r| r.recovered.is_some()).count();
     println!("recovered {} of {attempted} from their heatmap alone (NMS, palm initialization, refinement from the rest pose, physics) ({:.1} %){}", report.recovered, pct(report.recovered, attempted),
-        if articulated > 0 { format!("; the {articulated} articulated ones are not tried (the refinement has no joint-space mode)") } else { String::new() });
+        if articulated > 0 {
+            let of_joint = results.iter().filter(|r| r.articulated && r.recovered.is_some()).count();
+            let ok_joint = results.iter().filter(|r| r.articulated && r.recovered == Some(true)).count();
+            format!("; {ok_joint} of the {of_joint} articulated ones, in joint space (refined towards their generalized force about the joint, joint physics), and {} of the {} others",
+                report.recovered - ok_joint, attempted - of_joint)
+        } else {
+            String::new()
+        });
     for (h, t) in &report.per_hand {
         let tried = t.recovered + t.recovery_failures.values().sum::<usize>();
         println!("  {h}: {} of {tried} ({:.1} %)", t.recovered, pct(t.recovered, tried));
@@ -206,48 +216,88 @@ fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, String> {
     Scene::new(&mesh, &points, &normals, &obj.region_ids, obj.mass_kg, inertia, cell)
 }
 
-/// Steps 1-4 from the heatmap alone: refine from the initialized palm pose with the fingers at
-/// rest towards the stored wrench, then the physics check with the refined forces. Returns
-/// (recovered, reason, iterations, ms).
-fn recover(scene: &Scene, hand: &LoadedHand, start: &init::Init, goals: &[Point3<f64>], e: &ExampleRecord, obj: &ObjectRecord, target: &[Point3<f64>]) -> (bool, Option<String>, usize, f64) {
-    let w = Vector6::from_row_slice(&e.wrench);
+/// What the recovery from the heatmap alone found.
+struct Recovery {
+    /// None when the hand's config is not at hand.
+    recovered: Option<bool>,
+    reason: Option<String>,
+    iterations: usize,
+    ms_refine: f64,
+    nms_recall: f64,
+    init_iou: Option<f64>,
+    ms_init: f64,
+}
+
+/// Steps 1-4 from the heatmap alone: NMS contacts, palm initialization from them, refinement
+/// from there with the fingers at rest towards `aim`, then `physics` with the refined contacts
+/// and forces.
+fn recover(obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>, aim: &wrench::Aim, physics: impl Fn(&Refined) -> physics::PhysicsCheck) -> Recovery {
+    let p3 = |v: &[f32; 3]| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+    let points: Vec<Point3<f64>> = obj.points.iter().map(p3).collect();
+    let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
+    let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+    let extent = (hi - lo).max();
+    let fingers = hand.map_or(e.contact_ids.len().max(1), |h| h.model.tips.len());
+
+    // 1. NMS on the stored heatmap; how many stored contacts it finds again.
+    let radius = extent / 10.0;
+    let picked = nms::nms(&points, &e.heatmap, fingers, radius, 0.5);
+    let found = e.contact_ids.iter().filter(|&&c| picked.iter().any(|&p| (points[p] - points[c as usize]).norm() <= radius)).count();
+    let nms_recall = found as f64 / e.contact_ids.len().max(1) as f64;
+
+    // 2. Palm initialization from those contacts (needs the hand's kinematics).
     let t = Instant::now();
-    let r = refine_with_restart(scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, goals, e.friction, Some(&w), &RefineParams::default());
-    let ms = t.elapsed().as_secs_f64() * 1e3;
-    // A refinement that stops short of a 1e-6 wrench residual with its fingertips on the surface
-    // still recovers the label when its forces produce the target motion: physics decides (a
-    // grasp of one or two contacts seldom matches all six wrench components exactly once its
-    // contacts moved from the stored ones).
-    if r.retreated {
-        return (false, Some("refinement: every grasp it reached penetrates the object".into()), r.iterations, ms);
-    }
-    if r.contact_error >= RefineParams::default().contact_distance {
-        return (false, Some("refinement: fingertips did not reach the surface".into()), r.iterations, ms);
-    }
-    if r.penetration > RefineParams::default().penetration_tolerance {
-        return (false, Some("refinement: the hand penetrates the object".into()), r.iterations, ms);
-    }
-    if hand.model.self_collides(&hand.model.poses(&r.q)) {
-        return (false, Some("refinement: fingers collide".into()), r.iterations, ms);
-    }
-    let inertia = Matrix3::from_row_slice(&obj.inertia);
-    let points: Vec<Point3<f64>> = scene.points.clone();
-    let check = physics::check(&points, target, obj.mass_kg, &inertia, &r.contact_points, &r.forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
-    if check.success {
-        (true, None, r.iterations, ms)
+    let start = hand.and_then(|h| init::initialize(&h.model, &points, &normals, &e.heatmap, &picked, extent / 25.0));
+    let init_iou = start.as_ref().map(|i| i.iou);
+    let ms_init = t.elapsed().as_secs_f64() * 1e3;
+    let mut out = Recovery { recovered: None, reason: None, iterations: 0, ms_refine: 0.0, nms_recall, init_iou, ms_init };
+    let (Some(hand), Some(scene)) = (hand, scene) else { return out };
+    let Some(start) = start else {
+        out.recovered = Some(false);
+        out.reason = Some("palm initialization found no pose".into());
+        return out;
+    };
+
+    // 3. Refinement; 4. physics with what it found.
+    let goals: Vec<Point3<f64>> = picked.iter().map(|&p| points[p]).collect();
+    let t = Instant::now();
+    let r = refine_with_restart(scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &goals, e.friction, aim, &RefineParams::default());
+    out.ms_refine = t.elapsed().as_secs_f64() * 1e3;
+    out.iterations = r.iterations;
+    // A refinement that stops short of a 1e-6 residual with its fingertips on the surface still
+    // recovers the label when its forces produce the target motion: physics decides (a grasp of
+    // one or two contacts seldom matches all six wrench components exactly once its contacts
+    // moved from the stored ones).
+    let failure = if r.retreated {
+        Some("refinement: every grasp it reached penetrates the object".to_string())
+    } else if r.contact_error >= RefineParams::default().contact_distance {
+        Some("refinement: fingertips did not reach the surface".into())
+    } else if r.penetration > RefineParams::default().penetration_tolerance {
+        Some("refinement: the hand penetrates the object".into())
+    } else if hand.model.self_collides(&hand.model.poses(&r.q)) {
+        Some("refinement: fingers collide".into())
+    } else if !physics(&r).success {
+        Some(format!("physics with the refined forces: mean point distance above {} mm{}", PHYSICS_TOLERANCE * 1e3, if r.converged { "" } else { " after an unconverged refinement" }))
     } else {
-        let residual = if r.converged { String::new() } else { format!(" (wrench residual {:.1e})", r.residual) };
-        (false, Some(format!("physics with the refined forces: mean point distance above {} mm{}", PHYSICS_TOLERANCE * 1e3, if residual.is_empty() { "" } else { " after an unconverged refinement" })), r.iterations, ms)
-    }
+        None
+    };
+    out.recovered = Some(failure.is_none());
+    out.reason = failure;
+    out
 }
 
 impl ExampleResult {
+    fn with_recovery(self, r: Recovery) -> ExampleResult {
+        ExampleResult { recovered: r.recovered, recovery_reason: r.reason, refine_iterations: r.iterations, ms_refine: r.ms_refine, nms_recall: r.nms_recall, init_iou: r.init_iou, ms_init: r.ms_init, ..self }
+    }
+
     fn new(shard: &str, index: usize, e: &ExampleRecord) -> ExampleResult {
         ExampleResult {
             shard: shard.into(),
             index,
             object_id: e.object_id.clone(),
             hand: e.hand.clone(),
+            articulated: e.joint.is_some(),
             validated: false,
             reason: None,
             recovered: None,
@@ -272,7 +322,7 @@ fn stored_force_step(e: &ExampleRecord, result: &mut ExampleResult) -> Option<(V
     let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
     let w = Vector6::from_row_slice(&e.wrench);
     let t = Instant::now();
-    let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), Some(&w));
+    let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), &wrench::Aim::Wrench(w));
     result.ms_force = t.elapsed().as_secs_f64() * 1e3;
     let Some(step) = step else {
         result.reason = Some("force step: solver failed".into());
@@ -289,8 +339,10 @@ fn stored_force_step(e: &ExampleRecord, result: &mut ExampleResult) -> Option<(V
 /// An articulated label, in joint space: the force step at its stored contacts reproduces its
 /// wrench; that wrench's generalized force about the object's joint (recomputed from the
 /// joint's axis and origin) is the stored effort; and rapier, with the base fixed and the part
-/// on the joint, moves the cloud onto the target within 1 mm under those forces.
-fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
+/// on the joint, moves the cloud onto the target within 1 mm under those forces. Recovery
+/// refines towards that generalized force (the refinement's joint-space mode) and runs the
+/// same joint physics with the refined forces.
+fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
     let mut result = ExampleResult::new(shard, index, e);
     let (Some(a), Some((_, effort, _))) = (&obj.articulation, &e.joint) else {
         result.reason = Some("articulated example on an object record without a joint".into());
@@ -298,16 +350,10 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
     };
     let points: Vec<Point3<f64>> = obj.points.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
     let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
-    let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
     let revolute = a.joint_kind == "revolute";
     let axis = Vector3::from(a.joint_axis).normalize();
     let origin = Point3::from(a.joint_origin);
-    let projection = if revolute { [origin.coords.cross(&axis).as_slice(), axis.as_slice()].concat() } else { [axis.as_slice(), &[0.0; 3]].concat() };
-    let recomputed: f64 = projection.iter().zip(e.wrench.iter()).map(|(p, w)| p * w).sum();
-    if (recomputed - effort).abs() > 1e-9 * effort.abs().max(1e-9) {
-        result.reason = Some(format!("the wrench's generalized force about the joint is {recomputed:.6e}, the label says {effort:.6e}"));
-        return result;
-    }
+    let projection = if revolute { Vector6::from_row_slice(&[origin.coords.cross(&axis).as_slice(), axis.as_slice()].concat()) } else { Vector6::from_row_slice(&[axis.as_slice(), &[0.0; 3]].concat()) };
     let body = physics::JointBody {
         revolute,
         axis,
@@ -317,8 +363,18 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
         part_inertia: Matrix3::from_row_slice(&a.part_inertia),
     };
     let part: Vec<bool> = a.part_ids.iter().map(|&p| p == 1).collect();
+    let joint_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| physics::check_joint(&points, &part, &target, &body, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    let aim = wrench::Aim::Joint { projection, effort: *effort };
+    result = result.with_recovery(recover(obj, e, hand, scene, &aim, |r| joint_physics(&r.contact_points, &r.forces)));
+
+    let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
+    let recomputed = projection.dot(&Vector6::from_row_slice(&e.wrench));
+    if (recomputed - effort).abs() > 1e-9 * effort.abs().max(1e-9) {
+        result.reason = Some(format!("the wrench's generalized force about the joint is {recomputed:.6e}, the label says {effort:.6e}"));
+        return result;
+    }
     let t = Instant::now();
-    let check = physics::check_joint(&points, &part, &target, &body, &contacts, &step.forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    let check = joint_physics(&contacts, &step.forces);
     result.ms_physics = t.elapsed().as_secs_f64() * 1e3;
     result.physics_mean_error_m = check.mean_error;
     if check.success {
@@ -329,46 +385,21 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
     result
 }
 
+/// A rigid label: the force step at its stored contacts reproduces its wrench and those forces
+/// move the object onto the target (validated); and the recovery from its heatmap towards the
+/// stored wrench, judged by the same physics.
 fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
-    let p3 = |v: &[f32; 3]| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-    let points: Vec<Point3<f64>> = obj.points.iter().map(p3).collect();
-    let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
-    let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
-    let extent = (hi - lo).max();
-    let fingers = hand.map_or(e.contact_ids.len().max(1), |h| h.model.tips.len());
-
-    // 1. NMS on the stored heatmap; how many stored contacts it finds again.
-    let radius = extent / 10.0;
-    let picked = nms::nms(&points, &e.heatmap, fingers, radius, 0.5);
-    let found = e.contact_ids.iter().filter(|&&c| picked.iter().any(|&p| (points[p] - points[c as usize]).norm() <= radius)).count();
-    let nms_recall = found as f64 / e.contact_ids.len().max(1) as f64;
-
-    // 2. Palm initialization from those contacts (needs the hand's kinematics).
-    let t = Instant::now();
-    let start = hand.and_then(|h| init::initialize(&h.model, &points, &normals, &e.heatmap, &picked, extent / 25.0));
-    let init_iou = start.as_ref().map(|i| i.iou);
-    let ms_init = t.elapsed().as_secs_f64() * 1e3;
+    let points: Vec<Point3<f64>> = obj.points.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
     let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
-
-    // Recovery from the heatmap alone (refinement, then physics with its forces).
-    let (recovered, recovery_reason, refine_iterations, ms_refine) = match (hand, scene, &start) {
-        (Some(h), Some(sc), Some(st)) => {
-            let goals: Vec<Point3<f64>> = picked.iter().map(|&p| points[p]).collect();
-            let (ok, why, it, ms) = recover(sc, h, st, &goals, e, obj, &target);
-            (Some(ok), why, it, ms)
-        }
-        (Some(_), Some(_), None) => (Some(false), Some("palm initialization found no pose".into()), 0, 0.0),
-        _ => (None, None, 0, 0.0),
-    };
-
-    let mut result = ExampleResult { recovered, recovery_reason, refine_iterations, ms_refine, nms_recall, init_iou, ms_init, ..ExampleResult::new(shard, index, e) };
-
-    // 3. Force step at the stored contacts for the stored wrench.
-    let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
-    // 4. Physics: those forces, the true mass and inertia, the motion's horizon.
     let inertia = Matrix3::from_row_slice(&obj.inertia);
+    let rigid_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| physics::check(&points, &target, obj.mass_kg, &inertia, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    let aim = wrench::Aim::Wrench(Vector6::from_row_slice(&e.wrench));
+    let mut result = ExampleResult::new(shard, index, e).with_recovery(recover(obj, e, hand, scene, &aim, |r| rigid_physics(&r.contact_points, &r.forces)));
+
+    // Force step at the stored contacts for the stored wrench, then physics with its forces.
+    let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
     let t = Instant::now();
-    let check = physics::check(&points, &target, obj.mass_kg, &inertia, &contacts, &step.forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    let check = rigid_physics(&contacts, &step.forces);
     result.ms_physics = t.elapsed().as_secs_f64() * 1e3;
     result.physics_mean_error_m = check.mean_error;
     if check.success {

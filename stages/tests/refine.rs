@@ -57,7 +57,7 @@ fn force_step_satisfies_its_optimality_conditions() {
         let (p, n) = box_contacts(&raw, 0.05);
         let w = Vector6::from_fn(|i, _| rng.random_range(-1.0..1.0) * if i < 3 { 1.0 } else { 0.05 });
         let mu = rng.random_range(0.2..1.0);
-        let step = wrench::solve(&p, &n, mu, &Point3::origin(), Some(&w)).expect("solved");
+        let step = wrench::solve(&p, &n, mu, &Point3::origin(), &wrench::Aim::Wrench(w)).expect("solved");
         let (st, pf, cone, comp) = kkt_violation(&step.problem);
         let scale = 1.0 + step.problem.q.amax();
         assert!(st < 1e-6 * scale, "stationarity {st}");
@@ -78,7 +78,7 @@ fn force_step_satisfies_its_optimality_conditions() {
                 assert!((&g * &y - w).norm() >= best - 1e-9, "a feasible point beats the solver");
             }
         }
-        let again = wrench::solve(&p, &n, mu, &Point3::origin(), Some(&w)).unwrap();
+        let again = wrench::solve(&p, &n, mu, &Point3::origin(), &wrench::Aim::Wrench(w)).unwrap();
         assert_eq!(again.forces, step.forces, "deterministic");
     }
 }
@@ -87,11 +87,11 @@ fn force_step_satisfies_its_optimality_conditions() {
 fn force_closure_mode_tells_closure_from_non_closure() {
     // Antipodal pinch across x plus a support from below: closure (zero residual).
     let (p, n) = box_contacts(&[[1.0, 0.1, 0.0], [-1.0, 0.1, 0.0], [0.0, -1.0, 0.2]], 0.05);
-    let fc = wrench::solve(&p, &n, 0.5, &Point3::origin(), None).unwrap();
+    let fc = wrench::solve(&p, &n, 0.5, &Point3::origin(), &wrench::Aim::ForceClosure).unwrap();
     assert!(fc.residual < 1e-7, "closure grasp left residual {}", fc.residual);
     // Three contacts on one face push the box away: no balanced normalized forces.
     let (p, n) = box_contacts(&[[1.0, 0.5, 0.5], [1.0, -0.5, 0.5], [1.0, 0.0, -0.5]], 0.05);
-    let open = wrench::solve(&p, &n, 0.5, &Point3::origin(), None).unwrap();
+    let open = wrench::solve(&p, &n, 0.5, &Point3::origin(), &wrench::Aim::ForceClosure).unwrap();
     assert!(open.residual > 0.1, "non-closure grasp balanced: residual {}", open.residual);
 }
 

@@ -5,13 +5,13 @@
 //! trust region. Solved with Clarabel; the pose and joints are updated and the problem rebuilt
 //! around them until the residual and the fingertip distances are small.
 
-use super::wrench::grasp_map;
+use super::wrench::{grasp_map, Aim};
 use crate::grasp::forces::tangent_basis;
 use crate::grasp::scene::Scene;
 use crate::hand::HandModel;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 
 /// Below this wrench residual the forces are re-solved alone at the current contacts.
 const POLISH_BELOW: f64 = 1e-3;
@@ -69,8 +69,8 @@ pub struct Refined {
     pub retreated: bool,
 }
 
-/// Refine from `palm_pose`, joints `q` and `tips[k]` touching near contact `k`, towards the
-/// wrench `target` (`None`: force closure, w = 0 with normal parts summing to 1).
+/// Refine from `palm_pose`, joints `q` and `tips[k]` touching near contact `k`, towards `aim`
+/// (a wrench, force closure, or a generalized force about an articulated object's joint).
 ///
 /// Returns the first iterate that converges; else the best grasp met on the way (fingertips
 /// on the surface, no hand sample deeper than the tolerance, no finger-finger collision, the
@@ -85,12 +85,12 @@ pub fn refine(
     tips: &[usize],
     goals: &[Point3<f64>],
     mu: f64,
-    target: Option<&Vector6<f64>>,
+    aim: &Aim,
     params: &RefineParams,
 ) -> Refined {
     let dof = hand.kin.dof();
     let k = tips.len();
-    let w = target.copied().unwrap_or_else(Vector6::zeros);
+    let (aim_rows, aim_values) = aim.residual_rows();
     let mut best: Option<Refined> = None;
     let mut last: Option<Refined> = None;
     // The last pose known to keep out of the object; a penetrating end falls back to it.
@@ -116,18 +116,19 @@ pub fn refine(
         // A fingertip may hover up to `contact_distance` away, but not sink in further than
         // the penetration tolerance.
         let deepest_tip = tip_contacts.phis.iter().copied().fold(0.0, f64::min);
-        let g_map = grasp_map(&tip_contacts.points, &Point3::origin());
-        let Some((dx, forces)) = subproblem(hand, &world, &origin, &q, tips, &tip_contacts, &aims, &samples, &g_map, mu, &w, target.is_none(), params) else {
+        // The aimed-at rows of the net wrench as a linear map of the forces.
+        let g_map = &aim_rows * grasp_map(&tip_contacts.points, &Point3::origin());
+        let Some((dx, forces)) = subproblem(hand, &world, &origin, &q, tips, &tip_contacts, &aims, &samples, &g_map, mu, &aim_values, aim.is_force_closure(), params) else {
             break;
         };
         let fvec = nalgebra::DVector::from_iterator(3 * k, forces.iter().flat_map(|f| [f.x, f.y, f.z]));
-        let mut residual = (&g_map * fvec - w).norm();
+        let mut residual = (&g_map * fvec - &aim_values).norm();
         let mut forces = forces;
         // Near convergence, the configuration's residual is the force step's alone: in the
         // joint subproblem the wrench term shares the solver's relative accuracy with the
         // contact terms, which leaves it a few 1e-6 short when fingertips still hover.
         if residual >= params.residual && residual < POLISH_BELOW {
-            if let Some(step) = super::wrench::solve(&tip_contacts.points, &tip_contacts.normals, mu, &Point3::origin(), target) {
+            if let Some(step) = super::wrench::solve(&tip_contacts.points, &tip_contacts.normals, mu, &Point3::origin(), aim) {
                 if step.residual < residual {
                     residual = step.residual;
                     forces = step.forces;
@@ -298,16 +299,16 @@ pub fn refine_with_restart(
     tips: &[usize],
     goals: &[Point3<f64>],
     mu: f64,
-    target: Option<&Vector6<f64>>,
+    aim: &Aim,
     params: &RefineParams,
 ) -> Refined {
-    let first = refine(scene, hand, palm_pose, q, tips, goals, mu, target, params);
+    let first = refine(scene, hand, palm_pose, q, tips, goals, mu, aim, params);
     if first.converged {
         return first;
     }
     let normals: Vec<Vector3<f64>> = goals.iter().map(|g| scene.nearest_point(g).map_or(Vector3::zeros(), |(i, _)| scene.normals[i])).collect();
     let fitted = super::init::fit(hand, goals, &normals, tips);
-    let second = refine(scene, hand, fitted, hand.rest.clone(), tips, goals, mu, target, params);
+    let second = refine(scene, hand, fitted, hand.rest.clone(), tips, goals, mu, aim, params);
     // Converged beats a grasp that stopped short, which beats none; then the lower residual.
     let rank = |r: &Refined| (r.converged, r.has_grasp(params), -r.residual);
     if rank(&second) > rank(&first) {
@@ -351,7 +352,7 @@ fn subproblem(
     samples: &SampleRows,
     g_map: &DMatrix<f64>,
     mu: f64,
-    w: &Vector6<f64>,
+    w: &nalgebra::DVector<f64>,
     closure: bool,
     params: &RefineParams,
 ) -> Option<(Vec<f64>, Vec<Vector3<f64>>)> {
@@ -360,14 +361,14 @@ fn subproblem(
     let k = tips.len();
     let n = nx + 3 * k;
     let (phis, grads, jacs, normals) = (&contacts.phis, &contacts.grads, &contacts.jacobians, &contacts.normals);
-    // Objective 1/2 x'Px + q'x: ||G f - w||^2 + rho sum (phi_k + g_k' J_k dx)^2 + eps |dx|^2.
+    // Objective 1/2 x'Px + q'x: ||S G f - t||^2 + rho sum (phi_k + g_k' J_k dx)^2 + eps |dx|^2.
     let mut p = DMatrix::zeros(n, n);
     let mut lin = nalgebra::DVector::zeros(n);
     // The wrench residual at the current contacts: linear in the forces. (Linearizing it in
     // the pose as well, through the torque arms, was tried: it pulled tips off their goals
     // and lowered the Table II success rates, so the pose follows the contact terms alone.)
-    let mut a_wrench = DMatrix::zeros(6, n);
-    a_wrench.view_mut((0, nx), (6, 3 * k)).copy_from(g_map);
+    let mut a_wrench = DMatrix::zeros(g_map.nrows(), n);
+    a_wrench.view_mut((0, nx), (g_map.nrows(), 3 * k)).copy_from(g_map);
     p += a_wrench.transpose() * &a_wrench * 2.0;
     lin += a_wrench.transpose() * w * -2.0;
     for kk in 0..k {

@@ -1,6 +1,8 @@
-//! The force step of refinement (paper eq. 6): f* = argmin ||sum_i G_i f_i - w||^2 with every
-//! f_i in its exact friction cone, an SOCP solved by Clarabel. Force-closure mode asks for
-//! w = 0 with the normal parts summing to 1 (else f = 0 would do).
+//! The force step of refinement (paper eq. 6): f* = argmin ||S sum_i G_i f_i - t||^2 with every
+//! f_i in its exact friction cone, an SOCP solved by Clarabel. For a target wrench S = I and
+//! t = w; force-closure mode asks for w = 0 with the normal parts summing to 1 (else f = 0
+//! would do); articulated mode reaches a generalized force about the object's joint, S the
+//! joint's projection row, the fixed base taking the rest of the wrench.
 
 use crate::grasp::forces::{contact_wrench, tangent_basis};
 use clarabel::algebra::CscMatrix;
@@ -9,7 +11,7 @@ use nalgebra::{DMatrix, DVector, Point3, Vector3, Vector6};
 
 pub struct ForceStep {
     pub forces: Vec<Vector3<f64>>,
-    /// ||sum G_i f_i - w||.
+    /// ||S sum G_i f_i - t||: the net wrench's distance from the aim.
     pub residual: f64,
     /// What the solver saw and returned, for checking optimality: `min 1/2 x'Px + q'x s.t.
     /// Ax + s = b, s in K` with the primal `x`, slacks `s` and duals `z`.
@@ -39,22 +41,49 @@ pub fn grasp_map(points: &[Point3<f64>], com: &Point3<f64>) -> DMatrix<f64> {
     g
 }
 
-/// Solve the force step. `target = None` is force-closure mode.
-pub fn solve(points: &[Point3<f64>], normals: &[Vector3<f64>], mu: f64, com: &Point3<f64>, target: Option<&Vector6<f64>>) -> Option<ForceStep> {
+/// What the forces (and the refinement) aim at.
+#[derive(Clone, Copy, Debug)]
+pub enum Aim {
+    /// This net wrench on the object, about the centre of mass: [force; torque].
+    Wrench(Vector6<f64>),
+    /// Zero net wrench with the normal parts summing to 1.
+    ForceClosure,
+    /// Articulated objects: the generalized force `projection . w` of the net wrench about the
+    /// joint equals `effort`; the fixed base takes the rest.
+    Joint { projection: Vector6<f64>, effort: f64 },
+}
+
+impl Aim {
+    /// The residual is `S w - t` for the net wrench `w`: rows `S` and values `t`.
+    pub fn residual_rows(&self) -> (DMatrix<f64>, DVector<f64>) {
+        match self {
+            Aim::Wrench(w) => (DMatrix::identity(6, 6), DVector::from_column_slice(w.as_slice())),
+            Aim::ForceClosure => (DMatrix::identity(6, 6), DVector::zeros(6)),
+            Aim::Joint { projection, effort } => (DMatrix::from_row_slice(1, 6, projection.as_slice()), DVector::from_element(1, *effort)),
+        }
+    }
+
+    pub fn is_force_closure(&self) -> bool {
+        matches!(self, Aim::ForceClosure)
+    }
+}
+
+/// Solve the force step.
+pub fn solve(points: &[Point3<f64>], normals: &[Vector3<f64>], mu: f64, com: &Point3<f64>, aim: &Aim) -> Option<ForceStep> {
     let k = points.len();
     if k == 0 {
         return None;
     }
     let n = 3 * k;
-    let g = grasp_map(points, com);
-    let w = target.copied().unwrap_or_else(Vector6::zeros);
-    // 1/2 x'Px + q'x = ||Gx - w||^2 - ||w||^2.
+    let (rows, t) = aim.residual_rows();
+    let g = &rows * grasp_map(points, com);
+    // 1/2 x'Px + q'x = ||S G x - t||^2 - ||t||^2.
     let p = g.transpose() * &g * 2.0;
-    let q = -(g.transpose() * w) * 2.0;
+    let q = -(g.transpose() * &t) * 2.0;
     let mut a_rows: Vec<Vec<f64>> = Vec::new();
     let mut b = Vec::new();
     let mut zero_rows = 0;
-    if target.is_none() {
+    if aim.is_force_closure() {
         let mut row = vec![0.0; n];
         for i in 0..k {
             row[3 * i..3 * i + 3].copy_from_slice(normals[i].normalize().as_slice());
@@ -91,7 +120,7 @@ pub fn solve(points: &[Point3<f64>], normals: &[Vector3<f64>], mu: f64, com: &Po
     }
     let x = DVector::from_column_slice(&solver.solution.x);
     let forces: Vec<Vector3<f64>> = (0..k).map(|i| Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2])).collect();
-    let residual = (&g * &x - w).norm();
+    let residual = (&g * &x - t).norm();
     let m = a_rows.len();
     let problem = Problem {
         p,
