@@ -196,31 +196,8 @@ fn ik_reaches_fk_reachable_leap_hand_targets() {
 
 #[test]
 fn refinement_from_ground_truth_converges_where_it_starts() {
-    use contactforge_stages::grasp::palm_isometry;
-    use contactforge_stages::refine::optimize::{refine, RefineParams};
-    use contactforge_stages::refine::wrench::Aim;
-    let hand = forge_hand();
-    let params = LabelParams { examples: 6, ..Default::default() };
-    let scene = box_scene(&params);
-    let ctx = HandContext::new(&hand, &params, 9);
-    let (examples, _) = generate(&scene, &ctx, &params, &mut seed::rng(11));
-    assert!(!examples.is_empty());
-    for e in &examples {
-        let tips: Vec<usize> = e.fingertip_ids.iter().map(|&t| t as usize).collect();
-        let goals: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
-        let w = nalgebra::Vector6::from_row_slice(&e.target_wrench);
-        let r = refine(&scene, &hand, palm_isometry(&e.palm_pose), e.joint_pos.clone(), &tips, &goals, e.friction, &Aim::Wrench(w), &RefineParams::default());
-        assert!(r.converged, "did not converge: residual {:.2e}, fingertip error {:.2} mm", r.residual, r.contact_error * 1e3);
-        for (f, n) in r.forces.iter().zip(&r.contact_normals) {
-            assert!(forces::in_cone(f, n, e.friction * (1.0 + 1e-6)), "a refined force leaves its cone");
-        }
-    }
-}
-
-#[test]
-fn joint_space_refinement_reaches_the_generalized_force() {
-    // Articulated mode: the aim is one generalized force about a hinge (here a line along z
-    // beside the box), `projection . wrench`; the fixed base would take the rest.
+    // Two aims per label: its wrench, and (articulated mode) one generalized force about a
+    // hinge beside the box, `projection . wrench`, the fixed base taking the rest.
     use contactforge_stages::grasp::palm_isometry;
     use contactforge_stages::refine::optimize::{refine, RefineParams};
     use contactforge_stages::refine::wrench::{grasp_map, Aim};
@@ -234,18 +211,24 @@ fn joint_space_refinement_reaches_the_generalized_force() {
     let (axis, origin) = (Vector3::z(), Vector3::new(0.2, -0.1, 0.0));
     let projection = Vector6::from_row_slice(&[origin.cross(&axis).as_slice(), axis.as_slice()].concat());
     for e in &examples {
-        let effort = projection.dot(&Vector6::from_row_slice(&e.wrench));
-        let aim = Aim::Joint { projection, effort };
         let tips: Vec<usize> = e.fingertip_ids.iter().map(|&t| t as usize).collect();
         let goals: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
-        let r = refine(&scene, &hand, palm_isometry(&e.palm_pose), e.joint_pos.clone(), &tips, &goals, e.friction, &aim, &RefineParams::default());
-        assert!(r.converged, "did not converge: residual {:.2e}, fingertip error {:.2} mm", r.residual, r.contact_error * 1e3);
-        // Recompute the generalized force of the returned forces at the returned contacts.
-        let f = nalgebra::DVector::from_iterator(3 * r.forces.len(), r.forces.iter().flat_map(|f| [f.x, f.y, f.z]));
-        let wrench = grasp_map(&r.contact_points, &Point3::origin()) * f;
-        assert!((projection.dot(&Vector6::from_column_slice(wrench.as_slice())) - effort).abs() < 1e-6, "generalized force misses the effort {effort}");
-        for (f, n) in r.forces.iter().zip(&r.contact_normals) {
-            assert!(forces::in_cone(f, n, e.friction * (1.0 + 1e-6)), "a refined force leaves its cone");
+        let effort = projection.dot(&Vector6::from_row_slice(&e.wrench));
+        for aim in [Aim::Wrench(Vector6::from_row_slice(&e.target_wrench)), Aim::Joint { projection, effort }] {
+            let r = refine(&scene, &hand, palm_isometry(&e.palm_pose), e.joint_pos.clone(), &tips, &goals, e.friction, &aim, &RefineParams::default());
+            assert!(r.converged, "{aim:?}: did not converge: residual {:.2e}, fingertip error {:.2} mm", r.residual, r.contact_error * 1e3);
+            for (f, n) in r.forces.iter().zip(&r.contact_normals) {
+                assert!(forces::in_cone(f, n, e.friction * (1.0 + 1e-6)), "a refined force leaves its cone");
+            }
+            // The residual, recomputed from the returned forces at the returned contacts.
+            let f = nalgebra::DVector::from_iterator(3 * r.forces.len(), r.forces.iter().flat_map(|f| [f.x, f.y, f.z]));
+            let net = Vector6::from_column_slice((grasp_map(&r.contact_points, &Point3::origin()) * f).as_slice());
+            let residual = match aim {
+                Aim::Wrench(w) => (net - w).norm(),
+                Aim::Joint { projection, effort } => (projection.dot(&net) - effort).abs(),
+                Aim::ForceClosure => unreachable!(),
+            };
+            assert!(residual < 1e-6, "{aim:?}: the returned forces miss by {residual:.2e}");
         }
     }
 }
@@ -276,6 +259,9 @@ fn refinement_never_returns_a_penetrating_pose() {
             let w = nalgebra::Vector6::from_row_slice(&e.target_wrench);
             let r = refine(&scene, &hand, start, hand.rest.clone(), &tips, &goals, e.friction, &Aim::Wrench(w), &RefineParams::default());
             converged += usize::from(r.converged);
+            // Deterministic: the same inputs give the same pose, joints and forces, bit for bit.
+            let again = refine(&scene, &hand, start, hand.rest.clone(), &tips, &goals, e.friction, &Aim::Wrench(w), &RefineParams::default());
+            assert!(again.palm_pose == r.palm_pose && again.q == r.q && again.forces == r.forces, "refinement is not deterministic");
             // Independent depth check over every collision sample of the returned pose.
             let world: Vec<Isometry3<f64>> = hand.poses(&r.q).into_iter().map(|p| r.palm_pose * p).collect();
             let deepest = (0..hand.kin.links.len())
