@@ -389,12 +389,12 @@ def main():
         if len(pts) != 2048 or np.abs(np.linalg.norm(nrm, axis=1) - 1).max() > 1e-4:
             failures.append(f"{rid}: expected 2048 points with unit normals")
         if args.normals and scale == largest[meta["object_id"]]:
-            # At the object's largest size: thin walls (shells rebuilt from open inputs) cannot
-            # hold a 1 mm step at 5 cm, so the step is checked where the object is biggest.
+            # At the object's largest size, where the cloud stage's inward-step filter works
+            # (a wall can be thick enough at 40 cm and too thin at 5 cm): every point.
             w = winding_numbers(v, f, pts + 1e-3 * nrm)
             inside = (w > 0.5).mean()
             worst_inside = min(worst_inside, inside)
-            if inside < 0.99:
+            if inside < 1.0:
                 failures.append(f"{rid}: only {inside:.2%} of points moved 1 mm along their normal are inside")
         if args.pieces:
             starts_v, starts_f = t["piece_vertex_start"], t["piece_face_start"]

@@ -40,7 +40,7 @@ pub fn reference_script(script: &str, job: &serde_json::Value) -> anyhow::Result
 /// Symmetric Hausdorff distance estimated from 2000 surface samples of each mesh.
 fn hausdorff(a: &TriMesh, b: &TriMesh) -> f64 {
     let one_way = |from: &TriMesh, to: &TriMesh| {
-        let cloud = sample(from, &CloudParams { points: 2000, oversampling: 1, regions: 1 }, 1);
+        let cloud = sample(from, &CloudParams { points: 2000, oversampling: 1, regions: 1, inward_step_m: 0.0 }, 1);
         cloud.points.iter().map(|&p| {
             (0..to.faces.len()).map(|f| { let [x, y, z] = to.triangle(f); point_triangle_distance(p, x, y, z) }).fold(f64::INFINITY, f64::min)
         }).fold(0.0, f64::max)

@@ -1,5 +1,7 @@
 //! Oriented surface point cloud: dense area-weighted samples, thinned by farthest point
-//! sampling, each with the inward normal of the face it lies on.
+//! sampling, each with the inward normal of the face it lies on. Optionally, samples where the
+//! object is too thin along that normal (a fin, a sliver wall) are not taken, so that every
+//! point's inward normal leads into the object.
 
 use crate::mesh::{add, normalized, scale, sub, TriMesh, Vec3};
 use crate::seed;
@@ -14,11 +16,14 @@ pub struct CloudParams {
     pub oversampling: usize,
     /// k-means manipulation regions over the cloud.
     pub regions: usize,
+    /// Every point moved this far (m, at the object's largest size) along its inward normal
+    /// is inside the object: samples on thinner features are not taken (0: take all).
+    pub inward_step_m: f64,
 }
 
 impl Default for CloudParams {
     fn default() -> Self {
-        Self { points: 2048, oversampling: 8, regions: 32 }
+        Self { points: 2048, oversampling: 8, regions: 32, inward_step_m: 1e-3 }
     }
 }
 
@@ -29,12 +34,15 @@ pub struct PointCloud {
     pub normals: Vec<Vec3>,
 }
 
+/// Samples `params.points` points without the inward-step filter.
 pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointCloud {
-    sample_with_faces(mesh, params, seed_value).0
+    sample_with_faces(mesh, params, seed_value, None).0
 }
 
-/// Like [`sample`], also giving the face each point lies on.
-pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> (PointCloud, Vec<usize>) {
+/// Like [`sample`], also giving the face each point lies on. With `inward_step` (mesh units),
+/// only samples whose step that far along their inward normal lands inside the mesh are kept,
+/// unless fewer than `params.points` would remain (an object thin all over keeps them all).
+pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, inward_step: Option<f64>) -> (PointCloud, Vec<usize>) {
     let mut rng = seed::rng(seed_value);
     let areas: Vec<f64> = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).collect();
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -57,12 +65,40 @@ pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64) 
         points.push(add(a, add(scale(sub(b, a), u), scale(sub(c, a), v))));
         faces.push(f);
     }
+    let inward = |f: usize| normalized(scale(mesh.face_cross(f), -1.0));
+    if let Some(inside) = inward_step.filter(|s| *s > 0.0).and_then(|step| steps_inside(mesh, &points, &faces, &inward, step)) {
+        if inside.iter().filter(|&&i| i).count() >= params.points {
+            let kept: Vec<usize> = (0..points.len()).filter(|&i| inside[i]).collect();
+            points = kept.iter().map(|&i| points[i]).collect();
+            faces = kept.iter().map(|&i| faces[i]).collect();
+        }
+    }
     let chosen = farthest_points(&points, params.points);
     let cloud = PointCloud {
         points: chosen.iter().map(|&i| points[i]).collect(),
-        normals: chosen.iter().map(|&i| normalized(scale(mesh.face_cross(faces[i]), -1.0))).collect(),
+        normals: chosen.iter().map(|&i| inward(faces[i])).collect(),
     };
     (cloud, chosen.iter().map(|&i| faces[i]).collect())
+}
+
+/// For each sample: is the point `step` along its face's inward normal inside the mesh? (Exact
+/// distance with pseudo-normals, parry; `None` when the mesh does not build.)
+fn steps_inside(mesh: &TriMesh, points: &[Vec3], faces: &[usize], inward: &dyn Fn(usize) -> Vec3, step: f64) -> Option<Vec<bool>> {
+    use parry3d::math::Vector as PVec;
+    use parry3d::query::PointQuery;
+    use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
+    let vertices = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
+    let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED).ok()?;
+    Some(
+        points
+            .iter()
+            .zip(faces)
+            .map(|(p, &f)| {
+                let q = add(*p, scale(inward(f), step));
+                surface.project_local_point(PVec::new(q[0] as f32, q[1] as f32, q[2] as f32), false).is_inside
+            })
+            .collect(),
+    )
 }
 
 /// Greedy farthest point sampling starting from the first point; ties go to the lower index.

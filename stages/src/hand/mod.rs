@@ -133,7 +133,7 @@ impl HandModel {
         let mut link_points = vec![Vec::new(); kin.links.len()];
         for (m, area) in geometry.collision.iter().zip(&areas) {
             let count = ((spec.collision_points as f64 * area / total_area.max(1e-300)).round() as usize).max(8);
-            let cloud = surface::sample(&m.mesh, &CloudParams { points: count, oversampling: 4, regions: 1 }, rng.random());
+            let cloud = surface::sample(&m.mesh, &CloudParams { points: count, oversampling: 4, regions: 1, inward_step_m: 0.0 }, rng.random());
             link_points[link_index(&kin, m)?].extend(cloud.points.iter().map(|p| Point3::from(*p)));
         }
         let spheres = fit_spheres(&link_points, spec.spheres_per_link, rng.random());

@@ -167,7 +167,7 @@ pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body,
     let placed = mesh.transformed(|v| std::array::from_fn(|a| v[a] * scale + offset[a]));
     let volume = mass.volume * scale.powi(3);
     let filled = fill::fill(&placed, volume, params.particles, seed::derive(seed_value, &["fill"]))?;
-    let cloud_params = CloudParams { points: params.points, oversampling: 8, regions: 1 };
+    let cloud_params = CloudParams { points: params.points, oversampling: 8, regions: 1, inward_step_m: 0.0 };
     let cloud = surface::sample(&placed, &cloud_params, seed::derive(seed_value, &["cloud"]));
     let clusters = regions::kmeans(&cloud.points, params.clusters, seed::derive(seed_value, &["clusters"]));
     let mut sizes = vec![0usize; params.clusters];
