@@ -329,9 +329,6 @@ def main():
 
     checked_meshes = set()
     worst_inside = 1.0
-    largest = {}
-    for _, _, _, (meta, t) in records:
-        largest[meta["object_id"]] = max(largest.get(meta["object_id"], 0.0), float(t["scale_m"]))
     hausdorff_max = 0.0
     for shard, seq, log_time, (meta, t) in records:
         rid = f"{shard}#{seq} {meta['object_id']}@{meta['scale_index']}"
@@ -388,9 +385,9 @@ def main():
             failures.append(f"{rid}: volume_m3 disagrees with the mesh")
         if len(pts) != 2048 or np.abs(np.linalg.norm(nrm, axis=1) - 1).max() > 1e-4:
             failures.append(f"{rid}: expected 2048 points with unit normals")
-        if args.normals and scale == largest[meta["object_id"]]:
-            # At the object's largest size, where the cloud stage's inward-step filter works
-            # (a wall can be thick enough at 40 cm and too thin at 5 cm): every point.
+        if args.normals:
+            # Every point, at every size (the cloud stage drops samples on features too thin
+            # for the step at any of the object's sizes).
             w = winding_numbers(v, f, pts + 1e-3 * nrm)
             inside = (w > 0.5).mean()
             worst_inside = min(worst_inside, inside)

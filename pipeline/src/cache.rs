@@ -7,7 +7,7 @@ use serde::{de::DeserializeOwned, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
-pub const CODE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+cloud.2");
+pub const CODE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+cloud.3");
 
 #[derive(Clone, Debug)]
 pub struct Cache {

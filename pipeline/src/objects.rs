@@ -220,14 +220,14 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
 
         let t = Instant::now();
         let object_seed = seed::derive(recipe.seed, &[&spec.id]);
-        // The inward-step filter works at the object's largest size, in mesh (unit-box) units.
-        let largest = crate::run::scales_for(recipe, &spec.id).into_iter().fold(0.0, f64::max);
-        let inward_step = (largest > 0.0).then(|| recipe.cloud.inward_step_m / largest);
-        let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string(), &format!("{inward_step:?}")]);
+        // The inward step holds at every size of the object: in mesh (unit-box) units, one
+        // step per scale.
+        let inward_steps: Vec<f64> = crate::run::scales_for(recipe, &spec.id).into_iter().filter(|s| *s > 0.0).map(|s| recipe.cloud.inward_step_m / s).collect();
+        let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string(), &format!("{inward_steps:?}")]);
         let computed = if cache.contains("cloud", &ckey) {
             Ok(((), true))
         } else {
-            let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]), inward_step);
+            let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]), &inward_steps);
             let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
             let part_ids = match &prepared.articulation {
                 Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),

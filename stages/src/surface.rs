@@ -16,7 +16,7 @@ pub struct CloudParams {
     pub oversampling: usize,
     /// k-means manipulation regions over the cloud.
     pub regions: usize,
-    /// Every point moved this far (m, at the object's largest size) along its inward normal
+    /// Every point moved this far (m, at each of the object's sizes) along its inward normal
     /// is inside the object: samples on thinner features are not taken (0: take all).
     pub inward_step_m: f64,
 }
@@ -36,13 +36,13 @@ pub struct PointCloud {
 
 /// Samples `params.points` points without the inward-step filter.
 pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointCloud {
-    sample_with_faces(mesh, params, seed_value, None).0
+    sample_with_faces(mesh, params, seed_value, &[]).0
 }
 
-/// Like [`sample`], also giving the face each point lies on. With `inward_step` (mesh units),
-/// only samples whose step that far along their inward normal lands inside the mesh are kept,
-/// unless fewer than `params.points` would remain (an object thin all over keeps them all).
-pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, inward_step: Option<f64>) -> (PointCloud, Vec<usize>) {
+/// Like [`sample`], also giving the face each point lies on. With `inward_steps` (mesh units),
+/// only samples whose every step that far along their inward normal lands inside the mesh are
+/// kept, unless fewer than `params.points` would remain (an object thin all over keeps all).
+pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, inward_steps: &[f64]) -> (PointCloud, Vec<usize>) {
     let mut rng = seed::rng(seed_value);
     let areas: Vec<f64> = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).collect();
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -66,7 +66,8 @@ pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, 
         faces.push(f);
     }
     let inward = |f: usize| normalized(scale(mesh.face_cross(f), -1.0));
-    if let Some(inside) = inward_step.filter(|s| *s > 0.0).and_then(|step| steps_inside(mesh, &points, &faces, &inward, step)) {
+    let steps: Vec<f64> = inward_steps.iter().copied().filter(|s| *s > 0.0).collect();
+    if let Some(inside) = (!steps.is_empty()).then(|| steps_inside(mesh, &points, &faces, &inward, &steps)).flatten() {
         if inside.iter().filter(|&&i| i).count() >= params.points {
             let kept: Vec<usize> = (0..points.len()).filter(|&i| inside[i]).collect();
             points = kept.iter().map(|&i| points[i]).collect();
@@ -81,9 +82,9 @@ pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, 
     (cloud, chosen.iter().map(|&i| faces[i]).collect())
 }
 
-/// For each sample: is the point `step` along its face's inward normal inside the mesh? (Exact
-/// distance with pseudo-normals, parry; `None` when the mesh does not build.)
-fn steps_inside(mesh: &TriMesh, points: &[Vec3], faces: &[usize], inward: &dyn Fn(usize) -> Vec3, step: f64) -> Option<Vec<bool>> {
+/// For each sample: is the point each of `steps` along its face's inward normal inside the
+/// mesh? (Exact distance with pseudo-normals, parry; `None` when the mesh does not build.)
+fn steps_inside(mesh: &TriMesh, points: &[Vec3], faces: &[usize], inward: &dyn Fn(usize) -> Vec3, steps: &[f64]) -> Option<Vec<bool>> {
     use parry3d::math::Vector as PVec;
     use parry3d::query::PointQuery;
     use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
@@ -94,8 +95,11 @@ fn steps_inside(mesh: &TriMesh, points: &[Vec3], faces: &[usize], inward: &dyn F
             .iter()
             .zip(faces)
             .map(|(p, &f)| {
-                let q = add(*p, scale(inward(f), step));
-                surface.project_local_point(PVec::new(q[0] as f32, q[1] as f32, q[2] as f32), false).is_inside
+                let n = inward(f);
+                steps.iter().all(|&step| {
+                    let q = add(*p, scale(n, step));
+                    surface.project_local_point(PVec::new(q[0] as f32, q[1] as f32, q[2] as f32), false).is_inside
+                })
             })
             .collect(),
     )
