@@ -29,21 +29,25 @@ pub fn check(
 ) -> PhysicsCheck {
     let force: Vector3<f64> = forces.iter().sum();
     let torque: Vector3<f64> = contacts.iter().zip(forces).map(|(p, f)| p.coords.cross(f)).sum();
-    let v = |x: Vector3<f64>| Vector::new(x.x as f32, x.y as f32, x.z as f32);
     let mut world = empty_world(dt, steps);
     let props = MassProperties::with_inertia_matrix(Vector::ZERO, mass as f32, to_rapier(inertia));
     let body = RigidBodyBuilder::dynamic().additional_mass_properties(props).can_sleep(false).build();
     let handle = world.insert_body(body);
-    {
-        let b = &mut world.bodies[handle];
-        b.add_force(v(force), true);
-        b.add_torque(v(torque), true);
-    }
+    let pose = push(&mut world, handle, &force, &torque, steps);
+    compare(points, target, |_| true, &pose, tolerance)
+}
+
+/// Apply a constant force and torque (about the body's centre of mass) to `body` and step the
+/// world `steps` times; where the body ends up.
+fn push(world: &mut PhysicsWorld, body: RigidBodyHandle, force: &Vector3<f64>, torque: &Vector3<f64>, steps: usize) -> Pose {
+    let v = |x: &Vector3<f64>| Vector::new(x.x as f32, x.y as f32, x.z as f32);
+    let b = &mut world.bodies[body];
+    b.add_force(v(force), true);
+    b.add_torque(v(torque), true);
     for _ in 0..steps {
         world.step();
     }
-    let pose = *world.bodies[handle].position();
-    compare(points, target, |_| true, &pose, tolerance)
+    *world.bodies[body].position()
 }
 
 /// No gravity (the labels' motions come from the contact forces alone), `steps` steps over `dt`.
@@ -116,20 +120,12 @@ pub fn check_joint(
     } else {
         world.insert_impulse_joint(base, moving, PrismaticJointBuilder::new(axis).local_anchor1(anchor).local_anchor2(anchor));
     }
-    {
-        // Force and torque about the part's centre of mass, computed here: before the first
-        // step rapier has not placed the body's world centre of mass yet, so
-        // `add_force_at_point` would take torques about the origin.
-        let force: Vector3<f64> = forces.iter().sum();
-        let torque: Vector3<f64> = contacts.iter().zip(forces).map(|(p, f)| (p - joint.part_com).cross(f)).sum();
-        let b = &mut world.bodies[moving];
-        b.add_force(v(force), true);
-        b.add_torque(v(torque), true);
-    }
-    for _ in 0..steps {
-        world.step();
-    }
-    let pose = *world.bodies[moving].position();
+    // Force and torque about the part's centre of mass, computed here: before the first step
+    // rapier has not placed the body's world centre of mass yet, so `add_force_at_point`
+    // would take torques about the origin.
+    let force: Vector3<f64> = forces.iter().sum();
+    let torque: Vector3<f64> = contacts.iter().zip(forces).map(|(p, f)| (p - joint.part_com).cross(f)).sum();
+    let pose = push(&mut world, moving, &force, &torque, steps);
     compare(points, target, |i| part[i], &pose, tolerance)
 }
 
