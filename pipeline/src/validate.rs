@@ -10,6 +10,7 @@
 
 use crate::hands::{self, LoadedHand};
 use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
+use contactforge_stages::articulated::{self, Joint, JointKind};
 use contactforge_stages::grasp::scene::Scene;
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
 use contactforge_stages::refine::{init, nms, physics, wrench};
@@ -232,8 +233,7 @@ struct Recovery {
 /// from there with the fingers at rest towards `aim`, then `physics` with the refined contacts
 /// and forces.
 fn recover(obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>, aim: &wrench::Aim, physics: impl Fn(&Refined) -> physics::PhysicsCheck) -> Recovery {
-    let p3 = |v: &[f32; 3]| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-    let points: Vec<Point3<f64>> = obj.points.iter().map(p3).collect();
+    let points = cloud_of(obj);
     let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
     let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
     let extent = (hi - lo).max();
@@ -287,6 +287,19 @@ fn recover(obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, sce
 }
 
 impl ExampleResult {
+    /// The physics check with the stored forces decides `validated` (timed); `why` words a miss.
+    fn judge_stored(&mut self, check: impl FnOnce() -> physics::PhysicsCheck, why: impl FnOnce(&physics::PhysicsCheck) -> String) {
+        let t = Instant::now();
+        let c = check();
+        self.ms_physics = t.elapsed().as_secs_f64() * 1e3;
+        self.physics_mean_error_m = c.mean_error;
+        if c.success {
+            self.validated = true;
+        } else {
+            self.reason = Some(why(&c));
+        }
+    }
+
     fn with_recovery(self, r: Recovery) -> ExampleResult {
         ExampleResult { recovered: r.recovered, recovery_reason: r.reason, refine_iterations: r.iterations, ms_refine: r.ms_refine, nms_recall: r.nms_recall, init_iou: r.init_iou, ms_init: r.ms_init, ..self }
     }
@@ -348,12 +361,12 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
         result.reason = Some("articulated example on an object record without a joint".into());
         return result;
     };
-    let points: Vec<Point3<f64>> = obj.points.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
-    let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
-    let revolute = a.joint_kind == "revolute";
+    let (points, target) = cloud_and_target(obj, e);
+    let revolute = a.joint_kind == JointKind::Revolute.as_str();
     let axis = Vector3::from(a.joint_axis).normalize();
     let origin = Point3::from(a.joint_origin);
-    let projection = if revolute { Vector6::from_row_slice(&[origin.coords.cross(&axis).as_slice(), axis.as_slice()].concat()) } else { Vector6::from_row_slice(&[axis.as_slice(), &[0.0; 3]].concat()) };
+    let joint = Joint { kind: if revolute { JointKind::Revolute } else { JointKind::Prismatic }, axis: a.joint_axis, origin: a.joint_origin, range: [0.0; 2] };
+    let projection = Vector6::from(articulated::projection(&joint));
     let body = physics::JointBody {
         revolute,
         axis,
@@ -373,15 +386,7 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
         result.reason = Some(format!("the wrench's generalized force about the joint is {recomputed:.6e}, the label says {effort:.6e}"));
         return result;
     }
-    let t = Instant::now();
-    let check = joint_physics(&contacts, &step.forces);
-    result.ms_physics = t.elapsed().as_secs_f64() * 1e3;
-    result.physics_mean_error_m = check.mean_error;
-    if check.success {
-        result.validated = true;
-    } else {
-        result.reason = Some(format!("joint physics: mean point distance {:.2} mm above {} mm", check.mean_error * 1e3, PHYSICS_TOLERANCE * 1e3));
-    }
+    result.judge_stored(|| joint_physics(&contacts, &step.forces), |c| format!("joint physics: mean point distance {:.2} mm above {} mm", c.mean_error * 1e3, PHYSICS_TOLERANCE * 1e3));
     result
 }
 
@@ -389,8 +394,7 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
 /// move the object onto the target (validated); and the recovery from its heatmap towards the
 /// stored wrench, judged by the same physics.
 fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
-    let points: Vec<Point3<f64>> = obj.points.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
-    let target: Vec<Point3<f64>> = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
+    let (points, target) = cloud_and_target(obj, e);
     let inertia = Matrix3::from_row_slice(&obj.inertia);
     let rigid_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| physics::check(&points, &target, obj.mass_kg, &inertia, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
     let aim = wrench::Aim::Wrench(Vector6::from_row_slice(&e.wrench));
@@ -398,14 +402,17 @@ fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord
 
     // Force step at the stored contacts for the stored wrench, then physics with its forces.
     let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
-    let t = Instant::now();
-    let check = rigid_physics(&contacts, &step.forces);
-    result.ms_physics = t.elapsed().as_secs_f64() * 1e3;
-    result.physics_mean_error_m = check.mean_error;
-    if check.success {
-        result.validated = true;
-    } else {
-        result.reason = Some(format!("physics: mean point distance above {} mm", PHYSICS_TOLERANCE * 1e3));
-    }
+    result.judge_stored(|| rigid_physics(&contacts, &step.forces), |_| format!("physics: mean point distance above {} mm", PHYSICS_TOLERANCE * 1e3));
     result
+}
+
+/// The object record's cloud, and where the example's target motion takes it.
+fn cloud_and_target(obj: &ObjectRecord, e: &ExampleRecord) -> (Vec<Point3<f64>>, Vec<Point3<f64>>) {
+    let points = cloud_of(obj);
+    let target = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
+    (points, target)
+}
+
+fn cloud_of(obj: &ObjectRecord) -> Vec<Point3<f64>> {
+    obj.points.iter().map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect()
 }
