@@ -15,8 +15,7 @@ use crate::labels::scene_at;
 use crate::validate::{PHYSICS_STEPS, PHYSICS_TOLERANCE};
 use contactforge_stages::refine::physics;
 use contactforge_stages::refine::wrench::Aim;
-use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::grasp::Grasp;
+use contactforge_stages::grasp::forces::Motion;
 use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
 use contactforge_stages::seed;
@@ -42,6 +41,7 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                 scenes.push(scene_at(&o.prepared, &o.cloud, &o.regions, &[], recipe.objects.density, s, cell)?);
             }
         }
+        let refine_params = RefineParams::default();
         let mut rng = seed::rng(9);
         let (mut ok_task, mut ok_fc, mut n, mut n_fc, mut converged_task) = (0, 0, 0, 0, 0);
         let mut ms = Vec::new();
@@ -53,6 +53,8 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                 let start = perturb(&truth, &hand, &mut rng);
                 let tips: Vec<usize> = g.fingertip_ids.iter().map(|&t| t as usize).collect();
                 let goals: Vec<Point3<f64>> = g.contact_points.iter().map(|p| Point3::from(*p)).collect();
+                let motion = Motion { translation: Vector3::from(g.translation), rotation: Vector3::from(g.rotation) };
+                let targets: Vec<Point3<f64>> = scene.points.iter().map(|p| motion.apply(p)).collect();
                 n += 1;
                 // Force closure is asked only of grasps whose contacts admit it.
                 let task = Aim::Wrench(Vector6::from_row_slice(&g.target_wrench));
@@ -64,15 +66,12 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                 };
                 for (mode, aim) in modes {
                     let t0 = Instant::now();
-                    let r = refine_with_restart(scene, &hand.model, start, hand.model.rest.clone(), &tips, &goals, g.friction, &aim, &RefineParams::default());
+                    let r = refine_with_restart(scene, &hand.model, start, hand.model.rest.clone(), &tips, &goals, g.friction, &aim, &refine_params);
                     ms.push(t0.elapsed().as_secs_f64() * 1e3);
-                    let world: Vec<Isometry3<f64>> = hand.model.poses(&r.q).into_iter().map(|p| r.palm_pose * p).collect();
-                    let depth = (0..hand.model.kin.links.len())
-                        .flat_map(|l| hand.model.link_points[l].iter().map(move |p| (l, *p)))
-                        .map(|(l, p)| -scene.signed_distance(&(world[l] * p)))
-                        .fold(0.0, f64::max);
+                    // `r.penetration` is the deepest of all the hand's collision samples.
+                    let penetrates = r.penetration > refine_params.penetration_tolerance;
                     let crossed = hand.model.self_collides(&hand.model.poses(&r.q));
-                    let on_surface = !r.retreated && r.contact_error < RefineParams::default().contact_distance;
+                    let on_surface = !r.retreated && r.contact_error < refine_params.contact_distance;
                     // The paper's rigid success: a penetration-free grasp whose forces move the
                     // object onto the target. Task-oriented refinement aims at the unit wrench,
                     // so its forces are scaled by the label's wrench norm for the push. Force
@@ -81,13 +80,14 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                         Aim::Wrench(_) if on_surface => {
                             let scale = Vector6::from_row_slice(&g.wrench).norm();
                             let forces: Vec<Vector3<f64>> = r.forces.iter().map(|f| f * scale).collect();
-                            let check = physics::check(&scene.points, &targets_of(scene, g), scene.mass, &scene.inertia, &r.contact_points, &forces, g.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+                            let check = physics::check(&scene.points, &targets, scene.mass, &scene.inertia, &r.contact_points, &forces, g.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
                             check.success
                         }
                         _ => r.converged,
                     };
-                    let success = on_surface && reached && depth <= 1e-3 && !crossed;
-                    if mode == "task" && r.converged && depth <= 1e-3 && !crossed {
+                    let success = on_surface && reached && !penetrates && !crossed;
+                    // Converged implies on the surface, no penetration and no finger collision.
+                    if mode == "task" && r.converged {
                         converged_task += 1;
                     }
                     if success {
@@ -97,7 +97,7 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                             "no penetration-free grasp reached"
                         } else if !on_surface {
                             "fingertips off the surface"
-                        } else if depth > 1e-3 {
+                        } else if penetrates {
                             "penetration"
                         } else if crossed {
                             "finger-finger collision"
@@ -133,10 +133,4 @@ fn perturb(truth: &Isometry3<f64>, hand: &LoadedHand, rng: &mut impl Rng) -> Iso
     let shift = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize() * rng.random_range(0.0..0.05);
     let origin = Point3::from(truth.translation.vector) - approach * 0.3 + shift;
     Isometry3::from_parts(Translation3::from(origin.coords), turn * truth.rotation)
-}
-
-/// The label's target cloud: every scene point moved by the grasp's rigid motion.
-fn targets_of(scene: &Scene, g: &Grasp) -> Vec<Point3<f64>> {
-    let rotation = UnitQuaternion::from_scaled_axis(Vector3::from(g.rotation));
-    scene.points.iter().map(|p| rotation * p + Vector3::from(g.translation)).collect()
 }
