@@ -669,3 +669,62 @@ release_time = 0.2
     let st = run(&["status", dir.join("ray").to_str().unwrap()]);
     assert!(st.status.success() && text(&st).contains("complete, 8 shards"), "{}", text(&st));
 }
+
+/// Copies a folder tree (the recipe's folder: a stand-in for a checkout living elsewhere).
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
+#[test]
+fn demo_shards_do_not_depend_on_where_the_run_starts() {
+    let probe = Command::new(python()).args(["-c", "import ray"]).output().expect("python runs");
+    assert!(probe.status.success(), "ray is not installed in .venv (scripts/setup.sh installs requirements.txt): {}", text(&probe));
+    let dir = scratch("anywhere");
+    let recipe = repo().join("manifests/demo.toml");
+    let start = |cwd: &Path, recipe: &str, out: &Path| {
+        let o = Command::new(exe()).current_dir(cwd).args(["run", recipe, "--out", out.to_str().unwrap(), "--threads", "2"]).output().expect("contactforge starts");
+        assert!(o.status.success(), "run {recipe} from {}: {}", cwd.display(), text(&o));
+    };
+    // (a) From the project root with a relative recipe path, as scripts/demo.sh does.
+    let root_run = dir.join("root");
+    start(&repo(), "manifests/demo.toml", &root_run);
+    let reference = shard_bytes(&root_run);
+    assert!(reference.len() >= 10, "the demo should write its 13 shards, found {}", reference.len());
+    // (b) From another folder with an absolute recipe path.
+    let elsewhere = dir.join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let absolute_run = dir.join("absolute");
+    start(&elsewhere, recipe.to_str().unwrap(), &absolute_run);
+    // (c) A copy of the recipe's folder (recipe and hands) somewhere else, run by a relative path
+    // from yet another folder.
+    copy_tree(&repo().join("manifests"), &dir.join("copy/checkout/manifests"));
+    let copy_run = dir.join("copy-run");
+    start(&dir.join("copy"), "checkout/manifests/demo.toml", &copy_run);
+    // (d) Through Ray, two workers of one thread each (the script makes the recipe path absolute).
+    let ray_run = dir.join("ray");
+    let o = Command::new(python())
+        .current_dir(&elsewhere)
+        .arg(repo().join("scripts/ray_generate.py"))
+        .arg(&recipe)
+        .args(["--out", ray_run.to_str().unwrap(), "--workers", "2", "--threads", "1", "--num-cpus", "2", "--binary", exe()])
+        .output()
+        .expect("python runs");
+    assert!(o.status.success(), "ray_generate.py: {}", text(&o));
+    for (label, run_dir) in [("absolute path from another folder", &absolute_run), ("copy of the checkout", &copy_run), ("ray_generate.py", &ray_run)] {
+        let files = shard_bytes(run_dir);
+        let names = |v: &[(String, Vec<u8>)]| v.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
+        assert_eq!(names(&files), names(&reference), "{label}: other shard files");
+        for ((name, bytes), (_, want)) in files.iter().zip(&reference) {
+            assert!(bytes == want, "{label}: {name} differs from the run started at the project root");
+        }
+    }
+}

@@ -4,13 +4,14 @@
 
 use crate::bench::cpu_seconds;
 use crate::hands::{self, LoadedHand};
-use crate::objects::prepare;
+use crate::objects::{object_cloud, prepare};
+use anyhow::Context;
 use crate::recipe::Recipe;
 use crate::sources;
 use crate::labels::scene_at;
 use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams, Stats};
 use contactforge_stages::hand::ik::{self, IkParams};
-use contactforge_stages::{regions, seed, surface};
+use contactforge_stages::{seed, surface};
 use nalgebra::Point3;
 use rand::Rng;
 use std::path::{Path, PathBuf};
@@ -31,22 +32,37 @@ pub struct Preprocessed {
 }
 
 /// The first `count` .obj meshes of a folder through the object stages (default settings, no
-/// CoACD): what the label and refinement benches start from, not timed.
+/// CoACD; the same `prepare` and cloud functions a run calls): what the label and refinement
+/// benches start from, not timed. An object the stages refuse (say, too thin) is skipped, said
+/// and counted, and the bench goes on with the rest.
 pub fn preprocess(meshes: &Path, count: usize) -> anyhow::Result<(Recipe, Vec<Preprocessed>)> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(meshes)?.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.extension().is_some_and(|e| e == "obj")).collect();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(meshes)
+        .with_context(|| format!("cannot read the mesh folder {}", meshes.display()))?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "obj"))
+        .collect();
     files.sort();
     files.truncate(count);
     anyhow::ensure!(!files.is_empty(), "no .obj meshes in {}", meshes.display());
-    let list: Vec<String> = files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap().to_string_lossy())).collect();
+    let list: Vec<String> = files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap_or_else(|_| f.clone()).to_string_lossy())).collect();
     let recipe = Recipe::parse(&format!("name = \"bench\"\n[[sources]]\nfiles = [{}]\n", list.join(", ")))?;
     let mut objects = Vec::new();
+    let mut skipped = Vec::new();
     for spec in sources::expand(&recipe)? {
-        let prepared = prepare(&spec, &recipe)?;
-        let s = seed::derive(0, &[&spec.id]);
-        let cloud = surface::sample(&prepared.mesh, &recipe.cloud, s);
-        let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, s);
-        objects.push(Preprocessed { id: spec.id.clone(), prepared, cloud, regions });
+        match prepare(&spec, &recipe) {
+            Ok(prepared) => {
+                let c = object_cloud(&prepared, &recipe, &spec.id);
+                objects.push(Preprocessed { id: spec.id.clone(), prepared, cloud: c.cloud, regions: c.regions });
+            }
+            Err(e) => {
+                println!("skipped {}: {e:#}", spec.source);
+                skipped.push(spec.id);
+            }
+        }
     }
+    println!("objects: {} measured, {} skipped (refused by the object stages)", objects.len(), skipped.len());
+    anyhow::ensure!(!objects.is_empty(), "every mesh in {} was refused by the object stages", meshes.display());
     Ok((recipe, objects))
 }
 
@@ -59,7 +75,7 @@ pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
     let params = LabelParams { examples: b.examples, ..LabelParams::default() };
     let mut loaded = Vec::new();
     for h in &b.hands {
-        loaded.push(hands::load(h, 0)?);
+        loaded.push(hands::load(h)?);
     }
     for hand in &loaded {
         bench_hand(hand, &objects, &scales, &params, &recipe)?;
@@ -73,7 +89,7 @@ pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
 }
 
 fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], params: &LabelParams, recipe: &Recipe) -> anyhow::Result<()> {
-    let ctx = HandContext::new(&hand.model, params, 0);
+    let ctx = HandContext::new(&hand.model, params);
     let mut stats = Stats::default();
     let mut produced = 0usize;
     let t0 = cpu_seconds(libc::RUSAGE_THREAD);

@@ -31,9 +31,9 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
  println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts;");
     println!(" success: on the surface, penetration <= 1 mm, no finger collision, and physics reaches the target within 1 mm (task) or the residual < 1e-6 (force closure))");
     for h in hands_cfg {
-        let hand: LoadedHand = hands::load(h, 0)?;
+        let hand: LoadedHand = hands::load(h)?;
         let params = LabelParams { examples, ..LabelParams::default() };
-        let ctx = HandContext::new(&hand.model, &params, 0);
+        let ctx = HandContext::new(&hand.model, &params);
         let cell = grid_cell(&hand.model, &params);
         let mut scenes = Vec::new();
         for o in &objects_ready {

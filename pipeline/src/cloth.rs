@@ -50,7 +50,7 @@ pub fn garments(recipe: &Recipe, c: &Cloth) -> anyhow::Result<Vec<GarmentSpec>> 
             k += 1;
             id = format!("cloth-{stem}-{k}");
         }
-        out.push(GarmentSpec { id, source: f.to_string_lossy().into_owned(), kind: GarmentKind::File(f) });
+        out.push(GarmentSpec { id, source: crate::sources::recipe_relative(recipe, &f), kind: GarmentKind::File(f) });
     }
     for outline in &c.outlines {
         for i in 0..c.per_outline {

@@ -23,8 +23,8 @@ pub struct Labeler<'h> {
 }
 
 impl<'h> Labeler<'h> {
-    pub fn new(hands: &'h [LoadedHand], labels: &RigidLabels, seed_value: u64) -> Labeler<'h> {
-        let contexts = hands.iter().map(|h| HandContext::new(&h.model, &labels.params, seed_value)).collect();
+    pub fn new(hands: &'h [LoadedHand], labels: &RigidLabels) -> Labeler<'h> {
+        let contexts = hands.iter().map(|h| HandContext::new(&h.model, &labels.params)).collect();
         Labeler { hands, contexts, params: labels.params.clone() }
     }
 }
@@ -171,17 +171,24 @@ pub fn example_records(
 pub fn hand_record(h: &LoadedHand) -> HandRecord {
     let m = &h.model;
     let f32s = |v: &[[f64; 3]]| v.iter().map(|p| p.map(|c| c as f32)).collect();
+    let link = |l: usize| m.kin.links[l].name.clone();
     HandRecord {
         name: m.name.clone(),
-        urdf: h.urdf.to_string_lossy().into_owned(),
+        urdf: h.urdf_in_config.clone(),
         content_hash: h.content_hash.clone(),
-        palm_link: m.kin.links[m.palm].name.clone(),
+        palm_link: link(m.palm),
         joint_names: m.kin.variables.iter().map(|v| v.name.clone()).collect(),
-        fingertip_links: m.tips.iter().map(|t| m.kin.links[t.link].name.clone()).collect(),
+        fingertip_links: m.tips.iter().map(|t| link(t.link)).collect(),
         lower: m.kin.variables.iter().map(|v| v.lower).collect(),
         upper: m.kin.variables.iter().map(|v| v.upper).collect(),
         rest: m.rest.clone(),
         fingertip_radius: m.tips.iter().map(|t| t.radius).collect(),
+        fingertip_offsets: m.tips.iter().map(|t| [t.offset.x, t.offset.y, t.offset.z]).collect(),
+        pad_normals: m.tips.iter().map(|t| t.pad.map(|(n, _)| [n.x, n.y, n.z]).unwrap_or([0.0; 3])).collect(),
+        allowed_collisions: m.exact.allowed.iter().map(|&(a, b, why)| (link(a), link(b), why.as_str().to_string())).collect(),
+        config_text: h.sources.config_text.clone(),
+        urdf_text: h.sources.urdf_text.clone(),
+        mesh_files: h.sources.mesh_files.iter().map(|(f, b)| (f.clone(), b.clone())).collect(),
         points: f32s(&m.cloud.points),
         normals: f32s(&m.cloud.normals),
     }

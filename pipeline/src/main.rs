@@ -115,9 +115,10 @@ enum Command {
         /// Rigid examples to re-validate (evenly spaced over the run; about 10 ms each).
         #[arg(long, default_value_t = 200)]
         validate: usize,
-        /// Where hand configs named like the shards' hands live (for palm initialization).
-        #[arg(long, default_value = "manifests/hands")]
-        hands_dir: PathBuf,
+        /// Folders of hand configs (repeatable). Shards carry their hands, so none is needed; a
+        /// config found here under a shard hand's name must have the same content, else refused.
+        #[arg(long = "hands-dir")]
+        hands_dirs: Vec<PathBuf>,
     },
     /// Measure the object stages on a folder of meshes: remesh CPU-s, faces and Hausdorff per
     /// object, CoACD CPU-s, and objects/hour end to end.
@@ -186,9 +187,10 @@ enum Command {
         /// Shard files (e.g. runs/demo/shards/*.mcap).
         #[arg(required = true)]
         shards: Vec<PathBuf>,
-        /// Where hand configs named like the shards' hands live (for palm initialization).
-        #[arg(long, default_value = "manifests/hands")]
-        hands_dir: PathBuf,
+        /// Folders of hand configs (repeatable). Shards carry their hands, so none is needed; a
+        /// config found here under a shard hand's name must have the same content, else refused.
+        #[arg(long = "hands-dir")]
+        hands_dirs: Vec<PathBuf>,
         /// Write the full report (every example) here as JSON.
         #[arg(long)]
         report: Option<PathBuf>,
@@ -253,7 +255,7 @@ fn main() -> ExitCode {
             Some(path) => inspect::picture(&shard, index, &path),
             None => Ok(()),
         }),
-        Command::Report { run_dir, out, gallery, validate, hands_dir } => report::report(&report::ReportOptions { run_dir, out, gallery, validate, hands_dir }),
+        Command::Report { run_dir, out, gallery, validate, hands_dirs } => report::report(&report::ReportOptions { run_dir, out, gallery, validate, hands_dirs }),
         Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
         Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
@@ -264,7 +266,7 @@ fn main() -> ExitCode {
         }
         Command::BenchCloth { garments, steps } => bench_cloth::bench_cloth(&bench_cloth::BenchCloth { garments, steps }),
         Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
-        Command::Validate { shards, hands_dir, report } => validate::validate(&shards, &hands_dir, report.as_deref()),
+        Command::Validate { shards, hands_dirs, report } => validate::validate(&shards, &hands_dirs, report.as_deref()),
         Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),
         Command::BenchRefine { meshes, hands, objects, examples, list_failures } => bench_refine::bench_refine(&meshes, &hands, objects, examples, list_failures),
         Command::Hand { config } => hands::describe(&config),

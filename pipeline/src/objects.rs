@@ -219,21 +219,12 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         };
 
         let t = Instant::now();
-        let object_seed = seed::derive(recipe.seed, &[&spec.id]);
-        // The inward step holds at every size of the object: in mesh (unit-box) units, one
-        // step per scale.
-        let inward_steps: Vec<f64> = crate::run::scales_for(recipe, &spec.id).into_iter().filter(|s| *s > 0.0).map(|s| recipe.cloud.inward_step_m / s).collect();
-        let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string(), &format!("{inward_steps:?}")]);
+        let object_seed = object_seed(recipe, &spec.id);
+        let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string(), &format!("{:?}", inward_steps(recipe, &spec.id))]);
         let computed = if cache.contains("cloud", &ckey) {
             Ok(((), true))
         } else {
-            let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]), &inward_steps);
-            let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
-            let part_ids = match &prepared.articulation {
-                Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
-                None => Vec::new(),
-            };
-            cache.put("cloud", &ckey, &Cloud { cloud, regions, part_ids }).map(|()| ((), false))
+            cache.put("cloud", &ckey, &object_cloud(&prepared, recipe, &spec.id)).map(|()| ((), false))
         };
         rec.step("cloud", t, computed)?;
 
@@ -253,6 +244,31 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         Ok((keys, prepared.notes))
     })();
     ObjectRun { stages: rec.stages, result }
+}
+
+/// The object's seed: from the recipe seed and the object id only, so nothing depends on thread
+/// count or order. Its cloud and regions draw from named children of it.
+pub fn object_seed(recipe: &Recipe, id: &str) -> u64 {
+    seed::derive(recipe.seed, &[id])
+}
+
+/// The inward step in mesh (unit-box) units, one per size of the object: it must hold at every
+/// size.
+fn inward_steps(recipe: &Recipe, id: &str) -> Vec<f64> {
+    crate::run::scales_for(recipe, id).into_iter().filter(|s| *s > 0.0).map(|s| recipe.cloud.inward_step_m / s).collect()
+}
+
+/// The cloud stage: surface samples with inward normals, k-means regions and (articulated
+/// objects) part ids. Runs and benchmarks both call this, so they see the same clouds.
+pub fn object_cloud(prepared: &Prepared, recipe: &Recipe, id: &str) -> Cloud {
+    let object_seed = object_seed(recipe, id);
+    let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]), &inward_steps(recipe, id));
+    let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
+    let part_ids = match &prepared.articulation {
+        Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
+        None => Vec::new(),
+    };
+    Cloud { cloud, regions, part_ids }
 }
 
 fn prepare_key(source_hash: &str, recipe: &Recipe) -> String {

@@ -38,7 +38,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         println!("  the sources match no files yet; pass --objects N to plan for N objects");
     }
     let hands: Vec<LoadedHand> = match &recipe.labels {
-        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h), recipe.seed)).collect::<anyhow::Result<_>>()?,
+        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
         None => Vec::new(),
     };
     let per_object_examples = recipe.labels.as_ref().map_or(0, |l| l.params.examples) * scales * hands.len();
@@ -117,7 +117,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     if let Some(l) = &recipe.labels {
         let params = LabelParams { examples: l.params.examples.clamp(1, 8), ..l.params.clone() };
         for hand in &hands {
-            let ctx = HandContext::new(&hand.model, &params, 0);
+            let ctx = HandContext::new(&hand.model, &params);
             let s = 0.5 * (recipe.scales.min + recipe.scales.max);
             let t = cpu_seconds(libc::RUSAGE_THREAD);
             let scene = scene_at(&prepared, &cloud, &reg, &[], recipe.objects.density, s, grid_cell(&hand.model, &params))?;

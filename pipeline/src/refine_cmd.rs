@@ -63,7 +63,7 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
         inp.normals.len(),
         inp.heatmap.len()
     );
-    let hand = hands::load(hand_config, 0)?;
+    let hand = hands::load(hand_config)?;
     let points: Vec<Point3<f64>> = inp.points.iter().map(|p| Point3::from(*p)).collect();
     let normals: Vec<Vector3<f64>> = inp.normals.iter().map(|n| Vector3::from(*n).normalize()).collect();
     let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));

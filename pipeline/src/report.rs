@@ -19,7 +19,7 @@ pub struct ReportOptions {
     pub gallery: usize,
     /// Rigid examples re-validated (evenly spaced over the run).
     pub validate: usize,
-    pub hands_dir: PathBuf,
+    pub hands_dirs: Vec<PathBuf>,
 }
 
 /// Everything the page shows, gathered in one pass over the shards.
@@ -85,9 +85,9 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
     }
 
     let mut stats = Stats::default();
-    let mut validator = validate::Validator::new(&opts.hands_dir);
+    let mut validator = validate::Validator::new(&opts.hands_dirs);
     for (s, reader) in readers.iter().enumerate() {
-        validator.next_shard();
+        validator.next_shard(reader, &shards[s])?;
         let name = shards[s].file_name().unwrap_or_default().to_string_lossy().into_owned();
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
         for i in 0..reader.len() {

@@ -95,10 +95,10 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
 
     // Hands are loaded once; a broken hand config stops the run before any object work.
     let hands: Vec<LoadedHand> = match &recipe.labels {
-        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h), recipe.seed)).collect::<anyhow::Result<_>>()?,
+        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
         None => Vec::new(),
     };
-    let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l, recipe.seed));
+    let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l));
 
     let object_items = items(Part::Objects);
     let progress = Progress::new(object_items.len(), "objects");

@@ -5,7 +5,7 @@ use contactforge_stages::articulated::{self, ArticulatedShape};
 use contactforge_stages::procedural::{self, Shape};
 use contactforge_stages::seed;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug)]
 pub enum Origin {
@@ -20,7 +20,8 @@ pub struct ObjectSpec {
     /// Stable id: the file stem (made unique with its parent folder when needed) or the
     /// procedural name. Seeds and, later, splits derive from it.
     pub id: String,
-    /// What users read: the path as resolved from the recipe, or `procedural:<name>`.
+    /// What users read and shards store: the file's path relative to the recipe's folder (as the
+    /// recipe wrote it, never where the run started), or `procedural:<name>`.
     pub source: String,
     pub origin: Origin,
 }
@@ -51,8 +52,8 @@ pub fn expand(recipe: &Recipe) -> anyhow::Result<Vec<ObjectSpec>> {
         if let Some(list) = &s.urdf {
             for f in list {
                 let path = recipe.base_dir.join(f);
-                let id = format!("{}", stem(&path));
-                specs.push(ObjectSpec { id, source: path.to_string_lossy().into_owned(), origin: Origin::ArticulatedUrdf(path) });
+                let id = stem(&path);
+                specs.push(ObjectSpec { id, source: recipe_relative(recipe, &path), origin: Origin::ArticulatedUrdf(path) });
             }
         }
         if let Some(list) = &s.files {
@@ -76,13 +77,15 @@ pub fn expand(recipe: &Recipe) -> anyhow::Result<Vec<ObjectSpec>> {
     }
     for f in files {
         let s = stem(&f);
+        let source = recipe_relative(recipe, &f);
         let id = if stems[&s] > 1 {
-            let parent = f.parent().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            // The parent as the recipe sees it, so the id is the same wherever the run starts.
+            let parent = Path::new(&source).parent().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "root".into());
             format!("{parent}-{s}")
         } else {
             s
         };
-        specs.push(ObjectSpec { id, source: f.to_string_lossy().into_owned(), origin: Origin::File(f) });
+        specs.push(ObjectSpec { id, source, origin: Origin::File(f) });
     }
     specs.sort_by(|a, b| a.id.cmp(&b.id));
     for w in specs.windows(2) {
@@ -91,8 +94,51 @@ pub fn expand(recipe: &Recipe) -> anyhow::Result<Vec<ObjectSpec>> {
     Ok(specs)
 }
 
-fn stem(p: &std::path::Path) -> String {
+/// `path` (the recipe's folder joined with what the recipe wrote) as the recipe wrote it: relative
+/// to the recipe's folder, with `.` and `dir/..` folded away. Shards store this, so they do not
+/// depend on the working directory or on where the checkout lives. A path the recipe wrote as
+/// absolute stays absolute.
+pub fn recipe_relative(recipe: &Recipe, path: &Path) -> String {
+    let rel = path.strip_prefix(&recipe.base_dir).unwrap_or(path);
+    lexically_normal(rel).to_string_lossy().into_owned()
+}
+
+/// `a/./b/../c` as `a/c`, without touching the file system (a `..` that climbs above the start
+/// is kept).
+pub fn lexically_normal(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for c in path.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir if matches!(out.components().next_back(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
+}
+
+fn stem(p: &Path) -> String {
     let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     // Keep the extension: bunny.obj and bunny.stl are different objects.
     name.replace('.', "_")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sources_are_stored_as_the_recipe_wrote_them() {
+        let mut recipe = Recipe::parse("name='x'\n[[sources]]\nfiles=['meshes/a.obj', './b/../c.stl']\n").unwrap();
+        for base in ["", "manifests", "/somewhere/else/manifests", "../up/manifests"] {
+            recipe.base_dir = PathBuf::from(base);
+            let specs = expand(&recipe).unwrap();
+            let sources: Vec<&str> = specs.iter().map(|s| s.source.as_str()).collect();
+            assert_eq!(sources, ["meshes/a.obj", "c.stl"], "recipe folder {base:?}");
+        }
+        assert_eq!(lexically_normal(Path::new("../a/./b/../c")), PathBuf::from("../a/c"));
+    }
 }

@@ -8,8 +8,9 @@
 //! wrench-based refinement from there (fingers at rest), and the physics check with the refined
 //! forces at the refined contacts: that is `recovered`.
 
-use crate::hands::{self, LoadedHand};
-use contactforge_shards::{ExampleRecord, ObjectRecord, ShardReader};
+use crate::hands::{self, HandSources, LoadedHand};
+use anyhow::Context;
+use contactforge_shards::{ExampleRecord, HandRecord, ObjectRecord, ShardReader};
 use contactforge_stages::articulated::{self, Joint, JointKind};
 use contactforge_stages::grasp::scene::Scene;
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
@@ -74,29 +75,71 @@ struct Report {
 }
 
 /// Validates the rigid examples of one shard after another, keeping what they share: hands
-/// (loaded once, by name) and, within a shard, each object record's label scene per hand.
+/// (rebuilt once per content hash from the copies the shards carry) and, within a shard, each
+/// object record's label scene per hand.
 pub struct Validator<'a> {
-    hands_dir: &'a Path,
-    hands: BTreeMap<String, Option<LoadedHand>>,
+    /// Folders of hand configs to compare the shards' hands with (by name): a config whose
+    /// content differs from the hand a shard was made with is refused.
+    hands_dirs: &'a [PathBuf],
+    /// Hands by content hash.
+    hands: BTreeMap<String, LoadedHand>,
+    /// The current shard's hands: name to content hash.
+    shard_hands: BTreeMap<String, String>,
     scenes: BTreeMap<(String, u32, String), Result<Scene, String>>,
 }
 
 impl<'a> Validator<'a> {
-    pub fn new(hands_dir: &'a Path) -> Validator<'a> {
-        Validator { hands_dir, hands: BTreeMap::new(), scenes: BTreeMap::new() }
+    pub fn new(hands_dirs: &'a [PathBuf]) -> Validator<'a> {
+        Validator { hands_dirs, hands: BTreeMap::new(), shard_hands: BTreeMap::new(), scenes: BTreeMap::new() }
     }
 
-    /// Call before the examples of another shard: its object records are other ones.
-    pub fn next_shard(&mut self) {
+    /// Call before the examples of another shard: its object records are other ones, and its
+    /// hands come from its own attachments. Refuses (naming the shard, the hand and both
+    /// hashes) when a config in `hands_dirs` has the hand's name but other content.
+    pub fn next_shard(&mut self, reader: &ShardReader, shard: &Path) -> anyhow::Result<()> {
         self.scenes.clear();
+        self.shard_hands.clear();
+        for (name, record) in reader.hands().with_context(|| format!("{}: hand attachments", shard.display()))? {
+            let r = HandRecord::from_record(&record).with_context(|| format!("{}: hand attachment `{name}`", shard.display()))?;
+            if !self.hands.contains_key(&r.content_hash) {
+                for dir in self.hands_dirs {
+                    let config = dir.join(format!("{name}.toml"));
+                    if config.exists() {
+                        let given = hands::load(&config)?;
+                        anyhow::ensure!(
+                            given.content_hash == r.content_hash,
+                            "{}: hand `{name}` was made from content {}.., but {} has content {}..: refusing to judge its labels with another hand (leave out --hands-dir to use the shard's own hand)",
+                            shard.display(),
+                            &r.content_hash[..12],
+                            config.display(),
+                            &given.content_hash[..12]
+                        );
+                    }
+                }
+                let sources = HandSources { config_text: r.config_text.clone(), urdf_text: r.urdf_text.clone(), mesh_files: r.mesh_files.iter().cloned().collect() };
+                let hand = hands::from_sources(sources, &format!("{} (hand attachment `{name}`)", shard.display()))?;
+                anyhow::ensure!(
+                    hand.content_hash == r.content_hash,
+                    "{}: hand attachment `{name}` rebuilds with content {}.., not the {}.. it records (a damaged or hand-edited shard)",
+                    shard.display(),
+                    &hand.content_hash[..12],
+                    &r.content_hash[..12]
+                );
+                self.hands.insert(r.content_hash.clone(), hand);
+            }
+            self.shard_hands.insert(name, r.content_hash);
+        }
+        Ok(())
     }
 
     /// Example `index` of shard `shard`, whose object record is `obj`: in joint space on
     /// articulated objects, else the label check and the recovery from its heatmap. An object
     /// whose mesh makes no label scene fails its examples with that reason.
     pub fn check(&mut self, shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
-        let hands_dir = self.hands_dir;
-        let hand = self.hands.entry(e.hand.clone()).or_insert_with(|| hand_by_name(hands_dir, &e.hand)).as_ref();
+        let Some(hand) = self.shard_hands.get(&e.hand).and_then(|hash| self.hands.get(hash)) else {
+            return ExampleResult { reason: Some(format!("hand `{}` is not attached to the shard", e.hand)), ..ExampleResult::new(shard, index, e) };
+        };
+        let hand = Some(hand);
         let scene = match hand {
             Some(h) => match self.scenes.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_insert_with(|| scene_of(obj, h)) {
                 Ok(scene) => Some(&*scene),
@@ -112,14 +155,14 @@ impl<'a> Validator<'a> {
     }
 }
 
-pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>) -> anyhow::Result<()> {
-    let mut validator = Validator::new(hands_dir);
+pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<&Path>) -> anyhow::Result<()> {
+    let mut validator = Validator::new(hands_dirs);
     let mut results = Vec::new();
     let mut articulated = 0;
     for shard in shards {
         let reader = ShardReader::open(shard)?;
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
-        validator.next_shard();
+        validator.next_shard(&reader, shard)?;
         let name = shard.file_name().unwrap_or_default().to_string_lossy().into_owned();
         for i in 0..reader.len() {
             let record = reader.record(i)?;
@@ -198,13 +241,6 @@ pub fn validate(shards: &[PathBuf], hands_dir: &Path, report_path: Option<&Path>
         println!("report: {}", path.display());
     }
     Ok(())
-}
-
-/// The hand config named like a shard's hand, when `hands_dir` has it (palm initialization
-/// needs its kinematics; the other checks do not).
-fn hand_by_name(hands_dir: &Path, name: &str) -> Option<LoadedHand> {
-    let config = hands_dir.join(format!("{name}.toml"));
-    config.exists().then(|| hands::load(&config, 0).ok()).flatten()
 }
 
 /// The label scene of an object record for a hand: its mesh, cloud, mass and inertia.

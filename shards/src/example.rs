@@ -123,8 +123,10 @@ impl ExampleRecord {
     }
 }
 
-/// A hand as the data needs it: joint names and limits, rest pose, fingertips, and the
-/// rest-pose point cloud (palm frame, normals out of the hand).
+/// A hand as the data needs it, and everything needed to re-check a label without the config
+/// files: the config's and the URDF's text and every mesh file the URDF names (so the hand
+/// rebuilds bit for bit), fingertips, the allowed-collision matrix and the rest-pose cloud
+/// (palm frame, normals out of the hand).
 #[derive(Clone, Debug, PartialEq)]
 pub struct HandRecord {
     pub name: String,
@@ -137,12 +139,27 @@ pub struct HandRecord {
     pub upper: Vec<f64>,
     pub rest: Vec<f64>,
     pub fingertip_radius: Vec<f64>,
+    /// Contact sphere centres in their fingertip link's frame.
+    pub fingertip_offsets: Vec<[f64; 3]>,
+    /// Pad pushing directions (link frame); zero for round fingertips.
+    pub pad_normals: Vec<[f64; 3]>,
+    /// Link pairs never checked for self-collision, with the reason (`adjacent`, `at_rest`,
+    /// `always`, `never`).
+    pub allowed_collisions: Vec<(String, String, String)>,
+    pub config_text: String,
+    pub urdf_text: String,
+    /// Mesh files by the filename the URDF writes, with their bytes.
+    pub mesh_files: Vec<(String, Vec<u8>)>,
     pub points: Vec<[f32; 3]>,
     pub normals: Vec<[f32; 3]>,
 }
 
+/// Tensor-name prefix of the mesh files a hand record carries.
+const MESH_FILE: &str = "mesh_file:";
+
 impl HandRecord {
     pub fn to_record(&self) -> Record {
+        let matrix: Vec<String> = self.allowed_collisions.iter().map(|(a, b, why)| format!("{a} {b} {why}")).collect();
         let mut r = Record::with_meta([
             ("kind", "hand".to_string()),
             ("name", self.name.clone()),
@@ -151,12 +168,60 @@ impl HandRecord {
             ("palm_link", self.palm_link.clone()),
             ("joint_names", self.joint_names.join(",")),
             ("fingertip_links", self.fingertip_links.join(",")),
+            ("allowed_collisions", matrix.join(";")),
+            ("config_text", self.config_text.clone()),
+            ("urdf_text", self.urdf_text.clone()),
         ]);
         for (name, v) in [("lower", &self.lower), ("upper", &self.upper), ("rest", &self.rest), ("fingertip_radius", &self.fingertip_radius)] {
             r.put(name, Tensor::f64(vec![v.len()], v.iter().copied()));
         }
+        r.put_rows_f64("fingertip_offsets", &self.fingertip_offsets);
+        r.put_rows_f64("pad_normals", &self.pad_normals);
+        for (file, bytes) in &self.mesh_files {
+            r.put(&format!("{MESH_FILE}{file}"), Tensor::u8(vec![bytes.len()], bytes.iter().copied()));
+        }
         r.put_rows("points", &self.points);
         r.put_rows("normals", &self.normals);
         r
+    }
+
+    pub fn from_record(r: &Record) -> anyhow::Result<HandRecord> {
+        let list = |key: &str| -> anyhow::Result<Vec<String>> { Ok(r.text(key)?.split(',').filter(|s| !s.is_empty()).map(str::to_string).collect()) };
+        let f64s = |name: &str| -> anyhow::Result<Vec<f64>> { r.tensor(name)?.as_f64() };
+        let allowed_collisions = r
+            .text("allowed_collisions")?
+            .split(';')
+            .filter(|s| !s.is_empty())
+            .map(|entry| {
+                let parts: Vec<&str> = entry.split(' ').collect();
+                anyhow::ensure!(parts.len() == 3, "allowed_collisions entry {entry:?} is not `link link reason`");
+                Ok((parts[0].to_string(), parts[1].to_string(), parts[2].to_string()))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        let mesh_files = r
+            .tensors
+            .iter()
+            .filter_map(|(name, t)| name.strip_prefix(MESH_FILE).map(|file| Ok((file.to_string(), t.as_u8()?))))
+            .collect::<anyhow::Result<_>>()?;
+        Ok(HandRecord {
+            name: r.text("name")?.into(),
+            urdf: r.text("urdf")?.into(),
+            content_hash: r.text("content_hash")?.into(),
+            palm_link: r.text("palm_link")?.into(),
+            joint_names: list("joint_names")?,
+            fingertip_links: list("fingertip_links")?,
+            lower: f64s("lower")?,
+            upper: f64s("upper")?,
+            rest: f64s("rest")?,
+            fingertip_radius: f64s("fingertip_radius")?,
+            fingertip_offsets: rows(&f64s("fingertip_offsets")?),
+            pad_normals: rows(&f64s("pad_normals")?),
+            allowed_collisions,
+            config_text: r.text("config_text")?.into(),
+            urdf_text: r.text("urdf_text")?.into(),
+            mesh_files,
+            points: rows(&r.tensor("points")?.as_f32()?),
+            normals: rows(&r.tensor("normals")?.as_f32()?),
+        })
     }
 }

@@ -104,7 +104,7 @@ fn labels_on_a_box_satisfy_their_invariants() {
     let hand = forge_hand();
     let params = LabelParams { examples: 12, ..Default::default() };
     let scene = box_scene(&params);
-    let ctx = HandContext::new(&hand, &params, 9);
+    let ctx = HandContext::new(&hand, &params);
     let (examples, stats) = generate(&scene, &ctx, &params, &mut seed::rng(11));
     assert!(examples.len() >= 6, "only {} examples: {stats:?}", examples.len());
     let (again, _) = generate(&scene, &ctx, &params, &mut seed::rng(11));
@@ -205,7 +205,7 @@ fn refinement_from_ground_truth_converges_where_it_starts() {
     let hand = forge_hand();
     let params = LabelParams { examples: 6, ..Default::default() };
     let scene = box_scene(&params);
-    let ctx = HandContext::new(&hand, &params, 9);
+    let ctx = HandContext::new(&hand, &params);
     let (examples, _) = generate(&scene, &ctx, &params, &mut seed::rng(11));
     assert!(!examples.is_empty());
     let (axis, origin) = (Vector3::z(), Vector3::new(0.2, -0.1, 0.0));
@@ -242,7 +242,7 @@ fn refinement_never_returns_a_penetrating_pose() {
     let hand = forge_hand();
     let params = LabelParams { examples: 8, ..Default::default() };
     let scene = box_scene(&params);
-    let ctx = HandContext::new(&hand, &params, 9);
+    let ctx = HandContext::new(&hand, &params);
     let (examples, _) = generate(&scene, &ctx, &params, &mut seed::rng(12));
     let mut rng = seed::rng(13);
     let mut converged = 0;

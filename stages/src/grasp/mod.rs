@@ -14,6 +14,7 @@ use crate::hand::ik::{self, IkParams};
 use crate::articulated;
 use crate::hand::spec::PalmSampling;
 use crate::hand::HandModel;
+use crate::seed;
 use forces::{contact_wrench, motion_from_wrench, sample_in_cone};
 use nalgebra::{Isometry3, Point3, Unit, Vector3, Vector6};
 use rand::seq::SliceRandom;
@@ -236,22 +237,23 @@ pub struct HandContext<'a> {
     pub workspace: Workspace,
     group_links: Vec<Vec<usize>>,
     group_spheres: Vec<Vec<usize>>,
-    /// Self-collision sphere pairs that involve each group.
-    group_pairs: Vec<Vec<(usize, usize)>>,
+    /// Per group, which links it moves (indexed by link): its exact self-collision pairs are
+    /// those with a link in here.
+    group_moves: Vec<Vec<bool>>,
     palm_links: Vec<usize>,
 }
 
 impl<'a> HandContext<'a> {
-    pub fn new(hand: &'a HandModel, params: &LabelParams, seed_value: u64) -> HandContext<'a> {
+    /// The workspace samples are drawn from the hand's own seed, so every tool that builds a
+    /// context for a hand sees the same samples.
+    pub fn new(hand: &'a HandModel, params: &LabelParams) -> HandContext<'a> {
+        let seed_value = seed::derive(hand.seed, &["workspace"]);
         let link_vars: Vec<Vec<usize>> = (0..hand.kin.links.len()).map(|l| hand.kin.variables_of(l)).collect();
         let group_links: Vec<Vec<usize>> = hand.groups.iter().map(|g| (0..link_vars.len()).filter(|&l| link_vars[l].iter().any(|v| g.vars.contains(v))).collect()).collect();
         let palm_links = (0..link_vars.len()).filter(|&l| link_vars[l].is_empty()).collect();
         let group_spheres: Vec<Vec<usize>> = hand.groups.iter().map(|g| (0..hand.spheres.len()).filter(|&s| link_vars[hand.spheres[s].link].iter().any(|v| g.vars.contains(v))).collect()).collect();
-        let group_pairs = group_spheres
-            .iter()
-            .map(|own: &Vec<usize>| hand.sphere_pairs.iter().copied().filter(|(a, b)| own.contains(a) || own.contains(b)).collect())
-            .collect();
-        HandContext { hand, workspace: Workspace::new(hand, params.workspace_samples, seed_value), group_links, group_spheres, group_pairs, palm_links }
+        let group_moves = group_links.iter().map(|own: &Vec<usize>| (0..link_vars.len()).map(|l| own.contains(&l)).collect()).collect();
+        HandContext { hand, workspace: Workspace::new(hand, params.workspace_samples, seed_value), group_links, group_spheres, group_moves, palm_links }
     }
 }
 
@@ -307,6 +309,36 @@ pub(crate) fn links_depth(scene: &Scene, hand: &HandModel, world: &[Isometry3<f6
 
 fn posed_points<'p>(hand: &'p HandModel, world: &'p [Isometry3<f64>], links: &'p [usize]) -> impl Iterator<Item = Point3<f64>> + 'p {
     links.iter().flat_map(move |&l| hand.link_points[l].iter().map(move |p| world[l] * p))
+}
+
+/// Where an idle finger group goes: its rest values, else opened towards its lower or its upper
+/// limits (25, 50, 75 and 100 % of the way), the first that keeps every link of the group out of
+/// the object and out of every other link. `None` when none does.
+fn idle_configuration(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm_pose: &Isometry3<f64>, q: &[f64], tol: f64) -> Option<Vec<f64>> {
+    let group = &hand.groups[g];
+    let links = &ctx.group_links[g];
+    let mut tries = vec![hand.rest.clone()];
+    for t in [0.25, 0.5, 0.75, 1.0] {
+        for limit in [0, 1] {
+            let mut qi = hand.rest.clone();
+            for &v in &group.vars {
+                let var = &hand.kin.variables[v];
+                let end = if limit == 0 { var.lower } else { var.upper };
+                qi[v] = hand.rest[v] + t * (end - hand.rest[v]);
+            }
+            tries.push(qi);
+        }
+    }
+    tries.into_iter().find_map(|candidate| {
+        let mut qi = q.to_vec();
+        for &v in &group.vars {
+            qi[v] = candidate[v];
+        }
+        let local = hand.poses(&qi);
+        let world: Vec<Isometry3<f64>> = local.iter().map(|p| palm_pose * p).collect();
+        let clear = !links_penetrate(scene, hand, &world, links, tol) && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol);
+        clear.then_some(qi)
+    })
 }
 
 fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng, stats: &mut Stats) -> Option<Grasp> {
@@ -456,9 +488,10 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
                 stats.palm_collision += 1;
                 continue;
             }
-            // Fingers must not cross the ones already placed (or resting).
+            // Fingers must not cross the palm, the ones already placed (or resting), or
+            // themselves: exact link geometry, every pair outside the allowed-collision matrix.
             let local = hand.poses(&sol.q);
-            if ctx.group_pairs[g].iter().any(|&(a, b)| hand.spheres_overlap(&local, a, b)) {
+            if hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol) {
                 stats.self_collision += 1;
                 continue;
             }
@@ -471,26 +504,15 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
         if placed {
             continue;
         }
-        // Idle: rest, else the first workspace configuration that keeps out of the object.
-        let mut idle_ok = !links_penetrate(scene, hand, &world_of(&palm_pose, &q), links, tol);
-        if !idle_ok {
-            let mut tries: Vec<usize> = (0..ctx.workspace.groups[g].len()).collect();
-            tries.shuffle(rng);
-            for &k in tries.iter().take(16) {
-                let mut qi = q.clone();
-                for &v in &group.vars {
-                    qi[v] = ctx.workspace.groups[g][k].q[v];
-                }
-                if !links_penetrate(scene, hand, &world_of(&palm_pose, &qi), links, tol) {
-                    q = qi;
-                    idle_ok = true;
-                    break;
-                }
+        // Idle: the finger rests, else opens along its limits (towards each limit in turn, a
+        // quarter of the way at a time), and must then touch nothing: not the object, not
+        // the palm, not another finger.
+        match idle_configuration(scene, hand, ctx, g, &palm_pose, &q, tol) {
+            Some(qi) => q = qi,
+            None => {
+                stats.idle_finger_penetration += 1;
+                return None;
             }
-        }
-        if !idle_ok {
-            stats.idle_finger_penetration += 1;
-            return None;
         }
     }
     if contacts.len() < params.min_contacts.max(1) {
@@ -498,7 +520,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
         return None;
     }
     let local_poses = hand.poses(&q);
-    if hand.self_collides(&local_poses) {
+    if hand.exact.collides(&local_poses, None, tol) {
         stats.self_collision += 1;
         return None;
     }

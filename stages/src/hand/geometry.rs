@@ -2,7 +2,8 @@
 //! meshed here; mesh files come from the caller's loader, which owns file access.
 
 use super::model::pose;
-use super::{shapes, HandGeometry, LinkMesh};
+use super::collision::Solid;
+use super::{shapes, HandGeometry, LinkMesh, LinkSolid};
 use crate::mesh::TriMesh;
 use anyhow::Context;
 use nalgebra::Point3;
@@ -22,7 +23,20 @@ pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> anyhow::Resul
             out.visual.push(place("visual", &v.origin, &v.geometry)?);
         }
         for c in &link.collision {
-            out.collision.push(place("collision", &c.origin, &c.geometry)?);
+            let placed = place("collision", &c.origin, &c.geometry)?;
+            // The exact solid, in the element frame: primitives as they are, meshes (their
+            // scale applied) as vertices for a convex hull.
+            let iso = pose(c.origin.xyz.0, c.origin.rpy.0);
+            let inverse = iso.inverse();
+            let solid = match &c.geometry {
+                urdf_rs::Geometry::Box { size } => Solid::Box(size.0),
+                urdf_rs::Geometry::Sphere { radius } => Solid::Sphere(*radius),
+                urdf_rs::Geometry::Cylinder { radius, length } => Solid::Cylinder { radius: *radius, length: *length },
+                urdf_rs::Geometry::Capsule { radius, length } => Solid::Capsule { radius: *radius, length: *length },
+                urdf_rs::Geometry::Mesh { .. } => Solid::Hull(placed.mesh.vertices.iter().map(|v| { let p = inverse * Point3::from(*v); [p.x, p.y, p.z] }).collect()),
+            };
+            out.solids.push(LinkSolid { link: link.name.clone(), origin: iso, solid });
+            out.collision.push(placed);
         }
     }
     Ok(out)

@@ -2,6 +2,7 @@
 //! ([`kinematics`]), and the sampled geometry the label stage needs: collision points for
 //! penetration, spheres for self-collision, and the rest-pose point cloud stored with the data.
 
+pub mod collision;
 pub mod geometry;
 pub mod ik;
 pub mod kinematics;
@@ -25,10 +26,20 @@ pub struct LinkMesh {
     pub mesh: TriMesh,
 }
 
+/// One URDF collision element as an exact solid, with its `<origin>` in the link frame.
+#[derive(Clone, Debug)]
+pub struct LinkSolid {
+    pub link: String,
+    pub origin: Isometry3<f64>,
+    pub solid: collision::Solid,
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct HandGeometry {
     pub visual: Vec<LinkMesh>,
     pub collision: Vec<LinkMesh>,
+    /// The collision elements again, exactly: what penetration and self-collision are judged on.
+    pub solids: Vec<LinkSolid>,
 }
 
 #[derive(Clone, Debug)]
@@ -58,6 +69,9 @@ pub struct Group {
 #[derive(Clone, Debug)]
 pub struct HandModel {
     pub name: String,
+    /// Seed of everything random about this hand (the caller derives it from the hand's
+    /// content); label generation draws the hand's reachable configurations from it too.
+    pub seed: u64,
     pub kin: Kinematics,
     pub palm: usize,
     /// Maps the URDF root frame to the palm frame.
@@ -78,9 +92,15 @@ pub struct HandModel {
     /// already overlap at rest.
     pub sphere_pairs: Vec<(usize, usize)>,
     pub groups: Vec<Group>,
+    /// Exact link geometry and the allowed-collision matrix: the judge of self-collision.
+    pub exact: collision::LinkCollision,
     /// Rest-pose point cloud in the palm frame, normals pointing out of the hand.
     pub cloud: PointCloud,
 }
+
+/// Deepest overlap of two links (outside the allowed-collision matrix) a finished grasp may have
+/// (m): the same 1 mm the hand-object penetration check allows.
+pub const SELF_COLLISION_TOLERANCE: f64 = 1e-3;
 
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
@@ -126,6 +146,15 @@ impl HandModel {
         }
         kin.clamp(&mut rest);
         let palm_from_root = kin.link_poses(&rest)[palm].inverse();
+        let elements = geometry
+            .solids
+            .iter()
+            .map(|s| {
+                let link = kin.link(&s.link).ok_or_else(|| HandError(format!("collision geometry for unknown link `{}`", s.link)))?;
+                Ok(collision::Element { link, origin: s.origin, solid: s.solid.clone() })
+            })
+            .collect::<Result<Vec<_>, HandError>>()?;
+        let exact = collision::LinkCollision::new(&kin, elements, &rest, seed::derive(seed_value, &["hand", &spec.name, "matrix"])).map_err(HandError)?;
 
         let mut rng = seed::rng(seed::derive(seed_value, &["hand", &spec.name, "collision"]));
         let areas: Vec<f64> = geometry.collision.iter().map(|m| m.mesh.surface_area()).collect();
@@ -149,6 +178,7 @@ impl HandModel {
             .collect();
         let mut hand = HandModel {
             name: spec.name.clone(),
+            seed: seed_value,
             palm,
             palm_from_root,
             approach: Unit::new_normalize(Vector3::from(spec.approach)),
@@ -161,6 +191,7 @@ impl HandModel {
             spheres,
             sphere_pairs: Vec::new(),
             groups: Vec::new(),
+            exact,
             cloud: PointCloud { points: Vec::new(), normals: Vec::new() },
             kin,
         };
@@ -201,9 +232,10 @@ impl HandModel {
         poses[self.tips[tip].link] * self.tips[tip].offset
     }
 
-    /// Does any checked sphere pair overlap at `poses`?
+    /// Does any link pair outside the allowed-collision matrix overlap by more than
+    /// [`SELF_COLLISION_TOLERANCE`] at `poses`? Judged on the exact URDF collision geometry.
     pub fn self_collides(&self, poses: &[Isometry3<f64>]) -> bool {
-        self.sphere_pairs.iter().any(|&(a, b)| self.spheres_overlap(poses, a, b))
+        self.exact.collides(poses, None, SELF_COLLISION_TOLERANCE)
     }
 
     pub fn spheres_overlap(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> bool {

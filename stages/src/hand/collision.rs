@@ -1,0 +1,290 @@
+//! Exact collision geometry of a hand: each link's URDF `<collision>` elements as parry shapes
+//! (primitives exactly, meshes as their convex hulls), posed by our forward kinematics, and the
+//! allowed-collision matrix that says which link pairs are never checked against each other.
+//!
+//! The matrix is computed the way MoveIt's setup assistant does it: links joined by one joint
+//! (or rigidly, through fixed joints) are *adjacent*; pairs already touching at the rest pose
+//! are *at rest*; pairs touching in nearly every random configuration are *always*; pairs that
+//! never come near each other in many random configurations are *never*. Every other pair —
+//! finger against finger, finger against palm, thumb against palm — is checked exactly.
+
+use super::model::Kinematics;
+use crate::seed;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use parry3d::math::{Pose, Vector as PVec};
+use parry3d::shape::SharedShape;
+use rand::Rng;
+
+/// One URDF collision element, in its link's frame: what a shard stores to re-check labels.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Solid {
+    /// Full edge lengths along x, y, z.
+    Box([f64; 3]),
+    Sphere(f64),
+    /// Along z, centred at the origin.
+    Cylinder { radius: f64, length: f64 },
+    /// Along z, `length` between the cap centres.
+    Capsule { radius: f64, length: f64 },
+    /// A mesh element (URDF scale applied), checked as the convex hull of these vertices.
+    Hull(Vec<[f64; 3]>),
+}
+
+/// A collision element placed on its link.
+#[derive(Clone, Debug)]
+pub struct Element {
+    pub link: usize,
+    /// Element frame in the link frame (the URDF `<origin>`).
+    pub origin: Isometry3<f64>,
+    pub solid: Solid,
+}
+
+/// Why a link pair is not checked.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Allowed {
+    Adjacent,
+    AtRest,
+    Always,
+    Never,
+}
+
+impl Allowed {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Allowed::Adjacent => "adjacent",
+            Allowed::AtRest => "at_rest",
+            Allowed::Always => "always",
+            Allowed::Never => "never",
+        }
+    }
+}
+
+/// Random configurations used for the `always` and `never` entries (MoveIt uses 10,000; the
+/// `never` rule here also asks for a 5 mm gap, which makes fewer samples safe).
+const MATRIX_SAMPLES: usize = 2000;
+/// A pair in contact in at least this share of the samples is `always` in contact.
+const ALWAYS_SHARE: f64 = 0.95;
+/// A pair counts as `never` only if it stays at least this far apart in every sample (m).
+const NEVER_GAP: f64 = 0.005;
+
+struct Placed {
+    link: usize,
+    /// Shape frame in the link frame (parry's cylinders run along y: turned onto z here).
+    local: Isometry3<f64>,
+    shape: SharedShape,
+    /// Radius of a sphere around `local`'s origin holding the shape, for a cheap pre-test.
+    bound: f64,
+}
+
+/// Exact link geometry plus the allowed-collision matrix.
+pub struct LinkCollision {
+    pub elements: Vec<Element>,
+    placed: Vec<Placed>,
+    /// Per link, indices into `placed`.
+    by_link: Vec<Vec<usize>>,
+    /// Link pairs (a < b, both with geometry) that are checked.
+    pub checked: Vec<(usize, usize)>,
+    /// Link pairs (a < b) that are not, with the reason.
+    pub allowed: Vec<(usize, usize, Allowed)>,
+}
+
+impl std::fmt::Debug for LinkCollision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "LinkCollision({} elements, {} checked pairs, {} allowed)", self.elements.len(), self.checked.len(), self.allowed.len())
+    }
+}
+
+impl Clone for LinkCollision {
+    fn clone(&self) -> Self {
+        LinkCollision {
+            elements: self.elements.clone(),
+            placed: self.placed.iter().map(|p| Placed { link: p.link, local: p.local, shape: p.shape.clone(), bound: p.bound }).collect(),
+            by_link: self.by_link.clone(),
+            checked: self.checked.clone(),
+            allowed: self.allowed.clone(),
+        }
+    }
+}
+
+
+fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation.quaternion();
+    Pose::from_parts(PVec::new(t.x as f32, t.y as f32, t.z as f32), parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize())
+}
+
+/// The parry shape of a solid, its frame relative to the element frame, and a bounding radius.
+fn shape_of(solid: &Solid) -> Result<(SharedShape, Isometry3<f64>, f64), String> {
+    let y_to_z = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2));
+    Ok(match solid {
+        Solid::Box(s) => (SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0), Isometry3::identity(), 0.5 * Vector3::from(*s).norm()),
+        Solid::Sphere(r) => (SharedShape::ball(*r as f32), Isometry3::identity(), *r),
+        Solid::Cylinder { radius, length } => (SharedShape::cylinder(*length as f32 / 2.0, *radius as f32), y_to_z, radius.hypot(length / 2.0)),
+        Solid::Capsule { radius, length } => (SharedShape::capsule_z(*length as f32 / 2.0, *radius as f32), Isometry3::identity(), radius + length / 2.0),
+        Solid::Hull(v) => {
+            let pts: Vec<PVec> = v.iter().map(|p| PVec::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
+            let shape = SharedShape::convex_hull(&pts).ok_or_else(|| "mesh has no 3D convex hull (flat or degenerate)".to_string())?;
+            let bound = v.iter().map(|p| Vector3::from(*p).norm()).fold(0.0, f64::max);
+            (shape, Isometry3::identity(), bound)
+        }
+    })
+}
+
+impl LinkCollision {
+    /// Builds the exact shapes and the allowed-collision matrix. `rest` is the rest pose;
+    /// `seed_value` draws the random configurations of the matrix.
+    pub fn new(kin: &Kinematics, elements: Vec<Element>, rest: &[f64], seed_value: u64) -> Result<LinkCollision, String> {
+        let mut placed = Vec::new();
+        let mut by_link = vec![Vec::new(); kin.links.len()];
+        for (i, e) in elements.iter().enumerate() {
+            let (shape, frame, bound) = shape_of(&e.solid).map_err(|why| format!("collision element {i} of link `{}`: {why}", kin.links[e.link].name))?;
+            by_link[e.link].push(placed.len());
+            placed.push(Placed { link: e.link, local: e.origin * frame, shape, bound: bound + (e.origin.translation.vector - (e.origin * frame).translation.vector).norm() });
+        }
+        let mut lc = LinkCollision { elements, placed, by_link, checked: Vec::new(), allowed: Vec::new() };
+        lc.build_matrix(kin, rest, seed_value);
+        Ok(lc)
+    }
+
+    fn build_matrix(&mut self, kin: &Kinematics, rest: &[f64], seed_value: u64) {
+        let body = rigid_bodies(kin);
+        let adjacent = |a: usize, b: usize| {
+            body[a] == body[b]
+                || kin.joints.iter().any(|j| j.kind != super::model::JointKind::Fixed && ((body[j.parent] == body[a] && body[j.child] == body[b]) || (body[j.parent] == body[b] && body[j.child] == body[a])))
+        };
+        let links: Vec<usize> = (0..kin.links.len()).filter(|&l| !self.by_link[l].is_empty()).collect();
+        let mut candidates = Vec::new();
+        for (i, &a) in links.iter().enumerate() {
+            for &b in &links[i + 1..] {
+                if adjacent(a, b) {
+                    self.allowed.push((a, b, Allowed::Adjacent));
+                } else {
+                    candidates.push((a, b));
+                }
+            }
+        }
+        let rest_poses = kin.link_poses(rest);
+        let mut open = Vec::new();
+        for (a, b) in candidates {
+            if self.pair_depth(&rest_poses, a, b) > 0.0 {
+                self.allowed.push((a, b, Allowed::AtRest));
+            } else {
+                open.push((a, b));
+            }
+        }
+        let mut rng = seed::rng(seed::derive(seed_value, &["allowed-collision matrix"]));
+        let mut touching = vec![0usize; open.len()];
+        let mut near = vec![false; open.len()];
+        let mut q = rest.to_vec();
+        for _ in 0..MATRIX_SAMPLES {
+            for (x, v) in q.iter_mut().zip(&kin.variables) {
+                *x = if v.upper > v.lower { rng.random_range(v.lower..=v.upper) } else { v.lower };
+            }
+            let poses = kin.link_poses(&q);
+            for (k, &(a, b)) in open.iter().enumerate() {
+                let gap = self.pair_gap(&poses, a, b, NEVER_GAP);
+                if gap < NEVER_GAP {
+                    near[k] = true;
+                }
+                if gap < 0.0 {
+                    touching[k] += 1;
+                }
+            }
+        }
+        for (k, &(a, b)) in open.iter().enumerate() {
+            if touching[k] as f64 >= ALWAYS_SHARE * MATRIX_SAMPLES as f64 {
+                self.allowed.push((a, b, Allowed::Always));
+            } else if !near[k] {
+                self.allowed.push((a, b, Allowed::Never));
+            } else {
+                self.checked.push((a, b));
+            }
+        }
+        self.allowed.sort_by_key(|&(a, b, _)| (a, b));
+    }
+
+    fn world(&self, poses: &[Isometry3<f64>], p: &Placed) -> Isometry3<f64> {
+        poses[p.link] * p.local
+    }
+
+    /// How deep links `a` and `b` overlap at these link poses (m; 0 when apart).
+    pub fn pair_depth(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> f64 {
+        (-self.pair_gap(poses, a, b, 0.0)).max(0.0)
+    }
+
+    /// Signed gap between links `a` and `b` (negative: overlap depth), exact below `prediction`
+    /// and reported as `prediction` (or more) beyond it.
+    fn pair_gap(&self, poses: &[Isometry3<f64>], a: usize, b: usize, prediction: f64) -> f64 {
+        let mut gap = f64::INFINITY;
+        for &i in &self.by_link[a] {
+            let pa = &self.placed[i];
+            let wa = self.world(poses, pa);
+            for &j in &self.by_link[b] {
+                let pb = &self.placed[j];
+                let wb = self.world(poses, pb);
+                let centres = (wa.translation.vector - wb.translation.vector).norm();
+                if centres - pa.bound - pb.bound > prediction {
+                    gap = gap.min(prediction.max(centres - pa.bound - pb.bound));
+                    continue;
+                }
+                match parry3d::query::contact(&to_pose(&wa), &*pa.shape, &to_pose(&wb), &*pb.shape, prediction as f32) {
+                    Ok(Some(c)) => gap = gap.min(c.dist as f64),
+                    Ok(None) => gap = gap.min(prediction),
+                    // Every shape pair used here is convex: parry supports them all.
+                    Err(_) => unreachable!("convex shape pairs are supported"),
+                }
+            }
+        }
+        gap
+    }
+
+    /// The deepest overlap among checked pairs with at least one link in `moving` (all pairs
+    /// when `moving` is `None`): (link a, link b, depth in m), or `None` when nothing overlaps.
+    pub fn deepest(&self, poses: &[Isometry3<f64>], moving: Option<&[bool]>) -> Option<(usize, usize, f64)> {
+        let mut worst: Option<(usize, usize, f64)> = None;
+        for &(a, b) in &self.checked {
+            if let Some(m) = moving {
+                if !m[a] && !m[b] {
+                    continue;
+                }
+            }
+            let d = self.pair_depth(poses, a, b);
+            if d > 0.0 && worst.is_none_or(|w| d > w.2) {
+                worst = Some((a, b, d));
+            }
+        }
+        worst
+    }
+
+    /// Does a checked pair (with a link in `moving`, if given) overlap by more than `tol`?
+    pub fn collides(&self, poses: &[Isometry3<f64>], moving: Option<&[bool]>, tol: f64) -> bool {
+        self.checked.iter().any(|&(a, b)| moving.is_none_or(|m| m[a] || m[b]) && self.pair_depth(poses, a, b) > tol)
+    }
+
+    /// Link pairs that overlap at `poses` by more than `tol`, allowed ones included except the
+    /// adjacent: what `contactforge hand` warns about at rest.
+    pub fn overlapping_non_adjacent(&self, poses: &[Isometry3<f64>], tol: f64) -> Vec<(usize, usize, f64)> {
+        let mut out = Vec::new();
+        let pairs = self.checked.iter().copied().chain(self.allowed.iter().filter(|p| p.2 != Allowed::Adjacent).map(|p| (p.0, p.1)));
+        for (a, b) in pairs {
+            let d = self.pair_depth(poses, a, b);
+            if d > tol {
+                out.push((a, b, d));
+            }
+        }
+        out.sort_by_key(|&(a, b, _)| (a, b));
+        out
+    }
+}
+
+/// Links joined by fixed joints move as one body: each link's body id (its topmost link
+/// reached through fixed joints only).
+fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
+    let mut body: Vec<usize> = (0..kin.links.len()).collect();
+    // Joints come parent-before-child, so a parent's body is final when its child is reached.
+    for j in &kin.joints {
+        if j.kind == super::model::JointKind::Fixed {
+            body[j.child] = body[j.parent];
+        }
+    }
+    body
+}
