@@ -415,6 +415,10 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
     let joint_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| physics::check_joint(&points, &part, &target, &body, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
     let aim = wrench::Aim::Joint { projection, effort: *effort };
     result = result.with_recovery(recover(obj, e, hand, scene, &aim, |r| joint_physics(&r.contact_points, &r.forces)));
+    if let Some(why) = hand_geometry_fault(e, hand, scene) {
+        result.reason = Some(why);
+        return result;
+    }
 
     let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
     let recomputed = projection.dot(&Vector6::from_row_slice(&e.wrench));
@@ -435,12 +439,40 @@ fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord
     let rigid_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| physics::check(&points, &target, obj.mass_kg, &inertia, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
     let aim = wrench::Aim::Wrench(Vector6::from_row_slice(&e.wrench));
     let mut result = ExampleResult::new(shard, index, e).with_recovery(recover(obj, e, hand, scene, &aim, |r| rigid_physics(&r.contact_points, &r.forces)));
+    if let Some(why) = hand_geometry_fault(e, hand, scene) {
+        result.reason = Some(why);
+        return result;
+    }
 
     // Force step at the stored contacts for the stored wrench, then physics with its forces.
     let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
     result.judge_stored(|| rigid_physics(&contacts, &step.forces), |_| format!("physics: mean point distance above {} mm", PHYSICS_TOLERANCE * 1e3));
     result
 }
+
+/// The stored hand pose judged on the exact geometry: no link deeper than 1 mm in the object
+/// (both ways), no link pair outside the allowed-collision matrix overlapping by more than 1 mm.
+fn hand_geometry_fault(e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> Option<String> {
+    let (hand, scene) = (hand?, scene?);
+    let m = &hand.model;
+    if e.joint_pos.len() != m.kin.dof() {
+        return Some(format!("{} joint values for a hand with {}", e.joint_pos.len(), m.kin.dof()));
+    }
+    let pose = contactforge_stages::grasp::palm_isometry(&e.palm_pose);
+    let world: Vec<_> = m.poses(&e.joint_pos).into_iter().map(|p| pose * p).collect();
+    let all: Vec<usize> = (0..m.kin.links.len()).collect();
+    let depth = contactforge_stages::grasp::exact::object_depth(scene, m, &world, &all);
+    if depth > JUDGE_PENETRATION {
+        return Some(format!("hand penetrates the object by {:.1} mm (exact geometry)", depth * 1e3));
+    }
+    if let Some((a, b, d)) = m.exact.deepest(&world, None).filter(|w| w.2 > contactforge_stages::hand::SELF_COLLISION_TOLERANCE) {
+        return Some(format!("links `{}` and `{}` overlap by {:.1} mm", m.kin.links[a].name, m.kin.links[b].name, d * 1e3));
+    }
+    None
+}
+
+/// Deepest hand-object penetration a label may have (m).
+const JUDGE_PENETRATION: f64 = 1e-3;
 
 /// The object record's cloud, and where the example's target motion takes it.
 fn cloud_and_target(obj: &ObjectRecord, e: &ExampleRecord) -> (Vec<Point3<f64>>, Vec<Point3<f64>>) {

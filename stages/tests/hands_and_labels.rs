@@ -275,3 +275,84 @@ fn refinement_never_returns_a_penetrating_pose() {
     }
     println!("refinement converged in {converged} of {} starts", examples.len() * 3);
 }
+
+/// The label scene of a mesh (cloud, regions, unit density).
+fn scene_of(mesh: &contactforge_stages::TriMesh) -> Scene {
+    let cloud = surface::sample(mesh, &CloudParams::default(), 5);
+    let reg = regions::regions(&cloud.points, &cloud.normals, 32, 6);
+    let mp = mass::mass_properties(mesh);
+    assert!(mp.volume > 0.0, "outward winding expected");
+    Scene::new(mesh, &cloud.points, &cloud.normals, &reg, mp.volume, mp.inertia_unit_density, 0.03).unwrap()
+}
+
+/// A square pyramid, apex at `apex` pointing up +z, 3 cm tall, base 4 cm wide (outward faces).
+fn spike(apex: Point3<f64>) -> contactforge_stages::TriMesh {
+    let (h, w) = (0.03, 0.02);
+    let a = [apex.x, apex.y, apex.z];
+    let base = |dx: f64, dy: f64| [apex.x + dx * w, apex.y + dy * w, apex.z - h];
+    let vertices = vec![a, base(-1.0, -1.0), base(1.0, -1.0), base(1.0, 1.0), base(-1.0, 1.0)];
+    let faces = vec![[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1], [1, 4, 3], [1, 3, 2]];
+    contactforge_stages::TriMesh::new(vertices, faces)
+}
+
+/// Depth of the deepest collision sample inside the object: what the samples alone would judge.
+fn sampled_depth(scene: &Scene, hand: &HandModel, world: &[nalgebra::Isometry3<f64>]) -> f64 {
+    let pts = (0..hand.kin.links.len()).flat_map(|l| hand.link_points[l].iter().map(move |p| world[l] * p));
+    scene.penetration(pts, 0.0)
+}
+
+#[test]
+fn a_corner_between_two_samples_is_judged_on_the_exact_geometry() {
+    use contactforge_stages::grasp::exact::object_depth;
+    let hand = forge_hand();
+    let world = hand.poses(&hand.rest);
+    let palm = hand.palm;
+    let all: Vec<usize> = (0..hand.kin.links.len()).collect();
+    // The palm disc's bottom face (z = 0, radius 4.5 cm in the palm frame): the point of it
+    // farthest from every collision sample, within 3 cm of the axis.
+    let samples: Vec<Point3<f64>> = hand.link_points[palm].iter().map(|p| world[palm] * p).collect();
+    let mut gap = (0.0, Point3::origin());
+    for i in -60..=60 {
+        for j in -60..=60 {
+            let p = Point3::new(i as f64 * 5e-4, j as f64 * 5e-4, 0.0);
+            if p.coords.norm() > 0.03 {
+                continue;
+            }
+            let d = samples.iter().map(|s| (s - p).norm()).fold(f64::INFINITY, f64::min);
+            if d > gap.0 {
+                gap = (d, p);
+            }
+        }
+    }
+    assert!(gap.0 > 1.5e-3, "samples are denser than expected: largest gap {:.2} mm", gap.0 * 1e3);
+    for poke in [2e-3, 5e-4] {
+        let scene = scene_of(&spike(gap.1 + Vector3::new(0.0, 0.0, poke)));
+        let sampled = sampled_depth(&scene, &hand, &world);
+        let exact = object_depth(&scene, &hand, &world, &all);
+        println!("spike {:.1} mm into the palm between samples: samples see {:.3} mm, exact {:.3} mm", poke * 1e3, sampled * 1e3, exact * 1e3);
+        assert!(sampled < 0.8e-3, "the samples should miss it (saw {:.3} mm)", sampled * 1e3);
+        assert!((exact - poke).abs() < 1e-4, "exact depth {:.3} mm, true {:.3} mm", exact * 1e3, poke * 1e3);
+    }
+    // 2 mm is rejected by the 0.8 mm generator tolerance and the 1 mm judge; 0.5 mm passes both.
+}
+
+#[test]
+fn a_fingertip_pressed_into_a_face_is_measured_exactly() {
+    use contactforge_stages::grasp::exact::object_depth;
+    let hand = forge_hand();
+    let world = hand.poses(&hand.rest);
+    let all: Vec<usize> = (0..hand.kin.links.len()).collect();
+    let tip = hand.tip_position(&world, 0);
+    let r = hand.tips[0].radius;
+    // A box whose top face lies `press` below the top of fingertip 0's sphere (which rests
+    // pointing straight up): the sphere sinks `press` into the face from above.
+    for press in [3e-3, 1.2e-3, 4e-4] {
+        let size = [0.2, 0.2, 0.1];
+        let mesh = box_mesh(size);
+        // The box's bottom face sits `press` below the top of the sphere.
+        let above = contactforge_stages::TriMesh::new(mesh.vertices.iter().map(|v| [v[0] + tip.x, v[1] + tip.y, v[2] + (tip.z + r - press) + size[2] / 2.0]).collect(), mesh.faces.clone());
+        let scene = scene_of(&above);
+        let exact = object_depth(&scene, &hand, &world, &all);
+        assert!((exact - press).abs() < 1e-4, "fingertip {:.2} mm into the face: exact {:.3} mm", press * 1e3, exact * 1e3);
+    }
+}

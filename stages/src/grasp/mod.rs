@@ -4,6 +4,7 @@
 //! motion that wrench produces, and the heatmaps a network learns from.
 
 pub mod closure;
+pub mod exact;
 pub mod forces;
 pub mod heatmap;
 pub mod palm;
@@ -526,7 +527,8 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
     }
     let world = world_of(&palm_pose, &q);
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
-    let penetration = links_depth(scene, hand, &world, &all_links);
+    // The judge: exact geometry both ways (the samples above only pre-filtered).
+    let penetration = links_depth(scene, hand, &world, &all_links).max(exact::object_depth(scene, hand, &world, &all_links));
     if penetration > tol {
         stats.finger_penetration += 1;
         return None;

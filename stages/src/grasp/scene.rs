@@ -93,6 +93,12 @@ impl Scene {
         }
     }
 
+    /// The object's triangles whose bounding boxes meet `aabb` (object frame), as parry
+    /// triangles with outward winding.
+    pub fn triangles_in<'a>(&'a self, aabb: &'a parry3d::bounding_volume::Aabb) -> impl Iterator<Item = parry3d::shape::Triangle> + 'a {
+        self.surface.bvh().intersect_aabb(aabb).map(|i| self.surface.triangle(i))
+    }
+
     /// Where a ray from surface point `p` going into the object along `inward` leaves it.
     pub fn exit_point(&self, p: &Point3<f64>, inward: &Vector3<f64>) -> Option<Point3<f64>> {
         let d = inward.normalize();

@@ -106,7 +106,7 @@ impl Clone for LinkCollision {
 }
 
 
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
+pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.quaternion();
     Pose::from_parts(PVec::new(t.x as f32, t.y as f32, t.z as f32), parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize())
@@ -200,6 +200,11 @@ impl LinkCollision {
             }
         }
         self.allowed.sort_by_key(|&(a, b, _)| (a, b));
+    }
+
+    /// The exact shapes of `link`, each with its frame in the link frame.
+    pub fn shapes_of(&self, link: usize) -> impl Iterator<Item = (Isometry3<f64>, &SharedShape)> + '_ {
+        self.by_link[link].iter().map(|&i| (self.placed[i].local, &self.placed[i].shape))
     }
 
     fn world(&self, poses: &[Isometry3<f64>], p: &Placed) -> Isometry3<f64> {

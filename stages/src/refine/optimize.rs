@@ -96,6 +96,7 @@ pub fn refine(
     // The last pose known to keep out of the object; a penetrating end falls back to it.
     let mut safe: Option<(Isometry3<f64>, Vec<f64>, f64)> = None;
     let mut known = SampleDistances::new(hand);
+    let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
     for it in 0..=params.max_iterations {
         let world: Vec<Isometry3<f64>> = hand.poses(&q).into_iter().map(|p| palm_pose * p).collect();
         let origin = Point3::from(palm_pose.translation.vector);
@@ -135,10 +136,13 @@ pub fn refine(
                 }
             }
         }
-        let grasp = contact_error < params.contact_distance
+        let candidate = contact_error < params.contact_distance
             && deepest_tip > -params.tip_penetration
             && samples.depth <= params.penetration_tolerance
             && !hand.self_collides(&world);
+        // The samples only pre-filter: a grasp is judged on the exact geometry, as labels are.
+        let depth = if candidate { samples.depth.max(crate::grasp::exact::object_depth(scene, hand, &world, &all_links)) } else { samples.depth };
+        let grasp = candidate && depth <= params.penetration_tolerance;
         let current = Refined {
             palm_pose,
             q: q.clone(),
@@ -149,7 +153,7 @@ pub fn refine(
             contact_error,
             iterations: it,
             converged: grasp && residual < params.residual,
-            penetration: samples.depth,
+            penetration: depth,
             retreated: false,
         };
         if current.converged {
