@@ -18,6 +18,9 @@ import sys
 import numpy as np
 from mcap.reader import make_reader
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import hand_check  # noqa: E402
+
 DTYPES = {"F64": "<f8", "F32": "<f4", "U32": "<u4", "U16": "<u2", "U8": "u1", "I64": "<i8", "I32": "<i4"}
 
 
@@ -140,13 +143,16 @@ def check_example(rid, meta, t, obj, hand, failures, trimesh, depth_cache):
     k = len(cp)
     if not ((w[:k] > 0.5).all() and (w[k:] < 0.5).all()):
         failures.append(f"{rid}: a contact point is not within 0.05 mm of the surface")
-    # Penetration: signed distance of the hand samples inside the bounding box (trimesh: > 0 inside).
+    # Penetration of the stored hand samples inside the bounding box (winding numbers decide
+    # inside: trimesh's ray test errs between two touching shells, as on the drawers).
     hp = t["hand_points"].astype(np.float64)
     lo, hi = mesh.bounds
     near = hp[np.all((hp >= lo - 1e-3) & (hp <= hi + 1e-3), axis=1)]
     depth = 0.0
     if len(near):
-        depth = max(0.0, float(trimesh.proximity.signed_distance(mesh, near).max()))
+        inside = near[winding_numbers(mesh.vertices, mesh.faces, near) > 0.5]
+        if len(inside):
+            depth = float(np.abs(trimesh.proximity.closest_point(mesh, inside)[1]).max())
     depth_cache["worst"] = max(depth_cache["worst"], depth)
     if depth > 1e-3:
         failures.append(f"{rid}: the hand is {depth * 1e3:.2f} mm inside the object (> 1 mm)")
@@ -273,20 +279,7 @@ def check_cloth(rid, meta, t, failures):
         failures.append(f"{rid}: bad motion kind, step count or thickness")
 
 
-def winding_numbers(v, f, q, chunk=256):
-    """Generalized winding number of points q w.r.t. the closed mesh (v, f)."""
-    tri = v[f]
-    total = np.zeros(len(q))
-    for s in range(0, len(q), chunk):
-        p = q[s : s + chunk, None, None, :]
-        r = tri[None, :, :, :] - p
-        ln = np.linalg.norm(r, axis=-1)
-        a, b, c = r[..., 0, :], r[..., 1, :], r[..., 2, :]
-        la, lb, lc = ln[..., 0], ln[..., 1], ln[..., 2]
-        num = np.einsum("...i,...i", a, np.cross(b, c))
-        den = la * lb * lc + np.einsum("...i,...i", a, b) * lc + np.einsum("...i,...i", b, c) * la + np.einsum("...i,...i", c, a) * lb
-        total[s : s + chunk] = (2 * np.arctan2(num, den)).sum(axis=1) / (4 * np.pi)
-    return total
+winding_numbers = hand_check.winding_numbers
 
 
 def main():
@@ -421,6 +414,7 @@ def main():
     articulated_examples = 0
     depth = {"worst": 0.0}
     meshes = {}
+    hand_models, surfaces, geometry_stats = {}, {}, {}
     for shard, seq, log_time, (meta, t) in examples:
         rid = f"{shard}#{seq} {meta['object_id']}@{meta['scale_index']} {meta['hand']}#{meta['example_index']}"
         per_hand[meta["hand"]] = per_hand.get(meta["hand"], 0) + 1
@@ -440,6 +434,16 @@ def main():
                 meshes[key] = trimesh.Trimesh(obj["mesh_vertices"].astype(np.float64), obj["mesh_faces"].astype(np.int64), process=False)
             depth["mesh"] = meshes[key]
             check_example(rid, meta, t, obj, hands.get(meta["hand"]), failures, trimesh, depth)
+            # The hand's exact geometry, from its attachment alone (tests/hand_check.py).
+            if meta["hand"] in hands and "urdf_text" in hands[meta["hand"]][0]:
+                if meta["hand"] not in hand_models:
+                    hand_models[meta["hand"]] = hand_check.Hand(*hands[meta["hand"]], trimesh)
+                if key not in surfaces:
+                    surfaces[key] = hand_check.ObjectSurface(meshes[key], trimesh)
+                tips = set(int(i) for i in t["fingertip_ids"])
+                hand_models[meta["hand"]].check(rid, t["joint_pos"], t["palm_pose"], tips, meshes[key], surfaces[key], trimesh, failures, geometry_stats)
+            elif meta["hand"] in hands:
+                failures.append(f"{rid}: hand attachment {meta['hand']} carries no URDF (not self-describing)")
             if "joint_axis" in obj:
                 articulated_examples += 1
     def agrees_with_rust(rid, shard, seq, log_time, meta, t):
@@ -477,6 +481,8 @@ def main():
         failures.append("no examples on articulated objects")
     if examples:
         print(f"checked {len(examples)} examples {per_hand} ({articulated_examples} on articulated objects, {depth.get('closure', 0)} force closure); deepest hand sample {depth['worst'] * 1e3:.3f} mm inside")
+        if geometry_stats:
+            print(f"exact hand geometry (python-fcl, trimesh): deepest hand-object overlap {geometry_stats.get('object', 0) * 1e3:.3f} mm, deepest link-link overlap outside the matrix {geometry_stats.get('self', 0) * 1e3:.3f} mm")
     print(f"checked {len(records)} records, {len(checked_meshes)} meshes; worst Hausdorff {hausdorff_max:.4%} of the diagonal; "
           f"worst inward-normal fraction {worst_inside:.2%}")
     for line in failures:

@@ -356,3 +356,17 @@ fn a_fingertip_pressed_into_a_face_is_measured_exactly() {
         assert!((exact - press).abs() < 1e-4, "fingertip {:.2} mm into the face: exact {:.3} mm", press * 1e3, exact * 1e3);
     }
 }
+
+#[test]
+fn overlapping_fingers_are_caught_where_parrys_contact_misses_them() {
+    // A demo label of the first wave: fingers b and c cross, their distal cylinders (radius
+    // 8 mm) 12 mm apart axis to axis. parry's contact query reports them 2.7 mm apart here.
+    let hand = forge_hand();
+    let q = [0.0, 0.0, 0.375, 0.4, 0.03134939, 0.53409103];
+    let poses = hand.poses(&q);
+    let (b, c) = (hand.kin.link("finger_b_distal").unwrap(), hand.kin.link("finger_c_distal").unwrap());
+    let depth = hand.exact.pair_depth(&poses, b, c);
+    assert!(depth > 3e-3, "distal links overlap by about 4 mm, measured {:.2} mm", depth * 1e3);
+    assert!(hand.self_collides(&poses));
+    assert!(!hand.self_collides(&hand.poses(&hand.rest)), "the rest pose is free");
+}

@@ -312,6 +312,9 @@ fn posed_points<'p>(hand: &'p HandModel, world: &'p [Isometry3<f64>], links: &'p
     links.iter().flat_map(move |&l| hand.link_points[l].iter().map(move |p| world[l] * p))
 }
 
+/// How far an idle finger may overlap the object (m): nothing, up to rounding.
+const IDLE_CLEARANCE: f64 = 1e-5;
+
 /// Where an idle finger group goes: its rest values, else opened towards its lower or its upper
 /// limits (25, 50, 75 and 100 % of the way), the first that keeps every link of the group out of
 /// the object and out of every other link. `None` when none does.
@@ -337,7 +340,10 @@ fn idle_configuration(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usi
         }
         let local = hand.poses(&qi);
         let world: Vec<Isometry3<f64>> = local.iter().map(|p| palm_pose * p).collect();
-        let clear = !links_penetrate(scene, hand, &world, links, tol) && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol);
+        // Touching nothing: no sample inside at all, and no exact overlap either.
+        let clear = !links_penetrate(scene, hand, &world, links, 0.0)
+            && exact::object_depth(scene, hand, &world, links) <= IDLE_CLEARANCE
+            && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol);
         clear.then_some(qi)
     })
 }

@@ -106,7 +106,7 @@ impl Clone for LinkCollision {
 }
 
 
-pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
+pub fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.quaternion();
     Pose::from_parts(PVec::new(t.x as f32, t.y as f32, t.z as f32), parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize())
@@ -231,12 +231,7 @@ impl LinkCollision {
                     gap = gap.min(prediction.max(centres - pa.bound - pb.bound));
                     continue;
                 }
-                match parry3d::query::contact(&to_pose(&wa), &*pa.shape, &to_pose(&wb), &*pb.shape, prediction as f32) {
-                    Ok(Some(c)) => gap = gap.min(c.dist as f64),
-                    Ok(None) => gap = gap.min(prediction),
-                    // Every shape pair used here is convex: parry supports them all.
-                    Err(_) => unreachable!("convex shape pairs are supported"),
-                }
+                gap = gap.min(shape_gap(&wa, &*pa.shape, &wb, &*pb.shape, prediction));
             }
         }
         gap
@@ -281,6 +276,43 @@ impl LinkCollision {
     }
 }
 
+/// Signed gap between two convex shapes: the distance when apart (0 when `prediction` is 0:
+/// only overlap is asked then), minus the penetration depth when they overlap. parry's EPA sometimes reports a
+/// positive distance for overlapping cylinders, so overlap is decided by the intersection test
+/// and a depth that contradicts it is replaced by the distance the second shape must move away
+/// along the line of centres to separate (an upper bound of the true depth: never lenient).
+fn shape_gap(wa: &Isometry3<f64>, a: &dyn parry3d::shape::Shape, wb: &Isometry3<f64>, b: &dyn parry3d::shape::Shape, prediction: f64) -> f64 {
+    use parry3d::query;
+    let (pa, pb) = (to_pose(wa), to_pose(wb));
+    let meets = |pb: &Pose| query::intersection_test(&pa, a, pb, b).is_ok_and(|i| i.intersecting);
+    let overlap = meets(&pb);
+    if !overlap {
+        // Apart: how far only matters up to `prediction`.
+        return if prediction > 0.0 { query::distance(&pa, a, &pb, b).map_or(prediction, |d| d.distance as f64) } else { 0.0 };
+    }
+    if let Ok(Some(c)) = query::contact(&pa, a, &pb, b, 0.0) {
+        if c.dist < 0.0 {
+            return c.dist as f64;
+        }
+    }
+    let dir = (wb.translation.vector - wa.translation.vector).try_normalize(1e-12).unwrap_or_else(Vector3::z);
+    let moved = |t: f64| to_pose(&(Translation3::from(dir * t) * wb));
+    let (mut lo, mut hi) = (0.0, 1e-3);
+    while meets(&moved(hi)) && hi < 1.0 {
+        lo = hi;
+        hi *= 2.0;
+    }
+    for _ in 0..24 {
+        let mid = 0.5 * (lo + hi);
+        if meets(&moved(mid)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    -hi
+}
+
 /// Links joined by fixed joints move as one body: each link's body id (its topmost link
 /// reached through fixed joints only).
 fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
@@ -292,4 +324,23 @@ fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
         }
     }
     body
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overlap_depth_of_side_by_side_cylinders() {
+        let (s, frame, _) = shape_of(&Solid::Cylinder { radius: 0.008, length: 0.025 }).unwrap();
+        let a = frame;
+        for dx in [0.004, 0.01, 0.015] {
+            let b = Isometry3::translation(dx, 0.0, 0.0) * frame;
+            let gap = shape_gap(&a, &*s, &b, &*s, 0.0);
+            assert!((gap + (0.016 - dx)).abs() < 3e-4, "dx {dx}: gap {gap}");
+        }
+        let apart = Isometry3::translation(0.02, 0.0, 0.0) * frame;
+        assert!((shape_gap(&a, &*s, &apart, &*s, 0.01) - 0.004).abs() < 1e-4);
+        assert_eq!(shape_gap(&a, &*s, &apart, &*s, 0.0), 0.0);
+    }
 }
