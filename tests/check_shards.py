@@ -144,15 +144,14 @@ def check_example(rid, meta, t, obj, hand, failures, trimesh, depth_cache):
     if not ((w[:k] > 0.5).all() and (w[k:] < 0.5).all()):
         failures.append(f"{rid}: a contact point is not within 0.05 mm of the surface")
     # Penetration of the stored hand samples inside the bounding box (winding numbers decide
-    # inside: trimesh's ray test errs between two touching shells, as on the drawers).
+    # inside: trimesh's ray test errs between two touching shells, as on the drawers; depths
+    # under 0.1 mm are not resolved).
     hp = t["hand_points"].astype(np.float64)
     lo, hi = mesh.bounds
     near = hp[np.all((hp >= lo - 1e-3) & (hp <= hi + 1e-3), axis=1)]
     depth = 0.0
     if len(near):
-        inside = near[winding_numbers(mesh.vertices, mesh.faces, near) > 0.5]
-        if len(inside):
-            depth = float(np.abs(trimesh.proximity.closest_point(mesh, inside)[1]).max())
+        depth = depth_cache["surface"].depth_inside(mesh, near, 1e-4, trimesh)
     depth_cache["worst"] = max(depth_cache["worst"], depth)
     if depth > 1e-3:
         failures.append(f"{rid}: the hand is {depth * 1e3:.2f} mm inside the object (> 1 mm)")
@@ -433,13 +432,14 @@ def main():
             if key not in meshes:
                 meshes[key] = trimesh.Trimesh(obj["mesh_vertices"].astype(np.float64), obj["mesh_faces"].astype(np.int64), process=False)
             depth["mesh"] = meshes[key]
+            if key not in surfaces:
+                surfaces[key] = hand_check.ObjectSurface(meshes[key], trimesh)
+            depth["surface"] = surfaces[key]
             check_example(rid, meta, t, obj, hands.get(meta["hand"]), failures, trimesh, depth)
             # The hand's exact geometry, from its attachment alone (tests/hand_check.py).
             if meta["hand"] in hands and "urdf_text" in hands[meta["hand"]][0]:
                 if meta["hand"] not in hand_models:
                     hand_models[meta["hand"]] = hand_check.Hand(*hands[meta["hand"]], trimesh)
-                if key not in surfaces:
-                    surfaces[key] = hand_check.ObjectSurface(meshes[key], trimesh)
                 tips = set(int(i) for i in t["fingertip_ids"])
                 hand_models[meta["hand"]].check(rid, t["joint_pos"], t["palm_pose"], tips, meshes[key], surfaces[key], trimesh, failures, geometry_stats)
             elif meta["hand"] in hands:

@@ -275,8 +275,9 @@ class ObjectSurface:
         from scipy.spatial import cKDTree
 
         n = min(200000, max(2000, int(mesh.area / SPACING**2)))
-        pts, _ = trimesh.sample.sample_surface(mesh, n, seed=2)
+        pts, faces = trimesh.sample.sample_surface(mesh, n, seed=2)
         self.points = np.vstack([pts, mesh.vertices])
+        self.normals = np.vstack([mesh.face_normals[faces], mesh.vertex_normals])
         self.tree = cKDTree(self.points)
 
     def near(self, centre, radius):
@@ -286,11 +287,18 @@ class ObjectSurface:
         """The deepest of `pts` inside the object, as far as it matters: a point within `limit` of
         a surface sample is at most that deep, so only the others are tested (winding number
         for inside, exact distance for depth). Returns 0 when none is deeper than `limit`."""
-        ds, _ = self.tree.query(pts)
-        far = pts[ds > limit]
+        ds, nearest = self.tree.query(pts)
+        keep = ds > limit
+        far, nearest = pts[keep], nearest[keep]
         if not len(far):
             return 0.0
-        inside = far[winding_numbers(mesh.vertices, mesh.faces, far) > 0.5]
+        # Suspects: behind the nearest sample's outward normal, or inside by trimesh's ray test.
+        # Only they get the (robust, slower) winding number.
+        behind = np.einsum("ij,ij->i", far - self.points[nearest], self.normals[nearest]) < 0
+        suspects = far[behind | mesh.contains(far)]
+        if not len(suspects):
+            return 0.0
+        inside = suspects[winding_numbers(mesh.vertices, mesh.faces, suspects) > 0.5]
         if not len(inside):
             return 0.0
         return float(np.abs(trimesh.proximity.closest_point(mesh, inside)[1]).max())

@@ -168,7 +168,6 @@ pub fn describe(config: &Path) -> anyhow::Result<()> {
         println!("    q[{v}] {:<28} [{:+.3}, {:+.3}]  rest {:+.3}", var.name, var.lower, var.upper, q);
     }
     let poses = m.poses(&m.rest);
-    let poses_rest = poses.clone();
     for (i, t) in m.tips.iter().enumerate() {
         let p = m.tip_position(&poses, i);
         println!("  tip {i} {:<20} at rest ({:+.4}, {:+.4}, {:+.4}) m, radius {:.4}", m.kin.links[t.link].name, p.x, p.y, p.z, t.radius);
@@ -193,8 +192,11 @@ pub fn describe(config: &Path) -> anyhow::Result<()> {
             println!("    {:<9} ({:>3}) {}", kind.as_str(), pairs.len(), pairs.join(" "));
         }
     }
-    for (a, b, depth) in m.exact.overlapping_non_adjacent(&poses_rest, 0.0) {
-        println!("  warning: links `{}` and `{}` overlap by {:.1} mm at the rest pose (so they are never checked against each other): check the URDF's collision geometry", name(a), name(b), depth * 1e3);
+    for w in &m.warnings {
+        println!("  warning: {w}");
+    }
+    if m.warnings.is_empty() {
+        println!("  no warnings");
     }
     println!("  rest cloud: {} points", m.cloud.points.len());
     Ok(())

@@ -98,6 +98,11 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
         None => Vec::new(),
     };
+    for h in &hands {
+        for w in &h.model.warnings {
+            eprintln!("warning: hand {} ({}): {w}", h.model.name, h.urdf.display());
+        }
+    }
     let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l));
 
     let object_items = items(Part::Objects);

@@ -320,7 +320,6 @@ const IDLE_CLEARANCE: f64 = 1e-5;
 /// the object and out of every other link. `None` when none does.
 fn idle_configuration(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm_pose: &Isometry3<f64>, q: &[f64], tol: f64) -> Option<Vec<f64>> {
     let group = &hand.groups[g];
-    let links = &ctx.group_links[g];
     let mut tries = vec![hand.rest.clone()];
     for t in [0.25, 0.5, 0.75, 1.0] {
         for limit in [0, 1] {
@@ -338,14 +337,19 @@ fn idle_configuration(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usi
         for &v in &group.vars {
             qi[v] = candidate[v];
         }
-        let local = hand.poses(&qi);
-        let world: Vec<Isometry3<f64>> = local.iter().map(|p| palm_pose * p).collect();
-        // Touching nothing: no sample inside at all, and no exact overlap either.
-        let clear = !links_penetrate(scene, hand, &world, links, 0.0)
-            && exact::object_depth(scene, hand, &world, links) <= IDLE_CLEARANCE
-            && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol);
-        clear.then_some(qi)
+        idle_clear(scene, hand, ctx, g, palm_pose, &qi, tol).then_some(qi)
     })
+}
+
+/// Does idle group `g` touch nothing at this palm pose and these joints: no collision sample
+/// inside the object, no exact overlap with it, no link pair overlap beyond `tol`?
+fn idle_clear(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm_pose: &Isometry3<f64>, q: &[f64], tol: f64) -> bool {
+    let links = &ctx.group_links[g];
+    let local = hand.poses(q);
+    let world: Vec<Isometry3<f64>> = local.iter().map(|p| palm_pose * p).collect();
+    !links_penetrate(scene, hand, &world, links, 0.0)
+        && exact::object_depth(scene, hand, &world, links) <= IDLE_CLEARANCE
+        && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol)
 }
 
 fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng, stats: &mut Stats) -> Option<Grasp> {
@@ -417,6 +421,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
     let mut contacts: Vec<Contact> = Vec::new();
     let mut order: Vec<usize> = (0..hand.groups.len()).collect();
     order.shuffle(rng);
+    let mut idle: Vec<usize> = Vec::new();
     for &g in &order {
         let group = &hand.groups[g];
         let links = &ctx.group_links[g];
@@ -519,6 +524,19 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             None => {
                 stats.idle_finger_penetration += 1;
                 return None;
+            }
+        }
+        idle.push(g);
+    }
+    // A later finger may have shifted the palm: idle fingers must still touch nothing there.
+    for &g in &idle {
+        if !idle_clear(scene, hand, ctx, g, &palm_pose, &q, tol) {
+            match idle_configuration(scene, hand, ctx, g, &palm_pose, &q, tol) {
+                Some(qi) => q = qi,
+                None => {
+                    stats.idle_finger_penetration += 1;
+                    return None;
+                }
             }
         }
     }

@@ -94,6 +94,9 @@ pub struct HandModel {
     pub groups: Vec<Group>,
     /// Exact link geometry and the allowed-collision matrix: the judge of self-collision.
     pub exact: collision::LinkCollision,
+    /// What looks wrong in the config or the URDF without making the hand unusable (each names
+    /// its key or links): `contactforge hand` and `run` print them.
+    pub warnings: Vec<String>,
     /// Rest-pose point cloud in the palm frame, normals pointing out of the hand.
     pub cloud: PointCloud,
 }
@@ -139,10 +142,23 @@ impl HandModel {
                 return Err(HandError(format!("at `fingertips[{i}]`: link `{}` does not move with any joint", kin.links[t.link].name)));
             }
         }
+        let mut warnings = Vec::new();
         let mut rest = kin.mid_pose();
         for (name, value) in &spec.rest {
             let v = kin.variables.iter().position(|v| &v.name == name).ok_or_else(|| HandError(format!("at `rest.{name}`: not an actuated joint of the URDF")))?;
+            let var = &kin.variables[v];
+            if !value.is_finite() {
+                return Err(HandError(format!("at `rest.{name}`: must be finite (got {value})")));
+            }
+            if *value < var.lower || *value > var.upper {
+                warnings.push(format!("at `rest.{name}`: {value} is outside the joint's limits [{}, {}]; clamped to {}", var.lower, var.upper, value.clamp(var.lower, var.upper)));
+            }
             rest[v] = *value;
+        }
+        for (v, var) in kin.variables.iter().enumerate() {
+            if !spec.rest.contains_key(&var.name) {
+                warnings.push(format!("at `rest`: joint `{}` has no rest value; it rests mid-range at {:.3}", var.name, rest[v]));
+            }
         }
         kin.clamp(&mut rest);
         let palm_from_root = kin.link_poses(&rest)[palm].inverse();
@@ -192,10 +208,13 @@ impl HandModel {
             sphere_pairs: Vec::new(),
             groups: Vec::new(),
             exact,
+            warnings: Vec::new(),
             cloud: PointCloud { points: Vec::new(), normals: Vec::new() },
             kin,
         };
         hand.groups = hand.coupled_groups();
+        warnings.extend(hand.geometry_warnings(geometry));
+        hand.warnings = warnings;
         hand.sphere_pairs = hand.movable_sphere_pairs();
 
         // The rest-pose cloud comes from the visual meshes (collision ones where a hand has none).
@@ -273,6 +292,50 @@ impl HandModel {
             }
         }
         pairs
+    }
+
+    /// Approach axis pointing away from the fingers, links overlapping at rest, collision
+    /// geometry whose extents disagree with the visual geometry.
+    fn geometry_warnings(&self, geometry: &HandGeometry) -> Vec<String> {
+        let mut out = Vec::new();
+        let poses = self.poses(&self.rest);
+        let tips: Vector3<f64> = (0..self.tips.len()).map(|i| self.tip_position(&poses, i).coords).sum::<Vector3<f64>>() / self.tips.len() as f64;
+        if tips.norm() > 1e-9 && self.approach.dot(&tips.normalize()) < 0.0 {
+            out.push(format!(
+                "at `approach`: points away from the fingertips (their mean at rest is at ({:+.3}, {:+.3}, {:+.3}) m in the palm frame); palms would face away from the object",
+                tips.x, tips.y, tips.z
+            ));
+        }
+        for (a, b, depth) in self.exact.overlapping_non_adjacent(&poses, 1e-3) {
+            out.push(format!("links `{}` and `{}` overlap by {:.1} mm at the rest pose, so they are never checked against each other: check their collision geometry", self.kin.links[a].name, self.kin.links[b].name, depth * 1e3));
+        }
+        // Per link, per axis: the collision geometry's extent against the visual geometry's.
+        let extent = |meshes: &[LinkMesh], link: &str| -> Option<Vector3<f64>> {
+            let mut lo = Vector3::repeat(f64::INFINITY);
+            let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+            for m in meshes.iter().filter(|m| m.link == link) {
+                for v in &m.mesh.vertices {
+                    lo = lo.inf(&Vector3::from(*v));
+                    hi = hi.sup(&Vector3::from(*v));
+                }
+            }
+            lo.x.is_finite().then(|| hi - lo)
+        };
+        for link in &self.kin.links {
+            let (Some(c), Some(v)) = (extent(&geometry.collision, &link.name), extent(&geometry.visual, &link.name)) else { continue };
+            for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+                let (ck, vk) = (c[k], v[k]);
+                if vk > 1e-4 && (ck - vk).abs() > 0.2 * vk {
+                    out.push(format!(
+                        "link `{}`: its collision geometry spans {:.1} mm along {axis} where its visual geometry spans {:.1} mm (more than 20 % apart: swapped box axes or a wrong scale?)",
+                        link.name,
+                        ck * 1e3,
+                        vk * 1e3
+                    ));
+                }
+            }
+        }
+        out
     }
 
     fn coupled_groups(&self) -> Vec<Group> {
