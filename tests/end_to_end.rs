@@ -224,7 +224,7 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
 }
 
 #[test]
-fn three_shared_hands_label_shared_meshes() {
+fn four_hands_label_every_shared_mesh_at_four_sizes_and_pass_the_independent_check() {
     let assets = repo().join("../shared/assets");
     if !assets.join("hands").exists() {
         eprintln!("skipped: ../shared/assets is not present");
@@ -232,13 +232,13 @@ fn three_shared_hands_label_shared_meshes() {
     }
     let dir = scratch("hands");
     let m = assets.join("meshes").canonicalize().unwrap();
-    let hands: Vec<String> =
-        ["leap_hand", "panda_gripper", "kinova_3f"].iter().map(|h| format!("\"{}\"", repo().join(format!("manifests/hands/{h}.toml")).display())).collect();
-    // Every shared mesh (the open, multi-piece and soup ones included), at a size all three
-    // hands can hold.
+    let names = ["leap_hand", "panda_gripper", "kinova_3f", "forge_hand"];
+    let hands: Vec<String> = names.iter().map(|h| format!("\"{}\"", repo().join(format!("manifests/hands/{h}.toml")).display())).collect();
+    // Every shared mesh (the open, multi-piece and soup ones included), at the default four
+    // sizes in 0.05-0.4 m.
     let recipe = format!(
         "name = \"hands\"\nseed = 5\nshard_size = 64\n[[sources]]\nglob = \"{0}/*.obj\"\n[[sources]]\nglob = \"{0}/*.[sS][tT][lL]\"\n\
-         [scales]\nvalues = [0.1]\n[decompose]\nenabled = false\n[labels]\nhands = [{1}]\n[labels.params]\nexamples = 3\n",
+         [scales]\ncount = 4\n[decompose]\nenabled = false\n[labels]\nhands = [{1}]\n[labels.params]\nexamples = 2\n",
         m.display(),
         hands.join(", ")
     );
@@ -247,19 +247,28 @@ fn three_shared_hands_label_shared_meshes() {
     let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
     assert!(o.status.success(), "{}", text(&o));
     let st = run(&["status", out.to_str().unwrap()]);
-    for h in ["leap_hand", "panda_gripper", "kinova_3f"] {
+    for h in names {
         assert!(text(&st).contains(&format!("labels {h}:")), "{}", text(&st));
     }
     // Each hand labels nearly every mesh.
     let man = manifest(&out);
     let objects = man["objects"].as_object().unwrap();
     assert_eq!(objects.len(), 24);
-    for h in ["leap_hand", "panda_gripper", "kinova_3f"] {
+    for h in names {
         let labelled = objects.values().filter(|o| o["labels"][h]["accepted"].as_u64().unwrap_or(0) > 0).count();
         println!("{h}: examples on {labelled} of 24 meshes");
-        assert!(labelled >= 20, "{h} produced examples on only {labelled} of 24 meshes");
+        // A parallel gripper opening 8 cm cannot hold many meshes at 0.2-0.4 m.
+        let least = if h == "panda_gripper" { 16 } else { 20 };
+        assert!(labelled >= least, "{h} produced examples on only {labelled} of 24 meshes");
     }
-    check_shards(&out, &["--examples", "--hands", "leap_hand,panda_gripper,kinova_3f"]);
+    // The independent check re-derives every label's hand geometry from the shard alone.
+    check_shards(&out, &["--examples", "--hands", &names.join(",")]);
+    // So does validate, with no hand config at hand.
+    let shards: Vec<String> = std::fs::read_dir(out.join("shards")).unwrap().map(|e| e.unwrap().path().to_string_lossy().into_owned()).collect();
+    let mut args = vec!["validate"];
+    args.extend(shards.iter().map(String::as_str));
+    let v = run(&args);
+    assert!(v.status.success() && text(&v).contains("validated"), "{}", text(&v));
 }
 
 #[test]
@@ -719,6 +728,11 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
         .output()
         .expect("python runs");
     assert!(o.status.success(), "ray_generate.py: {}", text(&o));
+    // The demo's labels pass the independent check of exact hand geometry: no link in the object
+    // or in another link (palm included) beyond 1 mm, idle fingers touching nothing.
+    let o = Command::new(python()).arg(repo().join("tests/check_shards.py")).arg(root_run.join("shards")).args(["--examples", "--hands", "forge_hand"]).output().expect("python runs");
+    println!("{}", text(&o));
+    assert!(o.status.success(), "demo labels fail the independent check:\n{}", text(&o));
     for (label, run_dir) in [("absolute path from another folder", &absolute_run), ("copy of the checkout", &copy_run), ("ray_generate.py", &ray_run)] {
         let files = shard_bytes(run_dir);
         let names = |v: &[(String, Vec<u8>)]| v.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
@@ -727,4 +741,40 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
             assert!(bytes == want, "{label}: {name} differs from the run started at the project root");
         }
     }
+}
+
+#[test]
+fn validate_works_from_the_shard_alone_and_refuses_another_hand() {
+    let dir = scratch("self-describing");
+    let hand_dir = dir.join("myhands");
+    std::fs::create_dir_all(&hand_dir).unwrap();
+    for f in ["forge_hand.toml", "forge_hand.urdf"] {
+        std::fs::copy(repo().join("manifests/hands").join(f), hand_dir.join(f)).unwrap();
+    }
+    let recipe = "name = \"alone\"\nseed = 4\n[[sources]]\nprocedural = { count = 2 }\n[scales]\nvalues = [0.12]\n[decompose]\nenabled = false\n\
+                  [labels]\nhands = [\"myhands/forge_hand.toml\"]\n[labels.params]\nexamples = 3\n";
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let shard = out.join("shards/shard-00000.mcap");
+    // The hand's files are gone: validate rebuilds it from the shard.
+    std::fs::remove_dir_all(&hand_dir).unwrap();
+    let v = run(&["validate", shard.to_str().unwrap()]);
+    let t = text(&v);
+    assert!(v.status.success(), "{t}");
+    let line = t.lines().find(|l| l.starts_with("validated ")).unwrap_or_else(|| panic!("{t}"));
+    let counts: Vec<usize> = line.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+    assert!(counts.len() >= 2 && counts[1] > 0 && counts[0] * 10 >= counts[1] * 9, "validated too few from the shard alone: {line}");
+    // A config of the same name but other content is refused, naming both.
+    let other = dir.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::copy(repo().join("manifests/hands/forge_hand.urdf"), other.join("forge_hand.urdf")).unwrap();
+    let config = std::fs::read_to_string(repo().join("manifests/hands/forge_hand.toml")).unwrap().replace("backoff = [0.08, 0.13]", "backoff = [0.08, 0.14]");
+    std::fs::write(other.join("forge_hand.toml"), config).unwrap();
+    let v = run(&["validate", shard.to_str().unwrap(), "--hands-dir", other.to_str().unwrap()]);
+    assert!(!v.status.success() && text(&v).contains("refusing") && text(&v).contains("forge_hand"), "{}", text(&v));
+    // The same config is accepted.
+    let v = run(&["validate", shard.to_str().unwrap(), "--hands-dir", repo().join("manifests/hands").to_str().unwrap()]);
+    assert!(v.status.success(), "{}", text(&v));
 }

@@ -3,9 +3,9 @@ attachment a shard carries (its config and URDF text and mesh files) and nothing
 our own URDF parsing and forward kinematics (numpy), python-fcl for link-against-link overlap,
 trimesh for the object's inside test and distances, closed-form depths inside primitives.
 
-A mesh collision element is judged as its convex hull (trimesh's), the convention SCHEMA.md
-states for the generator: a hull contains the mesh, so this never judges more leniently than
-the mesh would.
+A mesh collision element is judged link against link as its convex hull (trimesh's), and
+against the object on the mesh itself when it is closed (else its hull): the convention
+SCHEMA.md states for the generator. A hull contains the mesh, so it is never more lenient.
 """
 import io
 import tomllib
@@ -59,6 +59,7 @@ class Element:
 
     def __init__(self, link, origin, kind, params, trimesh):
         self.link, self.origin, self.kind, self.params = link, origin, kind, params
+        self._trimesh = trimesh
         if kind == "box":
             self.geom = fcl.Box(*params)
             surf = trimesh.creation.box(extents=params)
@@ -71,17 +72,22 @@ class Element:
         elif kind == "capsule":
             self.geom = fcl.Capsule(params[0], params[1])
             surf = trimesh.creation.capsule(radius=params[0], height=params[1], count=[48, 48])
-        else:  # hull: params are its vertices
-            hull = trimesh.Trimesh(params).convex_hull
+        else:  # mesh: params is the (scaled) trimesh
+            mesh = params
+            hull = mesh.convex_hull
             faces = np.hstack([np.full((len(hull.faces), 1), 3), hull.faces]).reshape(-1)
             self.geom = fcl.Convex(np.asarray(hull.vertices, dtype=float), len(hull.faces), faces)
             self.normals = np.asarray(hull.face_normals)
             self.offsets = np.einsum("ij,ij->i", self.normals, hull.triangles[:, 0, :])
-            surf = hull
+            # Inside tests on the mesh itself when it is closed and consistently wound, else on
+            # its hull (never more lenient than the mesh).
+            self.closed = mesh if (mesh.is_watertight and mesh.is_winding_consistent) else None
+            surf = mesh
         n = min(20000, max(200, int(surf.area / SPACING**2)))
         pts, _ = trimesh.sample.sample_surface(surf, n, seed=1)
         # Vertices too: a box's corners and a hull's vertices are where it digs in first.
         self.surface = np.vstack([pts, surf.vertices])
+        self.shape_mesh = surf
         self.radius = float(np.linalg.norm(surf.vertices, axis=1).max())
 
     def depth(self, p):
@@ -100,6 +106,16 @@ class Element:
             d = r - np.linalg.norm(p - np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1), axis=1)
         else:
             d = (self.offsets[None, :] - p @ self.normals.T).min(axis=1)
+            if self.closed is not None:
+                inside_hull = d > 0
+                d = np.zeros(len(p))
+                if inside_hull.any():
+                    q = p[inside_hull]
+                    w = winding_numbers(self.closed.vertices, self.closed.faces, q) > 0.5
+                    dist = np.zeros(len(q))
+                    if w.any():
+                        dist[w] = np.abs(self._trimesh.proximity.closest_point(self.closed, q[w])[1])
+                    d[inside_hull] = dist
         return np.maximum(d, 0.0)
 
 
@@ -157,8 +173,10 @@ class Hand:
                     fname = g.get("filename")
                     ext = fname.rsplit(".", 1)[-1].lower()
                     m = trimesh.load(io.BytesIO(files[fname]), file_type=ext, force="mesh", process=False)
+                    m.merge_vertices()
                     s = floats(g.get("scale"), [1, 1, 1])
-                    el = Element(l.get("name"), origin, "hull", np.asarray(m.vertices) * s, trimesh)
+                    m = trimesh.Trimesh(np.asarray(m.vertices) * s, m.faces, process=False)
+                    el = Element(l.get("name"), origin, "mesh", m, trimesh)
                 self.elements.append(el)
 
     def link_poses(self, q, palm_pose):

@@ -89,33 +89,70 @@ pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
 }
 
 fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], params: &LabelParams, recipe: &Recipe) -> anyhow::Result<()> {
-    let ctx = HandContext::new(&hand.model, params);
-    let mut stats = Stats::default();
-    let mut produced = 0usize;
-    let t0 = cpu_seconds(libc::RUSAGE_THREAD);
-    for o in objects {
-        for (i, &s) in scales.iter().enumerate() {
-            let scene = scene_at(&o.prepared, &o.cloud, &o.regions, &[], recipe.objects.density, s, grid_cell(&hand.model, params))?;
-            let mut rng = seed::rng(seed::derive(1, &[&o.id, &i.to_string()]));
-            let (grasps, st) = generate(&scene, &ctx, params, &mut rng);
-            let view = scene.view();
-            for g in &grasps {
-                std::hint::black_box(dense(g, &view, &hand.model));
-            }
-            produced += grasps.len();
-            stats.add(&st);
-        }
-    }
-    let cpu = cpu_seconds(libc::RUSAGE_THREAD) - t0;
+    // The same objects twice, one after the other: the exact judge (what runs use), then the
+    // collision samples alone (the first wave's judge), whose labels the exact judge re-checks.
+    let exact = label_all(hand, objects, scales, params, recipe)?;
+    let sampled = label_all(hand, objects, scales, &LabelParams { sampled_judge_only: true, ..params.clone() }, recipe)?;
+    let name = &hand.model.name;
     let pct = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
-    println!("\n{}: {produced} valid examples in {cpu:.2} CPU-s = {:.1} examples per CPU-second{}", hand.model.name, produced as f64 / cpu,
-        if hand.model.name == "leap_hand" { " (target >= 100)" } else { "" });
+    let target = if name == "leap_hand" { " (target >= 100)" } else { "" };
+    println!("\n{name}: {} valid examples in {:.2} CPU-s = {:.1} examples per CPU-second with the exact judge{target}", exact.produced, exact.cpu, exact.produced as f64 / exact.cpu);
+    println!(
+        "  samples alone: {} examples in {:.2} CPU-s = {:.1} per CPU-second (exact / sampled speed {:.2}); {} of them ({:.1} %) go deeper than 1 mm on the exact geometry (deepest {:.2} mm)",
+        sampled.produced,
+        sampled.cpu,
+        sampled.produced as f64 / sampled.cpu,
+        (exact.produced as f64 / exact.cpu) / (sampled.produced as f64 / sampled.cpu),
+        sampled.too_deep,
+        pct(sampled.too_deep as u64, sampled.produced as u64),
+        sampled.deepest * 1e3
+    );
+    let stats = &exact.stats;
     println!("  force closure: {} of the examples ({:.1} %)", stats.force_closure, pct(stats.force_closure, stats.accepted));
     println!("  palm poses tried {}, accepted {} ({:.1} %); label IK: {} solves, {:.1} % within 5 mm, {:.1} iterations each",
         stats.attempts, stats.accepted, pct(stats.accepted, stats.attempts), stats.ik_calls, pct(stats.ik_reached, stats.ik_calls),
         stats.ik_iterations as f64 / stats.ik_calls.max(1) as f64);
     println!("  rejections: {}", stats.rejections().iter().map(|(r, n)| format!("{r} {n}")).collect::<Vec<_>>().join(", "));
     Ok(())
+}
+
+struct Labelled {
+    produced: usize,
+    cpu: f64,
+    stats: Stats,
+    /// Labels deeper than 1 mm on the exact geometry, and the deepest (m).
+    too_deep: usize,
+    deepest: f64,
+}
+
+fn label_all(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], params: &LabelParams, recipe: &Recipe) -> anyhow::Result<Labelled> {
+    let ctx = HandContext::new(&hand.model, params);
+    let mut out = Labelled { produced: 0, cpu: 0.0, stats: Stats::default(), too_deep: 0, deepest: 0.0 };
+    let all: Vec<usize> = (0..hand.model.kin.links.len()).collect();
+    for o in objects {
+        for (i, &s) in scales.iter().enumerate() {
+            let scene = scene_at(&o.prepared, &o.cloud, &o.regions, &[], recipe.objects.density, s, grid_cell(&hand.model, params))?;
+            let t0 = cpu_seconds(libc::RUSAGE_THREAD);
+            let mut rng = seed::rng(seed::derive(1, &[&o.id, &i.to_string()]));
+            let (grasps, st) = generate(&scene, &ctx, params, &mut rng);
+            let view = scene.view();
+            for g in &grasps {
+                std::hint::black_box(dense(g, &view, &hand.model));
+            }
+            out.cpu += cpu_seconds(libc::RUSAGE_THREAD) - t0;
+            // Not timed: the exact depth of every label.
+            for g in &grasps {
+                let pose = contactforge_stages::grasp::palm_isometry(&g.palm_pose);
+                let world: Vec<_> = hand.model.poses(&g.joint_pos).into_iter().map(|p| pose * p).collect();
+                let d = contactforge_stages::grasp::exact::object_depth(&scene, &hand.model, &world, &all);
+                out.deepest = out.deepest.max(d);
+                out.too_deep += usize::from(d > 1e-3);
+            }
+            out.produced += grasps.len();
+            out.stats.add(&st);
+        }
+    }
+    Ok(out)
 }
 
 /// FK-reachable targets: random joint values within limits, one fingertip target per finger.

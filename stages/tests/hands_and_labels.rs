@@ -370,3 +370,45 @@ fn overlapping_fingers_are_caught_where_parrys_contact_misses_them() {
     assert!(hand.self_collides(&poses));
     assert!(!hand.self_collides(&hand.poses(&hand.rest)), "the rest pose is free");
 }
+
+fn obj(path: &std::path::Path) -> contactforge_stages::TriMesh {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut v = Vec::new();
+    let mut f = Vec::new();
+    for line in text.lines() {
+        let mut it = line.split_whitespace();
+        match it.next() {
+            Some("v") => { let c: Vec<f64> = it.take(3).map(|x| x.parse().unwrap()).collect(); v.push([c[0], c[1], c[2]]); }
+            Some("f") => { let ids: Vec<u32> = it.map(|x| x.split('/').next().unwrap().parse::<u32>().unwrap() - 1).collect(); for k in 1..ids.len() - 1 { f.push([ids[0], ids[k], ids[k + 1]]); } }
+            _ => {}
+        }
+    }
+    contactforge_stages::TriMesh::new(v, f)
+}
+
+#[test]
+fn a_fingertip_inside_a_neighbouring_finger_hull_is_measured() {
+    // A leap_hand label of the first wave: the index fingertip (a 13.4 mm sphere) reaches into
+    // the middle finger's distal link; the sphere's centre is 6.78 mm outside that link's hull
+    // (trimesh's and parry's triangle-mesh distance agree), so they overlap by 6.62 mm. parry's
+    // GJK on the 519-vertex hull put the centre 13.35 mm away (0.05 mm of overlap).
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = root.join("../shared/assets/hands/leap_hand");
+    let Ok(urdf) = std::fs::read_to_string(dir.join("robot.urdf")) else {
+        eprintln!("skipped: ../shared/assets is not present");
+        return;
+    };
+    let spec: HandSpec = toml::from_str(&std::fs::read_to_string(root.join("manifests/hands/leap_hand.toml")).unwrap()).unwrap();
+    let robot = urdf_rs::read_from_string(&urdf).unwrap();
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| Ok(obj(&dir.join(f)))).unwrap();
+    let hand = HandModel::build(&spec, robot, &geometry, 1).unwrap();
+    let q = [
+        0.26637882730480256, 0.6643391365516661, 0.7058431541512137, 1.4414601819408583, -0.8060233170711101, 1.2596190862284158, 1.108746416645328, 0.43839959109287086,
+        0.11291236857194642, 1.7118975261072236, 0.6505068107915742, 0.1715324811300189, 0.58265402102117, 0.42373573035502854, 1.1876816257357186, 0.0211978543734557,
+    ];
+    let poses = hand.poses(&q);
+    let (a, b) = (hand.kin.link("index_tip").unwrap(), hand.kin.link("dip_2").unwrap());
+    let depth = hand.exact.pair_depth(&poses, a, b);
+    assert!((depth - 6.62e-3).abs() < 3e-4, "overlap {:.2} mm, expected 6.62 mm", depth * 1e3);
+    assert!(hand.self_collides(&poses));
+}

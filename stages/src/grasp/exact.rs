@@ -14,12 +14,11 @@
 //! A triangle whose plane the shape does not cross can take part in neither, and is skipped.
 
 use super::scene::Scene;
-use crate::hand::collision::to_pose;
+use crate::hand::collision::{to_pose, Inside};
 use crate::hand::HandModel;
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d::math::Vector as PVec;
 use parry3d::query::PointQuery;
-use parry3d::shape::Shape;
 
 fn p3(v: PVec) -> Point3<f64> {
     Point3::new(v.x as f64, v.y as f64, v.z as f64)
@@ -32,11 +31,11 @@ fn pv(p: &Point3<f64>) -> PVec {
 /// Ascent steps for the deepest point of a triangle inside a shape.
 const ASCENT_STEPS: usize = 12;
 
-/// Depth of `q` inside `shape` at `pose` (0 outside).
-fn depth_in(shape: &dyn Shape, pose: &parry3d::math::Pose, q: &Point3<f64>) -> (f64, Point3<f64>) {
-    let proj = shape.project_point(pose, pv(q), false);
-    let boundary = p3(proj.point);
-    (if proj.is_inside { (boundary - q).norm() } else { 0.0 }, boundary)
+/// Depth of `q` (object frame) inside an element at `w` (0 outside), and the nearest boundary
+/// point (object frame).
+fn depth_in(inside: &Inside, w: &Isometry3<f64>, q: &Point3<f64>) -> (f64, Point3<f64>) {
+    let (d, b) = inside.depth(&(w.inverse() * q));
+    (d, w * b)
 }
 
 /// The deepest penetration (m) between `links` at object-frame poses `world` and the object,
@@ -44,7 +43,7 @@ fn depth_in(shape: &dyn Shape, pose: &parry3d::math::Pose, q: &Point3<f64>) -> (
 pub fn object_depth(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize]) -> f64 {
     let mut deepest: f64 = 0.0;
     for &l in links {
-        for (local, shape) in hand.exact.shapes_of(l) {
+        for (local, shape, inside) in hand.exact.solids_of(l) {
             let w = world[l] * local;
             let pose = to_pose(&w);
             let aabb = shape.compute_aabb(&pose);
@@ -63,18 +62,18 @@ pub fn object_depth(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], l
                 // Object into hand: vertices, then ascent from the best start.
                 let mut best = (0.0, a);
                 for v in [a, b, c] {
-                    let (d, _) = depth_in(&**shape, &pose, &v);
+                    let (d, _) = depth_in(inside, &w, &v);
                     if d > best.0 {
                         best = (d, v);
                     }
                 }
                 let centre = w * Point3::origin();
                 let start = closest_on_triangle(&tri, &centre);
-                let (d, _) = depth_in(&**shape, &pose, &start);
+                let (d, _) = depth_in(inside, &w, &start);
                 if d >= best.0 {
                     best = (d, start);
                 }
-                deepest = deepest.max(ascend(&**shape, &pose, &tri, &n, best));
+                deepest = deepest.max(ascend(inside, &w, &tri, &n, best));
             }
         }
     }
@@ -87,20 +86,20 @@ fn closest_on_triangle(tri: &parry3d::shape::Triangle, p: &Point3<f64>) -> Point
 
 /// Projected ascent of the depth inside the shape over the triangle, from `start` (its depth,
 /// its point). The step halves whenever it fails to go deeper.
-fn ascend(shape: &dyn Shape, pose: &parry3d::math::Pose, tri: &parry3d::shape::Triangle, n: &Vector3<f64>, start: (f64, Point3<f64>)) -> f64 {
+fn ascend(inside: &Inside, w: &Isometry3<f64>, tri: &parry3d::shape::Triangle, n: &Vector3<f64>, start: (f64, Point3<f64>)) -> f64 {
     let (mut depth, mut q) = start;
     if depth <= 0.0 {
         return 0.0;
     }
     let mut step = depth;
     for _ in 0..ASCENT_STEPS {
-        let (_, boundary) = depth_in(shape, pose, &q);
+        let (_, boundary) = depth_in(inside, w, &q);
         // Deeper is away from the nearest boundary point, within the triangle's plane.
         let away = q - boundary;
         let along = away - n * away.dot(n);
         let Some(dir) = along.try_normalize(1e-12) else { break };
         let next = closest_on_triangle(tri, &(q + dir * step));
-        let (d, _) = depth_in(shape, pose, &next);
+        let (d, _) = depth_in(inside, w, &next);
         if d > depth {
             depth = d;
             q = next;

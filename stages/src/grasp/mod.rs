@@ -56,6 +56,11 @@ pub struct LabelParams {
     /// Shorten the horizon so that no cloud point moves farther than this (m).
     pub max_motion: f64,
     pub ik: IkParams,
+    /// Benchmarks only (never read from a recipe): judge hand-object penetration on the
+    /// collision samples alone, as the first wave did, to measure what the exact judge costs
+    /// and what it catches.
+    #[serde(skip)]
+    pub sampled_judge_only: bool,
 }
 
 impl Default for LabelParams {
@@ -77,6 +82,7 @@ impl Default for LabelParams {
             max_motion: 0.005,
             // Candidates start IK near its answer; restarts from random poses rarely pay here.
             ik: IkParams { restarts: 0, normal_weight: 10.0, ..IkParams::default() },
+            sampled_judge_only: false,
         }
     }
 }
@@ -552,7 +558,8 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
     let world = world_of(&palm_pose, &q);
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
     // The judge: exact geometry both ways (the samples above only pre-filtered).
-    let penetration = links_depth(scene, hand, &world, &all_links).max(exact::object_depth(scene, hand, &world, &all_links));
+    let sampled = links_depth(scene, hand, &world, &all_links);
+    let penetration = if params.sampled_judge_only { sampled } else { sampled.max(exact::object_depth(scene, hand, &world, &all_links)) };
     if penetration > tol {
         stats.finger_penetration += 1;
         return None;

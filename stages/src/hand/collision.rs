@@ -25,8 +25,10 @@ pub enum Solid {
     Cylinder { radius: f64, length: f64 },
     /// Along z, `length` between the cap centres.
     Capsule { radius: f64, length: f64 },
-    /// A mesh element (URDF scale applied), checked as the convex hull of these vertices.
-    Hull(Vec<[f64; 3]>),
+    /// A mesh element (URDF scale applied). Link against link it is checked as its convex
+    /// hull; against the object, points inside it are judged on the mesh itself when it is a
+    /// closed, consistently oriented surface, else on the hull (which contains it).
+    Mesh { vertices: Vec<[f64; 3]>, faces: Vec<[u32; 3]> },
 }
 
 /// A collision element placed on its link.
@@ -36,6 +38,9 @@ pub struct Element {
     /// Element frame in the link frame (the URDF `<origin>`).
     pub origin: Isometry3<f64>,
     pub solid: Solid,
+    /// Points on the element's surface (its mesh or tessellation's vertices and dense samples),
+    /// in the element frame: what one element is probed with against another.
+    pub probes: Vec<[f64; 3]>,
 }
 
 /// Why a link pair is not checked.
@@ -59,15 +64,62 @@ impl Allowed {
 }
 
 /// Random configurations used for the `always` and `never` entries (MoveIt uses 10,000; the
-/// `never` rule here also asks for a 5 mm gap, which makes fewer samples safe).
+/// `never` rule here asks for a 5 mm gap between bounding spheres, which makes fewer safe).
 const MATRIX_SAMPLES: usize = 2000;
 /// A pair in contact in at least this share of the samples is `always` in contact.
 const ALWAYS_SHARE: f64 = 0.95;
+/// Every this many samples, pairs are also checked for exact overlap (the `always` rule).
+const ALWAYS_EVERY: usize = 10;
 /// A pair counts as `never` only if it stays at least this far apart in every sample (m).
 const NEVER_GAP: f64 = 0.005;
 
+/// How deep a point lies inside an element, exactly: a primitive's or closed mesh's own point
+/// query, or a hull's face planes (inside a convex polyhedron the distance to its boundary is
+/// the smallest distance to a face plane; parry's GJK on large hulls misjudges it).
+#[derive(Clone)]
+pub enum Inside {
+    Planes(Vec<(Vector3<f64>, f64)>),
+    Shape(SharedShape),
+}
+
+impl Inside {
+    /// Depth of `q` (shape frame) inside, 0 outside, and the nearest boundary point (shape frame).
+    pub fn depth(&self, q: &nalgebra::Point3<f64>) -> (f64, nalgebra::Point3<f64>) {
+        match self {
+            Inside::Planes(planes) => {
+                let (mut depth, mut normal) = (f64::INFINITY, Vector3::zeros());
+                for (n, off) in planes {
+                    let d = off - n.dot(&q.coords);
+                    if d < depth {
+                        depth = d;
+                        normal = *n;
+                    }
+                }
+                if depth > 0.0 {
+                    (depth, q + normal * depth)
+                } else {
+                    (0.0, *q)
+                }
+            }
+            Inside::Shape(shape) => {
+                let proj = shape.project_local_point(PVec::new(q.x as f32, q.y as f32, q.z as f32), false);
+                let b = nalgebra::Point3::new(proj.point.x as f64, proj.point.y as f64, proj.point.z as f64);
+                (if proj.is_inside { (b - q).norm() } else { 0.0 }, b)
+            }
+        }
+    }
+}
+
 struct Placed {
     link: usize,
+    /// What point queries use link against link: the primitive (exact, closed form), or a
+    /// mesh's hull as a closed triangle mesh (parry's GJK on large hulls misjudges distances).
+    query: Inside,
+    /// What object points are judged against: a closed mesh itself, else like `query`.
+    inside: Inside,
+    /// `Element::probes` in the shape frame, for the other element's point queries; the hull's
+    /// own vertices are among them.
+    probes: Vec<PVec>,
     /// Shape frame in the link frame (parry's cylinders run along y: turned onto z here).
     local: Isometry3<f64>,
     shape: SharedShape,
@@ -97,7 +149,7 @@ impl Clone for LinkCollision {
     fn clone(&self) -> Self {
         LinkCollision {
             elements: self.elements.clone(),
-            placed: self.placed.iter().map(|p| Placed { link: p.link, local: p.local, shape: p.shape.clone(), bound: p.bound }).collect(),
+            placed: self.placed.iter().map(|p| Placed { link: p.link, query: p.query.clone(), inside: p.inside.clone(), probes: p.probes.clone(), local: p.local, shape: p.shape.clone(), bound: p.bound }).collect(),
             by_link: self.by_link.clone(),
             checked: self.checked.clone(),
             allowed: self.allowed.clone(),
@@ -120,13 +172,35 @@ fn shape_of(solid: &Solid) -> Result<(SharedShape, Isometry3<f64>, f64), String>
         Solid::Sphere(r) => (SharedShape::ball(*r as f32), Isometry3::identity(), *r),
         Solid::Cylinder { radius, length } => (SharedShape::cylinder(*length as f32 / 2.0, *radius as f32), y_to_z, radius.hypot(length / 2.0)),
         Solid::Capsule { radius, length } => (SharedShape::capsule_z(*length as f32 / 2.0, *radius as f32), Isometry3::identity(), radius + length / 2.0),
-        Solid::Hull(v) => {
+        Solid::Mesh { vertices: v, .. } => {
             let pts: Vec<PVec> = v.iter().map(|p| PVec::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
             let shape = SharedShape::convex_hull(&pts).ok_or_else(|| "mesh has no 3D convex hull (flat or degenerate)".to_string())?;
             let bound = v.iter().map(|p| Vector3::from(*p).norm()).fold(0.0, f64::max);
             (shape, Isometry3::identity(), bound)
         }
     })
+}
+
+/// Is this a closed surface on which every edge is shared by exactly two faces in opposite
+/// directions (so inside and outside are well defined)?
+fn closed_and_oriented(faces: &[[u32; 3]]) -> bool {
+    let mut directed = std::collections::HashMap::new();
+    for f in faces {
+        for k in 0..3 {
+            *directed.entry((f[k], f[(k + 1) % 3])).or_insert(0u32) += 1;
+        }
+    }
+    !faces.is_empty() && directed.iter().all(|(&(a, b), &n)| n == 1 && directed.get(&(b, a)) == Some(&1))
+}
+
+/// The mesh itself as a parry shape for inside tests, when it is closed and oriented.
+fn solid_mesh(solid: &Solid) -> Option<SharedShape> {
+    let Solid::Mesh { vertices, faces } = solid else { return None };
+    if !closed_and_oriented(faces) {
+        return None;
+    }
+    let v: Vec<PVec> = vertices.iter().map(|p| PVec::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
+    parry3d::shape::TriMesh::with_flags(v, faces.clone(), parry3d::shape::TriMeshFlags::ORIENTED).ok().map(SharedShape::new)
 }
 
 impl LinkCollision {
@@ -138,7 +212,29 @@ impl LinkCollision {
         for (i, e) in elements.iter().enumerate() {
             let (shape, frame, bound) = shape_of(&e.solid).map_err(|why| format!("collision element {i} of link `{}`: {why}", kin.links[e.link].name))?;
             by_link[e.link].push(placed.len());
-            placed.push(Placed { link: e.link, local: e.origin * frame, shape, bound: bound + (e.origin.translation.vector - (e.origin * frame).translation.vector).norm() });
+            let to_shape = frame.inverse();
+            let mut probes: Vec<PVec> = e.probes.iter().map(|p| { let q = to_shape * nalgebra::Point3::from(*p); PVec::new(q.x as f32, q.y as f32, q.z as f32) }).collect();
+            let query = match shape.as_convex_polyhedron() {
+                Some(poly) => {
+                    let (v, f) = poly.to_trimesh();
+                    probes.extend(v.iter().copied());
+                    let p = |i: u32| Vector3::new(v[i as usize].x as f64, v[i as usize].y as f64, v[i as usize].z as f64);
+                    let centre = v.iter().fold(Vector3::zeros(), |c, x| c + Vector3::new(x.x as f64, x.y as f64, x.z as f64)) / v.len().max(1) as f64;
+                    let planes = f
+                        .iter()
+                        .filter_map(|t| {
+                            let n = (p(t[1]) - p(t[0])).cross(&(p(t[2]) - p(t[0]))).try_normalize(1e-18)?;
+                            // Outward: away from the hull's centre.
+                            let n = if n.dot(&(p(t[0]) - centre)) < 0.0 { -n } else { n };
+                            Some((n, n.dot(&p(t[0]))))
+                        })
+                        .collect();
+                    Inside::Planes(planes)
+                }
+                None => Inside::Shape(shape.clone()),
+            };
+            let inside = solid_mesh(&e.solid).map(Inside::Shape).unwrap_or_else(|| query.clone());
+            placed.push(Placed { link: e.link, query, inside, probes, local: e.origin * frame, shape, bound: bound + (e.origin.translation.vector - (e.origin * frame).translation.vector).norm() });
         }
         let mut lc = LinkCollision { elements, placed, by_link, checked: Vec::new(), allowed: Vec::new() };
         lc.build_matrix(kin, rest, seed_value);
@@ -172,26 +268,28 @@ impl LinkCollision {
             }
         }
         let mut rng = seed::rng(seed::derive(seed_value, &["allowed-collision matrix"]));
+        // `never` is decided on bounding spheres (a pair whose spheres never come within 5 mm
+        // cannot meet: conservative and cheap); `always` on exact overlap, every tenth sample.
         let mut touching = vec![0usize; open.len()];
         let mut near = vec![false; open.len()];
         let mut q = rest.to_vec();
-        for _ in 0..MATRIX_SAMPLES {
+        for sample in 0..MATRIX_SAMPLES {
             for (x, v) in q.iter_mut().zip(&kin.variables) {
                 *x = if v.upper > v.lower { rng.random_range(v.lower..=v.upper) } else { v.lower };
             }
             let poses = kin.link_poses(&q);
             for (k, &(a, b)) in open.iter().enumerate() {
-                let gap = self.pair_gap(&poses, a, b, NEVER_GAP);
-                if gap < NEVER_GAP {
+                let sphere_gap = self.sphere_gap(&poses, a, b);
+                if sphere_gap < NEVER_GAP {
                     near[k] = true;
                 }
-                if gap < 0.0 {
+                if sample % ALWAYS_EVERY == 0 && sphere_gap < 0.0 && self.pair_depth(&poses, a, b) > 0.0 {
                     touching[k] += 1;
                 }
             }
         }
         for (k, &(a, b)) in open.iter().enumerate() {
-            if touching[k] as f64 >= ALWAYS_SHARE * MATRIX_SAMPLES as f64 {
+            if touching[k] as f64 >= ALWAYS_SHARE * MATRIX_SAMPLES.div_ceil(ALWAYS_EVERY) as f64 {
                 self.allowed.push((a, b, Allowed::Always));
             } else if !near[k] {
                 self.allowed.push((a, b, Allowed::Never));
@@ -202,13 +300,37 @@ impl LinkCollision {
         self.allowed.sort_by_key(|&(a, b, _)| (a, b));
     }
 
-    /// The exact shapes of `link`, each with its frame in the link frame.
+    /// The exact shapes of `link`, each with its frame in the link frame (convex: the
+    /// primitive or a mesh's hull).
     pub fn shapes_of(&self, link: usize) -> impl Iterator<Item = (Isometry3<f64>, &SharedShape)> + '_ {
         self.by_link[link].iter().map(|&i| (self.placed[i].local, &self.placed[i].shape))
     }
 
+    /// Like [`shapes_of`](Self::shapes_of), with what inside tests use: a closed mesh
+    /// element's own surface, else the convex shape.
+    pub fn solids_of(&self, link: usize) -> impl Iterator<Item = (Isometry3<f64>, &SharedShape, &Inside)> + '_ {
+        self.by_link[link].iter().map(|&i| {
+            let p = &self.placed[i];
+            (p.local, &p.shape, &p.inside)
+        })
+    }
+
     fn world(&self, poses: &[Isometry3<f64>], p: &Placed) -> Isometry3<f64> {
         poses[p.link] * p.local
+    }
+
+    /// Smallest gap between the bounding spheres of the elements of links `a` and `b` (m).
+    fn sphere_gap(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> f64 {
+        let mut gap = f64::INFINITY;
+        for &i in &self.by_link[a] {
+            let pa = &self.placed[i];
+            for &j in &self.by_link[b] {
+                let pb = &self.placed[j];
+                let centres = (self.world(poses, pa).translation.vector - self.world(poses, pb).translation.vector).norm();
+                gap = gap.min(centres - pa.bound - pb.bound);
+            }
+        }
+        gap
     }
 
     /// How deep links `a` and `b` overlap at these link poses (m; 0 when apart).
@@ -231,7 +353,7 @@ impl LinkCollision {
                     gap = gap.min(prediction.max(centres - pa.bound - pb.bound));
                     continue;
                 }
-                gap = gap.min(shape_gap(&wa, &*pa.shape, &wb, &*pb.shape, prediction));
+                gap = gap.min(probe_gap(&wa, pa, &wb, pb, prediction));
             }
         }
         gap
@@ -276,41 +398,41 @@ impl LinkCollision {
     }
 }
 
-/// Signed gap between two convex shapes: the distance when apart (0 when `prediction` is 0:
-/// only overlap is asked then), minus the penetration depth when they overlap. parry's EPA sometimes reports a
-/// positive distance for overlapping cylinders, so overlap is decided by the intersection test
-/// and a depth that contradicts it is replaced by the distance the second shape must move away
-/// along the line of centres to separate (an upper bound of the true depth: never lenient).
-fn shape_gap(wa: &Isometry3<f64>, a: &dyn parry3d::shape::Shape, wb: &Isometry3<f64>, b: &dyn parry3d::shape::Shape, prediction: f64) -> f64 {
-    use parry3d::query;
+/// Signed gap between two placed elements: minus the deepest probe of either inside the other
+/// when they overlap; else, when `prediction` > 0, the smallest probe distance to the other
+/// (capped at `prediction`), and 0 when only overlap is asked. Point queries are exact (closed
+/// forms for primitives, BVH projection on hull meshes), so the depth is exact up to the probe
+/// spacing; an overlap deeper than that cannot hide between probes.
+fn probe_gap(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, prediction: f64) -> f64 {
+    use parry3d::bounding_volume::BoundingVolume;
     let (pa, pb) = (to_pose(wa), to_pose(wb));
-    let meets = |pb: &Pose| query::intersection_test(&pa, a, pb, b).is_ok_and(|i| i.intersecting);
-    let overlap = meets(&pb);
-    if !overlap {
-        // Apart: how far only matters up to `prediction`.
-        return if prediction > 0.0 { query::distance(&pa, a, &pb, b).map_or(prediction, |d| d.distance as f64) } else { 0.0 };
-    }
-    if let Ok(Some(c)) = query::contact(&pa, a, &pb, b, 0.0) {
-        if c.dist < 0.0 {
-            return c.dist as f64;
+    let reach = prediction.max(0.0) as f32;
+    let (box_a, box_b) = (a.shape.compute_aabb(&pa).loosened(reach), b.shape.compute_aabb(&pb).loosened(reach));
+    let mut deepest = 0.0f64;
+    let mut nearest = f64::INFINITY;
+    for (from, pose_from, to, w_to, box_to) in [(a, &pa, b, wb, &box_b), (b, &pb, a, wa, &box_a)] {
+        let into = w_to.inverse();
+        for p in &from.probes {
+            let q = pose_from * *p;
+            if !box_to.contains_local_point(q) {
+                continue;
+            }
+            let local = into * nalgebra::Point3::new(q.x as f64, q.y as f64, q.z as f64);
+            let (d, boundary) = to.query.depth(&local);
+            if d > 0.0 {
+                deepest = deepest.max(d);
+            } else if prediction > 0.0 {
+                nearest = nearest.min((boundary - local).norm());
+            }
         }
     }
-    let dir = (wb.translation.vector - wa.translation.vector).try_normalize(1e-12).unwrap_or_else(Vector3::z);
-    let moved = |t: f64| to_pose(&(Translation3::from(dir * t) * wb));
-    let (mut lo, mut hi) = (0.0, 1e-3);
-    while meets(&moved(hi)) && hi < 1.0 {
-        lo = hi;
-        hi *= 2.0;
+    if deepest > 0.0 {
+        -deepest
+    } else if prediction > 0.0 {
+        nearest.min(prediction)
+    } else {
+        0.0
     }
-    for _ in 0..24 {
-        let mid = 0.5 * (lo + hi);
-        if meets(&moved(mid)) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    -hi
 }
 
 /// Links joined by fixed joints move as one body: each link's body id (its topmost link
@@ -326,21 +448,3 @@ fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
     body
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn overlap_depth_of_side_by_side_cylinders() {
-        let (s, frame, _) = shape_of(&Solid::Cylinder { radius: 0.008, length: 0.025 }).unwrap();
-        let a = frame;
-        for dx in [0.004, 0.01, 0.015] {
-            let b = Isometry3::translation(dx, 0.0, 0.0) * frame;
-            let gap = shape_gap(&a, &*s, &b, &*s, 0.0);
-            assert!((gap + (0.016 - dx)).abs() < 3e-4, "dx {dx}: gap {gap}");
-        }
-        let apart = Isometry3::translation(0.02, 0.0, 0.0) * frame;
-        assert!((shape_gap(&a, &*s, &apart, &*s, 0.01) - 0.004).abs() < 1e-4);
-        assert_eq!(shape_gap(&a, &*s, &apart, &*s, 0.0), 0.0);
-    }
-}

@@ -33,7 +33,10 @@ pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> anyhow::Resul
                 urdf_rs::Geometry::Sphere { radius } => Solid::Sphere(*radius),
                 urdf_rs::Geometry::Cylinder { radius, length } => Solid::Cylinder { radius: *radius, length: *length },
                 urdf_rs::Geometry::Capsule { radius, length } => Solid::Capsule { radius: *radius, length: *length },
-                urdf_rs::Geometry::Mesh { .. } => Solid::Hull(placed.mesh.vertices.iter().map(|v| { let p = inverse * Point3::from(*v); [p.x, p.y, p.z] }).collect()),
+                urdf_rs::Geometry::Mesh { .. } => Solid::Mesh {
+                    vertices: placed.mesh.vertices.iter().map(|v| { let p = inverse * Point3::from(*v); [p.x, p.y, p.z] }).collect(),
+                    faces: placed.mesh.faces.clone(),
+                },
             };
             out.solids.push(LinkSolid { link: link.name.clone(), origin: iso, solid });
             out.collision.push(placed);

@@ -162,12 +162,16 @@ impl HandModel {
         }
         kin.clamp(&mut rest);
         let palm_from_root = kin.link_poses(&rest)[palm].inverse();
+        // `solids` and `collision` come from the same URDF elements, in the same order.
         let elements = geometry
             .solids
             .iter()
-            .map(|s| {
+            .zip(&geometry.collision)
+            .enumerate()
+            .map(|(i, (s, m))| {
                 let link = kin.link(&s.link).ok_or_else(|| HandError(format!("collision geometry for unknown link `{}`", s.link)))?;
-                Ok(collision::Element { link, origin: s.origin, solid: s.solid.clone() })
+                let probes = element_probes(&m.mesh, &s.origin, seed::derive(seed_value, &["hand", &spec.name, "probes", &i.to_string()]));
+                Ok(collision::Element { link, origin: s.origin, solid: s.solid.clone(), probes })
             })
             .collect::<Result<Vec<_>, HandError>>()?;
         let exact = collision::LinkCollision::new(&kin, elements, &rest, seed::derive(seed_value, &["hand", &spec.name, "matrix"])).map_err(HandError)?;
@@ -357,6 +361,18 @@ impl HandModel {
         groups.sort_by_key(|g| g.tips[0]);
         groups
     }
+}
+
+/// Spacing of the probe points one link element is checked against another with (m).
+const PROBE_SPACING: f64 = 1.5e-3;
+
+/// An element's surface as probe points in its own frame: every vertex of its mesh (link frame,
+/// `origin` undone) and samples about [`PROBE_SPACING`] apart.
+fn element_probes(mesh: &TriMesh, origin: &Isometry3<f64>, seed_value: u64) -> Vec<Vec3> {
+    let to_element = origin.inverse();
+    let count = ((mesh.surface_area() / (PROBE_SPACING * PROBE_SPACING)) as usize).clamp(64, 6000);
+    let samples = surface::sample(mesh, &CloudParams { points: count, oversampling: 2, regions: 1, inward_step_m: 0.0 }, seed_value);
+    mesh.vertices.iter().chain(&samples.points).map(|v| { let p = to_element * Point3::from(*v); [p.x, p.y, p.z] }).collect()
 }
 
 fn link_index(kin: &Kinematics, m: &LinkMesh) -> Result<usize, HandError> {
