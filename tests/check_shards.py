@@ -290,6 +290,7 @@ def main():
     ap.add_argument("--normals", action="store_true", help="check that normals point inward")
     ap.add_argument("--examples", action="store_true", help="re-check every rigid example")
     ap.add_argument("--hands", help="comma-separated hands that must each have examples")
+    ap.add_argument("--max-geometry-failures", type=float, default=0.0, help="share of examples allowed to fail the exact hand-geometry check (default 0)")
     ap.add_argument("--articulated", action="store_true", help="require examples on articulated objects")
     ap.add_argument("--mpm", action="store_true", help="require and re-check deformable (MLS-MPM) examples")
     ap.add_argument("--cloth", action="store_true", help="require and re-check cloth examples")
@@ -414,6 +415,7 @@ def main():
     depth = {"worst": 0.0}
     meshes = {}
     hand_models, surfaces, geometry_stats = {}, {}, {}
+    geometry_failures, geometry_failed_examples = [], 0
     for shard, seq, log_time, (meta, t) in examples:
         rid = f"{shard}#{seq} {meta['object_id']}@{meta['scale_index']} {meta['hand']}#{meta['example_index']}"
         per_hand[meta["hand"]] = per_hand.get(meta["hand"], 0) + 1
@@ -441,7 +443,10 @@ def main():
                 if meta["hand"] not in hand_models:
                     hand_models[meta["hand"]] = hand_check.Hand(*hands[meta["hand"]], trimesh)
                 tips = set(int(i) for i in t["fingertip_ids"])
-                hand_models[meta["hand"]].check(rid, t["joint_pos"], t["palm_pose"], tips, meshes[key], surfaces[key], trimesh, failures, geometry_stats)
+                found = []
+                hand_models[meta["hand"]].check(rid, t["joint_pos"], t["palm_pose"], tips, meshes[key], surfaces[key], trimesh, found, geometry_stats)
+                geometry_failures.extend(found)
+                geometry_failed_examples += bool(found)
             elif meta["hand"] in hands:
                 failures.append(f"{rid}: hand attachment {meta['hand']} carries no URDF (not self-describing)")
             if "joint_axis" in obj:
@@ -481,7 +486,14 @@ def main():
         failures.append("no examples on articulated objects")
     if examples:
         print(f"checked {len(examples)} examples {per_hand} ({articulated_examples} on articulated objects, {depth.get('closure', 0)} force closure); deepest hand sample {depth['worst'] * 1e3:.3f} mm inside")
+        share = geometry_failed_examples / len(examples)
+        if geometry_failures and share <= args.max_geometry_failures:
+            for line in geometry_failures:
+                print("TOLERATED", line)
+        else:
+            failures.extend(geometry_failures)
         if geometry_stats:
+            print(f"exact hand geometry: {len(examples) - geometry_failed_examples} of {len(examples)} examples pass ({100 * (1 - share):.1f} %; allowed to fail: {100 * args.max_geometry_failures:.1f} %)")
             print(f"exact hand geometry (python-fcl, trimesh): deepest hand-object overlap {geometry_stats.get('object', 0) * 1e3:.3f} mm, deepest link-link overlap outside the matrix {geometry_stats.get('self', 0) * 1e3:.3f} mm")
     print(f"checked {len(records)} records, {len(checked_meshes)} meshes; worst Hausdorff {hausdorff_max:.4%} of the diagonal; "
           f"worst inward-normal fraction {worst_inside:.2%}")

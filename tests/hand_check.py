@@ -54,6 +54,16 @@ def quat_matrix(qx, qy, qz, qw):
     )
 
 
+def closed_and_oriented(faces):
+    """Every directed edge appears once and its reverse once: a closed, consistently wound surface
+    (the same rule the generator applies to a mesh element, on the same merged vertices)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    keys = e[:, 0].astype(np.int64) * (int(faces.max()) + 1) + e[:, 1]
+    rev = e[:, 1].astype(np.int64) * (int(faces.max()) + 1) + e[:, 0]
+    uniq, counts = np.unique(keys, return_counts=True)
+    return len(faces) > 0 and (counts == 1).all() and np.isin(rev, uniq).all()
+
+
 class Element:
     """One collision element: kind, parameters, frame in its link; fcl geometry; trimesh surface."""
 
@@ -81,7 +91,7 @@ class Element:
             self.offsets = np.einsum("ij,ij->i", self.normals, hull.triangles[:, 0, :])
             # Inside tests on the mesh itself when it is closed and consistently wound, else on
             # its hull (never more lenient than the mesh).
-            self.closed = mesh if (mesh.is_watertight and mesh.is_winding_consistent) else None
+            self.closed = mesh if closed_and_oriented(mesh.faces) else None
             surf = mesh
         n = min(20000, max(200, int(surf.area / SPACING**2)))
         pts, _ = trimesh.sample.sample_surface(surf, n, seed=1)

@@ -412,3 +412,4 @@ fn a_fingertip_inside_a_neighbouring_finger_hull_is_measured() {
     assert!((depth - 6.62e-3).abs() < 3e-4, "overlap {:.2} mm, expected 6.62 mm", depth * 1e3);
     assert!(hand.self_collides(&poses));
 }
+

@@ -216,17 +216,18 @@ impl LinkCollision {
             let mut probes: Vec<PVec> = e.probes.iter().map(|p| { let q = to_shape * nalgebra::Point3::from(*p); PVec::new(q.x as f32, q.y as f32, q.z as f32) }).collect();
             let query = match shape.as_convex_polyhedron() {
                 Some(poly) => {
-                    let (v, f) = poly.to_trimesh();
+                    let (v, _) = poly.to_trimesh();
                     probes.extend(v.iter().copied());
-                    let p = |i: u32| Vector3::new(v[i as usize].x as f64, v[i as usize].y as f64, v[i as usize].z as f64);
-                    let centre = v.iter().fold(Vector3::zeros(), |c, x| c + Vector3::new(x.x as f64, x.y as f64, x.z as f64)) / v.len().max(1) as f64;
-                    let planes = f
+                    // The hull's own faces (normal and a vertex each): triangulated slivers
+                    // would give planes with arbitrary normals.
+                    let pts = poly.points();
+                    let planes = poly
+                        .faces()
                         .iter()
-                        .filter_map(|t| {
-                            let n = (p(t[1]) - p(t[0])).cross(&(p(t[2]) - p(t[0]))).try_normalize(1e-18)?;
-                            // Outward: away from the hull's centre.
-                            let n = if n.dot(&(p(t[0]) - centre)) < 0.0 { -n } else { n };
-                            Some((n, n.dot(&p(t[0]))))
+                        .map(|f| {
+                            let n = Vector3::new(f.normal.x as f64, f.normal.y as f64, f.normal.z as f64);
+                            let p = pts[poly.vertices_adj_to_face()[f.first_vertex_or_edge as usize] as usize];
+                            (n, n.dot(&Vector3::new(p.x as f64, p.y as f64, p.z as f64)))
                         })
                         .collect();
                     Inside::Planes(planes)
@@ -447,4 +448,5 @@ fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
     }
     body
 }
+
 
