@@ -780,3 +780,31 @@ fn validate_works_from_the_shard_alone_and_refuses_another_hand() {
     let v = run(&["validate", shard.to_str().unwrap(), "--hands-dir", repo().join("manifests/hands").to_str().unwrap()]);
     assert!(v.status.success(), "{}", text(&v));
 }
+
+#[test]
+fn bench_refine_skips_an_object_the_stages_refuse_and_measures_the_rest() {
+    let dir = scratch("bench-skip");
+    // A flat plate (refused: too flat) and a box, as OBJ files.
+    let write_box = |name: &str, s: [f64; 3]| {
+        let mut text = String::new();
+        for x in [0.0, 1.0] {
+            for y in [0.0, 1.0] {
+                for z in [0.0, 1.0] {
+                    text.push_str(&format!("v {} {} {}\n", x * s[0], y * s[1], z * s[2]));
+                }
+            }
+        }
+        for q in [[1, 3, 4, 2], [5, 6, 8, 7], [1, 2, 6, 5], [3, 7, 8, 4], [1, 5, 7, 3], [2, 4, 8, 6]] {
+            text.push_str(&format!("f {} {} {}\nf {} {} {}\n", q[0], q[1], q[2], q[0], q[2], q[3]));
+        }
+        std::fs::write(dir.join(name), text).unwrap();
+    };
+    write_box("a_plate.obj", [1.0, 1.0, 0.0005]);
+    write_box("b_box.obj", [1.0, 0.8, 0.6]);
+    let hand = repo().join("manifests/hands/forge_hand.toml");
+    let o = run(&["bench-refine", dir.to_str().unwrap(), "--hand", hand.to_str().unwrap(), "--objects", "2", "--examples", "2"]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("skipped") && t.contains("a_plate.obj") && t.contains("1 measured, 1 skipped"), "{t}");
+    assert!(t.contains("forge_hand: success task-oriented"), "the box must still be measured:\n{t}");
+}

@@ -26,7 +26,7 @@ use std::time::Instant;
 
 pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: usize, examples: usize, list_failures: bool) -> anyhow::Result<()> {
     let (recipe, objects_ready) = crate::bench_labels::preprocess(meshes, objects)?;
-    println!("refinement, Table II protocol: {} objects x 2 scales, up to {examples} ground-truth grasps each", objects);
+    println!("refinement, Table II protocol: {} objects x 2 scales, up to {examples} ground-truth grasps each", objects_ready.len());
     println!("(start: palm 30 cm back along its approach axis, random rotation <= 60 deg, shift <= 5 cm, fingers at rest;");
  println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts;");
     println!(" success: on the surface, penetration <= 1 mm, no finger collision, and physics reaches the target within 1 mm (task) or the residual < 1e-6 (force closure))");
