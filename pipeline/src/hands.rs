@@ -62,8 +62,8 @@ pub fn load(config: &Path) -> anyhow::Result<LoadedHand> {
     let config_text = std::fs::read_to_string(config).with_context(|| format!("cannot read hand config {}", config.display()))?;
     let mut sources = HandSources { config_text, urdf_text, mesh_files: BTreeMap::new() };
     let files = mesh_filenames(&urdf_rs::read_from_string(&sources.urdf_text).map_err(|e| anyhow::anyhow!("{}: not a valid URDF: {e}", urdf.display()))?);
-    for filename in files {
-        let path = resolve_mesh(&filename, &urdf)?;
+    for (filename, link) in files {
+        let path = resolve_mesh(&filename, &urdf).with_context(|| format!("{}: geometry of link `{link}`", urdf.display()))?;
         let bytes = std::fs::read(&path).with_context(|| format!("cannot read mesh {}", path.display()))?;
         sources.mesh_files.insert(filename, bytes);
     }
@@ -78,15 +78,16 @@ pub fn from_sources(sources: HandSources, origin: &str) -> anyhow::Result<Loaded
     build(spec, sources, urdf)
 }
 
-/// Every mesh filename the URDF names (visual and collision), in order, each once.
-fn mesh_filenames(robot: &urdf_rs::Robot) -> Vec<String> {
-    let mut out: Vec<String> = Vec::new();
+/// Every mesh filename the URDF names (visual and collision), in order, each once, with the
+/// first link that names it (for messages).
+fn mesh_filenames(robot: &urdf_rs::Robot) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = Vec::new();
     for link in &robot.links {
         let geoms = link.visual.iter().map(|v| &v.geometry).chain(link.collision.iter().map(|c| &c.geometry));
         for g in geoms {
             if let urdf_rs::Geometry::Mesh { filename, .. } = g {
-                if !out.contains(filename) {
-                    out.push(filename.clone());
+                if !out.iter().any(|(f, _)| f == filename) {
+                    out.push((filename.clone(), link.name.clone()));
                 }
             }
         }
