@@ -123,7 +123,8 @@ struct Placed {
     /// Shape frame in the link frame (parry's cylinders run along y: turned onto z here).
     local: Isometry3<f64>,
     shape: SharedShape,
-    /// Radius of a sphere around `local`'s origin holding the shape, for a cheap pre-test.
+    /// Radius of a sphere around `local`'s origin holding the shape, for a cheap pre-test
+    /// (shape frames only rotate the element frame, so it is the element's own bound).
     bound: f64,
 }
 
@@ -235,7 +236,7 @@ impl LinkCollision {
                 None => Inside::Shape(shape.clone()),
             };
             let inside = solid_mesh(&e.solid).map(Inside::Shape).unwrap_or_else(|| query.clone());
-            placed.push(Placed { link: e.link, query, inside, probes, local: e.origin * frame, shape, bound: bound + (e.origin.translation.vector - (e.origin * frame).translation.vector).norm() });
+            placed.push(Placed { link: e.link, query, inside, probes, local: e.origin * frame, shape, bound });
         }
         let mut lc = LinkCollision { elements, placed, by_link, checked: Vec::new(), allowed: Vec::new() };
         lc.build_matrix(kin, rest, seed_value);
@@ -336,28 +337,21 @@ impl LinkCollision {
 
     /// How deep links `a` and `b` overlap at these link poses (m; 0 when apart).
     pub fn pair_depth(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> f64 {
-        (-self.pair_gap(poses, a, b, 0.0)).max(0.0)
-    }
-
-    /// Signed gap between links `a` and `b` (negative: overlap depth), exact below `prediction`
-    /// and reported as `prediction` (or more) beyond it.
-    fn pair_gap(&self, poses: &[Isometry3<f64>], a: usize, b: usize, prediction: f64) -> f64 {
-        let mut gap = f64::INFINITY;
+        let mut depth: f64 = 0.0;
         for &i in &self.by_link[a] {
             let pa = &self.placed[i];
             let wa = self.world(poses, pa);
             for &j in &self.by_link[b] {
                 let pb = &self.placed[j];
                 let wb = self.world(poses, pb);
-                let centres = (wa.translation.vector - wb.translation.vector).norm();
-                if centres - pa.bound - pb.bound > prediction {
-                    gap = gap.min(prediction.max(centres - pa.bound - pb.bound));
+                // Bounding spheres apart: no probe can be inside.
+                if (wa.translation.vector - wb.translation.vector).norm() > pa.bound + pb.bound {
                     continue;
                 }
-                gap = gap.min(probe_gap(&wa, pa, &wb, pb, prediction));
+                depth = depth.max(probe_depth(&wa, pa, &wb, pb));
             }
         }
-        gap
+        depth
     }
 
     /// The deepest overlap among checked pairs with at least one link in `moving` (all pairs
@@ -399,41 +393,24 @@ impl LinkCollision {
     }
 }
 
-/// Signed gap between two placed elements: minus the deepest probe of either inside the other
-/// when they overlap; else, when `prediction` > 0, the smallest probe distance to the other
-/// (capped at `prediction`), and 0 when only overlap is asked. Point queries are exact (closed
-/// forms for primitives, BVH projection on hull meshes), so the depth is exact up to the probe
-/// spacing; an overlap deeper than that cannot hide between probes.
-fn probe_gap(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, prediction: f64) -> f64 {
-    use parry3d::bounding_volume::BoundingVolume;
+/// Deepest probe of either element inside the other (0 when none is). Point queries are exact
+/// (closed forms for primitives, face planes for hulls, a closed mesh's own surface), so the
+/// depth is exact up to the probe spacing.
+fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed) -> f64 {
     let (pa, pb) = (to_pose(wa), to_pose(wb));
-    let reach = prediction.max(0.0) as f32;
-    let (box_a, box_b) = (a.shape.compute_aabb(&pa).loosened(reach), b.shape.compute_aabb(&pb).loosened(reach));
+    let (box_a, box_b) = (a.shape.compute_aabb(&pa), b.shape.compute_aabb(&pb));
     let mut deepest = 0.0f64;
-    let mut nearest = f64::INFINITY;
     for (from, pose_from, to, w_to, box_to) in [(a, &pa, b, wb, &box_b), (b, &pb, a, wa, &box_a)] {
         let into = w_to.inverse();
         for p in &from.probes {
             let q = pose_from * *p;
-            if !box_to.contains_local_point(q) {
-                continue;
-            }
-            let local = into * nalgebra::Point3::new(q.x as f64, q.y as f64, q.z as f64);
-            let (d, boundary) = to.query.depth(&local);
-            if d > 0.0 {
-                deepest = deepest.max(d);
-            } else if prediction > 0.0 {
-                nearest = nearest.min((boundary - local).norm());
+            if box_to.contains_local_point(q) {
+                let local = into * nalgebra::Point3::new(q.x as f64, q.y as f64, q.z as f64);
+                deepest = deepest.max(to.query.depth(&local).0);
             }
         }
     }
-    if deepest > 0.0 {
-        -deepest
-    } else if prediction > 0.0 {
-        nearest.min(prediction)
-    } else {
-        0.0
-    }
+    deepest
 }
 
 /// Links joined by fixed joints move as one body: each link's body id (its topmost link
