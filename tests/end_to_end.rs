@@ -261,10 +261,9 @@ fn four_hands_label_every_shared_mesh_at_four_sizes_and_pass_the_independent_che
         let least = if h == "panda_gripper" { 16 } else { 20 };
         assert!(labelled >= least, "{h} produced examples on only {labelled} of 24 meshes");
     }
-    // The independent check re-derives every label's hand geometry from the shard alone. Known
-    // gap (issue 15, open): about 3 % of these labels (kinova and leap fingertips on scanned
-    // meshes) still go 1-3.6 mm into the object by this check; the rest must all pass.
-    check_shards(&out, &["--examples", "--hands", &names.join(","), "--max-geometry-failures", "0.05"]);
+    // The independent check re-derives every label's hand geometry from the shard alone:
+    // every label passes.
+    check_shards(&out, &["--examples", "--hands", &names.join(",")]);
     // So does validate, with no hand config at hand.
     let shards: Vec<String> = std::fs::read_dir(out.join("shards")).unwrap().map(|e| e.unwrap().path().to_string_lossy().into_owned()).collect();
     let mut args = vec!["validate"];

@@ -41,6 +41,10 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
             "  labels {h}: {} examples from {} palm poses ({:.1} %), {} force closure; IK reached {:.1} % of {} solves",
             st.accepted, st.attempts, rate(st.accepted, st.attempts), st.force_closure, rate(st.ik_reached, st.ik_calls), st.ik_calls
         );
+        if !st.contacts.is_empty() {
+            let counts: Vec<String> = st.contacts.iter().map(|(k, n)| format!("{k}: {n} ({:.0} %)", rate(*n, st.accepted))).collect();
+            println!("    contacts per example: {}", counts.join(", "));
+        }
         let reasons: Vec<String> = st.rejections().iter().filter(|(_, n)| *n > 0).map(|(r, n)| format!("{r} {n}")).collect();
         if !reasons.is_empty() {
             println!("    rejections (a pose can be counted more than once): {}", reasons.join(", "));

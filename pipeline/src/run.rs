@@ -98,6 +98,18 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
         None => Vec::new(),
     };
+    if let Some(counts) = recipe.labels.as_ref().and_then(|l| l.params.contacts.as_ref()) {
+        for h in &hands {
+            anyhow::ensure!(
+                counts.most() <= h.model.tips.len(),
+                "labels.params.contacts: asks for examples with {} contacts, but hand {} ({}) has only {} fingertips",
+                counts.most(),
+                h.model.name,
+                h.urdf.display(),
+                h.model.tips.len()
+            );
+        }
+    }
     for h in &hands {
         for w in &h.model.warnings {
             eprintln!("warning: hand {} ({}): {w}", h.model.name, h.urdf.display());

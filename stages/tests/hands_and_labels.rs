@@ -413,3 +413,184 @@ fn a_fingertip_inside_a_neighbouring_finger_hull_is_measured() {
     assert!(hand.self_collides(&poses));
 }
 
+
+#[test]
+fn a_wanted_contact_distribution_is_honoured_exactly() {
+    use contactforge_stages::grasp::ContactCounts;
+    let counts: ContactCounts = toml::from_str::<std::collections::BTreeMap<String, f64>>("2 = 1\n3 = 2\n").unwrap().try_into().unwrap();
+    // 7 examples at weights 1:2 are 2.33 and 4.67: floors 2 and 4, the larger remainder (3
+    // contacts, 0.67) gets the seventh.
+    assert_eq!(counts.quotas(7), vec![(2, 2), (3, 5)]);
+    assert_eq!(counts.quotas(0), vec![(2, 0), (3, 0)]);
+    let hand = forge_hand();
+    let params = LabelParams { examples: 6, contacts: Some(counts), ..Default::default() };
+    let scene = box_scene(&params);
+    let ctx = HandContext::new(&hand, &params);
+    let (examples, stats) = generate(&scene, &ctx, &params, &mut seed::rng(3));
+    let got: Vec<usize> = examples.iter().map(|e| e.contact_points.len()).collect();
+    assert_eq!(got, vec![2, 2, 3, 3, 3, 3], "{stats:?}");
+    assert_eq!(stats.contacts.get(&2), Some(&2));
+    assert_eq!(stats.contacts.get(&3), Some(&4));
+    // Bad tables are refused with the reason.
+    for (table, why) in [("0 = 1", "at least 1"), ("two = 1", "whole number"), ("2 = -1", ">= 0"), ("2 = 0", "positive weight")] {
+        let err = ContactCounts::try_from(toml::from_str::<std::collections::BTreeMap<String, f64>>(table).unwrap()).unwrap_err();
+        assert!(err.contains(why), "{table}: {err}");
+    }
+}
+
+/// Signed distance to a box of half extents `h` centred at the origin (negative inside).
+fn box_sdf(q: &Vector3<f64>, h: &Vector3<f64>) -> f64 {
+    let d = q.abs() - h;
+    d.map(|x| x.max(0.0)).norm() + d.max().min(0.0)
+}
+
+/// Depth of `q` (element frame) inside a sphere or a z-axis cylinder (0 outside).
+fn primitive_depth(solid: &contactforge_stages::hand::collision::Solid, q: &Vector3<f64>) -> f64 {
+    use contactforge_stages::hand::collision::Solid;
+    match solid {
+        Solid::Sphere(r) => (r - q.norm()).max(0.0),
+        Solid::Cylinder { radius, length } => (radius - q.xy().norm()).min(length / 2.0 - q.z.abs()).max(0.0),
+        other => panic!("forge_hand has spheres and cylinders only, got {other:?}"),
+    }
+}
+
+/// Points about `step` apart on a sphere or a z-axis cylinder's surface (element frame).
+fn primitive_surface(solid: &contactforge_stages::hand::collision::Solid, step: f64) -> Vec<Vector3<f64>> {
+    use contactforge_stages::hand::collision::Solid;
+    let mut out = Vec::new();
+    match solid {
+        Solid::Sphere(r) => {
+            let n = (4.0 * std::f64::consts::PI * r * r / (step * step)) as usize;
+            let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+            for i in 0..n {
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                let rho = (1.0 - z * z).sqrt();
+                out.push(Vector3::new(rho * (golden * i as f64).cos(), rho * (golden * i as f64).sin(), z) * *r);
+            }
+        }
+        Solid::Cylinder { radius, length } => {
+            let around = (std::f64::consts::TAU * radius / step).ceil() as usize;
+            let along = (length / step).ceil() as usize;
+            for a in 0..around {
+                let t = std::f64::consts::TAU * a as f64 / around as f64;
+                for k in 0..=along {
+                    out.push(Vector3::new(radius * t.cos(), radius * t.sin(), -length / 2.0 + length * k as f64 / along as f64));
+                }
+            }
+            let rings = (radius / step).ceil() as usize;
+            for ring in 1..=rings {
+                let rr = radius * ring as f64 / rings as f64;
+                let m = (std::f64::consts::TAU * rr / step).ceil() as usize;
+                for a in 0..m {
+                    let t = std::f64::consts::TAU * a as f64 / m as f64;
+                    for z in [-length / 2.0, length / 2.0] {
+                        out.push(Vector3::new(rr * t.cos(), rr * t.sin(), z));
+                    }
+                }
+            }
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    out
+}
+
+#[test]
+fn exact_depth_matches_a_dense_brute_force_on_thin_plates() {
+    // Thin plates (2.5 mm x 3 cm x 3 cm) at random angles cut into fingertip 0's sphere and its
+    // distal cylinder. The true deepest penetration, both ways, comes from 0.1 mm samples of the
+    // analytic surfaces and closed-form distances (no parry, no probes): the exact judge must
+    // agree within 0.1 mm.
+    use contactforge_stages::grasp::exact::object_depth;
+    let hand = forge_hand();
+    let world = hand.poses(&hand.rest);
+    let all: Vec<usize> = (0..hand.kin.links.len()).collect();
+    let tip = hand.tip_position(&world, 0);
+    let r = hand.tips[0].radius;
+    let h = Vector3::new(0.015, 0.015, 0.00125);
+    let mut rng = seed::rng(21);
+    let step = 1e-4;
+    let plate_surface: Vec<Vector3<f64>> = {
+        let mut pts = Vec::new();
+        let n = (2.0 * h.x / step) as i64;
+        for i in 0..=n {
+            for j in 0..=n {
+                let (x, y) = (-h.x + i as f64 * step, -h.y + j as f64 * step);
+                pts.push(Vector3::new(x, y, h.z));
+                pts.push(Vector3::new(x, y, -h.z));
+            }
+        }
+        let m = (2.0 * h.z / step) as i64;
+        for i in 0..=n {
+            for k in 0..=m {
+                let (t, z) = (-h.x + i as f64 * step, -h.z + k as f64 * step);
+                for p in [Vector3::new(t, h.y, z), Vector3::new(t, -h.y, z), Vector3::new(h.x, t, z), Vector3::new(-h.x, t, z)] {
+                    pts.push(p);
+                }
+            }
+        }
+        pts
+    };
+    for trial in 0..8 {
+        let rotation = nalgebra::UnitQuaternion::from_euler_angles(rng.random_range(-3.1..3.1), rng.random_range(-1.5..1.5), rng.random_range(-3.1..3.1));
+        let dir = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.2..1.0)).normalize();
+        let centre = tip + dir * (r + h.z - rng.random_range(0.3e-3..2.5e-3));
+        let plate = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(centre.coords), rotation);
+        let base = box_mesh([2.0 * h.x, 2.0 * h.y, 2.0 * h.z]);
+        let mesh = contactforge_stages::TriMesh::new(base.vertices.iter().map(|v| { let p = plate * Point3::from(*v); [p.x, p.y, p.z] }).collect(), base.faces.clone());
+        let scene = scene_of(&mesh);
+        let exact = object_depth(&scene, &hand, &world, &all);
+        let mut truth: f64 = 0.0;
+        for e in &hand.exact.elements {
+            let w = world[e.link] * e.origin;
+            if (w.translation.vector - centre.coords).norm() > 0.08 {
+                continue;
+            }
+            for p in primitive_surface(&e.solid, step) {
+                let q = plate.inverse() * (w * Point3::from(p));
+                truth = truth.max(-box_sdf(&q.coords, &h));
+            }
+            for p in &plate_surface {
+                let q = w.inverse() * (plate * Point3::from(*p));
+                truth = truth.max(primitive_depth(&e.solid, &q.coords));
+            }
+        }
+        println!("plate {trial}: exact {:.3} mm, dense brute force {:.3} mm", exact * 1e3, truth * 1e3);
+        assert!((exact - truth).abs() < 1e-4, "plate {trial}: exact {:.3} mm, true {:.3} mm", exact * 1e3, truth * 1e3);
+    }
+}
+
+#[test]
+fn crossing_plates_are_judged_by_how_far_they_must_move_apart() {
+    // Two 2 mm plates crossing like a plus sign in one plane: no point of either is deeper than
+    // 1 mm inside the other, but they must move 2 mm apart (along their thickness) to separate,
+    // which is what a penetration-depth checker (python-fcl) reports. The plates hang on two
+    // joints (a lift and a turn) so they are not adjacent; at rest they are 5 cm apart.
+    let urdf = r#"<robot name="plates">
+      <link name="base"><collision><geometry><box size="0.06 0.01 0.002"/></geometry></collision></link>
+      <link name="lift"/>
+      <link name="plate"><collision><geometry><box size="0.06 0.01 0.002"/></geometry></collision></link>
+      <link name="tip"/>
+      <joint name="up" type="prismatic"><parent link="base"/><child link="lift"/><axis xyz="0 0 1"/><limit lower="0" upper="0.05" effort="1" velocity="1"/></joint>
+      <joint name="turn" type="revolute"><parent link="lift"/><child link="plate"/><axis xyz="0 0 1"/><limit lower="0" upper="1.6" effort="1" velocity="1"/></joint>
+      <joint name="to_tip" type="fixed"><parent link="plate"/><child link="tip"/><origin xyz="0.03 0 0"/></joint>
+    </robot>"#;
+    let spec: HandSpec = toml::from_str(
+        "name = \"plates\"\nurdf = \"plates.urdf\"\npalm_link = \"base\"\napproach = [0.0, 0.0, 1.0]\nbackoff = [0.05, 0.1]\n\
+         fingertips = [{ link = \"tip\", radius = 0.005 }]\n[rest]\nup = 0.05\nturn = 0.0\n",
+    )
+    .unwrap();
+    let robot = urdf_rs::read_from_string(urdf).unwrap();
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| anyhow::bail!("no mesh files expected, got {f}")).unwrap();
+    let hand = HandModel::build(&spec, robot, &geometry, 1).unwrap();
+    let (base, plate) = (hand.kin.link("base").unwrap(), hand.kin.link("plate").unwrap());
+    assert!(hand.exact.checked.contains(&(base.min(plate), base.max(plate))), "the plates must be checked against each other");
+    let crossed = hand.poses(&[0.0, std::f64::consts::FRAC_PI_2]);
+    let depth = hand.exact.pair_depth(&crossed, base, plate);
+    assert!((depth - 2e-3).abs() < 1e-5, "crossed plates overlap by 2 mm, measured {:.3} mm", depth * 1e3);
+    assert!(hand.self_collides(&crossed));
+    // Lifted by 1.5 mm they overlap by 0.5 mm, and 2.5 mm clears them.
+    for (lift, want) in [(1.5e-3, 0.5e-3), (2.5e-3, 0.0)] {
+        let d = hand.exact.pair_depth(&hand.poses(&[lift, std::f64::consts::FRAC_PI_2]), base, plate);
+        assert!((d - want).abs() < 1e-5, "lifted {:.1} mm: overlap {:.3} mm, expected {:.3} mm", lift * 1e3, d * 1e3, want * 1e3);
+    }
+}

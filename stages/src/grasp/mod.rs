@@ -22,6 +22,7 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use scene::Scene;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use workspace::Workspace;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -40,7 +41,14 @@ pub struct LabelParams {
     pub normal_force: [f64; 2],
     /// Largest angle between the palm's approach axis and the surface normal (degrees).
     pub approach_jitter_deg: f64,
+    /// Fewest contacts an example may have (ignored when `contacts` is given).
     pub min_contacts: usize,
+    /// The wanted distribution of contacts per example, as weights per count (e.g. `{ 2 = 1,
+    /// 3 = 1 }`: half two-contact, half three-contact examples). Each (object, scale, hand)
+    /// splits its `examples` by these weights (largest remainder first) and every example has
+    /// exactly its count. `None`: any count of at least `min_contacts`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contacts: Option<ContactCounts>,
     /// A fingertip configuration is a candidate when its tip is this close to touching (m).
     pub reach: f64,
     /// Random configurations per finger group used to find candidates.
@@ -73,6 +81,7 @@ impl Default for LabelParams {
             normal_force: [0.1, 1.0],
             approach_jitter_deg: 30.0,
             min_contacts: 1,
+            contacts: None,
             reach: 0.02,
             workspace_samples: 256,
             candidates_per_group: 3,
@@ -187,6 +196,76 @@ pub fn palm_isometry(p: &[f64; 7]) -> Isometry3<f64> {
     Isometry3::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), nalgebra::UnitQuaternion::from_quaternion(q))
 }
 
+/// Weights of the contact counts per example, from a recipe table such as `{ 1 = 1, 3 = 2 }`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "BTreeMap<String, f64>", into = "BTreeMap<String, f64>")]
+pub struct ContactCounts {
+    /// (count, weight), counts ascending, weights positive.
+    weights: Vec<(usize, f64)>,
+}
+
+impl TryFrom<BTreeMap<String, f64>> for ContactCounts {
+    type Error = String;
+    fn try_from(table: BTreeMap<String, f64>) -> Result<Self, String> {
+        let mut weights = Vec::new();
+        for (key, w) in table {
+            let count: usize = key.trim().parse().map_err(|_| format!("contact count `{key}` is not a whole number"))?;
+            if count == 0 {
+                return Err("a contact count must be at least 1".into());
+            }
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(format!("weight of {count} contacts must be a finite number >= 0 (got {w})"));
+            }
+            if w > 0.0 {
+                weights.push((count, w));
+            }
+        }
+        if weights.is_empty() {
+            return Err("give at least one contact count a positive weight".into());
+        }
+        weights.sort_by_key(|w| w.0);
+        Ok(ContactCounts { weights })
+    }
+}
+
+impl From<ContactCounts> for BTreeMap<String, f64> {
+    fn from(c: ContactCounts) -> Self {
+        c.weights.into_iter().map(|(k, w)| (k.to_string(), w)).collect()
+    }
+}
+
+impl ContactCounts {
+    /// The largest count asked for.
+    pub fn most(&self) -> usize {
+        self.weights.last().map_or(0, |w| w.0)
+    }
+
+    /// `(count, weight share)` per count, ascending.
+    pub fn shares(&self) -> Vec<(usize, f64)> {
+        let total: f64 = self.weights.iter().map(|w| w.1).sum();
+        self.weights.iter().map(|&(k, w)| (k, w / total)).collect()
+    }
+
+    /// How many of `examples` get each count: the floor of each share, then one more to the
+    /// largest remainders (the smaller count first on ties). Sums to `examples`.
+    pub fn quotas(&self, examples: usize) -> Vec<(usize, usize)> {
+        let shares = self.shares();
+        let mut out: Vec<(usize, usize)> = shares.iter().map(|&(k, s)| (k, (s * examples as f64).floor() as usize)).collect();
+        let mut left = examples - out.iter().map(|q| q.1).sum::<usize>();
+        let mut order: Vec<usize> = (0..shares.len()).collect();
+        let rem = |i: usize| shares[i].1 * examples as f64 - out[i].1 as f64;
+        order.sort_by(|&a, &b| rem(b).total_cmp(&rem(a)).then(a.cmp(&b)));
+        for i in order {
+            if left == 0 {
+                break;
+            }
+            out[i].1 += 1;
+            left -= 1;
+        }
+        out
+    }
+}
+
 /// Why palm poses were rejected, and how IK fared.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Stats {
@@ -200,6 +279,9 @@ pub struct Stats {
     pub idle_finger_penetration: u64,
     pub self_collision: u64,
     pub too_few_contacts: u64,
+    /// Accepted examples per contact count.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub contacts: BTreeMap<usize, u64>,
     pub ik_calls: u64,
     pub ik_reached: u64,
     pub ik_iterations: u64,
@@ -215,6 +297,9 @@ impl Stats {
         self.idle_finger_penetration += o.idle_finger_penetration;
         self.self_collision += o.self_collision;
         self.too_few_contacts += o.too_few_contacts;
+        for (k, n) in &o.contacts {
+            *self.contacts.entry(*k).or_default() += n;
+        }
         self.ik_calls += o.ik_calls;
         self.ik_reached += o.ik_reached;
         self.ik_iterations += o.ik_iterations;
@@ -269,20 +354,29 @@ struct Contact {
     point: usize,
 }
 
-/// Generate up to `params.examples` labels. Deterministic for a given `rng` state.
+/// Generate up to `params.examples` labels (split by `params.contacts` when given).
+/// Deterministic for a given `rng` state.
 pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng) -> (Vec<Grasp>, Stats) {
     let mut stats = Stats::default();
     let mut out = Vec::new();
-    let max_attempts = params.examples * params.attempts_per_example;
-    let mut fruitless = 0;
-    while out.len() < params.examples && (stats.attempts as usize) < max_attempts && fruitless < params.give_up_after {
-        stats.attempts += 1;
-        fruitless += 1;
-        if let Some(example) = attempt(scene, ctx, params, rng, &mut stats) {
-            stats.accepted += 1;
-            stats.force_closure += u64::from(example.closure_forces.is_some());
-            fruitless = 0;
-            out.push(example);
+    let plan: Vec<(Option<usize>, usize)> = match &params.contacts {
+        None => vec![(None, params.examples)],
+        Some(c) => c.quotas(params.examples).into_iter().map(|(k, n)| (Some(k), n)).collect(),
+    };
+    for (want, examples) in plan {
+        let (mut made, mut tried, mut fruitless) = (0, 0, 0);
+        while made < examples && tried < examples * params.attempts_per_example && fruitless < params.give_up_after {
+            stats.attempts += 1;
+            tried += 1;
+            fruitless += 1;
+            if let Some(example) = attempt(scene, ctx, params, want, rng, &mut stats) {
+                stats.accepted += 1;
+                stats.force_closure += u64::from(example.closure_forces.is_some());
+                *stats.contacts.entry(example.contact_points.len()).or_default() += 1;
+                fruitless = 0;
+                made += 1;
+                out.push(example);
+            }
         }
     }
     (out, stats)
@@ -354,11 +448,12 @@ fn idle_clear(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm
     let local = hand.poses(q);
     let world: Vec<Isometry3<f64>> = local.iter().map(|p| palm_pose * p).collect();
     !links_penetrate(scene, hand, &world, links, 0.0)
-        && exact::object_depth(scene, hand, &world, links) <= IDLE_CLEARANCE
+        && !exact::penetrates(scene, hand, &world, links, IDLE_CLEARANCE)
         && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol)
 }
 
-fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng, stats: &mut Stats) -> Option<Grasp> {
+/// One palm pose and its fingers; `want` asks for exactly that many contacts.
+fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, want: Option<usize>, rng: &mut impl Rng, stats: &mut Stats) -> Option<Grasp> {
     let hand = ctx.hand;
     let tol = params.penetration_tolerance;
 
@@ -464,6 +559,10 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
                 candidates.insert(0, (*k, targets.clone()));
             }
         }
+        // With a wanted count, a finger whose contacts would go past it stays idle.
+        if let Some(want) = want {
+            candidates.retain(|(_, targets)| contacts.len() + targets.len() <= want);
+        }
         let mut placed = false;
         let mut tried = 0;
         for (k, targets) in &candidates {
@@ -546,7 +645,11 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
             }
         }
     }
-    if contacts.len() < params.min_contacts.max(1) {
+    let enough = match want {
+        Some(want) => contacts.len() == want,
+        None => contacts.len() >= params.min_contacts.max(1),
+    };
+    if !enough {
         stats.too_few_contacts += 1;
         return None;
     }
@@ -559,7 +662,7 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut imp
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
     // The judge: exact geometry both ways (the samples above only pre-filtered).
     let sampled = links_depth(scene, hand, &world, &all_links);
-    let penetration = if params.sampled_judge_only { sampled } else { sampled.max(exact::object_depth(scene, hand, &world, &all_links)) };
+    let penetration = if params.sampled_judge_only { sampled } else { sampled.max(exact::depth_up_to(scene, hand, &world, &all_links, tol)) };
     if penetration > tol {
         stats.finger_penetration += 1;
         return None;

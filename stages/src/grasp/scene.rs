@@ -81,6 +81,11 @@ impl Scene {
         self.contactable.as_ref().is_none_or(|ids| ids.binary_search(&i).is_ok())
     }
 
+    /// The surface's bounding box (object frame).
+    pub fn aabb(&self) -> parry3d::bounding_volume::Aabb {
+        self.surface.local_aabb()
+    }
+
     /// Signed distance to the surface: negative inside the object.
     pub fn signed_distance(&self, p: &Point3<f64>) -> f64 {
         let q = PVec::new(p.x as f32, p.y as f32, p.z as f32);

@@ -12,6 +12,7 @@ use super::model::Kinematics;
 use crate::seed;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use parry3d::math::{Pose, Vector as PVec};
+use parry3d::bounding_volume::BoundingVolume;
 use parry3d::shape::SharedShape;
 use rand::Rng;
 
@@ -90,6 +91,10 @@ impl Inside {
                 let (mut depth, mut normal) = (f64::INFINITY, Vector3::zeros());
                 for (n, off) in planes {
                     let d = off - n.dot(&q.coords);
+                    // Outside one face plane is outside the hull: most probes stop here.
+                    if d <= 0.0 {
+                        return (0.0, *q);
+                    }
                     if d < depth {
                         depth = d;
                         normal = *n;
@@ -110,6 +115,52 @@ impl Inside {
     }
 }
 
+/// One element as the hand-object judge sees it.
+pub struct Solid3<'a> {
+    /// Shape frame in the link frame.
+    pub local: Isometry3<f64>,
+    /// The convex shape (primitive or hull): bounds and support points.
+    pub hull: &'a SharedShape,
+    /// Inside test: a closed mesh's own surface, else the convex shape.
+    pub inside: &'a Inside,
+    /// The boundary `inside` judges, for projections onto it.
+    pub surface: &'a SharedShape,
+    /// Surface points (shape frame), about 1.5 mm apart, vertices included, grouped by cell.
+    pub probes: &'a [PVec],
+    /// The probes' cells: a query far from a cell's bounding sphere skips its probes.
+    pub cells: &'a [ProbeCell],
+}
+
+/// A run of probes (`start..end` in the probe list) inside a sphere (shape frame).
+#[derive(Clone, Debug)]
+pub struct ProbeCell {
+    pub centre: PVec,
+    pub radius: f32,
+    pub start: usize,
+    pub end: usize,
+}
+
+/// Edge of the cubes probes are grouped by (m).
+const PROBE_CELL: f32 = 0.006;
+
+/// Sorts `probes` by cell and returns the cells.
+fn group_probes(probes: &mut [PVec]) -> Vec<ProbeCell> {
+    let key = |p: &PVec| ((p.x / PROBE_CELL).floor() as i64, (p.y / PROBE_CELL).floor() as i64, (p.z / PROBE_CELL).floor() as i64);
+    probes.sort_by(|a, b| key(a).cmp(&key(b)).then(a.x.total_cmp(&b.x)).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z)));
+    let mut cells = Vec::new();
+    let mut start = 0;
+    while start < probes.len() {
+        let k = key(&probes[start]);
+        let end = start + probes[start..].iter().take_while(|p| key(p) == k).count();
+        let run = &probes[start..end];
+        let centre = run.iter().fold(PVec::ZERO, |acc, p| acc + *p) / run.len() as f32;
+        let radius = run.iter().map(|p| (*p - centre).length()).fold(0.0, f32::max);
+        cells.push(ProbeCell { centre, radius, start, end });
+        start = end;
+    }
+    cells
+}
+
 struct Placed {
     link: usize,
     /// What point queries use link against link: the primitive (exact, closed form), or a
@@ -117,15 +168,75 @@ struct Placed {
     query: Inside,
     /// What object points are judged against: a closed mesh itself, else like `query`.
     inside: Inside,
+    /// The boundary that `inside` judges, as a shape whose non-solid point projection lands on
+    /// it (a primitive, a closed mesh, or a hull as a triangle mesh): hand-surface ascent
+    /// moves along it.
+    surface: SharedShape,
     /// `Element::probes` in the shape frame, for the other element's point queries; the hull's
     /// own vertices are among them.
     probes: Vec<PVec>,
+    cells: Vec<ProbeCell>,
     /// Shape frame in the link frame (parry's cylinders run along y: turned onto z here).
     local: Isometry3<f64>,
     shape: SharedShape,
     /// Radius of a sphere around `local`'s origin holding the shape, for a cheap pre-test
     /// (shape frames only rotate the element frame, so it is the element's own bound).
     bound: f64,
+    /// Separating-axis candidates of the convex shape (shape frame).
+    axes: Axes,
+}
+
+/// What the separating-axis test needs of a convex shape: its face normals and its edges
+/// (finitely many for hulls and boxes; a cylinder or capsule contributes its axis, a sphere
+/// nothing, and curved parts are covered by the directions between the shapes).
+#[derive(Clone, Default)]
+struct Axes {
+    normals: Vec<Vector3<f64>>,
+    /// A hull's vertices (empty for primitives, whose support map is used instead).
+    vertices: Vec<Vector3<f64>>,
+    /// Edge end points and unit direction.
+    edges: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>, Vector3<f64>)>,
+}
+
+impl Axes {
+    fn of(shape: &SharedShape) -> Axes {
+        use nalgebra::Point3;
+        let v = |p: PVec| Point3::new(p.x as f64, p.y as f64, p.z as f64);
+        if let Some(poly) = shape.as_convex_polyhedron() {
+            let pts = poly.points();
+            return Axes {
+                normals: poly.faces().iter().map(|f| v(f.normal).coords).collect(),
+                vertices: pts.iter().map(|p| v(*p).coords).collect(),
+                edges: poly.edges().iter().map(|e| (v(pts[e.vertices[0] as usize]), v(pts[e.vertices[1] as usize]), v(e.dir).coords)).collect(),
+            };
+        }
+        if let Some(cuboid) = shape.as_cuboid() {
+            let h = Vector3::new(cuboid.half_extents.x as f64, cuboid.half_extents.y as f64, cuboid.half_extents.z as f64);
+            let mut edges = Vec::new();
+            for k in 0..3 {
+                let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+                for (si, sj) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
+                    let mut a = Vector3::zeros();
+                    a[i] = si * h[i];
+                    a[j] = sj * h[j];
+                    let mut b = a;
+                    a[k] = -h[k];
+                    b[k] = h[k];
+                    edges.push((Point3::from(a), Point3::from(b), Vector3::ith(k, 1.0)));
+                }
+            }
+            return Axes { normals: vec![Vector3::x(), Vector3::y(), Vector3::z()], vertices: Vec::new(), edges };
+        }
+        if let Some(c) = shape.as_cylinder() {
+            let h = c.half_height as f64;
+            return Axes { normals: vec![Vector3::y()], vertices: Vec::new(), edges: vec![(Point3::new(0.0, -h, 0.0), Point3::new(0.0, h, 0.0), Vector3::y())] };
+        }
+        if let Some(c) = shape.as_capsule() {
+            let (a, b) = (v(c.segment.a), v(c.segment.b));
+            return Axes { normals: Vec::new(), vertices: Vec::new(), edges: (b - a).try_normalize(1e-12).map(|d| vec![(a, b, d)]).unwrap_or_default() };
+        }
+        Axes::default()
+    }
 }
 
 /// Exact link geometry plus the allowed-collision matrix.
@@ -150,7 +261,7 @@ impl Clone for LinkCollision {
     fn clone(&self) -> Self {
         LinkCollision {
             elements: self.elements.clone(),
-            placed: self.placed.iter().map(|p| Placed { link: p.link, query: p.query.clone(), inside: p.inside.clone(), probes: p.probes.clone(), local: p.local, shape: p.shape.clone(), bound: p.bound }).collect(),
+            placed: self.placed.iter().map(|p| Placed { link: p.link, query: p.query.clone(), inside: p.inside.clone(), surface: p.surface.clone(), probes: p.probes.clone(), cells: p.cells.clone(), local: p.local, shape: p.shape.clone(), bound: p.bound, axes: p.axes.clone() }).collect(),
             by_link: self.by_link.clone(),
             checked: self.checked.clone(),
             allowed: self.allowed.clone(),
@@ -215,10 +326,12 @@ impl LinkCollision {
             by_link[e.link].push(placed.len());
             let to_shape = frame.inverse();
             let mut probes: Vec<PVec> = e.probes.iter().map(|p| { let q = to_shape * nalgebra::Point3::from(*p); PVec::new(q.x as f32, q.y as f32, q.z as f32) }).collect();
+            let mut hull_surface = None;
             let query = match shape.as_convex_polyhedron() {
                 Some(poly) => {
-                    let (v, _) = poly.to_trimesh();
+                    let (v, f) = poly.to_trimesh();
                     probes.extend(v.iter().copied());
+                    hull_surface = parry3d::shape::TriMesh::new(v, f).ok().map(SharedShape::new);
                     // The hull's own faces (normal and a vertex each): triangulated slivers
                     // would give planes with arbitrary normals.
                     let pts = poly.points();
@@ -235,8 +348,12 @@ impl LinkCollision {
                 }
                 None => Inside::Shape(shape.clone()),
             };
-            let inside = solid_mesh(&e.solid).map(Inside::Shape).unwrap_or_else(|| query.clone());
-            placed.push(Placed { link: e.link, query, inside, probes, local: e.origin * frame, shape, bound });
+            let closed = solid_mesh(&e.solid);
+            let surface = closed.clone().or(hull_surface).unwrap_or_else(|| shape.clone());
+            let inside = closed.map(Inside::Shape).unwrap_or_else(|| query.clone());
+            let axes = Axes::of(&shape);
+            let cells = group_probes(&mut probes);
+            placed.push(Placed { link: e.link, query, inside, surface, probes, cells, local: e.origin * frame, shape, bound, axes });
         }
         let mut lc = LinkCollision { elements, placed, by_link, checked: Vec::new(), allowed: Vec::new() };
         lc.build_matrix(kin, rest, seed_value);
@@ -263,7 +380,7 @@ impl LinkCollision {
         let rest_poses = kin.link_poses(rest);
         let mut open = Vec::new();
         for (a, b) in candidates {
-            if self.pair_depth(&rest_poses, a, b) > 0.0 {
+            if self.pair_overlaps(&rest_poses, a, b) {
                 self.allowed.push((a, b, Allowed::AtRest));
             } else {
                 open.push((a, b));
@@ -285,7 +402,7 @@ impl LinkCollision {
                 if sphere_gap < NEVER_GAP {
                     near[k] = true;
                 }
-                if sample % ALWAYS_EVERY == 0 && sphere_gap < 0.0 && self.pair_depth(&poses, a, b) > 0.0 {
+                if sample % ALWAYS_EVERY == 0 && sphere_gap < 0.0 && self.pair_overlaps(&poses, a, b) {
                     touching[k] += 1;
                 }
             }
@@ -308,12 +425,11 @@ impl LinkCollision {
         self.by_link[link].iter().map(|&i| (self.placed[i].local, &self.placed[i].shape))
     }
 
-    /// Like [`shapes_of`](Self::shapes_of), with what inside tests use: a closed mesh
-    /// element's own surface, else the convex shape.
-    pub fn solids_of(&self, link: usize) -> impl Iterator<Item = (Isometry3<f64>, &SharedShape, &Inside)> + '_ {
+    /// What the object is judged against, per element of `link`: see [`Solid3`].
+    pub fn solids_of(&self, link: usize) -> impl Iterator<Item = Solid3<'_>> + '_ {
         self.by_link[link].iter().map(|&i| {
             let p = &self.placed[i];
-            (p.local, &p.shape, &p.inside)
+            Solid3 { local: p.local, hull: &p.shape, inside: &p.inside, surface: &p.surface, probes: &p.probes, cells: &p.cells }
         })
     }
 
@@ -337,6 +453,17 @@ impl LinkCollision {
 
     /// How deep links `a` and `b` overlap at these link poses (m; 0 when apart).
     pub fn pair_depth(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> f64 {
+        self.pair_depth_above(poses, a, b, 0.0)
+    }
+
+    /// Do links `a` and `b` overlap at all? (The matrix's rules need no depth.)
+    fn pair_overlaps(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> bool {
+        self.pair_depth_above(poses, a, b, f64::MIN_POSITIVE) > 0.0
+    }
+
+    /// Like [`pair_depth`](Self::pair_depth), but any value at or below `enough` may stand for
+    /// all of them: a test against a tolerance stops as soon as the answer is known.
+    fn pair_depth_above(&self, poses: &[Isometry3<f64>], a: usize, b: usize, enough: f64) -> f64 {
         let mut depth: f64 = 0.0;
         for &i in &self.by_link[a] {
             let pa = &self.placed[i];
@@ -348,7 +475,17 @@ impl LinkCollision {
                 if (wa.translation.vector - wb.translation.vector).norm() > pa.bound + pb.bound {
                     continue;
                 }
-                depth = depth.max(probe_depth(&wa, pa, &wb, pb));
+                let deepest_point = probe_depth(&wa, pa, &wb, pb, enough.max(depth));
+                // A point of one deep inside the other bounds the overlap from below; how far
+                // one must move to separate them (what an independent checker's penetration
+                // depth measures) can be twice that for crossing bars, so the judge is the
+                // separating-axis bound, exact for polyhedra and never below the true value.
+                if enough > 0.0 && deepest_point > enough {
+                    // Over the tolerance already: that is all a tolerance test needs.
+                    depth = depth.max(deepest_point);
+                } else if deepest_point > 0.0 {
+                    depth = depth.max(separation_depth(&wa, pa, &wb, pb, enough.max(depth)));
+                }
             }
         }
         depth
@@ -374,7 +511,7 @@ impl LinkCollision {
 
     /// Does a checked pair (with a link in `moving`, if given) overlap by more than `tol`?
     pub fn collides(&self, poses: &[Isometry3<f64>], moving: Option<&[bool]>, tol: f64) -> bool {
-        self.checked.iter().any(|&(a, b)| moving.is_none_or(|m| m[a] || m[b]) && self.pair_depth(poses, a, b) > tol)
+        self.checked.iter().any(|&(a, b)| moving.is_none_or(|m| m[a] || m[b]) && self.pair_depth_above(poses, a, b, tol) > tol)
     }
 
     /// Link pairs that overlap at `poses` by more than `tol`, allowed ones included except the
@@ -395,10 +532,13 @@ impl LinkCollision {
 
 /// Deepest probe of either element inside the other (0 when none is). Point queries are exact
 /// (closed forms for primitives, face planes for hulls, a closed mesh's own surface), so the
-/// depth is exact up to the probe spacing.
-fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed) -> f64 {
+/// depth is exact up to the probe spacing. Stops at the first probe deeper than `enough`.
+fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, enough: f64) -> f64 {
     let (pa, pb) = (to_pose(wa), to_pose(wb));
     let (box_a, box_b) = (a.shape.compute_aabb(&pa), b.shape.compute_aabb(&pb));
+    if !box_a.intersects(&box_b) {
+        return 0.0;
+    }
     let mut deepest = 0.0f64;
     for (from, pose_from, to, w_to, box_to) in [(a, &pa, b, wb, &box_b), (b, &pb, a, wa, &box_a)] {
         let into = w_to.inverse();
@@ -407,10 +547,108 @@ fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed)
             if box_to.contains_local_point(q) {
                 let local = into * nalgebra::Point3::new(q.x as f64, q.y as f64, q.z as f64);
                 deepest = deepest.max(to.query.depth(&local).0);
+                if enough > 0.0 && deepest > enough {
+                    return deepest;
+                }
             }
         }
     }
     deepest
+}
+
+/// The extent `(min, max)` of `d·x` over a placed shape at world pose `w` (world direction).
+fn extent(w: &Isometry3<f64>, p: &Placed, d: &Vector3<f64>) -> (f64, f64) {
+    let local = w.rotation.inverse() * d;
+    let offset = d.dot(&w.translation.vector);
+    if !p.axes.vertices.is_empty() {
+        let (lo, hi) = p.axes.vertices.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            let x = local.dot(v);
+            (lo.min(x), hi.max(x))
+        });
+        return (lo + offset, hi + offset);
+    }
+    let support = p.shape.as_support_map().expect("link shapes are convex");
+    let at = |dir: Vector3<f64>| {
+        let s = support.local_support_point(PVec::new(dir.x as f32, dir.y as f32, dir.z as f32));
+        local.dot(&Vector3::new(s.x as f64, s.y as f64, s.z as f64))
+    };
+    (at(-local) + offset, at(local) + offset)
+}
+
+/// The smallest translation that separates two overlapping convex shapes, bounded from above
+/// by the separating-axis test: the least overlap of their projections over the candidate
+/// axes (both shapes' face normals, the direction between their centres, and cross products
+/// of their edges that reach into the region where both boxes meet). With every edge pair this
+/// is the exact penetration depth of two polyhedra; with fewer axes it can only be larger.
+/// 0 when an axis separates; once an axis shows an overlap of at most `enough`, that overlap
+/// is returned at once.
+fn separation_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, enough: f64) -> f64 {
+    let (box_a, box_b) = (a.shape.compute_aabb(&to_pose(wa)), b.shape.compute_aabb(&to_pose(wb)));
+    let Some(both) = box_a.intersection(&box_b).map(|x| x.loosened(1e-3)) else { return 0.0 };
+    // A hull's edges only where the boxes meet (there can be hundreds); a primitive's axis
+    // always (a cylinder's side against another's crosses their axes).
+    let near = |w: &Isometry3<f64>, p: &Placed| -> Vec<Vector3<f64>> {
+        let hull = !p.axes.vertices.is_empty();
+        p.axes
+            .edges
+            .iter()
+            .filter(|(s, e, _)| !hull || [w * s, w * e].iter().any(|q| both.contains_local_point(PVec::new(q.x as f32, q.y as f32, q.z as f32))))
+            .map(|(_, _, d)| w.rotation * d)
+            .collect()
+    };
+    let (edges_a, edges_b) = (near(wa, a), near(wb, b));
+    let between = box_b.center() - box_a.center();
+    let faces = a.axes.normals.iter().map(|n| wa.rotation * n).chain(b.axes.normals.iter().map(|n| wb.rotation * n));
+    let centres = Vector3::new(between.x as f64, between.y as f64, between.z as f64).try_normalize(1e-12);
+    let crossed = edges_a.iter().flat_map(|ea| edges_b.iter().filter_map(move |eb| ea.cross(eb).try_normalize(1e-9)));
+    let overlap = |d: &Vector3<f64>| {
+        let ((a_lo, a_hi), (b_lo, b_hi)) = (extent(wa, a, d), extent(wb, b, d));
+        (a_hi - b_lo).min(b_hi - a_lo)
+    };
+    let mut best = (f64::INFINITY, Vector3::z());
+    for d in faces.chain(centres).chain(crossed) {
+        let o = overlap(&d);
+        if o <= 0.0 {
+            return 0.0;
+        }
+        if o < best.0 {
+            best = (o, d);
+        }
+        if best.0 <= enough {
+            return best.0;
+        }
+    }
+    // Curved surfaces have no finite axis set: walk the direction downhill from the best axis
+    // (a pattern search on the sphere, the angle halving when no neighbour is better). Every
+    // direction bounds the depth from above, so this only tightens the bound.
+    let (mut least, mut d) = best;
+    let mut angle: f64 = 0.2;
+    for _ in 0..200 {
+        if angle < 1e-3 {
+            break;
+        }
+        let u = d.cross(&if d.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() }).normalize();
+        let v = d.cross(&u);
+        let mut moved = false;
+        for side in [u, -u, v, -v] {
+            let next = (d * angle.cos() + side * angle.sin()).normalize();
+            let o = overlap(&next);
+            if o <= 0.0 {
+                return 0.0;
+            }
+            if o < least {
+                (least, d, moved) = (o, next, true);
+                break;
+            }
+        }
+        if least <= enough {
+            return least;
+        }
+        if !moved {
+            angle *= 0.5;
+        }
+    }
+    least
 }
 
 /// Links joined by fixed joints move as one body: each link's body id (its topmost link
