@@ -265,7 +265,8 @@ fn four_hands_label_every_shared_mesh_at_four_sizes_and_pass_the_independent_che
     // every label passes.
     check_shards(&out, &["--examples", "--hands", &names.join(",")]);
     // So does validate, with no hand config at hand.
-    let shards: Vec<String> = std::fs::read_dir(out.join("shards")).unwrap().map(|e| e.unwrap().path().to_string_lossy().into_owned()).collect();
+    let shards: Vec<String> =
+        std::fs::read_dir(out.join("shards")).unwrap().map(|e| e.unwrap().path().to_string_lossy().into_owned()).collect();
     let mut args = vec!["validate"];
     args.extend(shards.iter().map(String::as_str));
     let v = run(&args);
@@ -330,8 +331,12 @@ fn write_big_sphere_stl(path: &Path, n: usize) {
     for i in 0..nu {
         for j in 0..nv {
             let (a, b, c, d) = (p(i, j), p(i + 1, j), p(i + 1, j + 1), p(i, j + 1));
-            if i != nu - 1 { tris.push([a, b, c]); }
-            if i != 0 { tris.push([a, c, d]); }
+            if i != nu - 1 {
+                tris.push([a, b, c]);
+            }
+            if i != 0 {
+                tris.push([a, c, d]);
+            }
         }
     }
     let mut bytes = vec![0u8; 80];
@@ -360,8 +365,8 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     std::fs::write(inp.join("flat.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n").unwrap();
     std::fs::write(inp.join("points.xyz"), "0 0 0\n").unwrap();
     write_big_sphere_stl(&inp.join("million.stl"), 500); // 2 * 500 * 1000 - 2 * 1000 = 998 k faces
-    // Garments: a non-manifold one (three triangles on one edge) fails with its reason, the
-    // procedural one is labelled.
+                                                         // Garments: a non-manifold one (three triangles on one edge) fails with its reason, the
+                                                         // procedural one is labelled.
     std::fs::create_dir_all(dir.join("garments")).unwrap();
     std::fs::write(dir.join("garments/book.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nv 0 -1 0\nf 1 2 3\nf 2 1 4\nf 1 2 5\n").unwrap();
     let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[decompose]\nenabled = false\n[cloth]\nfiles = [\"garments/book.obj\"]\noutlines = [\"rectangle\"]\nspacing = 1.2\n[cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 0.3\nrelease_time = 0.2\n";
@@ -413,7 +418,8 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
 #[test]
 fn recipe_errors_name_the_key() {
     let dir = scratch("recipe");
-    std::fs::write(dir.join("r.toml"), "name = \"x\"\n[[sources]]\nprocedural = { count = 1 }\n[cloud]\npoints = 2048\nregion = 3\n").unwrap();
+    std::fs::write(dir.join("r.toml"), "name = \"x\"\n[[sources]]\nprocedural = { count = 1 }\n[cloud]\npoints = 2048\nregion = 3\n")
+        .unwrap();
     let o = run(&["run", dir.join("r.toml").to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
     assert!(!o.status.success());
     let t = text(&o);
@@ -453,7 +459,13 @@ fn urdf_articulated_objects_get_joint_space_labels() {
     // Every joint-space label re-validates: force step for its wrench, its generalized force
     // about the joint, and rapier with the part on the joint reaching the target within 1 mm.
     let hands_dir = repo().join("manifests/hands").to_string_lossy().into_owned();
-    let mut args = vec!["validate".to_string(), "--report".into(), out.join("validation.json").to_string_lossy().into_owned(), "--hands-dir".into(), hands_dir];
+    let mut args = vec![
+        "validate".to_string(),
+        "--report".into(),
+        out.join("validation.json").to_string_lossy().into_owned(),
+        "--hands-dir".into(),
+        hands_dir,
+    ];
     args.extend(man["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()));
     let v = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(v.status.success(), "{}", text(&v));
@@ -463,13 +475,21 @@ fn urdf_articulated_objects_get_joint_space_labels() {
     // Recovery in joint space: NMS, initialization, refinement towards the generalized force,
     // and the joint physics with the refined forces.
     let recovered = report["recovered"].as_u64().unwrap();
-    assert!(recovered * 4 >= report["examples"].as_u64().unwrap() * 3, "few joint-space labels recovered from their heatmap:\n{}", text(&v));
+    assert!(
+        recovered * 4 >= report["examples"].as_u64().unwrap() * 3,
+        "few joint-space labels recovered from their heatmap:\n{}",
+        text(&v)
+    );
 }
 
 #[test]
 fn python_package_export_and_pictures() {
     let probe = Command::new(python()).args(["-c", "import contactforge"]).output().expect("python runs");
-    assert!(probe.status.success(), "the contactforge Python package is not installed in .venv (scripts/python_package.sh builds it): {}", text(&probe));
+    assert!(
+        probe.status.success(),
+        "the contactforge Python package is not installed in .venv (scripts/python_package.sh builds it): {}",
+        text(&probe)
+    );
     let dir = scratch("python");
     let recipe = format!(
         r#"
@@ -525,7 +545,9 @@ release_time = 0.2
     let export = dir.join("manifm");
     let mut args: Vec<String> = vec!["export".into(), "--format".into(), "manifm".into()];
     let manifest = manifest(&out);
-    args.extend(manifest["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()));
+    args.extend(
+        manifest["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()),
+    );
     args.push(export.to_string_lossy().into_owned());
     let o = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "{}", text(&o));
@@ -555,7 +577,8 @@ json.dump({"points": obj["points"].tolist(), "normals": obj["normals"].tolist(),
     let refined: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let r = &refined["refined"];
     assert!(r["penetration"].as_f64().unwrap() <= 1e-3, "refine returned a penetrating pose: {r}");
-    let mu = 0.0f64.max(serde_json::from_slice::<serde_json::Value>(&std::fs::read(&input).unwrap()).unwrap()["friction"].as_f64().unwrap());
+    let mu =
+        0.0f64.max(serde_json::from_slice::<serde_json::Value>(&std::fs::read(&input).unwrap()).unwrap()["friction"].as_f64().unwrap());
     for (f, n) in r["forces"].as_array().unwrap().iter().zip(r["contact_normals"].as_array().unwrap()) {
         let f: Vec<f64> = f.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
         let n: Vec<f64> = n.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
@@ -572,7 +595,16 @@ json.dump({"points": obj["points"].tolist(), "normals": obj["normals"].tolist(),
     let html = std::fs::read_to_string(out.join("report/index.html")).unwrap();
     let records: u64 = manifest["shards"].as_array().unwrap().iter().map(|s| s["records"].as_u64().unwrap()).sum();
     assert!(text(&o).contains(&format!("{records} records")), "{}", text(&o));
-    for title in ["records per kind", "rigid examples per hand", "contact normal force", "friction-cone use", "wrench force", "push force", "examples per motion", "validated per hand"] {
+    for title in [
+        "records per kind",
+        "rigid examples per hand",
+        "contact normal force",
+        "friction-cone use",
+        "wrench force",
+        "push force",
+        "examples per motion",
+        "validated per hand",
+    ] {
         assert!(html.contains(title), "the report has no chart titled {title:?}");
     }
     assert!(html.matches("<svg").count() >= 12, "too few charts");
@@ -701,7 +733,11 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
     let dir = scratch("anywhere");
     let recipe = repo().join("manifests/demo.toml");
     let start = |cwd: &Path, recipe: &str, out: &Path| {
-        let o = Command::new(exe()).current_dir(cwd).args(["run", recipe, "--out", out.to_str().unwrap(), "--threads", "2"]).output().expect("contactforge starts");
+        let o = Command::new(exe())
+            .current_dir(cwd)
+            .args(["run", recipe, "--out", out.to_str().unwrap(), "--threads", "2"])
+            .output()
+            .expect("contactforge starts");
         assert!(o.status.success(), "run {recipe} from {}: {}", cwd.display(), text(&o));
     };
     // (a) From the project root with a relative recipe path, as scripts/demo.sh does.
@@ -731,10 +767,17 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
     assert!(o.status.success(), "ray_generate.py: {}", text(&o));
     // The demo's labels pass the independent check of exact hand geometry: no link in the object
     // or in another link (palm included) beyond 1 mm, idle fingers touching nothing.
-    let o = Command::new(python()).arg(repo().join("tests/check_shards.py")).arg(root_run.join("shards")).args(["--examples", "--hands", "forge_hand"]).output().expect("python runs");
+    let o = Command::new(python())
+        .arg(repo().join("tests/check_shards.py"))
+        .arg(root_run.join("shards"))
+        .args(["--examples", "--hands", "forge_hand"])
+        .output()
+        .expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "demo labels fail the independent check:\n{}", text(&o));
-    for (label, run_dir) in [("absolute path from another folder", &absolute_run), ("copy of the checkout", &copy_run), ("ray_generate.py", &ray_run)] {
+    for (label, run_dir) in
+        [("absolute path from another folder", &absolute_run), ("copy of the checkout", &copy_run), ("ray_generate.py", &ray_run)]
+    {
         let files = shard_bytes(run_dir);
         let names = |v: &[(String, Vec<u8>)]| v.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>();
         assert_eq!(names(&files), names(&reference), "{label}: other shard files");
@@ -752,7 +795,8 @@ fn validate_works_from_the_shard_alone_and_refuses_another_hand() {
     for f in ["forge_hand.toml", "forge_hand.urdf"] {
         std::fs::copy(repo().join("manifests/hands").join(f), hand_dir.join(f)).unwrap();
     }
-    let recipe = "name = \"alone\"\nseed = 4\n[[sources]]\nprocedural = { count = 2 }\n[scales]\nvalues = [0.12]\n[decompose]\nenabled = false\n\
+    let recipe =
+        "name = \"alone\"\nseed = 4\n[[sources]]\nprocedural = { count = 2 }\n[scales]\nvalues = [0.12]\n[decompose]\nenabled = false\n\
                   [labels]\nhands = [\"myhands/forge_hand.toml\"]\n[labels.params]\nexamples = 3\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
     let out = dir.join("run");
@@ -771,7 +815,9 @@ fn validate_works_from_the_shard_alone_and_refuses_another_hand() {
     let other = dir.join("other");
     std::fs::create_dir_all(&other).unwrap();
     std::fs::copy(repo().join("manifests/hands/forge_hand.urdf"), other.join("forge_hand.urdf")).unwrap();
-    let config = std::fs::read_to_string(repo().join("manifests/hands/forge_hand.toml")).unwrap().replace("backoff = [0.08, 0.13]", "backoff = [0.08, 0.14]");
+    let config = std::fs::read_to_string(repo().join("manifests/hands/forge_hand.toml"))
+        .unwrap()
+        .replace("backoff = [0.08, 0.13]", "backoff = [0.08, 0.14]");
     std::fs::write(other.join("forge_hand.toml"), config).unwrap();
     let v = run(&["validate", shard.to_str().unwrap(), "--hands-dir", other.to_str().unwrap()]);
     assert!(!v.status.success() && text(&v).contains("refusing") && text(&v).contains("forge_hand"), "{}", text(&v));

@@ -53,13 +53,17 @@ impl RunLock {
             Err(std::fs::TryLockError::WouldBlock) => {
                 anyhow::bail!("a whole contactforge run is using {}; wait for it or choose another --out", run_dir.display())
             }
-            Err(std::fs::TryLockError::Error(e)) => return Err(e).with_context(|| format!("cannot lock {}", run_dir.join(".lock").display())),
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("cannot lock {}", run_dir.join(".lock").display()))
+            }
         }
         let name = format!(".lock-shard-{}", slice.replace('/', "-of-"));
         let own = Self::open(run_dir, &name)?;
         match own.try_lock() {
             Ok(()) => Ok(RunLock { _file: file, _slice: Some(own) }),
-            Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!("another worker is already running --shard {slice} in {}", run_dir.display()),
+            Err(std::fs::TryLockError::WouldBlock) => {
+                anyhow::bail!("another worker is already running --shard {slice} in {}", run_dir.display())
+            }
             Err(std::fs::TryLockError::Error(e)) => Err(e).with_context(|| format!("cannot lock {}", run_dir.join(&name).display())),
         }
     }

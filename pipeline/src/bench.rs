@@ -41,9 +41,18 @@ pub fn reference_script(script: &str, job: &serde_json::Value) -> anyhow::Result
 fn hausdorff(a: &TriMesh, b: &TriMesh) -> f64 {
     let one_way = |from: &TriMesh, to: &TriMesh| {
         let cloud = sample(from, &CloudParams { points: 2000, oversampling: 1, regions: 1, inward_step_m: 0.0 }, 1);
-        cloud.points.iter().map(|&p| {
-            (0..to.faces.len()).map(|f| { let [x, y, z] = to.triangle(f); point_triangle_distance(p, x, y, z) }).fold(f64::INFINITY, f64::min)
-        }).fold(0.0, f64::max)
+        cloud
+            .points
+            .iter()
+            .map(|&p| {
+                (0..to.faces.len())
+                    .map(|f| {
+                        let [x, y, z] = to.triangle(f);
+                        point_triangle_distance(p, x, y, z)
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .fold(0.0, f64::max)
     };
     one_way(a, b).max(one_way(b, a))
 }
@@ -57,7 +66,9 @@ pub fn median(mut v: Vec<f64>) -> f64 {
 }
 
 pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(meshes)?.filter_map(Result::ok).map(|e| e.path())
+    let mut files: Vec<PathBuf> = std::fs::read_dir(meshes)?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
         .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| python::SUPPORTED.contains(&e.to_ascii_lowercase().as_str())))
         .collect();
     files.sort();
@@ -75,7 +86,15 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
         let out = remesh(&unit, &params)?;
         let dt = cpu_seconds(libc::RUSAGE_SELF) - t0;
         let h = hausdorff(&unit, &out.mesh) / diag(&unit);
-        println!("{:<32} {:>8} {:>8} {:>8} {:>10.3} {:>8.3}%", f.file_name().unwrap().to_string_lossy(), format!("{:?}", out.route).to_lowercase(), unit.faces.len(), out.mesh.faces.len(), dt, 100.0 * h);
+        println!(
+            "{:<32} {:>8} {:>8} {:>8} {:>10.3} {:>8.3}%",
+            f.file_name().unwrap().to_string_lossy(),
+            format!("{:?}", out.route).to_lowercase(),
+            unit.faces.len(),
+            out.mesh.faces.len(),
+            dt,
+            100.0 * h
+        );
         cpu.push(dt);
         hd.push(h);
         units.push(out.mesh);
@@ -85,7 +104,10 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
 
     let coacd = CoacdParams::default();
     let lib = python::coacd_library()?;
-    println!("\nCoACD (defaults: threshold {}, resolution {}, mcts {}/{}/{}, 1 OpenMP thread) on the first {coacd_objects} meshes", coacd.threshold, coacd.resolution, coacd.mcts_nodes, coacd.mcts_iterations, coacd.mcts_max_depth);
+    println!(
+        "\nCoACD (defaults: threshold {}, resolution {}, mcts {}/{}/{}, 1 OpenMP thread) on the first {coacd_objects} meshes",
+        coacd.threshold, coacd.resolution, coacd.mcts_nodes, coacd.mcts_iterations, coacd.mcts_max_depth
+    );
     let mut ccpu = Vec::new();
     for (f, m) in files.iter().zip(&units).take(coacd_objects) {
         let t0 = cpu_seconds(libc::RUSAGE_CHILDREN);
@@ -99,7 +121,8 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     // End to end on the same subset, all cores, fresh cache.
     let dir = std::env::temp_dir().join(format!("contactforge-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let subset: Vec<String> = files.iter().take(coacd_objects).map(|f| format!("{:?}", f.canonicalize().unwrap().to_string_lossy())).collect();
+    let subset: Vec<String> =
+        files.iter().take(coacd_objects).map(|f| format!("{:?}", f.canonicalize().unwrap().to_string_lossy())).collect();
     let recipe_text = format!("name = \"bench\"\n[[sources]]\nfiles = [{}]\n", subset.join(", "));
     let recipe_path = dir.join("bench.toml");
     std::fs::create_dir_all(&dir)?;
@@ -107,7 +130,13 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     let t = std::time::Instant::now();
     let s = run(&recipe_path, &RunOptions { out: Some(dir.join("run")), threads: 0, slice: crate::layout::Slice::WHOLE })?;
     let wall = t.elapsed().as_secs_f64();
-    println!("\nend to end ({} objects, {} records, all cores): {:.1} s wall, {:.0} objects/hour", s.ok, s.records, wall, s.ok as f64 / wall * 3600.0);
+    println!(
+        "\nend to end ({} objects, {} records, all cores): {:.1} s wall, {:.0} objects/hour",
+        s.ok,
+        s.records,
+        wall,
+        s.ok as f64 / wall * 3600.0
+    );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

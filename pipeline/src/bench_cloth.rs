@@ -82,7 +82,12 @@ pub fn bench_cloth(b: &BenchCloth) -> anyhow::Result<()> {
     let shirt = garment(dir.as_deref(), "tshirt.obj", Outline::Tshirt, 1500)?;
     let big = garment(dir.as_deref(), "dress.obj", Outline::Rectangle, 3500)?;
     for (name, mesh) in [&shirt, &big] {
-        println!("cloth: {name}, {} vertices, {} triangles, self-collision on, {} steps, one thread", mesh.vertex_count(), mesh.triangles.len(), b.steps);
+        println!(
+            "cloth: {name}, {} vertices, {} triangles, self-collision on, {} steps, one thread",
+            mesh.vertex_count(),
+            mesh.triangles.len(),
+            b.steps
+        );
         time_drop(mesh, b.steps)?;
     }
     // Seconds per labelled example at the default label settings, on one thread.
@@ -95,9 +100,14 @@ pub fn bench_cloth(b: &BenchCloth) -> anyhow::Result<()> {
     let cpu = cpu_seconds(libc::RUSAGE_SELF) - t;
     let (settle, examples) = (out.settle_vertex_steps as f64, out.example_vertex_steps as f64);
     // Scale to the default ratio of settles to examples (one fabric per ten examples).
-    let per_example = cpu * (settle * defaults.materials as f64 / defaults.examples as f64 + examples / probe.examples as f64) / (settle + examples).max(1.0);
+    let per_example = cpu * (settle * defaults.materials as f64 / defaults.examples as f64 + examples / probe.examples as f64)
+        / (settle + examples).max(1.0);
     let folds = out.examples.iter().filter(|e| e.motion.name() == "fold").count();
-    println!("\nlabels: {}, default settings (one fabric settled per {} examples), one thread", shirt.0, defaults.examples / defaults.materials);
+    println!(
+        "\nlabels: {}, default settings (one fabric settled per {} examples), one thread",
+        shirt.0,
+        defaults.examples / defaults.materials
+    );
     println!(
         "  {per_example:.1} CPU-s per labelled example ({} drags, {folds} folds measured; {} at rest by the horizon, {} ended early)",
         out.examples.len() - folds,

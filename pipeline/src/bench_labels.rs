@@ -4,11 +4,11 @@
 
 use crate::bench::cpu_seconds;
 use crate::hands::{self, LoadedHand};
+use crate::labels::scene_at;
 use crate::objects::{object_cloud, prepare};
-use anyhow::Context;
 use crate::recipe::Recipe;
 use crate::sources;
-use crate::labels::scene_at;
+use anyhow::Context;
 use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams, Stats};
 use contactforge_stages::hand::ik::{self, IkParams};
 use contactforge_stages::{seed, surface};
@@ -45,7 +45,8 @@ pub fn preprocess(meshes: &Path, count: usize) -> anyhow::Result<(Recipe, Vec<Pr
     files.sort();
     files.truncate(count);
     anyhow::ensure!(!files.is_empty(), "no .obj meshes in {}", meshes.display());
-    let list: Vec<String> = files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap_or_else(|_| f.clone()).to_string_lossy())).collect();
+    let list: Vec<String> =
+        files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap_or_else(|_| f.clone()).to_string_lossy())).collect();
     let recipe = Recipe::parse(&format!("name = \"bench\"\n[[sources]]\nfiles = [{}]\n", list.join(", ")))?;
     let mut objects = Vec::new();
     let mut skipped = Vec::new();
@@ -69,7 +70,13 @@ pub fn preprocess(meshes: &Path, count: usize) -> anyhow::Result<(Recipe, Vec<Pr
 pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {
     let (recipe, objects) = preprocess(&b.meshes, b.objects)?;
     let scales = [0.08, 0.15, 0.25];
-    println!("rigid labels: {} objects x {} scales {:?} m, {} examples wanted each, one thread", objects.len(), scales.len(), scales, b.examples);
+    println!(
+        "rigid labels: {} objects x {} scales {:?} m, {} examples wanted each, one thread",
+        objects.len(),
+        scales.len(),
+        scales,
+        b.examples
+    );
     println!("(per example: palm pose, IK, penetration and self-collision checks, forces, wrench, motion, heatmaps, hand points)");
 
     let params = LabelParams { examples: b.examples, ..LabelParams::default() };
@@ -96,7 +103,12 @@ fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], param
     let name = &hand.model.name;
     let pct = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
     let target = if name == "leap_hand" { " (target >= 100)" } else { "" };
-    println!("\n{name}: {} valid examples in {:.2} CPU-s = {:.1} examples per CPU-second with the exact judge{target}", exact.produced, exact.cpu, exact.produced as f64 / exact.cpu);
+    println!(
+        "\n{name}: {} valid examples in {:.2} CPU-s = {:.1} examples per CPU-second with the exact judge{target}",
+        exact.produced,
+        exact.cpu,
+        exact.produced as f64 / exact.cpu
+    );
     println!(
         "  samples alone: {} examples in {:.2} CPU-s = {:.1} per CPU-second (exact / sampled speed {:.2}); {} of them ({:.1} %) go deeper than 1 mm on the exact geometry (deepest {:.2} mm)",
         sampled.produced,
@@ -109,9 +121,15 @@ fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], param
     );
     let stats = &exact.stats;
     println!("  force closure: {} of the examples ({:.1} %)", stats.force_closure, pct(stats.force_closure, stats.accepted));
-    println!("  palm poses tried {}, accepted {} ({:.1} %); label IK: {} solves, {:.1} % within 5 mm, {:.1} iterations each",
-        stats.attempts, stats.accepted, pct(stats.accepted, stats.attempts), stats.ik_calls, pct(stats.ik_reached, stats.ik_calls),
-        stats.ik_iterations as f64 / stats.ik_calls.max(1) as f64);
+    println!(
+        "  palm poses tried {}, accepted {} ({:.1} %); label IK: {} solves, {:.1} % within 5 mm, {:.1} iterations each",
+        stats.attempts,
+        stats.accepted,
+        pct(stats.accepted, stats.attempts),
+        stats.ik_calls,
+        pct(stats.ik_reached, stats.ik_calls),
+        stats.ik_iterations as f64 / stats.ik_calls.max(1) as f64
+    );
     println!("  rejections: {}", stats.rejections().iter().map(|(r, n)| format!("{r} {n}")).collect::<Vec<_>>().join(", "));
     Ok(())
 }
@@ -125,7 +143,13 @@ struct Labelled {
     deepest: f64,
 }
 
-fn label_all(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], params: &LabelParams, recipe: &Recipe) -> anyhow::Result<Labelled> {
+fn label_all(
+    hand: &LoadedHand,
+    objects: &[Preprocessed],
+    scales: &[f64],
+    params: &LabelParams,
+    recipe: &Recipe,
+) -> anyhow::Result<Labelled> {
     let ctx = HandContext::new(&hand.model, params);
     let mut out = Labelled { produced: 0, cpu: 0.0, stats: Stats::default(), too_deep: 0, deepest: 0.0 };
     let all: Vec<usize> = (0..hand.model.kin.links.len()).collect();
@@ -184,7 +208,12 @@ fn ik_versus_pybullet(hand: &LoadedHand, count: usize) -> anyhow::Result<()> {
     let ours_ms = ours_cpu * 1e3 / targets.len() as f64;
     let ours_yield = reached as f64 / targets.len() as f64;
     println!("\nfingertip IK on {} FK-reachable leap_hand targets (start: mid-range pose)", targets.len());
-    println!("  contactforge DLS: {:.1} % within 5 mm, {:.3} ms per solve (median error {:.2e} m)", 100.0 * ours_yield, ours_ms, crate::bench::median(errors));
+    println!(
+        "  contactforge DLS: {:.1} % within 5 mm, {:.3} ms per solve (median error {:.2e} m)",
+        100.0 * ours_yield,
+        ours_ms,
+        crate::bench::median(errors)
+    );
 
     // The same targets through PyBullet, as ManiFM called it.
     let job = serde_json::json!({

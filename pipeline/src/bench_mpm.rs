@@ -57,11 +57,20 @@ pub fn bench_mpm(b: &BenchMpm) -> anyhow::Result<()> {
         settings.grid, material.youngs, material.poisson, material.yield_stress.unwrap_or(0.0), sim.dt, b.steps);
     let (cpu1, wall1, h1, _) = run_ours(b.steps, 1)?;
     let ours = (count * b.steps) as f64 / cpu1;
-    println!("  contactforge, 1 thread: {:.2} M particle-steps per CPU-second ({:.2} ms per step, target >= 2.5 M)", ours / 1e6, wall1 * 1e3 / b.steps as f64);
+    println!(
+        "  contactforge, 1 thread: {:.2} M particle-steps per CPU-second ({:.2} ms per step, target >= 2.5 M)",
+        ours / 1e6,
+        wall1 * 1e3 / b.steps as f64
+    );
     if b.threads > 1 {
         let (cpu, wall, _, _) = run_ours(b.steps, b.threads)?;
-        println!("  contactforge, {} threads: {:.2} M particle-steps per CPU-second, {:.2} ms per step ({:.2}x the 1-thread wall time)",
-            b.threads, (count * b.steps) as f64 / cpu / 1e6, wall * 1e3 / b.steps as f64, wall1 / wall);
+        println!(
+            "  contactforge, {} threads: {:.2} M particle-steps per CPU-second, {:.2} ms per step ({:.2}x the 1-thread wall time)",
+            b.threads,
+            (count * b.steps) as f64 / cpu / 1e6,
+            wall * 1e3 / b.steps as f64,
+            wall1 / wall
+        );
     }
 
     let job = serde_json::json!({
@@ -79,10 +88,17 @@ pub fn bench_mpm(b: &BenchMpm) -> anyhow::Result<()> {
         }
     };
     let theirs = r["particle_steps_per_cpu_s"].as_f64().unwrap_or(f64::NAN);
-    println!("  Taichi {} CPU backend, 1 thread: {:.2} M particle-steps per CPU-second ({:.2} ms per step)",
-        r["taichi"].as_str().unwrap_or("?"), theirs / 1e6, r["wall_s"].as_f64().unwrap_or(f64::NAN) * 1e3 / b.steps as f64);
+    println!(
+        "  Taichi {} CPU backend, 1 thread: {:.2} M particle-steps per CPU-second ({:.2} ms per step)",
+        r["taichi"].as_str().unwrap_or("?"),
+        theirs / 1e6,
+        r["wall_s"].as_f64().unwrap_or(f64::NAN) * 1e3 / b.steps as f64
+    );
     println!("  ratio ours / Taichi: {:.2}x (target >= 5x)", ours / theirs);
-    println!("  same physics check: mean particle height at the end {h1:.5} m (ours) vs {:.5} m (Taichi)", r["com_height"].as_f64().unwrap_or(f64::NAN));
+    println!(
+        "  same physics check: mean particle height at the end {h1:.5} m (ours) vs {:.5} m (Taichi)",
+        r["com_height"].as_f64().unwrap_or(f64::NAN)
+    );
     label_cost()
 }
 
@@ -99,8 +115,13 @@ fn label_cost() -> anyhow::Result<()> {
     let cpu = cpu_seconds(libc::RUSAGE_SELF) - t;
     let (settle, push) = (out.settle_particle_steps as f64, out.push_particle_steps as f64);
     // Scale to the default ratio of settles to pushes (one settle per 10 examples).
-    let per_example = cpu * (settle * defaults.materials as f64 / defaults.examples as f64 + push / probe.examples as f64) / (settle + push);
-    println!("\nlabels: a sphere of {} particles, default settings (one material settled per {} pushes), one thread", body.positions.len(), defaults.examples / defaults.materials);
+    let per_example =
+        cpu * (settle * defaults.materials as f64 / defaults.examples as f64 + push / probe.examples as f64) / (settle + push);
+    println!(
+        "\nlabels: a sphere of {} particles, default settings (one material settled per {} pushes), one thread",
+        body.positions.len(),
+        defaults.examples / defaults.materials
+    );
     println!("  {:.1} CPU-s per labelled example ({:.2} M particle-steps per CPU-second including body setup), {} of {} examples at rest by the horizon",
         per_example, (settle + push) / cpu / 1e6, out.examples.iter().filter(|x| x.at_rest).count(), out.examples.len());
     Ok(())

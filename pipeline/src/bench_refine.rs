@@ -13,22 +13,28 @@ use crate::bench::median;
 use crate::hands::{self, LoadedHand};
 use crate::labels::scene_at;
 use crate::validate::{PHYSICS_STEPS, PHYSICS_TOLERANCE};
-use contactforge_stages::refine::physics;
-use contactforge_stages::refine::wrench::Aim;
 use contactforge_stages::grasp::forces::Motion;
 use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
+use contactforge_stages::refine::physics;
+use contactforge_stages::refine::wrench::Aim;
 use contactforge_stages::seed;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 use rand::Rng;
 use std::path::PathBuf;
 use std::time::Instant;
 
-pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: usize, examples: usize, list_failures: bool) -> anyhow::Result<()> {
+pub fn bench_refine(
+    meshes: &std::path::Path,
+    hands_cfg: &[PathBuf],
+    objects: usize,
+    examples: usize,
+    list_failures: bool,
+) -> anyhow::Result<()> {
     let (recipe, objects_ready) = crate::bench_labels::preprocess(meshes, objects)?;
     println!("refinement, Table II protocol: {} objects x 2 scales, up to {examples} ground-truth grasps each", objects_ready.len());
     println!("(start: palm 30 cm back along its approach axis, random rotation <= 60 deg, shift <= 5 cm, fingers at rest;");
- println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts;");
+    println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts;");
     println!(" success: on the surface, penetration <= 1 mm, no finger collision, and physics reaches the target within 1 mm (task) or the residual < 1e-6 (force closure))");
     for h in hands_cfg {
         let hand: LoadedHand = hands::load(h)?;
@@ -66,7 +72,17 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                 };
                 for (mode, aim) in modes {
                     let t0 = Instant::now();
-                    let r = refine_with_restart(scene, &hand.model, start, hand.model.rest.clone(), &tips, &goals, g.friction, &aim, &refine_params);
+                    let r = refine_with_restart(
+                        scene,
+                        &hand.model,
+                        start,
+                        hand.model.rest.clone(),
+                        &tips,
+                        &goals,
+                        g.friction,
+                        &aim,
+                        &refine_params,
+                    );
                     ms.push(t0.elapsed().as_secs_f64() * 1e3);
                     // `r.penetration` is the deepest of all the hand's collision samples.
                     let penetrates = r.penetration > refine_params.penetration_tolerance;
@@ -80,7 +96,17 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                         Aim::Wrench(_) if on_surface => {
                             let scale = Vector6::from_row_slice(&g.wrench).norm();
                             let forces: Vec<Vector3<f64>> = r.forces.iter().map(|f| f * scale).collect();
-                            let check = physics::check(&scene.points, &targets, scene.mass, &scene.inertia, &r.contact_points, &forces, g.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+                            let check = physics::check(
+                                &scene.points,
+                                &targets,
+                                scene.mass,
+                                &scene.inertia,
+                                &r.contact_points,
+                                &forces,
+                                g.dt,
+                                PHYSICS_STEPS,
+                                PHYSICS_TOLERANCE,
+                            );
                             check.success
                         }
                         _ => r.converged,
@@ -91,7 +117,11 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                         converged_task += 1;
                     }
                     if success {
-                        if mode == "task" { ok_task += 1 } else { ok_fc += 1 }
+                        if mode == "task" {
+                            ok_task += 1
+                        } else {
+                            ok_fc += 1
+                        }
                     } else {
                         let why = if r.retreated {
                             "no penetration-free grasp reached"
@@ -108,7 +138,8 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
                         };
                         *reasons.entry(why).or_default() += 1;
                         if list_failures {
-                            let off: Vec<String> = r.contact_points.iter().zip(&goals).map(|(a, b)| format!("{:.1}", (a - b).norm() * 1e3)).collect();
+                            let off: Vec<String> =
+                                r.contact_points.iter().zip(&goals).map(|(a, b)| format!("{:.1}", (a - b).norm() * 1e3)).collect();
                             println!("  failed {mode}: {why}; {} contacts, wrench residual {:.1e}, fingertips within {:.1} mm of the surface, {} iterations, penetration {:.2} mm, contacts [{}] mm from their goals",
                                 tips.len(), r.residual, r.contact_error * 1e3, r.iterations, r.penetration * 1e3, off.join(", "));
                         }
@@ -117,7 +148,11 @@ pub fn bench_refine(meshes: &std::path::Path, hands_cfg: &[PathBuf], objects: us
             }
         }
         let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
-        let closure = if n_fc == 0 { "no force-closure grasps among them".to_string() } else { format!("force closure {:.1} % of the {n_fc} force-closure ones", pct(ok_fc, n_fc)) };
+        let closure = if n_fc == 0 {
+            "no force-closure grasps among them".to_string()
+        } else {
+            format!("force closure {:.1} % of the {n_fc} force-closure ones", pct(ok_fc, n_fc))
+        };
         println!("\n{}: success task-oriented {:.1} % of {n} grasps, {closure} (paper, LeapHand: 91.9 / 95.1 %; our target for LeapHand >= 95 / 95); median {:.1} ms per refinement (target <= 50)",
             hand.model.name, pct(ok_task, n), median(ms));
         println!("  task-oriented refinements that also reach a wrench residual below 1e-6: {:.1} %", pct(converged_task, n));
@@ -130,7 +165,8 @@ fn perturb(truth: &Isometry3<f64>, hand: &LoadedHand, rng: &mut impl Rng) -> Iso
     let approach = truth.rotation * hand.model.approach.into_inner();
     let axis = Unit::new_normalize(Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
     let turn = UnitQuaternion::from_axis_angle(&axis, rng.random_range(0.0..60f64.to_radians()));
-    let shift = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize() * rng.random_range(0.0..0.05);
+    let shift = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize()
+        * rng.random_range(0.0..0.05);
     let origin = Point3::from(truth.translation.vector) - approach * 0.3 + shift;
     Isometry3::from_parts(Translation3::from(origin.coords), turn * truth.rotation)
 }

@@ -23,7 +23,10 @@ pub struct GarmentSpec {
 enum GarmentKind {
     File(PathBuf),
     /// An outline with its width stretched by `aspect`.
-    Outline { outline: Outline, aspect: f64 },
+    Outline {
+        outline: Outline,
+        aspect: f64,
+    },
 }
 
 /// The garments of a recipe's `[cloth]` section: files (sorted, ids from their stems), then
@@ -112,7 +115,9 @@ pub fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cac
 }
 
 pub fn load(cache: &Cache, key: &str) -> anyhow::Result<ClothLabels> {
-    cache.get("cloth", key).ok_or_else(|| anyhow::anyhow!("the cached cloth output {key} is missing or unreadable; delete it under <run>/cache/cloth/ and rerun"))
+    cache.get("cloth", key).ok_or_else(|| {
+        anyhow::anyhow!("the cached cloth output {key} is missing or unreadable; delete it under <run>/cache/cloth/ and rerun")
+    })
 }
 
 /// Shard records of one garment's examples.

@@ -22,7 +22,9 @@ pub struct BodySpec {
 enum BodyKind {
     /// A recipe object: its prepared (watertight, unit-box) mesh, from the cache or computed.
     Object(Box<ObjectSpec>),
-    Rope { radius: f64 },
+    Rope {
+        radius: f64,
+    },
 }
 
 /// Per-body entry of the run manifest.
@@ -50,14 +52,22 @@ pub fn bodies(recipe: &Recipe, d: &Deformables, objects: &[ObjectSpec]) -> Vec<B
         // Articulated objects are two rigid parts and a joint, not one deformable body.
         .filter(|spec| matches!(spec.origin, Origin::File(_) | Origin::Procedural(_)))
         .take(d.objects)
-        .map(|spec| BodySpec { id: format!("mpm-{}", spec.id), source: spec.source.clone(), kind: BodyKind::Object(Box::new(spec.clone())) })
+        .map(|spec| BodySpec {
+            id: format!("mpm-{}", spec.id),
+            source: spec.source.clone(),
+            kind: BodyKind::Object(Box::new(spec.clone())),
+        })
         .collect();
     for i in 0..d.ropes {
         let id = format!("rope-{i:03}");
         let mut rng = seed::rng(seed::derive(recipe.seed, &[&id, "shape"]));
         let [lo, hi] = d.rope_radius;
         let radius = if hi > lo { rng.random_range(lo..hi) } else { lo };
-        out.push(BodySpec { source: format!("procedural:rope(length {:.3}, radius {radius:.4})", d.rope_length), id, kind: BodyKind::Rope { radius } });
+        out.push(BodySpec {
+            source: format!("procedural:rope(length {:.3}, radius {radius:.4})", d.rope_length),
+            id,
+            kind: BodyKind::Rope { radius },
+        });
     }
     out
 }
@@ -99,7 +109,9 @@ pub fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cac
 }
 
 pub fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {
-    cache.get("mpm", key).ok_or_else(|| anyhow::anyhow!("the cached mpm output {key} is missing or unreadable; delete it under <run>/cache/mpm/ and rerun"))
+    cache
+        .get("mpm", key)
+        .ok_or_else(|| anyhow::anyhow!("the cached mpm output {key} is missing or unreadable; delete it under <run>/cache/mpm/ and rerun"))
 }
 
 /// Shard records of one body's examples.

@@ -51,7 +51,12 @@ fn f32s(shape: Vec<usize>, v: impl IntoIterator<Item = f32>) -> Field {
     Field::Array(Tensor::f32(shape, v))
 }
 
-fn call(function: &str, path: &Path, args: impl FnOnce(Python<'_>) -> PyResult<Vec<Bound<'_, PyAny>>>, casts: &[(&str, &str, i64)]) -> anyhow::Result<()> {
+fn call(
+    function: &str,
+    path: &Path,
+    args: impl FnOnce(Python<'_>) -> PyResult<Vec<Bound<'_, PyAny>>>,
+    casts: &[(&str, &str, i64)],
+) -> anyhow::Result<()> {
     py::with_helpers(|py, _| {
         static MODULE: OnceLock<Py<PyModule>> = OnceLock::new();
         let m = py::module(py, &MODULE, include_str!("py/export.py"), c"contactforge_export")?;
@@ -83,13 +88,18 @@ fn dict<'py>(py: Python<'py>, fields: Vec<(&str, Field)>) -> PyResult<Bound<'py,
 
 /// A pickle of `[dict(shared, **item) for item in items]`.
 fn write_items(path: &Path, shared: Vec<(&str, Field)>, items: Vec<Vec<(&str, Field)>>, casts: &[(&str, &str, i64)]) -> anyhow::Result<()> {
-    call("write_items", path, |py| {
-        let list = pyo3::types::PyList::empty(py);
-        for item in items {
-            list.append(dict(py, item)?)?;
-        }
-        Ok(vec![dict(py, shared)?, list.into_any()])
-    }, casts)
+    call(
+        "write_items",
+        path,
+        |py| {
+            let list = pyo3::types::PyList::empty(py);
+            for item in items {
+                list.append(dict(py, item)?)?;
+            }
+            Ok(vec![dict(py, shared)?, list.into_any()])
+        },
+        casts,
+    )
 }
 
 /// ManiFM's names for the hands they trained on.
@@ -160,7 +170,11 @@ fn rigid_group(dir: &Path, object: &ObjectRecord, hand: &str, examples: &[Exampl
 fn mpm_group(dir: &Path, body: &str, examples: &[MpmExampleRecord]) -> anyhow::Result<PathBuf> {
     let n = examples[0].points.len();
     let cloud = |v: &[[f32; 3]]| f32s(vec![v.len(), 3], v.iter().flatten().copied());
-    let shared = vec![("init_state_normal", outward(&examples[0].normals)), ("object_path", Field::Text(examples[0].source.clone())), ("body_id", Field::Text(body.to_string()))];
+    let shared = vec![
+        ("init_state_normal", outward(&examples[0].normals)),
+        ("object_path", Field::Text(examples[0].source.clone())),
+        ("body_id", Field::Text(body.to_string())),
+    ];
     let items = examples
         .iter()
         .map(|x| {
@@ -221,12 +235,20 @@ fn cloth_group(dir: &Path, name: &str, examples: &[&ClothExampleRecord]) -> anyh
         ("target_state", all_targets()),
         ("all_target_state", all_targets()),
         ("keypoints", Field::Array(Tensor::u32(vec![n], 0..n as u32))),
-        ("heatmap", f32s(vec![1, m, n, MAX_CONTACTS], examples.iter().flat_map(|x| heatmap_columns(&x.points, &x.heatmap, &x.grasp_points)))),
+        (
+            "heatmap",
+            f32s(vec![1, m, n, MAX_CONTACTS], examples.iter().flat_map(|x| heatmap_columns(&x.points, &x.heatmap, &x.grasp_points))),
+        ),
         ("example_index", Field::Array(Tensor::u32(vec![m], examples.iter().map(|x| x.example_index)))),
         ("garment_size", Field::Number(first.garment_size)),
     ];
     let path = dir.join("cloth").join(format!("{name}_heatmap.npz"));
-    call("write_cloth_npz", &path, |py| Ok(vec![dict(py, fields)?]), &[("attached_point", "int64", CLOTH_PAD), ("keypoints", "int64", -1)])?;
+    call(
+        "write_cloth_npz",
+        &path,
+        |py| Ok(vec![dict(py, fields)?]),
+        &[("attached_point", "int64", CLOTH_PAD), ("keypoints", "int64", -1)],
+    )?;
     Ok(path)
 }
 
@@ -249,7 +271,12 @@ pub fn export(shards: &[PathBuf], format: &str, dir: &Path) -> anyhow::Result<()
                 }
                 Some("rigid_example") => {
                     let e = ExampleRecord::from_record(&record)?;
-                    anyhow::ensure!(e.contact_ids.len() <= MAX_CONTACTS, "{}: an example with {} contacts does not fit ManiFM's {MAX_CONTACTS}", shard.display(), e.contact_ids.len());
+                    anyhow::ensure!(
+                        e.contact_ids.len() <= MAX_CONTACTS,
+                        "{}: an example with {} contacts does not fit ManiFM's {MAX_CONTACTS}",
+                        shard.display(),
+                        e.contact_ids.len()
+                    );
                     rigid.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_default().push(e);
                 }
                 Some("mpm_example") => {
@@ -266,7 +293,9 @@ pub fn export(shards: &[PathBuf], format: &str, dir: &Path) -> anyhow::Result<()
             c.1 += examples;
         };
         for ((object_id, scale, hand), examples) in &rigid {
-            let object = objects.get(&(object_id.clone(), *scale)).with_context(|| format!("{}: examples of {object_id} without its object record", shard.display()))?;
+            let object = objects
+                .get(&(object_id.clone(), *scale))
+                .with_context(|| format!("{}: examples of {object_id} without its object record", shard.display()))?;
             rigid_group(dir, object, hand, examples)?;
             tally("rigid", examples.len());
         }
@@ -291,7 +320,10 @@ pub fn export(shards: &[PathBuf], format: &str, dir: &Path) -> anyhow::Result<()
             tally("cloth", examples.len());
         }
     }
-    let parts: Vec<String> = counts.iter().map(|(part, (files, examples))| format!("{examples} {part} examples in {files} files under {}/{part}", dir.display())).collect();
+    let parts: Vec<String> = counts
+        .iter()
+        .map(|(part, (files, examples))| format!("{examples} {part} examples in {files} files under {}/{part}", dir.display()))
+        .collect();
     println!("exported {}", if parts.is_empty() { "nothing (the shards hold no examples)".into() } else { parts.join(", ") });
     Ok(())
 }

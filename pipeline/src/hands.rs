@@ -3,8 +3,8 @@
 
 use crate::python;
 use anyhow::Context;
-use contactforge_stages::hand::spec::HandSpec;
 use contactforge_stages::hand::collision::Allowed;
+use contactforge_stages::hand::spec::HandSpec;
 use contactforge_stages::hand::{geometry, HandModel};
 use contactforge_stages::TriMesh;
 use std::collections::BTreeMap;
@@ -57,11 +57,20 @@ pub fn load(config: &Path) -> anyhow::Result<LoadedHand> {
     let folder = config.parent().unwrap_or(Path::new("."));
     let urdf = folder.join(&spec.urdf);
     let urdf_text = std::fs::read_to_string(&urdf).with_context(|| {
-        format!("hand {}: cannot read URDF {} (`urdf = {:?}` in {}, resolved against the config's folder {})", spec.name, urdf.display(), spec.urdf, config.display(), folder.display())
+        format!(
+            "hand {}: cannot read URDF {} (`urdf = {:?}` in {}, resolved against the config's folder {})",
+            spec.name,
+            urdf.display(),
+            spec.urdf,
+            config.display(),
+            folder.display()
+        )
     })?;
     let config_text = std::fs::read_to_string(config).with_context(|| format!("cannot read hand config {}", config.display()))?;
     let mut sources = HandSources { config_text, urdf_text, mesh_files: BTreeMap::new() };
-    let files = mesh_filenames(&urdf_rs::read_from_string(&sources.urdf_text).map_err(|e| anyhow::anyhow!("{}: not a valid URDF: {e}", urdf.display()))?);
+    let files = mesh_filenames(
+        &urdf_rs::read_from_string(&sources.urdf_text).map_err(|e| anyhow::anyhow!("{}: not a valid URDF: {e}", urdf.display()))?,
+    );
     for (filename, link) in files {
         let path = resolve_mesh(&filename, &urdf).with_context(|| format!("{}: geometry of link `{link}`", urdf.display()))?;
         let bytes = std::fs::read(&path).with_context(|| format!("cannot read mesh {}", path.display()))?;
@@ -117,7 +126,8 @@ fn build(spec: HandSpec, sources: HandSources, urdf: PathBuf) -> anyhow::Result<
     let _ = std::fs::remove_dir_all(&scratch);
     let geometry = geometry?;
     let content_hash = hasher.finish();
-    let model = HandModel::build(&spec, robot, &geometry, content_seed(&content_hash)).map_err(|e| anyhow::anyhow!("{}: {e}", urdf.display()))?;
+    let model =
+        HandModel::build(&spec, robot, &geometry, content_seed(&content_hash)).map_err(|e| anyhow::anyhow!("{}: {e}", urdf.display()))?;
     Ok(LoadedHand { urdf, urdf_in_config: spec.urdf.clone(), model, content_hash, sources })
 }
 
@@ -173,9 +183,17 @@ pub fn describe(config: &Path) -> anyhow::Result<()> {
         let p = m.tip_position(&poses, i);
         println!("  tip {i} {:<20} at rest ({:+.4}, {:+.4}, {:+.4}) m, radius {:.4}", m.kin.links[t.link].name, p.x, p.y, p.z, t.radius);
     }
-    for (label, q) in [("lower", m.kin.variables.iter().map(|v| v.lower).collect::<Vec<_>>()), ("upper", m.kin.variables.iter().map(|v| v.upper).collect())] {
+    for (label, q) in [
+        ("lower", m.kin.variables.iter().map(|v| v.lower).collect::<Vec<_>>()),
+        ("upper", m.kin.variables.iter().map(|v| v.upper).collect()),
+    ] {
         let poses = m.poses(&q);
-        let tips: Vec<String> = (0..m.tips.len()).map(|i| { let p = m.tip_position(&poses, i); format!("({:+.3}, {:+.3}, {:+.3})", p.x, p.y, p.z) }).collect();
+        let tips: Vec<String> = (0..m.tips.len())
+            .map(|i| {
+                let p = m.tip_position(&poses, i);
+                format!("({:+.3}, {:+.3}, {:+.3})", p.x, p.y, p.z)
+            })
+            .collect();
         println!("  tips at the {label} limits: {}", tips.join(" "));
     }
     for g in &m.groups {
@@ -186,9 +204,14 @@ pub fn describe(config: &Path) -> anyhow::Result<()> {
     let npts: usize = m.link_points.iter().map(Vec::len).sum();
     println!("  {npts} collision points (fast pre-filter), {} exact collision elements", m.exact.elements.len());
     let name = |l: usize| m.kin.links[l].name.as_str();
-    println!("  self-collision: {} link pairs checked exactly, {} allowed (allowed-collision matrix):", m.exact.checked.len(), m.exact.allowed.len());
+    println!(
+        "  self-collision: {} link pairs checked exactly, {} allowed (allowed-collision matrix):",
+        m.exact.checked.len(),
+        m.exact.allowed.len()
+    );
     for kind in [Allowed::Adjacent, Allowed::AtRest, Allowed::Always, Allowed::Never] {
-        let pairs: Vec<String> = m.exact.allowed.iter().filter(|p| p.2 == kind).map(|&(a, b, _)| format!("{}-{}", name(a), name(b))).collect();
+        let pairs: Vec<String> =
+            m.exact.allowed.iter().filter(|p| p.2 == kind).map(|&(a, b, _)| format!("{}-{}", name(a), name(b))).collect();
         if !pairs.is_empty() {
             println!("    {:<9} ({:>3}) {}", kind.as_str(), pairs.len(), pairs.join(" "));
         }

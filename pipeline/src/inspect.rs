@@ -1,9 +1,9 @@
 //! `status` and `inspect`: reading run directories and shards for people.
 
-use anyhow::Context;
 use crate::manifest::RunManifest;
 use crate::objects::Status;
 use crate::render;
+use anyhow::Context;
 use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -39,7 +39,12 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
         let rate = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
         println!(
             "  labels {h}: {} examples from {} palm poses ({:.1} %), {} force closure; IK reached {:.1} % of {} solves",
-            st.accepted, st.attempts, rate(st.accepted, st.attempts), st.force_closure, rate(st.ik_reached, st.ik_calls), st.ik_calls
+            st.accepted,
+            st.attempts,
+            rate(st.accepted, st.attempts),
+            st.force_closure,
+            rate(st.ik_reached, st.ik_calls),
+            st.ik_calls
         );
         if !st.contacts.is_empty() {
             let counts: Vec<String> = st.contacts.iter().map(|(k, n)| format!("{k}: {n} ({:.0} %)", rate(*n, st.accepted))).collect();
@@ -110,7 +115,10 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
 fn print_example(e: &ExampleRecord, index: usize) {
     println!("record {index}: rigid example {} of object {} at scale {} by {}", e.example_index, e.object_id, e.scale_index, e.hand);
     let p = &e.palm_pose;
-    println!("  palm        at ({:+.4}, {:+.4}, {:+.4}) m, quaternion xyzw ({:+.3}, {:+.3}, {:+.3}, {:+.3})", p[0], p[1], p[2], p[3], p[4], p[5], p[6]);
+    println!(
+        "  palm        at ({:+.4}, {:+.4}, {:+.4}) m, quaternion xyzw ({:+.3}, {:+.3}, {:+.3}, {:+.3})",
+        p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+    );
     println!("  joints      {:?}", e.joint_pos.iter().map(|q| (q * 1000.0).round() / 1000.0).collect::<Vec<_>>());
     println!("  friction    {:.3}; penetration {:.3} mm", e.friction, e.penetration * 1e3);
     for k in 0..e.contact_ids.len() {
@@ -118,7 +126,12 @@ fn print_example(e: &ExampleRecord, index: usize) {
         let f = e.forces[k];
         println!(
             "  contact {k}   fingertip {} on point {} (gap {:.2} mm), force ({:+.3}, {:+.3}, {:+.3}) N",
-            e.fingertip_ids[k], e.contact_ids[k], gap * 1e3, f[0], f[1], f[2]
+            e.fingertip_ids[k],
+            e.contact_ids[k],
+            gap * 1e3,
+            f[0],
+            f[1],
+            f[2]
         );
     }
     let w = &e.wrench;
@@ -131,7 +144,12 @@ fn print_example(e: &ExampleRecord, index: usize) {
         println!("  joint       effort {effort:+.4}, displacement {dq:+.5} over dt");
     }
     let hot = e.heatmap.iter().filter(|&&h| h > 0.5).count();
-    println!("  heatmap     {} of {} points above 0.5; region mask covers {}", hot, e.heatmap.len(), e.region_mask.iter().filter(|&&m| m > 0).count());
+    println!(
+        "  heatmap     {} of {} points above 0.5; region mask covers {}",
+        hot,
+        e.heatmap.len(),
+        e.region_mask.iter().filter(|&&m| m > 0).count()
+    );
 }
 
 fn print_mpm(e: &MpmExampleRecord, index: usize) {
@@ -140,8 +158,12 @@ fn print_mpm(e: &MpmExampleRecord, index: usize) {
     println!("  material    E {:.1}, nu {:.3}, density {}, {kind}; ground friction {:.3}", e.youngs, e.poisson, e.density, e.friction);
     println!("  body        {} particles on a {}^3 grid, dt {:.2e} s, settled in {} steps", e.particles, e.grid, e.dt, e.settle_steps);
     let f = e.force;
-    println!("  push        cluster {} ({} particles), peak force ({:+.4}, {:+.4}, {:+.4}) for {:.3} s (half sine)", e.pushed_cluster, e.pushed_particles, f[0], f[1], f[2], e.push_duration);
-    let motion: Vec<f32> = e.points.iter().zip(&e.target_points).map(|(a, b)| (0..3).map(|i| (b[i] - a[i]).powi(2)).sum::<f32>().sqrt()).collect();
+    println!(
+        "  push        cluster {} ({} particles), peak force ({:+.4}, {:+.4}, {:+.4}) for {:.3} s (half sine)",
+        e.pushed_cluster, e.pushed_particles, f[0], f[1], f[2], e.push_duration
+    );
+    let motion: Vec<f32> =
+        e.points.iter().zip(&e.target_points).map(|(a, b)| (0..3).map(|i| (b[i] - a[i]).powi(2)).sum::<f32>().sqrt()).collect();
     let hot: Vec<f32> = motion.iter().zip(&e.heatmap).filter(|(_, &h)| h > 0.0).map(|(m, _)| *m).collect();
     println!(
         "  result      {} steps, {:.3} s, {}; mean point motion {:.2} mm (pushed points {:.2} mm, max {:.2} mm)",
@@ -156,12 +178,19 @@ fn print_mpm(e: &MpmExampleRecord, index: usize) {
 
 fn print_cloth(e: &ClothExampleRecord, index: usize) {
     println!("record {index}: cloth {} example {} of garment {} ({})", e.motion, e.example_index, e.garment_id, e.source);
-    println!("  fabric      density {:.3}, stretch {:.1}, bend {:.2}, friction {:.3} (DiffCloth units)", e.density, e.stretch, e.bend, e.friction);
-    println!("  garment     {} vertices, {} triangles, {:.2} du across; dt {:.4} s, thickness {} du", e.vertices, e.triangles, e.garment_size, e.dt, e.thickness);
+    println!(
+        "  fabric      density {:.3}, stretch {:.1}, bend {:.2}, friction {:.3} (DiffCloth units)",
+        e.density, e.stretch, e.bend, e.friction
+    );
+    println!(
+        "  garment     {} vertices, {} triangles, {:.2} du across; dt {:.4} s, thickness {} du",
+        e.vertices, e.triangles, e.garment_size, e.dt, e.thickness
+    );
     for (k, (p, m)) in e.grasp_points.iter().zip(&e.grasp_motion).enumerate() {
         println!("  grasp {k}     cloud point {p} (vertex {}), moved ({:+.3}, {:+.3}, {:+.3}) du", e.grasp_vertices[k], m[0], m[1], m[2]);
     }
-    let motion: Vec<f32> = e.points.iter().zip(&e.target_points).map(|(a, b)| (0..3).map(|i| (b[i] - a[i]).powi(2)).sum::<f32>().sqrt()).collect();
+    let motion: Vec<f32> =
+        e.points.iter().zip(&e.target_points).map(|(a, b)| (0..3).map(|i| (b[i] - a[i]).powi(2)).sum::<f32>().sqrt()).collect();
     println!(
         "  result      {} steps, {:.2} s, {}; mean point motion {:.3} du, max {:.3} du",
         e.steps,

@@ -45,12 +45,21 @@ pub struct HandLabelKey {
 
 /// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia
 /// scaled, and for articulated objects the joint and the points on the moving part.
-pub fn scene_at(prepared: &Prepared, cloud: &PointCloud, regions: &[u16], part_ids: &[u8], density: f64, s: f64, grid_cell: f64) -> anyhow::Result<Scene> {
+pub fn scene_at(
+    prepared: &Prepared,
+    cloud: &PointCloud,
+    regions: &[u16],
+    part_ids: &[u8],
+    density: f64,
+    s: f64,
+    grid_cell: f64,
+) -> anyhow::Result<Scene> {
     let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
     let points: Vec<[f64; 3]> = cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
     let m = prepared.mass_unit.scaled(s);
     let inertia = m.inertia_unit_density.map(|r| r.map(|x| x * density));
-    let mut scene = Scene::new(&mesh, &points, &cloud.normals, regions, m.volume * density, inertia, grid_cell).map_err(anyhow::Error::msg)?;
+    let mut scene =
+        Scene::new(&mesh, &points, &cloud.normals, regions, m.volume * density, inertia, grid_cell).map_err(anyhow::Error::msg)?;
     if let Some(a) = &prepared.articulation {
         let a = a.scaled(s);
         let joint_inertia = articulated::joint_inertia(&a.joint, &a.part, density);
@@ -81,7 +90,15 @@ pub fn label_object(
     for (h, hand) in labeler.hands.iter().enumerate() {
         let k = key(
             "labels",
-            &[&prepared.mesh_hash, cloud_key, &hand.content_hash, &json(&labeler.params), &json(&scales), &object_seed.to_string(), &json(&recipe.objects.density)],
+            &[
+                &prepared.mesh_hash,
+                cloud_key,
+                &hand.content_hash,
+                &json(&labeler.params),
+                &json(&scales),
+                &object_seed.to_string(),
+                &json(&recipe.objects.density),
+            ],
         );
         let (per_scale, cached) = cache.get_or("labels", &k, || {
             if loaded.is_none() {
@@ -124,13 +141,17 @@ pub fn example_records(
 ) -> anyhow::Result<Vec<ExampleRecord>> {
     let points: Vec<Point3<f64>> = cloud_points.iter().map(|p| Point3::new(p[0] * scale, p[1] * scale, p[2] * scale)).collect();
     let graph = knn_graph(&points, contactforge_stages::grasp::scene::GRAPH_NEIGHBOURS);
-    let (lo, hi) = points.iter().fold(([f64::MAX; 3], [f64::MIN; 3]), |(lo, hi), p| ([lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)], [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)]));
+    let (lo, hi) = points.iter().fold(([f64::MAX; 3], [f64::MIN; 3]), |(lo, hi), p| {
+        ([lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)], [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)])
+    });
     let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
     let view = CloudView { points: &points, regions, graph: &graph, extent, moving: (!part_ids.is_empty()).then_some(part_ids) };
     let mut out = Vec::new();
     for hk in keys {
         let hand = &labeler_hands[hk.hand];
-        let per_scale: Vec<ScaleLabels> = cache.get("labels", &hk.key).ok_or_else(|| anyhow::anyhow!("the cached labels of object {object_id} are missing; delete <run>/cache/labels and rerun"))?;
+        let per_scale: Vec<ScaleLabels> = cache
+            .get("labels", &hk.key)
+            .ok_or_else(|| anyhow::anyhow!("the cached labels of object {object_id} are missing; delete <run>/cache/labels and rerun"))?;
         let seed_value = label_seed(object_seed, &hand.model.name, scale_index);
         for (e, g) in per_scale[scale_index].grasps.iter().enumerate() {
             let d = dense(g, &view, &hand.model);

@@ -56,7 +56,9 @@ impl Layout {
         let per_body = recipe.deformables.as_ref().map_or(1, |d| d.params.examples);
         let per_garment = recipe.cloth.as_ref().map_or(1, |c| c.params.examples);
         let mut units = Vec::new();
-        for (part, count, records_each) in [(Part::Objects, objects, per_object), (Part::Bodies, bodies, per_body), (Part::Garments, garments, per_garment)] {
+        for (part, count, records_each) in
+            [(Part::Objects, objects, per_object), (Part::Bodies, bodies, per_body), (Part::Garments, garments, per_garment)]
+        {
             let step = (recipe.shard_size / records_each.max(1)).max(1);
             let mut start = 0;
             while start < count {
@@ -155,7 +157,10 @@ impl UnitReport {
         }
         let meta = contactforge_shards::ShardReader::open(&Layout::shard_path(run_dir, k)).ok()?.meta().ok()?;
         let is = |key: &str, want: &str| meta.entries.get(key).map(String::as_str) == Some(want);
-        let same = is("recipe_hash", recipe_hash) && is("code_version", CODE_VERSION) && is("shard_index", &k.to_string()) && is("shard_count", &shard_count.to_string());
+        let same = is("recipe_hash", recipe_hash)
+            && is("code_version", CODE_VERSION)
+            && is("shard_index", &k.to_string())
+            && is("shard_count", &shard_count.to_string());
         same.then_some(report)
     }
 }

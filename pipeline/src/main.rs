@@ -82,9 +82,7 @@ enum Command {
         objects: Option<usize>,
     },
     /// Summarize a run directory: objects done / failed per stage, failures with reasons.
-    Status {
-        run_dir: PathBuf,
-    },
+    Status { run_dir: PathBuf },
     /// Print a shard's summary and one record as text.
     Inspect {
         shard: PathBuf,
@@ -223,9 +221,7 @@ enum Command {
     },
     /// Load a hand config (manifests/hands/*.toml) and print its model: joints, limits, rest
     /// pose, fingertips, finger groups, collision geometry.
-    Hand {
-        config: PathBuf,
-    },
+    Hand { config: PathBuf },
     /// Internal: convex decomposition worker (mesh JSON on stdin, pieces JSON on stdout).
     #[command(name = "__decompose", hide = true)]
     Decompose { library: PathBuf, params: String },
@@ -245,7 +241,11 @@ fn main() -> ExitCode {
                 let whose = if slice.is_whole() { String::new() } else { format!(" (shard slice {slice}, {} already written)", s.skipped) };
                 println!(
                     "{} objects done, {} failed; {} records in {} shards under {}{whose}",
-                    s.ok, s.failed, s.records, s.shards, s.run_dir.join("shards").display()
+                    s.ok,
+                    s.failed,
+                    s.records,
+                    s.shards,
+                    s.run_dir.join("shards").display()
                 );
             })
         }
@@ -255,7 +255,9 @@ fn main() -> ExitCode {
             Some(path) => inspect::picture(&shard, index, &path),
             None => Ok(()),
         }),
-        Command::Report { run_dir, out, gallery, validate, hands_dirs } => report::report(&report::ReportOptions { run_dir, out, gallery, validate, hands_dirs }),
+        Command::Report { run_dir, out, gallery, validate, hands_dirs } => {
+            report::report(&report::ReportOptions { run_dir, out, gallery, validate, hands_dirs })
+        }
         Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
         Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
@@ -268,7 +270,9 @@ fn main() -> ExitCode {
         Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
         Command::Validate { shards, hands_dirs, report } => validate::validate(&shards, &hands_dirs, report.as_deref()),
         Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),
-        Command::BenchRefine { meshes, hands, objects, examples, list_failures } => bench_refine::bench_refine(&meshes, &hands, objects, examples, list_failures),
+        Command::BenchRefine { meshes, hands, objects, examples, list_failures } => {
+            bench_refine::bench_refine(&meshes, &hands, objects, examples, list_failures)
+        }
         Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),
     };

@@ -66,7 +66,8 @@ impl RunManifest {
     pub fn load(run_dir: &Path) -> anyhow::Result<RunManifest> {
         let path = Self::path(run_dir);
         let bytes = std::fs::read(&path).map_err(|e| anyhow::anyhow!("cannot read {}: {e} (is this a run directory?)", path.display()))?;
-        let mut m: RunManifest = serde_json::from_slice(&bytes).map_err(|e| anyhow::anyhow!("{} is not a run manifest: {e}", path.display()))?;
+        let mut m: RunManifest =
+            serde_json::from_slice(&bytes).map_err(|e| anyhow::anyhow!("{} is not a run manifest: {e}", path.display()))?;
         if !m.complete {
             m.overlay_progress(run_dir);
         }
@@ -76,9 +77,8 @@ impl RunManifest {
     /// What a run in progress, a killed run or the workers of a distributed run have finished
     /// so far: the per-object event logs, then the reports of written shards (which are final).
     fn overlay_progress(&mut self, run_dir: &Path) {
-        let mut logs: Vec<PathBuf> = std::fs::read_dir(run_dir)
-            .map(|d| d.filter_map(Result::ok).map(|e| e.path()).collect())
-            .unwrap_or_default();
+        let mut logs: Vec<PathBuf> =
+            std::fs::read_dir(run_dir).map(|d| d.filter_map(Result::ok).map(|e| e.path()).collect()).unwrap_or_default();
         logs.retain(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("objects") && n.ends_with(".jsonl")));
         logs.sort();
         for log in logs {
@@ -98,7 +98,10 @@ impl RunManifest {
         }
         let count = reports.first().map_or(0, |(_, r)| r.shard_count);
         if count > 0 && reports.len() == count && reports.iter().enumerate().all(|(i, (k, r))| *k == i && r.shard_count == count) {
-            self.shards = reports.iter().map(|(k, r)| ShardEntry { file: format!("shards/{}", crate::layout::Layout::file_name(*k)), records: r.records }).collect();
+            self.shards = reports
+                .iter()
+                .map(|(k, r)| ShardEntry { file: format!("shards/{}", crate::layout::Layout::file_name(*k)), records: r.records })
+                .collect();
             self.complete = true;
         }
     }

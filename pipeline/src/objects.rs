@@ -105,7 +105,9 @@ pub struct ObjectRun {
 
 /// Read a finished object's outputs back from the cache.
 pub fn load_finished(cache: &Cache, keys: &StageKeys) -> anyhow::Result<Finished> {
-    let missing = |stage: &str| anyhow::anyhow!("the cached {stage} output of this object is missing or unreadable; delete it under <run>/cache/{stage}/ and rerun");
+    let missing = |stage: &str| {
+        anyhow::anyhow!("the cached {stage} output of this object is missing or unreadable; delete it under <run>/cache/{stage}/ and rerun")
+    };
     let prepared = match cache.get::<Outcome<Prepared>>("prepare", &keys.prepare) {
         Some(Outcome::Ok(p)) => p,
         _ => return Err(missing("prepare")),
@@ -220,7 +222,10 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
 
         let t = Instant::now();
         let object_seed = object_seed(recipe, &spec.id);
-        let ckey = key("cloud", &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string(), &format!("{:?}", inward_steps(recipe, &spec.id))]);
+        let ckey = key(
+            "cloud",
+            &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string(), &format!("{:?}", inward_steps(recipe, &spec.id))],
+        );
         let computed = if cache.contains("cloud", &ckey) {
             Ok(((), true))
         } else {
@@ -233,7 +238,11 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
             Some(l) => {
                 let scales = crate::run::scales_for(recipe, &spec.id);
                 let load_cloud = || cache.get::<Cloud>("cloud", &ckey).ok_or_else(|| anyhow::anyhow!("cached cloud missing"));
-                rec.step("labels", t, label_object(l, recipe, &scales, object_seed, &prepared, &ckey, load_cloud, cache).map_err(|e| e.context("labels")))?
+                rec.step(
+                    "labels",
+                    t,
+                    label_object(l, recipe, &scales, object_seed, &prepared, &ckey, load_cloud, cache).map_err(|e| e.context("labels")),
+                )?
             }
             None => {
                 rec.skip("labels", "no [labels] section in the recipe");
@@ -262,7 +271,8 @@ fn inward_steps(recipe: &Recipe, id: &str) -> Vec<f64> {
 /// objects) part ids. Runs and benchmarks both call this, so they see the same clouds.
 pub fn object_cloud(prepared: &Prepared, recipe: &Recipe, id: &str) -> Cloud {
     let object_seed = object_seed(recipe, id);
-    let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]), &inward_steps(recipe, id));
+    let (cloud, faces) =
+        surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]), &inward_steps(recipe, id));
     let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
     let part_ids = match &prepared.articulation {
         Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),

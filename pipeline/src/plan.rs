@@ -5,11 +5,11 @@
 
 use crate::bench::cpu_seconds;
 use crate::hands::{self, LoadedHand};
+use crate::labels::scene_at;
 use crate::objects::prepare;
 use crate::recipe::Recipe;
 use crate::sources::{self, ObjectSpec, Origin};
 use crate::{python, worker};
-use crate::labels::scene_at;
 use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams};
 use contactforge_stages::mpm::{self, labels::MpmParams};
 use contactforge_stages::{procedural, regions, seed, surface};
@@ -57,7 +57,12 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     if let Some(d) = &recipe.deformables {
         println!(
             "  deformable examples: at most {mpm_examples} ({} bodies: {} objects and {} ropes, {} pushes each, {} particles, {}^3 grid)",
-            bodies, d.objects.min(objects), d.ropes, d.params.examples, d.params.particles, d.params.grid
+            bodies,
+            d.objects.min(objects),
+            d.ropes,
+            d.params.examples,
+            d.params.particles,
+            d.params.grid
         );
     }
     let garments = match &recipe.cloth {
@@ -103,14 +108,17 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     println!("  prepare (load, remesh, mass): {prepare_s:.2} CPU-s per object");
     // CoACD's cost depends on the shape far more than the other stages; with its default
     // settings, use the median measured on the shared real meshes instead of the proxy.
-    let defaults = serde_json::to_string(&recipe.decompose.coacd)? == serde_json::to_string(&contactforge_stages::decompose::CoacdParams::default())?;
+    let defaults =
+        serde_json::to_string(&recipe.decompose.coacd)? == serde_json::to_string(&contactforge_stages::decompose::CoacdParams::default())?;
     let decompose_est = if recipe.decompose.enabled && defaults { decompose_s.max(COACD_DEFAULTS_MEDIAN_S) } else { decompose_s };
     if !recipe.decompose.enabled {
         println!("  decompose (CoACD):            disabled");
     } else if defaults {
         println!("  decompose (CoACD):            {decompose_s:.2} CPU-s on the proxy; estimating {decompose_est:.1} (at least the {COACD_DEFAULTS_MEDIAN_S} CPU-s median on real meshes at CoACD defaults; range 11-61)");
     } else {
-        println!("  decompose (CoACD):            {decompose_s:.2} CPU-s per object on the proxy (CoACD's cost varies a lot with the shape)");
+        println!(
+            "  decompose (CoACD):            {decompose_s:.2} CPU-s per object on the proxy (CoACD's cost varies a lot with the shape)"
+        );
     }
     println!("  cloud and regions:            {cloud_s:.2} CPU-s per object");
     let mut label_s = 0.0;
@@ -129,7 +137,14 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             let dt = cpu_seconds(libc::RUSAGE_THREAD) - t;
             // Per (object, scale): a hand that finds few grasps spends its whole attempt budget.
             let per_scale = dt * l.params.examples as f64 / params.examples as f64;
-            println!("  labels {:<14}          {:.3} CPU-s per object and scale ({} of {} wanted found on the proxy at {:.2} m)", hand.model.name, per_scale, grasps.len(), params.examples, s);
+            println!(
+                "  labels {:<14}          {:.3} CPU-s per object and scale ({} of {} wanted found on the proxy at {:.2} m)",
+                hand.model.name,
+                per_scale,
+                grasps.len(),
+                params.examples,
+                s
+            );
             label_s += per_scale * scales as f64;
         }
     }
@@ -143,17 +158,26 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         let out = pool1()?.install(|| mpm::labels::generate(&body, &probe, 6));
         let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
         let work = (out.settle_particle_steps + out.push_particle_steps).max(1) as f64;
-        let per_body = dt * (out.settle_particle_steps as f64 * d.params.materials as f64 + out.push_particle_steps as f64 * d.params.examples as f64) / work;
+        let per_body = dt
+            * (out.settle_particle_steps as f64 * d.params.materials as f64 + out.push_particle_steps as f64 * d.params.examples as f64)
+            / work;
         println!(
             "  deformables (MLS-MPM):        {:.1} CPU-s per push example, {:.0} CPU-s per body ({} materials settled, {} pushes)",
-            per_body / d.params.examples.max(1) as f64, per_body, d.params.materials, d.params.examples
+            per_body / d.params.examples.max(1) as f64,
+            per_body,
+            d.params.materials,
+            d.params.examples
         );
         total += per_body * bodies as f64;
     }
     if let Some(c) = &recipe.cloth {
         // One fabric settled and two examples on a procedural T-shirt at the recipe's spacing.
         let probe = contactforge_stages::cloth::labels::ClothParams { examples: 2, materials: 1, ..c.params.clone() };
-        let (v, f) = contactforge_stages::cloth::garment::outline_mesh(contactforge_stages::cloth::garment::Outline::Tshirt, c.garment.size, c.spacing);
+        let (v, f) = contactforge_stages::cloth::garment::outline_mesh(
+            contactforge_stages::cloth::garment::Outline::Tshirt,
+            c.garment.size,
+            c.spacing,
+        );
         let mesh = contactforge_stages::cloth::garment::prepare(&v, &f, &c.garment).map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
         let vertices = mesh.vertex_count();
         let t = cpu_seconds(libc::RUSAGE_SELF);
@@ -173,6 +197,10 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     }
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
-    println!("\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all; about {} wall on this machine's {cores} cores", human(total), human(total / cores as f64));
+    println!(
+        "\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all; about {} wall on this machine's {cores} cores",
+        human(total),
+        human(total / cores as f64)
+    );
     Ok(())
 }

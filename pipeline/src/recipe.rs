@@ -230,7 +230,10 @@ impl Recipe {
             fail("sources", "at least one source is needed".into())?;
         }
         for (i, s) in self.sources.iter().enumerate() {
-            let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some(), s.articulated.is_some(), s.urdf.is_some()].iter().filter(|&&b| b).count();
+            let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some(), s.articulated.is_some(), s.urdf.is_some()]
+                .iter()
+                .filter(|&&b| b)
+                .count();
             if set != 1 {
                 fail(&format!("sources[{i}]"), format!("give exactly one of glob, files, procedural, articulated, urdf (found {set})"))?;
             }
@@ -304,7 +307,13 @@ impl Recipe {
             }
             let [lo, hi] = d.rope_radius;
             if !(lo > 0.0 && hi >= lo && 4.0 * hi < d.rope_length && d.rope_length < 0.8) {
-                fail("deformables", format!("need 0 < rope_radius[0] <= rope_radius[1] < rope_length / 4 and rope_length < 0.8 (got {:?}, {})", d.rope_radius, d.rope_length))?;
+                fail(
+                    "deformables",
+                    format!(
+                        "need 0 < rope_radius[0] <= rope_radius[1] < rope_length / 4 and rope_length < 0.8 (got {:?}, {})",
+                        d.rope_radius, d.rope_length
+                    ),
+                )?;
             }
         }
         if let Some(c) = &self.cloth {
@@ -315,7 +324,13 @@ impl Recipe {
                 fail("cloth.params", why)?;
             }
             if !(c.spacing > 0.0 && c.garment.size > 0.0 && c.garment.max_vertices >= 16) {
-                fail("cloth", format!("need spacing > 0, garment.size > 0 and garment.max_vertices >= 16 (got {}, {}, {})", c.spacing, c.garment.size, c.garment.max_vertices))?;
+                fail(
+                    "cloth",
+                    format!(
+                        "need spacing > 0, garment.size > 0 and garment.max_vertices >= 16 (got {}, {}, {})",
+                        c.spacing, c.garment.size, c.garment.max_vertices
+                    ),
+                )?;
             }
             if c.garment.size / c.spacing > 200.0 {
                 fail("cloth.spacing", format!("{} du on a {} du garment makes far over the vertex budget", c.spacing, c.garment.size))?;

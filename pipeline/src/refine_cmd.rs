@@ -66,11 +66,13 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
     let hand = hands::load(hand_config)?;
     let points: Vec<Point3<f64>> = inp.points.iter().map(|p| Point3::from(*p)).collect();
     let normals: Vec<Vector3<f64>> = inp.normals.iter().map(|n| Vector3::from(*n).normalize()).collect();
-    let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+    let (lo, hi) =
+        points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
     let extent = (hi - lo).max();
     let contacts = nms::nms(&points, &inp.heatmap, hand.model.tips.len(), extent / 10.0, 0.5);
     anyhow::ensure!(!contacts.is_empty(), "the heatmap has no point above 0.5: nothing to grasp");
-    let start = init::initialize(&hand.model, &points, &normals, &inp.heatmap, &contacts, extent / 25.0).ok_or_else(|| anyhow::anyhow!("palm initialization failed"))?;
+    let start = init::initialize(&hand.model, &points, &normals, &inp.heatmap, &contacts, extent / 25.0)
+        .ok_or_else(|| anyhow::anyhow!("palm initialization failed"))?;
     let cp: Vec<Point3<f64>> = contacts.iter().map(|&i| points[i]).collect();
     let cn: Vec<Vector3<f64>> = contacts.iter().map(|&i| normals[i]).collect();
     let aim = match (&inp.wrench, &inp.joint) {
@@ -79,7 +81,8 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
         (None, Some(j)) => wrench::Aim::Joint { projection: Vector6::from_row_slice(&j.projection), effort: j.effort },
         (None, None) => wrench::Aim::ForceClosure,
     };
-    let step = wrench::solve(&cp, &cn, inp.friction, &Point3::origin(), &aim).ok_or_else(|| anyhow::anyhow!("the force step did not solve"))?;
+    let step =
+        wrench::solve(&cp, &cn, inp.friction, &Point3::origin(), &aim).ok_or_else(|| anyhow::anyhow!("the force step did not solve"))?;
     let t = start.palm_pose.translation.vector;
     let q = start.palm_pose.rotation.coords;
     let refined = match &inp.mesh {
@@ -87,9 +90,27 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
             let mesh = contactforge_stages::mesh::TriMesh { vertices: m.vertices.clone(), faces: m.faces.clone() };
             // Mass and inertia do not enter the refinement; the scene needs some.
             let cell = contactforge_stages::grasp::grid_cell(&hand.model, &contactforge_stages::grasp::LabelParams::default());
-            let scene = Scene::new(&mesh, &inp.points, &inp.normals, &vec![0; inp.points.len()], 1.0, [[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 1e-3]], cell)
-                .map_err(|e| anyhow::anyhow!("{}: mesh: {e}", input.display()))?;
-            let r = optimize::refine_with_restart(&scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &cp, inp.friction, &aim, &optimize::RefineParams::default());
+            let scene = Scene::new(
+                &mesh,
+                &inp.points,
+                &inp.normals,
+                &vec![0; inp.points.len()],
+                1.0,
+                [[1e-3, 0.0, 0.0], [0.0, 1e-3, 0.0], [0.0, 0.0, 1e-3]],
+                cell,
+            )
+            .map_err(|e| anyhow::anyhow!("{}: mesh: {e}", input.display()))?;
+            let r = optimize::refine_with_restart(
+                &scene,
+                &hand.model,
+                start.palm_pose,
+                hand.model.rest.clone(),
+                &start.assignment,
+                &cp,
+                inp.friction,
+                &aim,
+                &optimize::RefineParams::default(),
+            );
             let (rt, rq) = (r.palm_pose.translation.vector, r.palm_pose.rotation.coords);
             serde_json::json!({
                 "converged": r.converged,

@@ -51,7 +51,8 @@ struct Stats {
 pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
     let manifest = RunManifest::load(&opts.run_dir)?;
     let out = opts.out.clone().unwrap_or_else(|| opts.run_dir.join("report"));
-    let mut shards: Vec<PathBuf> = glob::glob(&opts.run_dir.join("shards/shard-*.mcap").to_string_lossy())?.filter_map(Result::ok).collect();
+    let mut shards: Vec<PathBuf> =
+        glob::glob(&opts.run_dir.join("shards/shard-*.mcap").to_string_lossy())?.filter_map(Result::ok).collect();
     shards.sort();
     anyhow::ensure!(!shards.is_empty(), "{} has no shards yet (shards/shard-*.mcap)", opts.run_dir.display());
     let readers: Vec<ShardReader> = shards.iter().map(|p| ShardReader::open(p)).collect::<anyhow::Result<_>>()?;
@@ -73,7 +74,8 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
     };
     let rigid = positions("rigid_example");
     let to_validate: std::collections::BTreeSet<(usize, usize)> = spread(rigid.clone(), opts.validate).into_iter().collect();
-    let kinds_present: Vec<&str> = ["rigid_example", "mpm_example", "cloth_example"].into_iter().filter(|k| !positions(k).is_empty()).collect();
+    let kinds_present: Vec<&str> =
+        ["rigid_example", "mpm_example", "cloth_example"].into_iter().filter(|k| !positions(k).is_empty()).collect();
     let mut pictures: Vec<(usize, usize)> = Vec::new();
     for (n, kind) in kinds_present.iter().enumerate() {
         // The gallery is shared among the kinds present; rigid examples get the remainder.
@@ -127,7 +129,11 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
         render::encode_png(&render::render(&scene), &mut png)?;
         write_atomic(&out.join(&file), &png)?;
         let caption = caption(&readers[s], i, &shards[s])?;
-        write!(gallery, r#"<figure><img src="{file}" alt="{c}" loading="lazy"><figcaption>{c}</figcaption></figure>"#, c = escape(&caption))?;
+        write!(
+            gallery,
+            r#"<figure><img src="{file}" alt="{c}" loading="lazy"><figcaption>{c}</figcaption></figure>"#,
+            c = escape(&caption)
+        )?;
     }
     let page = page(&manifest, &opts.run_dir, &shards, &stats, &gallery);
     write_atomic(&out.join("index.html"), page.as_bytes())?;
@@ -190,7 +196,14 @@ fn caption(reader: &ShardReader, i: usize, shard: &Path) -> anyhow::Result<Strin
     Ok(match record.meta.get("kind").map(String::as_str) {
         Some("rigid_example") => {
             let e = ExampleRecord::from_record(&record)?;
-            format!("{} by {}, scale {}, {} contacts, mu {:.2} ({at})", e.object_id, e.hand, e.scale_index, e.contact_points.len(), e.friction)
+            format!(
+                "{} by {}, scale {}, {} contacts, mu {:.2} ({at})",
+                e.object_id,
+                e.hand,
+                e.scale_index,
+                e.contact_points.len(),
+                e.friction
+            )
         }
         Some("mpm_example") => {
             let e = MpmExampleRecord::from_record(&record)?;
@@ -238,22 +251,37 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
     h += &bars("records per kind", &kinds);
     h += &bars("rigid examples per hand", &counted(&st.examples_per_hand));
     let per_object = counted(&st.examples_per_object);
-    h += &bars(&format!("rigid examples per object ({} objects{})", per_object.len(), if per_object.len() > 30 { ", top 30" } else { "" }), &per_object[..per_object.len().min(30)]);
+    h += &bars(
+        &format!("rigid examples per object ({} objects{})", per_object.len(), if per_object.len() > 30 { ", top 30" } else { "" }),
+        &per_object[..per_object.len().min(30)],
+    );
     h += &histogram("object sizes (longest edge)", "m", &st.scales, 16, false);
     h += "</div>";
 
     h += "<h2>Run status</h2><table><tr><th>part</th><th>total</th><th>done</th><th>failed</th><th>pending</th></tr>";
     let row = |name: &str, statuses: Vec<&str>| {
         let c = |s: &str| statuses.iter().filter(|x| **x == s).count();
-        format!("<tr><td>{name}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", statuses.len(), c("done"), c("failed"), c("pending"))
+        format!(
+            "<tr><td>{name}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            statuses.len(),
+            c("done"),
+            c("failed"),
+            c("pending")
+        )
     };
     h += &row("objects", m.objects.values().map(|o| o.status.as_str()).collect());
     h += &row("deformable bodies", m.deformables.values().map(|o| o.status.as_str()).collect());
     h += &row("garments", m.cloth.values().map(|o| o.status.as_str()).collect());
     h += "</table>";
-    let failures: Vec<String> = m.objects.iter().filter(|(_, o)| o.status == "failed").map(|(id, o)| format!("<li><b>{}</b> ({}): {}</li>", escape(id), escape(&o.source), escape(o.reason.as_deref().unwrap_or("?")))).chain(
-        m.deformables.iter().chain(&m.cloth).filter(|(_, b)| b.status == "failed").map(|(id, b)| format!("<li><b>{}</b> ({}): {}</li>", escape(id), escape(&b.source), escape(b.reason.as_deref().unwrap_or("?")))),
-    ).collect();
+    let failures: Vec<String> = m
+        .objects
+        .iter()
+        .filter(|(_, o)| o.status == "failed")
+        .map(|(id, o)| format!("<li><b>{}</b> ({}): {}</li>", escape(id), escape(&o.source), escape(o.reason.as_deref().unwrap_or("?"))))
+        .chain(m.deformables.iter().chain(&m.cloth).filter(|(_, b)| b.status == "failed").map(|(id, b)| {
+            format!("<li><b>{}</b> ({}): {}</li>", escape(id), escape(&b.source), escape(b.reason.as_deref().unwrap_or("?")))
+        }))
+        .collect();
     if !failures.is_empty() {
         h += &format!("<p>Failures:</p><ul>{}</ul>", failures.join(""));
     }
@@ -289,10 +317,22 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
             }
         }
         let ok: usize = per_hand.values().map(|e| e.0).sum();
-        let _ = write!(h, "<p>{ok} of {} sampled examples validate ({:.1} %){}.</p><div class=\"charts\">", st.validation.len(), pct(ok, st.validation.len()),
-            if st.articulated > 0 { format!("; {} of them are on articulated objects, validated and recovered in joint space", st.articulated) } else { String::new() });
+        let _ = write!(
+            h,
+            "<p>{ok} of {} sampled examples validate ({:.1} %){}.</p><div class=\"charts\">",
+            st.validation.len(),
+            pct(ok, st.validation.len()),
+            if st.articulated > 0 {
+                format!("; {} of them are on articulated objects, validated and recovered in joint space", st.articulated)
+            } else {
+                String::new()
+            }
+        );
         h += &bars("validated per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.0, e.1))).collect::<Vec<_>>());
-        h += &bars("recovered from the heatmap alone per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.3, e.4))).collect::<Vec<_>>());
+        h += &bars(
+            "recovered from the heatmap alone per hand (%)",
+            &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.3, e.4))).collect::<Vec<_>>(),
+        );
         h += "</div><p>Validated: the force step at the stored contacts reproduces the stored wrench and rapier moves the object onto the target within 1 mm. Recovered: NMS contacts from the heatmap, palm initialization, refinement from the rest pose, and the same physics check with the refined forces.</p><ul>";
         for (hand, (_, _, reasons, _, _)) in &per_hand {
             for (why, n) in reasons {

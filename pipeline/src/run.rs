@@ -2,24 +2,24 @@
 //! parallel, then write the shards in a fixed order from the results.
 
 use crate::atomic::RunLock;
+use crate::cache::{Cache, CODE_VERSION};
 use crate::cloth::{self, GarmentSpec};
 use crate::deformables::{self, BodyDone, BodyEntry, BodySpec};
-use std::collections::BTreeMap;
 use crate::hands::{self, LoadedHand};
 use crate::labels::{example_records, hand_record, Labeler};
-use crate::cache::{Cache, CODE_VERSION};
 use crate::layout::{Layout, Part, Slice, UnitReport};
 use crate::manifest::{EventLog, ObjectEntry, RunManifest, ShardEntry};
 use crate::objects::{load_finished, run_object, Finished, StageKeys, Status};
-use contactforge_shards::Record;
 use crate::recipe::Recipe;
 use crate::sources::{self, ObjectSpec};
 use anyhow::Context;
+use contactforge_shards::Record;
 use contactforge_shards::{ArticulationRecord, ObjectRecord, ShardMeta, ShardWriter};
 use contactforge_stages::{articulated, seed};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::Rng;
 use rayon::prelude::*;
+use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -74,7 +74,9 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     if skipped > 0 {
         eprintln!("{skipped} of this run's shards are already written; skipping their work");
     }
-    let items = |part: Part| -> Vec<usize> { todo.iter().map(|&k| &layout.units[k]).filter(|u| u.part == part).flat_map(|u| u.items.clone()).collect() };
+    let items = |part: Part| -> Vec<usize> {
+        todo.iter().map(|&k| &layout.units[k]).filter(|u| u.part == part).flat_map(|u| u.items.clone()).collect()
+    };
 
     let mut manifest = RunManifest {
         recipe: recipe_path.to_string_lossy().into_owned(),
@@ -83,7 +85,10 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         code_version: CODE_VERSION.into(),
         seed: recipe.seed,
         threads,
-        objects: specs.iter().map(|s| (s.id.clone(), ObjectEntry { source: s.source.clone(), status: "pending".into(), ..Default::default() })).collect(),
+        objects: specs
+            .iter()
+            .map(|s| (s.id.clone(), ObjectEntry { source: s.source.clone(), status: "pending".into(), ..Default::default() }))
+            .collect(),
         ..Default::default()
     };
     // Workers of a distributed run share one directory: only a whole run owns `run.json`,
@@ -160,19 +165,37 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     // Deformable bodies and garments: each is one cached job; a failure is recorded and the
     // run goes on.
     let bodies: BTreeMap<usize, (BodyEntry, Option<BodyDone>)> = match &recipe.deformables {
-        Some(d) => run_jobs(&pool, items(Part::Bodies), "deformable bodies", |j| (body_specs[j].id.clone(), body_specs[j].source.clone()), |j| {
-            deformables::label_body(&body_specs[j], &recipe, d, &cache)
-        }),
+        Some(d) => run_jobs(
+            &pool,
+            items(Part::Bodies),
+            "deformable bodies",
+            |j| (body_specs[j].id.clone(), body_specs[j].source.clone()),
+            |j| deformables::label_body(&body_specs[j], &recipe, d, &cache),
+        ),
         None => BTreeMap::new(),
     };
     let garments: BTreeMap<usize, (BodyEntry, Option<BodyDone>)> = match &recipe.cloth {
-        Some(c) => run_jobs(&pool, items(Part::Garments), "garments", |j| (garment_specs[j].id.clone(), garment_specs[j].source.clone()), |j| {
-            cloth::label_garment(&garment_specs[j], &recipe, c, &cache)
-        }),
+        Some(c) => run_jobs(
+            &pool,
+            items(Part::Garments),
+            "garments",
+            |j| (garment_specs[j].id.clone(), garment_specs[j].source.clone()),
+            |j| cloth::label_garment(&garment_specs[j], &recipe, c, &cache),
+        ),
         None => BTreeMap::new(),
     };
 
-    let writer = UnitWriter { recipe: &recipe, recipe_hash: &recipe_hash, run_dir: &run_dir, cache: &cache, hands: &hands, layout: &layout, specs: &specs, body_specs: &body_specs, garment_specs: &garment_specs };
+    let writer = UnitWriter {
+        recipe: &recipe,
+        recipe_hash: &recipe_hash,
+        run_dir: &run_dir,
+        cache: &cache,
+        hands: &hands,
+        layout: &layout,
+        specs: &specs,
+        body_specs: &body_specs,
+        garment_specs: &garment_specs,
+    };
     let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
     for &k in &todo {
         let report = writer.write(k, &objects, &bodies, &garments, &hand_records)?;
@@ -189,7 +212,8 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
             manifest.deformables.extend(r.deformables.clone());
             manifest.cloth.extend(r.cloth.clone());
         }
-        manifest.shards = reports.iter().map(|(&k, r)| ShardEntry { file: format!("shards/{}", Layout::file_name(k)), records: r.records }).collect();
+        manifest.shards =
+            reports.iter().map(|(&k, r)| ShardEntry { file: format!("shards/{}", Layout::file_name(k)), records: r.records }).collect();
         manifest.complete = true;
         manifest.save(&run_dir)?;
         remove_leftovers(&run_dir, layout.len());
@@ -309,10 +333,22 @@ impl UnitWriter<'_> {
     /// Shard `k` from its items' outputs, read back from the cache; then its report. An object
     /// record is followed by the examples at its scale, hand by hand, so every shard can be
     /// read on its own; deformable examples carry their own cloud, one record each.
-    fn write(&self, k: usize, objects: &BTreeMap<usize, (ObjectEntry, Option<StageKeys>)>, bodies: &Jobs, garments: &Jobs, hand_records: &[(String, Record)]) -> anyhow::Result<UnitReport> {
+    fn write(
+        &self,
+        k: usize,
+        objects: &BTreeMap<usize, (ObjectEntry, Option<StageKeys>)>,
+        bodies: &Jobs,
+        garments: &Jobs,
+        hand_records: &[(String, Record)],
+    ) -> anyhow::Result<UnitReport> {
         let (recipe, cache, hands) = (self.recipe, self.cache, self.hands);
         let unit = &self.layout.units[k];
-        let mut report = UnitReport { recipe_hash: self.recipe_hash.to_string(), code_version: CODE_VERSION.into(), shard_count: self.layout.len(), ..Default::default() };
+        let mut report = UnitReport {
+            recipe_hash: self.recipe_hash.to_string(),
+            code_version: CODE_VERSION.into(),
+            shard_count: self.layout.len(),
+            ..Default::default()
+        };
         let mut records: Vec<Record> = Vec::new();
         let mut failed = 0;
         for j in unit.items.clone() {
@@ -329,7 +365,18 @@ impl UnitWriter<'_> {
                     let object_seed = seed::derive(recipe.seed, &[&spec.id]);
                     for (i, object) in object_records(recipe, spec, &f).iter().enumerate() {
                         records.push(object.to_record());
-                        let examples = example_records(hands, &keys.labels, cache, &spec.id, object_seed, i, &f.cloud.cloud.points, &f.cloud.regions, &f.cloud.part_ids, object.scale_m)?;
+                        let examples = example_records(
+                            hands,
+                            &keys.labels,
+                            cache,
+                            &spec.id,
+                            object_seed,
+                            i,
+                            &f.cloud.cloud.points,
+                            &f.cloud.regions,
+                            &f.cloud.part_ids,
+                            object.scale_m,
+                        )?;
                         records.extend(examples.iter().map(|e| e.to_record()));
                     }
                 }
@@ -457,9 +504,11 @@ impl Progress {
         let bar = std::io::stderr().is_terminal().then(|| {
             let b = ProgressBar::new(total as u64);
             b.set_style(
-                ProgressStyle::with_template(&format!("{{spinner}} {noun} [{{bar:30}}] {{pos}}/{{len}}  {{per_sec}}  elapsed {{elapsed}}  ETA {{eta}}  {{msg}}"))
-                    .unwrap()
-                    .progress_chars("=> "),
+                ProgressStyle::with_template(&format!(
+                    "{{spinner}} {noun} [{{bar:30}}] {{pos}}/{{len}}  {{per_sec}}  elapsed {{elapsed}}  ETA {{eta}}  {{msg}}"
+                ))
+                .unwrap()
+                .progress_chars("=> "),
             );
             b
         });
@@ -487,7 +536,14 @@ impl Progress {
             None => {
                 let elapsed = self.start.elapsed().as_secs_f64();
                 let eta = elapsed / *done as f64 * (self.total - *done) as f64;
-                eprintln!("[{}/{}] {id} {status}  ({:.2} {}/s, ETA {:.0} s)", *done, self.total, *done as f64 / elapsed.max(1e-9), self.noun, eta);
+                eprintln!(
+                    "[{}/{}] {id} {status}  ({:.2} {}/s, ETA {:.0} s)",
+                    *done,
+                    self.total,
+                    *done as f64 / elapsed.max(1e-9),
+                    self.noun,
+                    eta
+                );
             }
         }
     }

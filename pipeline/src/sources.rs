@@ -43,8 +43,8 @@ pub fn expand(recipe: &Recipe) -> anyhow::Result<Vec<ObjectSpec>> {
         }
         if let Some(pattern) = &s.glob {
             let full = recipe.base_dir.join(pattern);
-            let matches = glob::glob(&full.to_string_lossy())
-                .map_err(|e| anyhow::anyhow!("at `sources[{i}].glob`: bad pattern {pattern:?}: {e}"))?;
+            let matches =
+                glob::glob(&full.to_string_lossy()).map_err(|e| anyhow::anyhow!("at `sources[{i}].glob`: bad pattern {pattern:?}: {e}"))?;
             let mut found: Vec<PathBuf> = matches.filter_map(Result::ok).filter(|p| p.is_file()).collect();
             found.sort();
             files.extend(found);
@@ -80,7 +80,11 @@ pub fn expand(recipe: &Recipe) -> anyhow::Result<Vec<ObjectSpec>> {
         let source = recipe_relative(recipe, &f);
         let id = if stems[&s] > 1 {
             // The parent as the recipe sees it, so the id is the same wherever the run starts.
-            let parent = Path::new(&source).parent().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "root".into());
+            let parent = Path::new(&source)
+                .parent()
+                .and_then(|p| p.file_name())
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "root".into());
             format!("{parent}-{s}")
         } else {
             s

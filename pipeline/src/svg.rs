@@ -26,7 +26,10 @@ pub fn bars(title: &str, items: &[(String, f64)]) -> String {
     let label_w = 150.0;
     let height = 28.0 + row * items.len() as f64;
     let max = items.iter().map(|(_, v)| *v).fold(0.0, f64::max).max(1e-12);
-    let mut s = format!(r#"<svg class="chart" xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}"><text x="4" y="16" class="title">{}</text>"#, escape(title));
+    let mut s = format!(
+        r#"<svg class="chart" xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}"><text x="4" y="16" class="title">{}</text>"#,
+        escape(title)
+    );
     for (i, (label, v)) in items.iter().enumerate() {
         let y = 26.0 + row * i as f64;
         let w = (WIDTH - label_w - 60.0) * v / max;
@@ -52,7 +55,10 @@ pub fn bars(title: &str, items: &[(String, f64)]) -> String {
 pub fn histogram(title: &str, unit: &str, values: &[f64], bins: usize, log: bool) -> String {
     let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite() && (!log || *v > 0.0)).collect();
     let height = 170.0;
-    let mut s = format!(r#"<svg class="chart" xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}"><text x="4" y="16" class="title">{}</text>"#, escape(title));
+    let mut s = format!(
+        r#"<svg class="chart" xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{height}"><text x="4" y="16" class="title">{}</text>"#,
+        escape(title)
+    );
     if finite.is_empty() {
         return s + r#"<text x="4" y="60">no values</text></svg>"#;
     }
@@ -82,9 +88,19 @@ pub fn histogram(title: &str, unit: &str, values: &[f64], bins: usize, log: bool
     let bw = plot_w / bins as f64;
     for (k, &c) in counts.iter().enumerate() {
         let h = plot_h * c as f64 / top;
-        s += &format!(r#"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{h:.1}" fill="{BAR}"><title>{c}</title></rect>"#, x0 + bw * k as f64, y0 - h, (bw - 1.0).max(0.5));
+        s += &format!(
+            r#"<rect x="{:.1}" y="{:.1}" width="{:.1}" height="{h:.1}" fill="{BAR}"><title>{c}</title></rect>"#,
+            x0 + bw * k as f64,
+            y0 - h,
+            (bw - 1.0).max(0.5)
+        );
     }
-    s += &format!(r#"<line x1="{x0}" y1="{y0}" x2="{}" y2="{y0}" stroke="grey"/><text x="2" y="{}" class="sub">{}</text>"#, x0 + plot_w, y0 - plot_h + 8.0, top as usize);
+    s += &format!(
+        r#"<line x1="{x0}" y1="{y0}" x2="{}" y2="{y0}" stroke="grey"/><text x="2" y="{}" class="sub">{}</text>"#,
+        x0 + plot_w,
+        y0 - plot_h + 8.0,
+        top as usize
+    );
     s += &format!(
         r#"<text x="{x0}" y="{}">{}</text><text x="{}" y="{}" text-anchor="end">{} {}</text>"#,
         y0 + 16.0,
@@ -105,7 +121,8 @@ mod tests {
     fn histogram_counts_every_value_once() {
         let values: Vec<f64> = (0..100).map(|i| i as f64).collect();
         let svg = histogram("t", "m", &values, 10, false);
-        let counts: usize = svg.match_indices("<title>").map(|(i, _)| svg[i + 7..].split('<').next().unwrap().parse::<usize>().unwrap()).sum();
+        let counts: usize =
+            svg.match_indices("<title>").map(|(i, _)| svg[i + 7..].split('<').next().unwrap().parse::<usize>().unwrap()).sum();
         assert_eq!(counts, 100);
         assert!(svg.contains("n = 100"));
         assert!(histogram("t", "", &[], 5, true).contains("no values"));

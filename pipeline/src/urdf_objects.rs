@@ -50,13 +50,21 @@ pub fn load(path: &Path) -> anyhow::Result<Parts> {
     // Collision geometry describes the solid; links without any fall back to their visuals.
     for link in &mut robot.links {
         if link.collision.is_empty() {
-            link.collision = link.visual.iter().map(|v| urdf_rs::Collision { name: v.name.clone(), origin: v.origin.clone(), geometry: v.geometry.clone() }).collect();
+            link.collision = link
+                .visual
+                .iter()
+                .map(|v| urdf_rs::Collision { name: v.name.clone(), origin: v.origin.clone(), geometry: v.geometry.clone() })
+                .collect();
         }
         link.visual.clear();
     }
     let kin = Kinematics::from_urdf(&robot).map_err(|e| anyhow::anyhow!("{e}"))?;
-    anyhow::ensure!(kin.dof() == 1, "an articulated object needs exactly one moving joint, found {} ({})", kin.dof(),
-        kin.variables.iter().map(|v| v.name.as_str()).collect::<Vec<_>>().join(", "));
+    anyhow::ensure!(
+        kin.dof() == 1,
+        "an articulated object needs exactly one moving joint, found {} ({})",
+        kin.dof(),
+        kin.variables.iter().map(|v| v.name.as_str()).collect::<Vec<_>>().join(", ")
+    );
     let var = &kin.variables[0];
     let q0 = 0.0f64.clamp(var.lower, var.upper);
     let poses = kin.link_poses(&[q0]);
@@ -86,5 +94,9 @@ pub fn load(path: &Path) -> anyhow::Result<Parts> {
         _ => JointKind::Revolute,
     };
     let t = frame.translation.vector;
-    Ok(Parts { base, part, joint: Joint { kind, axis: [axis.x, axis.y, axis.z], origin: [t.x, t.y, t.z], range: [var.lower - q0, var.upper - q0] } })
+    Ok(Parts {
+        base,
+        part,
+        joint: Joint { kind, axis: [axis.x, axis.y, axis.z], origin: [t.x, t.y, t.z], range: [var.lower - q0, var.upper - q0] },
+    })
 }

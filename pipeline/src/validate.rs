@@ -116,7 +116,11 @@ impl<'a> Validator<'a> {
                         );
                     }
                 }
-                let sources = HandSources { config_text: r.config_text.clone(), urdf_text: r.urdf_text.clone(), mesh_files: r.mesh_files.iter().cloned().collect() };
+                let sources = HandSources {
+                    config_text: r.config_text.clone(),
+                    urdf_text: r.urdf_text.clone(),
+                    mesh_files: r.mesh_files.iter().cloned().collect(),
+                };
                 let hand = hands::from_sources(sources, &format!("{} (hand attachment `{name}`)", shard.display()))?;
                 anyhow::ensure!(
                     hand.content_hash == r.content_hash,
@@ -137,7 +141,10 @@ impl<'a> Validator<'a> {
     /// whose mesh makes no label scene fails its examples with that reason.
     pub fn check(&mut self, shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
         let Some(hand) = self.shard_hands.get(&e.hand).and_then(|hash| self.hands.get(hash)) else {
-            return ExampleResult { reason: Some(format!("hand `{}` is not attached to the shard", e.hand)), ..ExampleResult::new(shard, index, e) };
+            return ExampleResult {
+                reason: Some(format!("hand `{}` is not attached to the shard", e.hand)),
+                ..ExampleResult::new(shard, index, e)
+            };
         };
         let hand = Some(hand);
         let scene = match hand {
@@ -183,7 +190,16 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
             }
         }
     }
-    let mut report = Report { examples: results.len(), validated: 0, recovered: 0, articulated, per_hand: BTreeMap::new(), per_object: BTreeMap::new(), median_ms: BTreeMap::new(), results: Vec::new() };
+    let mut report = Report {
+        examples: results.len(),
+        validated: 0,
+        recovered: 0,
+        articulated,
+        per_hand: BTreeMap::new(),
+        per_object: BTreeMap::new(),
+        median_ms: BTreeMap::new(),
+        results: Vec::new(),
+    };
     for r in &results {
         for tally in [report.per_hand.entry(r.hand.clone()).or_default(), report.per_object.entry(r.object_id.clone()).or_default()] {
             tally.examples += 1;
@@ -201,12 +217,22 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
         report.validated += usize::from(r.validated);
         report.recovered += usize::from(r.recovered == Some(true));
     }
-    for (label, get) in [("force_step", (|r: &ExampleResult| r.ms_force) as fn(&ExampleResult) -> f64), ("physics", |r| r.ms_physics), ("init", |r| r.ms_init), ("refine", |r| r.ms_refine)] {
+    for (label, get) in [
+        ("force_step", (|r: &ExampleResult| r.ms_force) as fn(&ExampleResult) -> f64),
+        ("physics", |r| r.ms_physics),
+        ("init", |r| r.ms_init),
+        ("refine", |r| r.ms_refine),
+    ] {
         report.median_ms.insert(label.into(), crate::bench::median(results.iter().map(get).collect()));
     }
     let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
-    println!("validated {} of {} rigid examples ({:.1} %){}", report.validated, report.examples, pct(report.validated, report.examples),
-        if articulated > 0 { format!("; {articulated} of them on articulated objects, checked in joint space") } else { String::new() });
+    println!(
+        "validated {} of {} rigid examples ({:.1} %){}",
+        report.validated,
+        report.examples,
+        pct(report.validated, report.examples),
+        if articulated > 0 { format!("; {articulated} of them on articulated objects, checked in joint space") } else { String::new() }
+    );
     for (h, t) in &report.per_hand {
         println!("  {h}: {} of {} ({:.1} %)", t.validated, t.examples, pct(t.validated, t.examples));
         for (why, n) in &t.failures {
@@ -233,8 +259,16 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
     let recalls: Vec<f64> = results.iter().map(|r| r.nms_recall).filter(|r| r.is_finite()).collect();
     let recall = recalls.iter().sum::<f64>() / recalls.len().max(1) as f64;
     let ious: Vec<f64> = results.iter().filter_map(|r| r.init_iou).collect();
-    println!("  heatmap NMS recovers {:.1} % of the stored contacts; palm initialization median IoU {:.3} ({} examples)", 100.0 * recall, crate::bench::median(ious.clone()), ious.len());
-    println!("  median ms per example: force step {:.3}, physics {:.3}, initialization {:.3}, refinement {:.1}", report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["init"], report.median_ms["refine"]);
+    println!(
+        "  heatmap NMS recovers {:.1} % of the stored contacts; palm initialization median IoU {:.3} ({} examples)",
+        100.0 * recall,
+        crate::bench::median(ious.clone()),
+        ious.len()
+    );
+    println!(
+        "  median ms per example: force step {:.3}, physics {:.3}, initialization {:.3}, refinement {:.1}",
+        report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["init"], report.median_ms["refine"]
+    );
     report.results = results;
     if let Some(path) = report_path {
         crate::atomic::write_atomic(path, &serde_json::to_vec_pretty(&report)?)?;
@@ -245,7 +279,10 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
 
 /// The label scene of an object record for a hand: its mesh, cloud, mass and inertia.
 fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, String> {
-    let mesh = contactforge_stages::mesh::TriMesh { vertices: obj.mesh_vertices.iter().map(|v| v.map(f64::from)).collect(), faces: obj.mesh_faces.clone() };
+    let mesh = contactforge_stages::mesh::TriMesh {
+        vertices: obj.mesh_vertices.iter().map(|v| v.map(f64::from)).collect(),
+        faces: obj.mesh_faces.clone(),
+    };
     let points: Vec<[f64; 3]> = obj.points.iter().map(|p| p.map(f64::from)).collect();
     let normals: Vec<[f64; 3]> = obj.normals.iter().map(|n| n.map(f64::from)).collect();
     let inertia = std::array::from_fn(|r| std::array::from_fn(|c| obj.inertia[3 * r + c]));
@@ -268,10 +305,18 @@ struct Recovery {
 /// Steps 1-4 from the heatmap alone: NMS contacts, palm initialization from them, refinement
 /// from there with the fingers at rest towards `aim`, then `physics` with the refined contacts
 /// and forces.
-fn recover(obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>, aim: &wrench::Aim, physics: impl Fn(&Refined) -> physics::PhysicsCheck) -> Recovery {
+fn recover(
+    obj: &ObjectRecord,
+    e: &ExampleRecord,
+    hand: Option<&LoadedHand>,
+    scene: Option<&Scene>,
+    aim: &wrench::Aim,
+    physics: impl Fn(&Refined) -> physics::PhysicsCheck,
+) -> Recovery {
     let points = cloud_of(obj);
     let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
-    let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+    let (lo, hi) =
+        points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
     let extent = (hi - lo).max();
     let fingers = hand.map_or(e.contact_ids.len().max(1), |h| h.model.tips.len());
 
@@ -297,7 +342,17 @@ fn recover(obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, sce
     // 3. Refinement; 4. physics with what it found.
     let goals: Vec<Point3<f64>> = picked.iter().map(|&p| points[p]).collect();
     let t = Instant::now();
-    let r = refine_with_restart(scene, &hand.model, start.palm_pose, hand.model.rest.clone(), &start.assignment, &goals, e.friction, aim, &RefineParams::default());
+    let r = refine_with_restart(
+        scene,
+        &hand.model,
+        start.palm_pose,
+        hand.model.rest.clone(),
+        &start.assignment,
+        &goals,
+        e.friction,
+        aim,
+        &RefineParams::default(),
+    );
     out.ms_refine = t.elapsed().as_secs_f64() * 1e3;
     out.iterations = r.iterations;
     // A refinement that stops short of a 1e-6 residual with its fingertips on the surface still
@@ -313,7 +368,11 @@ fn recover(obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, sce
     } else if hand.model.self_collides(&hand.model.poses(&r.q)) {
         Some("refinement: fingers collide".into())
     } else if !physics(&r).success {
-        Some(format!("physics with the refined forces: mean point distance above {} mm{}", PHYSICS_TOLERANCE * 1e3, if r.converged { "" } else { " after an unconverged refinement" }))
+        Some(format!(
+            "physics with the refined forces: mean point distance above {} mm{}",
+            PHYSICS_TOLERANCE * 1e3,
+            if r.converged { "" } else { " after an unconverged refinement" }
+        ))
     } else {
         None
     };
@@ -337,7 +396,16 @@ impl ExampleResult {
     }
 
     fn with_recovery(self, r: Recovery) -> ExampleResult {
-        ExampleResult { recovered: r.recovered, recovery_reason: r.reason, refine_iterations: r.iterations, ms_refine: r.ms_refine, nms_recall: r.nms_recall, init_iou: r.init_iou, ms_init: r.ms_init, ..self }
+        ExampleResult {
+            recovered: r.recovered,
+            recovery_reason: r.reason,
+            refine_iterations: r.iterations,
+            ms_refine: r.ms_refine,
+            nms_recall: r.nms_recall,
+            init_iou: r.init_iou,
+            ms_init: r.ms_init,
+            ..self
+        }
     }
 
     fn new(shard: &str, index: usize, e: &ExampleRecord) -> ExampleResult {
@@ -391,7 +459,14 @@ fn stored_force_step(e: &ExampleRecord, result: &mut ExampleResult) -> Option<(V
 /// on the joint, moves the cloud onto the target within 1 mm under those forces. Recovery
 /// refines towards that generalized force (the refinement's joint-space mode) and runs the
 /// same joint physics with the refined forces.
-fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
+fn validate_joint(
+    shard: &str,
+    index: usize,
+    obj: &ObjectRecord,
+    e: &ExampleRecord,
+    hand: Option<&LoadedHand>,
+    scene: Option<&Scene>,
+) -> ExampleResult {
     let mut result = ExampleResult::new(shard, index, e);
     let (Some(a), Some((_, effort, _))) = (&obj.articulation, &e.joint) else {
         result.reason = Some("articulated example on an object record without a joint".into());
@@ -401,7 +476,12 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
     let revolute = a.joint_kind == JointKind::Revolute.as_str();
     let axis = Vector3::from(a.joint_axis).normalize();
     let origin = Point3::from(a.joint_origin);
-    let joint = Joint { kind: if revolute { JointKind::Revolute } else { JointKind::Prismatic }, axis: a.joint_axis, origin: a.joint_origin, range: [0.0; 2] };
+    let joint = Joint {
+        kind: if revolute { JointKind::Revolute } else { JointKind::Prismatic },
+        axis: a.joint_axis,
+        origin: a.joint_origin,
+        range: [0.0; 2],
+    };
     let projection = Vector6::from(articulated::projection(&joint));
     let body = physics::JointBody {
         revolute,
@@ -412,7 +492,9 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
         part_inertia: Matrix3::from_row_slice(&a.part_inertia),
     };
     let part: Vec<bool> = a.part_ids.iter().map(|&p| p == 1).collect();
-    let joint_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| physics::check_joint(&points, &part, &target, &body, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    let joint_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| {
+        physics::check_joint(&points, &part, &target, &body, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE)
+    };
     let aim = wrench::Aim::Joint { projection, effort: *effort };
     result = result.with_recovery(recover(obj, e, hand, scene, &aim, |r| joint_physics(&r.contact_points, &r.forces)));
     if let Some(why) = hand_geometry_fault(e, hand, scene) {
@@ -426,19 +508,32 @@ fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleReco
         result.reason = Some(format!("the wrench's generalized force about the joint is {recomputed:.6e}, the label says {effort:.6e}"));
         return result;
     }
-    result.judge_stored(|| joint_physics(&contacts, &step.forces), |c| format!("joint physics: mean point distance {:.2} mm above {} mm", c.mean_error * 1e3, PHYSICS_TOLERANCE * 1e3));
+    result.judge_stored(
+        || joint_physics(&contacts, &step.forces),
+        |c| format!("joint physics: mean point distance {:.2} mm above {} mm", c.mean_error * 1e3, PHYSICS_TOLERANCE * 1e3),
+    );
     result
 }
 
 /// A rigid label: the force step at its stored contacts reproduces its wrench and those forces
 /// move the object onto the target (validated); and the recovery from its heatmap towards the
 /// stored wrench, judged by the same physics.
-fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> ExampleResult {
+fn validate_one(
+    shard: &str,
+    index: usize,
+    obj: &ObjectRecord,
+    e: &ExampleRecord,
+    hand: Option<&LoadedHand>,
+    scene: Option<&Scene>,
+) -> ExampleResult {
     let (points, target) = cloud_and_target(obj, e);
     let inertia = Matrix3::from_row_slice(&obj.inertia);
-    let rigid_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| physics::check(&points, &target, obj.mass_kg, &inertia, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE);
+    let rigid_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| {
+        physics::check(&points, &target, obj.mass_kg, &inertia, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE)
+    };
     let aim = wrench::Aim::Wrench(Vector6::from_row_slice(&e.wrench));
-    let mut result = ExampleResult::new(shard, index, e).with_recovery(recover(obj, e, hand, scene, &aim, |r| rigid_physics(&r.contact_points, &r.forces)));
+    let mut result = ExampleResult::new(shard, index, e)
+        .with_recovery(recover(obj, e, hand, scene, &aim, |r| rigid_physics(&r.contact_points, &r.forces)));
     if let Some(why) = hand_geometry_fault(e, hand, scene) {
         result.reason = Some(why);
         return result;
@@ -446,7 +541,10 @@ fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord
 
     // Force step at the stored contacts for the stored wrench, then physics with its forces.
     let Some((contacts, step)) = stored_force_step(e, &mut result) else { return result };
-    result.judge_stored(|| rigid_physics(&contacts, &step.forces), |_| format!("physics: mean point distance above {} mm", PHYSICS_TOLERANCE * 1e3));
+    result.judge_stored(
+        || rigid_physics(&contacts, &step.forces),
+        |_| format!("physics: mean point distance above {} mm", PHYSICS_TOLERANCE * 1e3),
+    );
     result
 }
 

@@ -61,7 +61,16 @@ impl ClothExampleRecord {
         r.put("grasp_points", Tensor::u32(vec![k], self.grasp_points.iter().copied()));
         r.put("grasp_vertices", Tensor::u32(vec![k], self.grasp_vertices.iter().copied()));
         r.put_rows("grasp_motion", &self.grasp_motion);
-        for (name, v) in [("density", self.density), ("stretch", self.stretch), ("bend", self.bend), ("friction", self.friction), ("dt", self.dt), ("thickness", self.thickness), ("duration", self.duration), ("garment_size", self.garment_size)] {
+        for (name, v) in [
+            ("density", self.density),
+            ("stretch", self.stretch),
+            ("bend", self.bend),
+            ("friction", self.friction),
+            ("dt", self.dt),
+            ("thickness", self.thickness),
+            ("duration", self.duration),
+            ("garment_size", self.garment_size),
+        ] {
             r.put_f64(name, v);
         }
         r.put_flag("at_rest", self.at_rest);

@@ -113,7 +113,11 @@ impl ExampleRecord {
             region_mask: r.tensor("region_mask")?.as_u8()?,
             hand_points: rows(&r.tensor("hand_points")?.as_f32()?),
             penetration: scalar("penetration")?,
-            closure_forces: if r.tensor("force_closure")?.as_u8()?.first() == Some(&1) { Some(rows(&f64s("closure_forces")?)) } else { None },
+            closure_forces: if r.tensor("force_closure")?.as_u8()?.first() == Some(&1) {
+                Some(rows(&f64s("closure_forces")?))
+            } else {
+                None
+            },
             joint: if r.tensors.contains_key("joint_projection") {
                 Some((fixed(f64s("joint_projection")?, "joint_projection")?, scalar("joint_effort")?, scalar("joint_displacement")?))
             } else {
@@ -172,7 +176,9 @@ impl HandRecord {
             ("config_text", self.config_text.clone()),
             ("urdf_text", self.urdf_text.clone()),
         ]);
-        for (name, v) in [("lower", &self.lower), ("upper", &self.upper), ("rest", &self.rest), ("fingertip_radius", &self.fingertip_radius)] {
+        for (name, v) in
+            [("lower", &self.lower), ("upper", &self.upper), ("rest", &self.rest), ("fingertip_radius", &self.fingertip_radius)]
+        {
             r.put(name, Tensor::f64(vec![v.len()], v.iter().copied()));
         }
         r.put_rows_f64("fingertip_offsets", &self.fingertip_offsets);
@@ -186,7 +192,9 @@ impl HandRecord {
     }
 
     pub fn from_record(r: &Record) -> anyhow::Result<HandRecord> {
-        let list = |key: &str| -> anyhow::Result<Vec<String>> { Ok(r.text(key)?.split(',').filter(|s| !s.is_empty()).map(str::to_string).collect()) };
+        let list = |key: &str| -> anyhow::Result<Vec<String>> {
+            Ok(r.text(key)?.split(',').filter(|s| !s.is_empty()).map(str::to_string).collect())
+        };
         let f64s = |name: &str| -> anyhow::Result<Vec<f64>> { r.tensor(name)?.as_f64() };
         let allowed_collisions = r
             .text("allowed_collisions")?

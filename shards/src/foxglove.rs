@@ -61,12 +61,18 @@ pub fn views(records: &[Record]) -> anyhow::Result<Vec<(usize, View)>> {
             Some("mpm_example") => {
                 let e = MpmExampleRecord::from_record(r)?;
                 let hot: Vec<usize> = (0..e.points.len()).filter(|&k| e.heatmap[k] > 0.0).collect();
-                let centre: [f64; 3] = std::array::from_fn(|a| hot.iter().map(|&k| e.points[k][a] as f64).sum::<f64>() / hot.len().max(1) as f64);
+                let centre: [f64; 3] =
+                    std::array::from_fn(|a| hot.iter().map(|&k| e.points[k][a] as f64).sum::<f64>() / hot.len().max(1) as f64);
                 View { arrows: vec![(centre, e.force)], cloud: e.points, heat: e.heatmap, target: e.target_points, hand: Vec::new() }
             }
             Some("cloth_example") => {
                 let e = ClothExampleRecord::from_record(r)?;
-                let arrows = e.grasp_points.iter().zip(&e.grasp_motion).map(|(&g, m)| (e.points[g as usize].map(f64::from), m.map(f64::from))).collect();
+                let arrows = e
+                    .grasp_points
+                    .iter()
+                    .zip(&e.grasp_motion)
+                    .map(|(&g, m)| (e.points[g as usize].map(f64::from), m.map(f64::from)))
+                    .collect();
                 View { arrows, cloud: e.points, heat: e.heatmap, target: e.target_points, hand: Vec::new() }
             }
             _ => continue,
@@ -96,7 +102,11 @@ pub fn point_cloud(t_ns: u64, points: &[[f32; 3]], field: Option<(&str, &[f32])>
             data.extend_from_slice(&values[k].to_le_bytes());
         }
     }
-    let mut fields = vec![json!({"name": "x", "offset": 0, "type": FLOAT32}), json!({"name": "y", "offset": 4, "type": FLOAT32}), json!({"name": "z", "offset": 8, "type": FLOAT32})];
+    let mut fields = vec![
+        json!({"name": "x", "offset": 0, "type": FLOAT32}),
+        json!({"name": "y", "offset": 4, "type": FLOAT32}),
+        json!({"name": "z", "offset": 8, "type": FLOAT32}),
+    ];
     if let Some((name, _)) = field {
         fields.push(json!({"name": name, "offset": 12, "type": FLOAT32}));
     }
@@ -192,7 +202,9 @@ mod tests {
 
     #[test]
     fn base64_matches_the_rfc_examples() {
-        for (plain, coded) in [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foob", "Zm9vYg=="), ("fooba", "Zm9vYmE="), ("foobar", "Zm9vYmFy")] {
+        for (plain, coded) in
+            [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foob", "Zm9vYg=="), ("fooba", "Zm9vYmE="), ("foobar", "Zm9vYmFy")]
+        {
             assert_eq!(base64(plain.as_bytes()), coded);
         }
     }

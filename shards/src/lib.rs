@@ -13,10 +13,10 @@ pub mod mcap_io;
 pub mod object;
 pub mod tensors;
 
-pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
 pub use cloth::ClothExampleRecord;
 pub use deformable::MpmExampleRecord;
 pub use example::{ExampleRecord, HandRecord};
+pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
 pub use object::{ArticulationRecord, ObjectRecord};
 pub use tensors::{Layout, Record, Tensor};
 

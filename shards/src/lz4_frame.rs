@@ -6,7 +6,10 @@
 //! its final place in one call (`stable_dst`) takes about two thirds of the time.
 
 use anyhow::{bail, ensure};
-use lz4_sys::{LZ4FDecompressOptions, LZ4FDecompressionContext, LZ4F_createDecompressionContext, LZ4F_decompress, LZ4F_freeDecompressionContext, LZ4F_isError, LZ4F_VERSION};
+use lz4_sys::{
+    LZ4FDecompressOptions, LZ4FDecompressionContext, LZ4F_createDecompressionContext, LZ4F_decompress, LZ4F_freeDecompressionContext,
+    LZ4F_isError, LZ4F_VERSION,
+};
 
 /// Decompress the LZ4 frame `src` into `dst`, which must be exactly its decompressed size.
 pub fn decompress_into(src: &[u8], dst: &mut [u8]) -> anyhow::Result<()> {

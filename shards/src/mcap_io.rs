@@ -1,7 +1,10 @@
 //! Writing and reading shard files.
 
 use crate::tensors::Record;
-use crate::{CLOTH_EXAMPLE_SCHEMA, CLOTH_EXAMPLE_TOPIC, EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME, MPM_EXAMPLE_SCHEMA, MPM_EXAMPLE_TOPIC, OBJECT_SCHEMA, OBJECT_TOPIC};
+use crate::{
+    CLOTH_EXAMPLE_SCHEMA, CLOTH_EXAMPLE_TOPIC, EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME,
+    MPM_EXAMPLE_SCHEMA, MPM_EXAMPLE_TOPIC, OBJECT_SCHEMA, OBJECT_TOPIC,
+};
 use anyhow::{bail, Context};
 use mcap::records::{MessageHeader, MessageIndexEntry, Metadata};
 use std::collections::BTreeMap;
@@ -142,7 +145,12 @@ fn chunk_body<'a>(file: &'a [u8], index: &mcap::records::ChunkIndex) -> anyhow::
 /// A chunk decompressed in one call into `out` (its decompressed size), then the byte range of
 /// the payload of the message at `entry`. (mcap's `Summary::seek_message` streams the chunk
 /// through its incremental reader, several times slower for the one-record chunks shards use.)
-fn chunk_message_into(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry, out: &mut [u8]) -> anyhow::Result<std::ops::Range<usize>> {
+fn chunk_message_into(
+    file: &[u8],
+    index: &mcap::records::ChunkIndex,
+    entry: &MessageIndexEntry,
+    out: &mut [u8],
+) -> anyhow::Result<std::ops::Range<usize>> {
     let (data, compression, size) = chunk_body(file, index)?;
     anyhow::ensure!(out.len() == size, "chunk buffer of {} bytes for a chunk of {size}", out.len());
     match compression.as_str() {
@@ -170,7 +178,11 @@ fn chunk_message_into(file: &[u8], index: &mcap::records::ChunkIndex, entry: &Me
     Ok(at + 9 + 22..at + 9 + len)
 }
 
-fn chunk_message(file: &[u8], index: &mcap::records::ChunkIndex, entry: &MessageIndexEntry) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
+fn chunk_message(
+    file: &[u8],
+    index: &mcap::records::ChunkIndex,
+    entry: &MessageIndexEntry,
+) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
     let mut out = vec![0; index.uncompressed_size as usize];
     let range = chunk_message_into(file, index, entry, &mut out)?;
     Ok((out, range))
@@ -224,7 +236,8 @@ impl ShardReader {
         let Some((ci, entry, _)) = self.index.get(i) else {
             bail!("record {i} out of range: the shard has {} records", self.len());
         };
-        let (mut chunk, range) = chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| format!("record {i}"))?;
+        let (mut chunk, range) =
+            chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| format!("record {i}"))?;
         chunk.truncate(range.end);
         Ok(chunk.split_off(range.start))
     }

@@ -114,9 +114,7 @@ impl ObjectRecord {
     }
 
     pub fn from_record(r: &Record) -> anyhow::Result<ObjectRecord> {
-        let scalar = |k: &str| -> anyhow::Result<f64> {
-            r.tensor(k)?.as_f64()?.first().copied().with_context(|| format!("{k} is empty"))
-        };
+        let scalar = |k: &str| -> anyhow::Result<f64> { r.tensor(k)?.as_f64()?.first().copied().with_context(|| format!("{k} is empty")) };
         let arr3 = |k: &str| -> anyhow::Result<[f64; 3]> {
             r.tensor(k)?.as_f64()?.try_into().map_err(|_| anyhow::anyhow!("{k} must have 3 values"))
         };
@@ -151,11 +149,19 @@ impl ObjectRecord {
                     joint_kind: kind.clone(),
                     joint_axis: arr3("joint_axis")?,
                     joint_origin: arr3("joint_origin")?,
-                    joint_range: r.tensor("joint_range")?.as_f64()?.try_into().map_err(|_| anyhow::anyhow!("joint_range must have 2 values"))?,
+                    joint_range: r
+                        .tensor("joint_range")?
+                        .as_f64()?
+                        .try_into()
+                        .map_err(|_| anyhow::anyhow!("joint_range must have 2 values"))?,
                     joint_inertia: scalar("joint_inertia")?,
                     part_mass_kg: scalar("part_mass_kg")?,
                     part_com: arr3("part_com")?,
-                    part_inertia: r.tensor("part_inertia")?.as_f64()?.try_into().map_err(|_| anyhow::anyhow!("part_inertia must be 3x3"))?,
+                    part_inertia: r
+                        .tensor("part_inertia")?
+                        .as_f64()?
+                        .try_into()
+                        .map_err(|_| anyhow::anyhow!("part_inertia must be 3x3"))?,
                     part_ids: r.tensor("part_ids")?.as_u8()?,
                 }),
             },

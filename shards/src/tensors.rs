@@ -157,10 +157,7 @@ impl Record {
         let mut header = Map::new();
         let mut offset = 0usize;
         for (name, t) in &self.tensors {
-            header.insert(
-                name.clone(),
-                json!({"dtype": t.dtype, "shape": t.shape, "data_offsets": [offset, offset + t.data.len()]}),
-            );
+            header.insert(name.clone(), json!({"dtype": t.dtype, "shape": t.shape, "data_offsets": [offset, offset + t.data.len()]}));
             offset += t.data.len();
         }
         if !self.meta.is_empty() {

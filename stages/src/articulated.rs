@@ -96,7 +96,8 @@ pub fn family_member(i: usize, rng: &mut impl Rng) -> (String, ArticulatedShape)
             let base = translated([-0.5 + post, 0.0, 0.0], cuboid([post, post, hz]));
             let left = -0.5 + 2.0 * post + gap;
             let part = translated([(left + 0.5) / 2.0, 0.0, 0.0], cuboid([(0.5 - left) / 2.0, thick, hz - 0.02]));
-            let joint = Joint { kind: JointKind::Revolute, axis: [0.0, 0.0, 1.0], origin: [left - gap / 2.0, 0.0, 0.0], range: [-1.6, 1.6] };
+            let joint =
+                Joint { kind: JointKind::Revolute, axis: [0.0, 0.0, 1.0], origin: [left - gap / 2.0, 0.0, 0.0], range: [-1.6, 1.6] };
             ("door", ArticulatedShape { base, part, joint })
         }
     };
@@ -216,7 +217,9 @@ pub fn split(mesh: &crate::TriMesh, joint: Joint, on_part: impl Fn([f64; 3]) -> 
     }
     let part_mass = crate::mass::mass_properties(&part);
     if !(part_mass.volume > 1e-6) {
-        return Err("the moving part of the articulated object has no volume (is the gap between it and the base too small to mesh?)".into());
+        return Err(
+            "the moving part of the articulated object has no volume (is the gap between it and the base too small to mesh?)".into()
+        );
     }
     if part_faces.len() == mesh.faces.len() {
         return Err("the articulated object has no base: every face is on the moving part".into());

@@ -62,8 +62,23 @@ struct CoacdMeshArray {
 }
 
 type RunFn = unsafe extern "C" fn(
-    *const CoacdMesh, c_double, c_int, c_int, c_int, c_int, c_int, c_int, c_int,
-    bool, bool, bool, c_int, bool, c_double, c_int, c_uint,
+    *const CoacdMesh,
+    c_double,
+    c_int,
+    c_int,
+    c_int,
+    c_int,
+    c_int,
+    c_int,
+    c_int,
+    bool,
+    bool,
+    bool,
+    c_int,
+    bool,
+    c_double,
+    c_int,
+    c_uint,
 ) -> CoacdMeshArray;
 type FreeFn = unsafe extern "C" fn(CoacdMeshArray);
 type LogFn = unsafe extern "C" fn(*const c_char);
@@ -87,16 +102,29 @@ pub fn decompose(mesh: &TriMesh, params: &CoacdParams, library: &Path) -> anyhow
     // SAFETY: the symbols and their signatures are those of the pinned coacd wheel; the input
     // buffers outlive the call and the returned array is freed by the library's own function.
     unsafe {
-        let lib = libloading::Library::new(library)
-            .map_err(|e| anyhow::anyhow!("cannot load CoACD from {}: {e}", library.display()))?;
+        let lib = libloading::Library::new(library).map_err(|e| anyhow::anyhow!("cannot load CoACD from {}: {e}", library.display()))?;
         let run: libloading::Symbol<RunFn> = lib.get(b"CoACD_run")?;
         let free: libloading::Symbol<FreeFn> = lib.get(b"CoACD_freeMeshArray")?;
         let log: libloading::Symbol<LogFn> = lib.get(b"CoACD_setLogLevel")?;
         log(c"off".as_ptr());
         let out = run(
-            &input, params.threshold, params.max_convex_hull, preprocess, params.preprocess_resolution,
-            params.resolution, params.mcts_nodes, params.mcts_iterations, params.mcts_max_depth,
-            params.pca, params.merge, false, params.max_ch_vertex, false, 0.01, 0, params.seed,
+            &input,
+            params.threshold,
+            params.max_convex_hull,
+            preprocess,
+            params.preprocess_resolution,
+            params.resolution,
+            params.mcts_nodes,
+            params.mcts_iterations,
+            params.mcts_max_depth,
+            params.pca,
+            params.merge,
+            false,
+            params.max_ch_vertex,
+            false,
+            0.01,
+            0,
+            params.seed,
         );
         let mut pieces = Vec::with_capacity(out.meshes_count as usize);
         for m in std::slice::from_raw_parts(out.meshes, out.meshes_count as usize) {

@@ -5,18 +5,18 @@
 //! scheduling belong to the `contactforge` pipeline crate.
 
 pub mod articulated;
+pub mod cloth;
 pub mod decompose;
 pub mod grasp;
 pub mod hand;
 pub mod mass;
-pub mod cloth;
-pub mod mpm;
 pub mod mesh;
+pub mod mpm;
 pub mod normalize;
 pub mod procedural;
-pub mod refine;
 pub mod py;
 pub mod ranges;
+pub mod refine;
 pub mod regions;
 pub mod remesh;
 pub mod seed;

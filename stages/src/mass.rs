@@ -40,7 +40,12 @@ pub fn mass_properties(mesh: &TriMesh) -> MassProperties {
             for j in 0..3 {
                 // ∫ over the tetrahedron (0,a,b,c) of x_i x_j = det/120 * Σ (2 on equal, 1 on cross).
                 let s = 2.0 * (a[i] * a[j] + b[i] * b[j] + c[i] * c[j])
-                    + a[i] * b[j] + a[j] * b[i] + a[i] * c[j] + a[j] * c[i] + b[i] * c[j] + b[j] * c[i];
+                    + a[i] * b[j]
+                    + a[j] * b[i]
+                    + a[i] * c[j]
+                    + a[j] * c[i]
+                    + b[i] * c[j]
+                    + b[j] * c[i];
                 second[i][j] += det * s / 120.0;
             }
         }

@@ -75,10 +75,7 @@ impl TriMesh {
     pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
         let first = *self.vertices.first()?;
         Some(self.vertices.iter().fold((first, first), |(lo, hi), p| {
-            (
-                [lo[0].min(p[0]), lo[1].min(p[1]), lo[2].min(p[2])],
-                [hi[0].max(p[0]), hi[1].max(p[1]), hi[2].max(p[2])],
-            )
+            ([lo[0].min(p[0]), lo[1].min(p[1]), lo[2].min(p[2])], [hi[0].max(p[0]), hi[1].max(p[1]), hi[2].max(p[2])])
         }))
     }
 
@@ -112,10 +109,8 @@ impl TriMesh {
         self.faces.iter().flatten().flat_map(|i| i.to_le_bytes()).collect()
     }
     pub fn from_bytes(vertex_bytes: &[u8], face_bytes: &[u8]) -> TriMesh {
-        let flat: Vec<f64> =
-            vertex_bytes.chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect();
-        let idx: Vec<u32> =
-            face_bytes.chunks_exact(4).map(|b| u32::from_le_bytes(b.try_into().unwrap())).collect();
+        let flat: Vec<f64> = vertex_bytes.chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect();
+        let idx: Vec<u32> = face_bytes.chunks_exact(4).map(|b| u32::from_le_bytes(b.try_into().unwrap())).collect();
         TriMesh {
             vertices: flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             faces: idx.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),

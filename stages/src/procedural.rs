@@ -9,16 +9,42 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Shape {
-    Box { half: Vec3, rounding: f64 },
-    Sphere { radius: f64 },
-    Cylinder { radius: f64, half_height: f64 },
-    Capsule { radius: f64, half_length: f64 },
-    Torus { major: f64, minor: f64 },
+    Box {
+        half: Vec3,
+        rounding: f64,
+    },
+    Sphere {
+        radius: f64,
+    },
+    Cylinder {
+        radius: f64,
+        half_height: f64,
+    },
+    Capsule {
+        radius: f64,
+        half_length: f64,
+    },
+    Torus {
+        major: f64,
+        minor: f64,
+    },
     /// Inside-outside function with semi-axes `radii` and shape exponents `e1` (z), `e2` (xy).
-    Superquadric { radii: Vec3, e1: f64, e2: f64 },
-    Translated { offset: Vec3, shape: Box<Shape> },
-    Union { shapes: Vec<Shape> },
-    Difference { base: Box<Shape>, cut: Box<Shape> },
+    Superquadric {
+        radii: Vec3,
+        e1: f64,
+        e2: f64,
+    },
+    Translated {
+        offset: Vec3,
+        shape: Box<Shape>,
+    },
+    Union {
+        shapes: Vec<Shape>,
+    },
+    Difference {
+        base: Box<Shape>,
+        cut: Box<Shape>,
+    },
 }
 
 impl Shape {
@@ -69,18 +95,29 @@ pub fn family_member(i: usize, rng: &mut impl Rng) -> (String, Shape) {
         5 => ("superquadric", Shape::Superquadric { radii: [0.5, u(0.25, 0.5), u(0.2, 0.45)], e1: u(0.3, 1.5), e2: u(0.3, 1.5) }),
         6 => {
             let r = u(0.12, 0.2);
-            ("dumbbell", Shape::Union { shapes: vec![
-                Shape::Translated { offset: [0.0, 0.0, 0.5 - r], shape: Box::new(Shape::Sphere { radius: r }) },
-                Shape::Translated { offset: [0.0, 0.0, r - 0.5], shape: Box::new(Shape::Sphere { radius: r }) },
-                Shape::Cylinder { radius: r * 0.4, half_height: 0.5 - r },
-            ] })
+            (
+                "dumbbell",
+                Shape::Union {
+                    shapes: vec![
+                        Shape::Translated { offset: [0.0, 0.0, 0.5 - r], shape: Box::new(Shape::Sphere { radius: r }) },
+                        Shape::Translated { offset: [0.0, 0.0, r - 0.5], shape: Box::new(Shape::Sphere { radius: r }) },
+                        Shape::Cylinder { radius: r * 0.4, half_height: 0.5 - r },
+                    ],
+                },
+            )
         }
         _ => {
             let wall = u(0.06, 0.12);
-            ("mug", Shape::Difference {
-                base: Box::new(Shape::Cylinder { radius: 0.3, half_height: 0.5 }),
-                cut: Box::new(Shape::Translated { offset: [0.0, 0.0, wall], shape: Box::new(Shape::Cylinder { radius: 0.3 - wall, half_height: 0.5 }) }),
-            })
+            (
+                "mug",
+                Shape::Difference {
+                    base: Box::new(Shape::Cylinder { radius: 0.3, half_height: 0.5 }),
+                    cut: Box::new(Shape::Translated {
+                        offset: [0.0, 0.0, wall],
+                        shape: Box::new(Shape::Cylinder { radius: 0.3 - wall, half_height: 0.5 }),
+                    }),
+                },
+            )
         }
     };
     (format!("{kind}-{i:03}"), shape)
@@ -97,9 +134,18 @@ pub fn box_mesh(size: Vec3) -> TriMesh {
         .map(|c| [if c & 1 == 0 { -h[0] } else { h[0] }, if c & 2 == 0 { -h[1] } else { h[1] }, if c & 4 == 0 { -h[2] } else { h[2] }])
         .collect();
     let faces = vec![
-        [0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], // z- and z+
-        [0, 1, 4], [1, 5, 4], [2, 6, 3], [3, 6, 7], // y- and y+
-        [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5], // x- and x+
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6], // z- and z+
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7], // y- and y+
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5], // x- and x+
     ];
     TriMesh::new(vertices, faces)
 }

@@ -49,9 +49,7 @@ pub fn kmeans<const D: usize>(x: &[[f64; D]], k: usize, seed_value: u64) -> Vec<
     for _ in 0..100 {
         let mut changed = false;
         for (i, p) in x.iter().enumerate() {
-            let best = (0..k)
-                .min_by(|&a, &b| dist2(p, &centres[a]).total_cmp(&dist2(p, &centres[b])))
-                .unwrap() as u16;
+            let best = (0..k).min_by(|&a, &b| dist2(p, &centres[a]).total_cmp(&dist2(p, &centres[b]))).unwrap() as u16;
             if best != assign[i] {
                 assign[i] = best;
                 changed = true;

@@ -75,10 +75,8 @@ pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, 
         }
     }
     let chosen = farthest_points(&points, params.points);
-    let cloud = PointCloud {
-        points: chosen.iter().map(|&i| points[i]).collect(),
-        normals: chosen.iter().map(|&i| inward(faces[i])).collect(),
-    };
+    let cloud =
+        PointCloud { points: chosen.iter().map(|&i| points[i]).collect(), normals: chosen.iter().map(|&i| inward(faces[i])).collect() };
     (cloud, chosen.iter().map(|&i| faces[i]).collect())
 }
 

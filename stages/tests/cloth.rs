@@ -21,8 +21,7 @@ fn pinned_sheet_hangs_with_little_stretch() {
     let mesh = sheet(5.0, 5.0, 20, 20);
     let lifted: Vec<V3> = mesh.rest.iter().map(|p| p + V3::new(0.0, 10.0, 0.0)).collect();
     // Pin the edge at z = +2.5; the sheet swings down and hangs from it.
-    let top: Vec<(usize, V3)> =
-        lifted.iter().enumerate().filter(|(_, p)| p.z > 2.499).map(|(i, p)| (i, *p)).collect();
+    let top: Vec<(usize, V3)> = lifted.iter().enumerate().filter(|(_, p)| p.z > 2.499).map(|(i, p)| (i, *p)).collect();
     let mut sim = ClothSim::new(mesh, Fabric::default(), Settings { damping: 0.5, ..Settings::default() }, Some(lifted));
     sim.attach(&top);
     let mut worst: f64 = 0.0;
@@ -64,11 +63,7 @@ fn slide(angle_deg: f64, friction: f64, seconds: f64) -> f64 {
     let angle = angle_deg.to_radians();
     let rot = nalgebra::Rotation3::from_axis_angle(&V3::z_axis(), angle);
     let normal = rot * V3::y();
-    let settings = Settings {
-        ground: Some(Plane { normal: normal.into(), offset: 0.0 }),
-        self_collision: false,
-        ..Settings::default()
-    };
+    let settings = Settings { ground: Some(Plane { normal: normal.into(), offset: 0.0 }), self_collision: false, ..Settings::default() };
     let margin = 0.5 * settings.thickness;
     let start: Vec<V3> = mesh.rest.iter().map(|p| rot * p + normal * margin).collect();
     let centre = |x: &[V3]| x.iter().sum::<V3>() / x.len() as f64;
@@ -160,8 +155,7 @@ fn folded_sheet_never_passes_through_itself() {
     // The folded half lies above the bottom half, at least half a thickness up.
     // (Away from the crease, where the sheet bends from one layer into the other.)
     let top: Vec<usize> = (0..start.len()).filter(|&i| start[i].x < -0.5).collect();
-    let bottom: Vec<[u32; 3]> =
-        mesh.triangles.iter().copied().filter(|t| t.iter().all(|&v| start[v as usize].x > 0.2)).collect();
+    let bottom: Vec<[u32; 3]> = mesh.triangles.iter().copied().filter(|t| t.iter().all(|&v| start[v as usize].x > 0.2)).collect();
     // Height of the bottom layer under a point, where the point lies over it.
     let under = |p: V3| -> Option<f64> {
         bottom.iter().find_map(|t| {
@@ -194,4 +188,3 @@ fn same_start_same_bytes() {
     };
     assert_eq!(go(), go());
 }
-

@@ -82,7 +82,6 @@ fn same_seed_same_labels_on_any_thread_count() {
     assert!(one == two, "labels differ between 1 and 2 threads");
 }
 
-
 #[test]
 fn a_blow_up_ends_the_example_with_its_reason() {
     // A speed limit no falling cloth can keep: settling fails for the fabric, and every example

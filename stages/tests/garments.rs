@@ -35,11 +35,7 @@ fn garments_dir() -> Option<std::path::PathBuf> {
 }
 
 fn boundary_length(mesh: &ClothMesh) -> f64 {
-    mesh.edges
-        .iter()
-        .filter(|e| e.is_boundary())
-        .map(|e| (mesh.rest[e.v[1] as usize] - mesh.rest[e.v[0] as usize]).norm())
-        .sum()
+    mesh.edges.iter().filter(|e| e.is_boundary()).map(|e| (mesh.rest[e.v[1] as usize] - mesh.rest[e.v[0] as usize]).norm()).sum()
 }
 
 #[test]
@@ -80,7 +76,13 @@ fn outlines_make_manifold_sheets() {
         let (v, f) = outline_mesh(outline, 10.0, 0.35);
         let mesh = prepare(&v, &f, &GarmentParams::default()).unwrap();
         let (lo, hi) = mesh.rest.iter().fold((V3::repeat(f64::INFINITY), V3::repeat(f64::NEG_INFINITY)), |(l, h), p| (l.inf(p), h.sup(p)));
-        println!("{}: {} vertices, {} triangles, extent {:?}", outline.name(), mesh.vertex_count(), mesh.triangles.len(), (hi - lo).as_slice());
+        println!(
+            "{}: {} vertices, {} triangles, extent {:?}",
+            outline.name(),
+            mesh.vertex_count(),
+            mesh.triangles.len(),
+            (hi - lo).as_slice()
+        );
         assert!(mesh.vertex_count() > 300 && mesh.vertex_count() < 3500);
         assert!((hi.y - lo.y).abs() < 1e-9, "outline sheets are flat");
         // Every triangle faces up.

@@ -129,7 +129,8 @@ fn labels_on_a_box_satisfy_their_invariants() {
         }
         let view = scene.view();
         let d = dense(e, &view, &hand);
-        let deepest = d.hand_points.iter().map(|p| -scene.signed_distance(&Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))).fold(0.0, f64::max);
+        let deepest =
+            d.hand_points.iter().map(|p| -scene.signed_distance(&Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))).fold(0.0, f64::max);
         assert!(deepest <= 1e-3, "hand {} mm inside the box", deepest * 1e3);
         assert_eq!(d.heatmap.len(), 2048);
         for &i in &e.contact_ids {
@@ -143,7 +144,11 @@ fn broken_urdfs_are_reported_by_name() {
     let spec: HandSpec = toml::from_str(SPEC).unwrap();
     let cases = [
         ("<mimic joint=\"finger_a_joint_1\" multiplier=\"0.8\"/>", "<mimic joint=\"no_such_joint\"/>", "no_such_joint"),
-        ("<parent link=\"finger_b_distal\"/><child link=\"finger_b_tip\"/>", "<parent link=\"finger_b_distal\"/><child link=\"ghost\"/>", "ghost"),
+        (
+            "<parent link=\"finger_b_distal\"/><child link=\"finger_b_tip\"/>",
+            "<parent link=\"finger_b_distal\"/><child link=\"ghost\"/>",
+            "ghost",
+        ),
         ("<origin xyz=\"0 0 0.0400\"/>", "<origin xyz=\"0 NaN 0.0400\"/>", "non-finite origin"),
         ("name=\"finger_c_joint_0\" type=\"revolute\"", "name=\"finger_c_joint_0\" type=\"floating\"", "finger_c_joint_0"),
         // The palm becomes a child of a fingertip: a cycle.
@@ -215,7 +220,17 @@ fn refinement_from_ground_truth_converges_where_it_starts() {
         let goals: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
         let effort = projection.dot(&Vector6::from_row_slice(&e.wrench));
         for aim in [Aim::Wrench(Vector6::from_row_slice(&e.target_wrench)), Aim::Joint { projection, effort }] {
-            let r = refine(&scene, &hand, palm_isometry(&e.palm_pose), e.joint_pos.clone(), &tips, &goals, e.friction, &aim, &RefineParams::default());
+            let r = refine(
+                &scene,
+                &hand,
+                palm_isometry(&e.palm_pose),
+                e.joint_pos.clone(),
+                &tips,
+                &goals,
+                e.friction,
+                &aim,
+                &RefineParams::default(),
+            );
             assert!(r.converged, "{aim:?}: did not converge: residual {:.2e}, fingertip error {:.2} mm", r.residual, r.contact_error * 1e3);
             for (f, n) in r.forces.iter().zip(&r.contact_normals) {
                 assert!(forces::in_cone(f, n, e.friction * (1.0 + 1e-6)), "a refined force leaves its cone");
@@ -251,7 +266,11 @@ fn refinement_never_returns_a_penetrating_pose() {
         for back in [0.0, 0.1, 0.3] {
             // Palm pushed back along its approach axis, turned and shifted at random.
             let approach = truth.rotation * hand.approach.into_inner();
-            let axis = Unit::new_normalize(nalgebra::Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
+            let axis = Unit::new_normalize(nalgebra::Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ));
             let turn = UnitQuaternion::from_axis_angle(&axis, rng.random_range(0.0..1.0));
             let start = Isometry3::from_parts(Translation3::from(truth.translation.vector - approach * back), turn * truth.rotation);
             let tips: Vec<usize> = e.fingertip_ids.iter().map(|&t| t as usize).collect();
@@ -260,7 +279,8 @@ fn refinement_never_returns_a_penetrating_pose() {
             let r = refine(&scene, &hand, start, hand.rest.clone(), &tips, &goals, e.friction, &Aim::Wrench(w), &RefineParams::default());
             converged += usize::from(r.converged);
             // Deterministic: the same inputs give the same pose, joints and forces, bit for bit.
-            let again = refine(&scene, &hand, start, hand.rest.clone(), &tips, &goals, e.friction, &Aim::Wrench(w), &RefineParams::default());
+            let again =
+                refine(&scene, &hand, start, hand.rest.clone(), &tips, &goals, e.friction, &Aim::Wrench(w), &RefineParams::default());
             assert!(again.palm_pose == r.palm_pose && again.q == r.q && again.forces == r.forces, "refinement is not deterministic");
             // Independent depth check over every collision sample of the returned pose.
             let world: Vec<Isometry3<f64>> = hand.poses(&r.q).into_iter().map(|p| r.palm_pose * p).collect();
@@ -329,7 +349,12 @@ fn a_corner_between_two_samples_is_judged_on_the_exact_geometry() {
         let scene = scene_of(&spike(gap.1 + Vector3::new(0.0, 0.0, poke)));
         let sampled = sampled_depth(&scene, &hand, &world);
         let exact = object_depth(&scene, &hand, &world, &all);
-        println!("spike {:.1} mm into the palm between samples: samples see {:.3} mm, exact {:.3} mm", poke * 1e3, sampled * 1e3, exact * 1e3);
+        println!(
+            "spike {:.1} mm into the palm between samples: samples see {:.3} mm, exact {:.3} mm",
+            poke * 1e3,
+            sampled * 1e3,
+            exact * 1e3
+        );
         assert!(sampled < 0.8e-3, "the samples should miss it (saw {:.3} mm)", sampled * 1e3);
         assert!((exact - poke).abs() < 1e-4, "exact depth {:.3} mm, true {:.3} mm", exact * 1e3, poke * 1e3);
     }
@@ -350,7 +375,10 @@ fn a_fingertip_pressed_into_a_face_is_measured_exactly() {
         let size = [0.2, 0.2, 0.1];
         let mesh = box_mesh(size);
         // The box's bottom face sits `press` below the top of the sphere.
-        let above = contactforge_stages::TriMesh::new(mesh.vertices.iter().map(|v| [v[0] + tip.x, v[1] + tip.y, v[2] + (tip.z + r - press) + size[2] / 2.0]).collect(), mesh.faces.clone());
+        let above = contactforge_stages::TriMesh::new(
+            mesh.vertices.iter().map(|v| [v[0] + tip.x, v[1] + tip.y, v[2] + (tip.z + r - press) + size[2] / 2.0]).collect(),
+            mesh.faces.clone(),
+        );
         let scene = scene_of(&above);
         let exact = object_depth(&scene, &hand, &world, &all);
         assert!((exact - press).abs() < 1e-4, "fingertip {:.2} mm into the face: exact {:.3} mm", press * 1e3, exact * 1e3);
@@ -378,8 +406,16 @@ fn obj(path: &std::path::Path) -> contactforge_stages::TriMesh {
     for line in text.lines() {
         let mut it = line.split_whitespace();
         match it.next() {
-            Some("v") => { let c: Vec<f64> = it.take(3).map(|x| x.parse().unwrap()).collect(); v.push([c[0], c[1], c[2]]); }
-            Some("f") => { let ids: Vec<u32> = it.map(|x| x.split('/').next().unwrap().parse::<u32>().unwrap() - 1).collect(); for k in 1..ids.len() - 1 { f.push([ids[0], ids[k], ids[k + 1]]); } }
+            Some("v") => {
+                let c: Vec<f64> = it.take(3).map(|x| x.parse().unwrap()).collect();
+                v.push([c[0], c[1], c[2]]);
+            }
+            Some("f") => {
+                let ids: Vec<u32> = it.map(|x| x.split('/').next().unwrap().parse::<u32>().unwrap() - 1).collect();
+                for k in 1..ids.len() - 1 {
+                    f.push([ids[0], ids[k], ids[k + 1]]);
+                }
+            }
             _ => {}
         }
     }
@@ -403,8 +439,22 @@ fn a_fingertip_inside_a_neighbouring_finger_hull_is_measured() {
     let geometry = geometry::from_urdf(&robot, &mut |f: &str| Ok(obj(&dir.join(f)))).unwrap();
     let hand = HandModel::build(&spec, robot, &geometry, 1).unwrap();
     let q = [
-        0.26637882730480256, 0.6643391365516661, 0.7058431541512137, 1.4414601819408583, -0.8060233170711101, 1.2596190862284158, 1.108746416645328, 0.43839959109287086,
-        0.11291236857194642, 1.7118975261072236, 0.6505068107915742, 0.1715324811300189, 0.58265402102117, 0.42373573035502854, 1.1876816257357186, 0.0211978543734557,
+        0.26637882730480256,
+        0.6643391365516661,
+        0.7058431541512137,
+        1.4414601819408583,
+        -0.8060233170711101,
+        1.2596190862284158,
+        1.108746416645328,
+        0.43839959109287086,
+        0.11291236857194642,
+        1.7118975261072236,
+        0.6505068107915742,
+        0.1715324811300189,
+        0.58265402102117,
+        0.42373573035502854,
+        1.1876816257357186,
+        0.0211978543734557,
     ];
     let poses = hand.poses(&q);
     let (a, b) = (hand.kin.link("index_tip").unwrap(), hand.kin.link("dip_2").unwrap());
@@ -412,7 +462,6 @@ fn a_fingertip_inside_a_neighbouring_finger_hull_is_measured() {
     assert!((depth - 6.62e-3).abs() < 3e-4, "overlap {:.2} mm, expected 6.62 mm", depth * 1e3);
     assert!(hand.self_collides(&poses));
 }
-
 
 #[test]
 fn a_wanted_contact_distribution_is_honoured_exactly() {
@@ -531,12 +580,25 @@ fn exact_depth_matches_a_dense_brute_force_on_thin_plates() {
         pts
     };
     for trial in 0..8 {
-        let rotation = nalgebra::UnitQuaternion::from_euler_angles(rng.random_range(-3.1..3.1), rng.random_range(-1.5..1.5), rng.random_range(-3.1..3.1));
+        let rotation = nalgebra::UnitQuaternion::from_euler_angles(
+            rng.random_range(-3.1..3.1),
+            rng.random_range(-1.5..1.5),
+            rng.random_range(-3.1..3.1),
+        );
         let dir = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.2..1.0)).normalize();
         let centre = tip + dir * (r + h.z - rng.random_range(0.3e-3..2.5e-3));
         let plate = nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(centre.coords), rotation);
         let base = box_mesh([2.0 * h.x, 2.0 * h.y, 2.0 * h.z]);
-        let mesh = contactforge_stages::TriMesh::new(base.vertices.iter().map(|v| { let p = plate * Point3::from(*v); [p.x, p.y, p.z] }).collect(), base.faces.clone());
+        let mesh = contactforge_stages::TriMesh::new(
+            base.vertices
+                .iter()
+                .map(|v| {
+                    let p = plate * Point3::from(*v);
+                    [p.x, p.y, p.z]
+                })
+                .collect(),
+            base.faces.clone(),
+        );
         let scene = scene_of(&mesh);
         let exact = object_depth(&scene, &hand, &world, &all);
         let mut truth: f64 = 0.0;

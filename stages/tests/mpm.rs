@@ -81,7 +81,10 @@ fn cantilever_error(grid: usize, h_cells: f64, length_cells: f64) -> f64 {
     run_for(&mut sim, 12.0 / omega);
     let deflection = rest_y - mean_tip_y(&sim);
     let error = (deflection - expected).abs() / expected;
-    println!("grid {grid} h {h_cells} L {length_cells}: tip deflection {deflection:.5} m, Euler-Bernoulli {expected:.5} m, error {:.1} %", 100.0 * error);
+    println!(
+        "grid {grid} h {h_cells} L {length_cells}: tip deflection {deflection:.5} m, Euler-Bernoulli {expected:.5} m, error {:.1} %",
+        100.0 * error
+    );
     error
 }
 

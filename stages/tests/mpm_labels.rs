@@ -5,7 +5,16 @@ use contactforge_stages::mpm::labels::{body, generate, rope_mesh, MpmParams};
 use contactforge_stages::mpm::{Material, Settings, Simulation, Vec3};
 
 fn small() -> MpmParams {
-    MpmParams { particles: 3000, examples: 4, materials: 2, points: 512, clusters: 24, horizon: 0.15, settle_time: 0.1, ..MpmParams::default() }
+    MpmParams {
+        particles: 3000,
+        examples: 4,
+        materials: 2,
+        points: 512,
+        clusters: 24,
+        horizon: 0.15,
+        settle_time: 0.1,
+        ..MpmParams::default()
+    }
 }
 
 #[test]
@@ -54,7 +63,11 @@ fn violent_push_ends_the_example_with_a_reason() {
     let b = body(&shapes::sphere(0.5), &params, 3).unwrap();
     let labels = generate(&b, &params, 2);
     assert_eq!(labels.failures.len(), 2, "{:?}", labels.failures);
-    assert!(labels.failures.iter().all(|(_, r)| r.contains("pushing") && (r.contains("cell per step") || r.contains("non-finite"))), "{:?}", labels.failures);
+    assert!(
+        labels.failures.iter().all(|(_, r)| r.contains("pushing") && (r.contains("cell per step") || r.contains("non-finite"))),
+        "{:?}",
+        labels.failures
+    );
 }
 
 #[test]

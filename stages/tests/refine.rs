@@ -110,7 +110,8 @@ fn physics_check_reproduces_the_label_motion() {
     let dt = 0.1;
     let motion: Motion = motion_from_wrench(&w, mass, &inertia, dt);
     let mut rng = seed::rng(3);
-    let points: Vec<Point3<f64>> = (0..500).map(|_| Point3::new(rng.random_range(-a..a), rng.random_range(-a..a), rng.random_range(-a..a))).collect();
+    let points: Vec<Point3<f64>> =
+        (0..500).map(|_| Point3::new(rng.random_range(-a..a), rng.random_range(-a..a), rng.random_range(-a..a))).collect();
     let target: Vec<Point3<f64>> = points.iter().map(|p| motion.apply(p)).collect();
     let ok = physics::check(&points, &target, mass, &inertia, &contacts, &forces, dt, 200, 1e-3);
     assert!(ok.success && ok.mean_error < 2e-4, "mean error {} m", ok.mean_error);

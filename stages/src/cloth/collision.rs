@@ -250,11 +250,8 @@ pub(crate) fn resolve_self_collisions(
 }
 
 fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cell: f64, thickness: f64) -> Vec<Contact> {
-    let tri_boxes: Vec<(V3, V3)> = mesh
-        .triangles
-        .iter()
-        .map(|t| swept_box(t.iter().flat_map(|&v| [start[v as usize], x[v as usize]]), thickness))
-        .collect();
+    let tri_boxes: Vec<(V3, V3)> =
+        mesh.triangles.iter().map(|t| swept_box(t.iter().flat_map(|&v| [start[v as usize], x[v as usize]]), thickness)).collect();
     let mut grid = SweptGrid::build(&tri_boxes, cell);
     let mut contacts = Vec::new();
     let mut candidates = Vec::new();
@@ -294,7 +291,11 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cel
             let side = if remembered {
                 before.signum()
             } else if interior {
-                if (x[v] - q).dot(&n) >= 0.0 { 1.0 } else { -1.0 }
+                if (x[v] - q).dot(&n) >= 0.0 {
+                    1.0
+                } else {
+                    -1.0
+                }
             } else {
                 continue;
             };
@@ -310,8 +311,7 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cel
     }
     // Edge pairs only act when closer than the thickness now, so their boxes are the current
     // positions padded by half of it (much tighter than swept boxes).
-    let edge_boxes: Vec<(V3, V3)> =
-        mesh.edges.iter().map(|e| swept_box(e.v.iter().map(|&v| x[v as usize]), 0.5 * thickness)).collect();
+    let edge_boxes: Vec<(V3, V3)> = mesh.edges.iter().map(|e| swept_box(e.v.iter().map(|&v| x[v as usize]), 0.5 * thickness)).collect();
     let mut grid = SweptGrid::build(&edge_boxes, cell);
     for (i, e) in mesh.edges.iter().enumerate() {
         grid.query(edge_boxes[i].0, edge_boxes[i].1, &mut candidates);

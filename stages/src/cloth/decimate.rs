@@ -54,8 +54,7 @@ struct State {
 
 impl State {
     fn neighbours(&self, v: u32) -> Vec<u32> {
-        let mut out: Vec<u32> =
-            self.vertex_faces[v as usize].iter().flat_map(|&f| self.faces[f as usize]).filter(|&w| w != v).collect();
+        let mut out: Vec<u32> = self.vertex_faces[v as usize].iter().flat_map(|&f| self.faces[f as usize]).filter(|&w| w != v).collect();
         out.sort_unstable();
         out.dedup();
         out
@@ -208,7 +207,12 @@ pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, mi
     let limit = min_edge * lengths.iter().sum::<f64>() / lengths.len().max(1) as f64;
     let short = |state: &State, u: u32, v: u32| -> Option<Candidate> {
         let len = (state.x[u as usize] - state.x[v as usize]).norm();
-        (len < limit).then(|| Candidate { cost: len, u: u.min(v), v: u.max(v), stamp: (state.version[u.min(v) as usize], state.version[u.max(v) as usize]) })
+        (len < limit).then(|| Candidate {
+            cost: len,
+            u: u.min(v),
+            v: u.max(v),
+            stamp: (state.version[u.min(v) as usize], state.version[u.max(v) as usize]),
+        })
     };
     let mut heap: BinaryHeap<Candidate> = BinaryHeap::new();
     for f in 0..state.faces.len() {
@@ -223,19 +227,13 @@ pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, mi
         }
     }
     collapse_all(&mut state, heap, usize::MAX, short);
-    let kept: Vec<[u32; 3]> =
-        state.faces.iter().zip(&state.alive).filter(|(_, &alive)| alive).map(|(t, _)| *t).collect();
+    let kept: Vec<[u32; 3]> = state.faces.iter().zip(&state.alive).filter(|(_, &alive)| alive).map(|(t, _)| *t).collect();
     super::mesh::compact(state.x, kept)
 }
 
 /// Collapses up to `budget` edges, cheapest first, skipping stale and unsafe candidates and
 /// pushing the edges around each merged vertex as `next` rates them.
-fn collapse_all(
-    state: &mut State,
-    mut heap: BinaryHeap<Candidate>,
-    budget: usize,
-    next: impl Fn(&State, u32, u32) -> Option<Candidate>,
-) {
+fn collapse_all(state: &mut State, mut heap: BinaryHeap<Candidate>, budget: usize, next: impl Fn(&State, u32, u32) -> Option<Candidate>) {
     let mut done = 0;
     while done < budget {
         let Some(c) = heap.pop() else { break };

@@ -47,15 +47,7 @@ impl Outline {
                 [-0.3, 0.05],
             ],
             // Waist at z = 0.5, legs down to z = -0.5 with a crotch at z = 0.05.
-            Outline::Trousers => vec![
-                [-0.32, -0.5],
-                [-0.06, -0.5],
-                [0.0, 0.05],
-                [0.06, -0.5],
-                [0.32, -0.5],
-                [0.26, 0.5],
-                [-0.26, 0.5],
-            ],
+            Outline::Trousers => vec![[-0.32, -0.5], [-0.06, -0.5], [0.0, 0.05], [0.06, -0.5], [0.32, -0.5], [0.26, 0.5], [-0.26, 0.5]],
         }
     }
 }
@@ -67,11 +59,7 @@ pub fn grid_sheet(width: f64, depth: f64, cells_x: usize, cells_z: usize) -> (Ve
     let mut vertices = Vec::new();
     for k in 0..=cells_z {
         for i in 0..=cells_x {
-            vertices.push(V3::new(
-                width * (i as f64 / cells_x as f64 - 0.5),
-                0.0,
-                depth * (k as f64 / cells_z as f64 - 0.5),
-            ));
+            vertices.push(V3::new(width * (i as f64 / cells_x as f64 - 0.5), 0.0, depth * (k as f64 / cells_z as f64 - 0.5)));
         }
     }
     let mut triangles = Vec::new();
@@ -138,8 +126,7 @@ pub fn outline_mesh(outline: Outline, size: f64, spacing: f64) -> (Vec<V3>, Vec<
             }
         }
     }
-    let vertices: Vec<V3> =
-        (0..rows * cols).map(|v| point(v / cols, v % cols)).map(|p| V3::new(p[0], 0.0, p[1])).collect();
+    let vertices: Vec<V3> = (0..rows * cols).map(|v| point(v / cols, v % cols)).map(|p| V3::new(p[0], 0.0, p[1])).collect();
     // Lattice triangles point so that their normal is -y; flip them to face up (+y).
     let triangles: Vec<[u32; 3]> = triangles.into_iter().map(|t| [t[0], t[2], t[1]]).collect();
     let triangles = drop_bowties(vertices.len(), triangles);
@@ -279,8 +266,11 @@ fn front_up(mesh: &ClothMesh) -> Vec<V3> {
     }
     let across = long.cross(&up).normalize();
     let long = up.cross(&across);
-    mesh.rest.iter().map(|p| {
-        let d = p - centre;
-        V3::new(d.dot(&long), d.dot(&up), d.dot(&across))
-    }).collect()
+    mesh.rest
+        .iter()
+        .map(|p| {
+            let d = p - centre;
+            V3::new(d.dot(&long), d.dot(&up), d.dot(&across))
+        })
+        .collect()
 }

@@ -99,7 +99,10 @@ impl ClothParams {
         }
         let s = &self.settings;
         if !(s.dt > 0.0 && s.dt <= 0.1 && s.iterations > 0 && s.thickness > 0.0 && s.tolerance > 0.0) {
-            return Err(format!("settings need 0 < dt <= 0.1, iterations >= 1, thickness > 0, tolerance > 0 (got dt {}, iterations {}, thickness {})", s.dt, s.iterations, s.thickness));
+            return Err(format!(
+                "settings need 0 < dt <= 0.1, iterations >= 1, thickness > 0, tolerance > 0 (got dt {}, iterations {}, thickness {})",
+                s.dt, s.iterations, s.thickness
+            ));
         }
         if !(self.settle_time > 0.0 && self.release_time >= 0.0 && self.rest_speed > 0.0 && self.heat_radius > 0.0) {
             return Err("settle_time, rest_speed and heat_radius must be positive, release_time >= 0".into());
@@ -324,13 +327,7 @@ impl Plan {
     }
 }
 
-fn plan_example(
-    garment: &Garment,
-    params: &ClothParams,
-    x: &[V3],
-    motion: Motion,
-    rng: &mut impl Rng,
-) -> (Vec<usize>, Plan) {
+fn plan_example(garment: &Garment, params: &ClothParams, x: &[V3], motion: Motion, rng: &mut impl Rng) -> (Vec<usize>, Plan) {
     let size = garment.size;
     let count = rng.random_range(params.grasps[0]..=params.grasps[1].max(params.grasps[0])).max(1);
     let uniform = |rng: &mut dyn rand::RngCore, r: [f64; 2]| r[0] + (r[1] - r[0]) * rng.random::<f64>();
@@ -369,9 +366,10 @@ fn plan_example(
                 .filter(|(d, _)| *d > 0.1 * size)
                 .collect();
             side.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-            let mut grasps: Vec<usize> = side.first().map(|s| vec![s.1]).unwrap_or_else(|| {
-                vec![(0..x.len()).max_by(|&i, &j| x[i].dot(&n).total_cmp(&x[j].dot(&n))).unwrap()]
-            });
+            let mut grasps: Vec<usize> = side
+                .first()
+                .map(|s| vec![s.1])
+                .unwrap_or_else(|| vec![(0..x.len()).max_by(|&i, &j| x[i].dot(&n).total_cmp(&x[j].dot(&n))).unwrap()]);
             if count > 1 {
                 if let Some(&(_, second)) = side.iter().find(|(_, k)| (x[*k] - x[grasps[0]]).norm() > 0.2 * size) {
                     grasps.push(second);
@@ -394,7 +392,11 @@ fn upper_layer(garment: &Garment, x: &[V3], tolerance: f64) -> Vec<usize> {
         *e = e.max(p.y);
     }
     let up: Vec<usize> = (0..x.len()).filter(|&i| x[i].y >= top[&key(&x[i])] - tolerance).collect();
-    if up.is_empty() { (0..x.len()).collect() } else { up }
+    if up.is_empty() {
+        (0..x.len()).collect()
+    } else {
+        up
+    }
 }
 
 fn run_example(
@@ -410,7 +412,11 @@ fn run_example(
     let (grasps, plan) = plan_example(garment, params, settled, motion, &mut rng);
     let speed = params.grasp_speed[0] + (params.grasp_speed[1] - params.grasp_speed[0]) * rng.random::<f64>();
     let path: f64 = (0..grasps.len())
-        .map(|k| (1..=64).map(|i| (plan.at(k, settled[grasps[k]], i as f64 / 64.0) - plan.at(k, settled[grasps[k]], (i - 1) as f64 / 64.0)).norm()).sum::<f64>())
+        .map(|k| {
+            (1..=64)
+                .map(|i| (plan.at(k, settled[grasps[k]], i as f64 / 64.0) - plan.at(k, settled[grasps[k]], (i - 1) as f64 / 64.0)).norm())
+                .sum::<f64>()
+        })
         .fold(0.0, f64::max);
     let move_time = (path / speed.max(1e-6)).max(0.3);
     let dt = params.settings.dt;
@@ -440,7 +446,8 @@ fn run_example(
     let grasp_points: Vec<u32> = grasps
         .iter()
         .map(|&v| {
-            (0..initial.len()).min_by(|&i, &j| (initial[i] - settled[v]).norm().total_cmp(&(initial[j] - settled[v]).norm())).unwrap() as u32
+            (0..initial.len()).min_by(|&i, &j| (initial[i] - settled[v]).norm().total_cmp(&(initial[j] - settled[v]).norm())).unwrap()
+                as u32
         })
         .collect();
     let grasp_motion: Vec<V3> = grasps.iter().enumerate().map(|(k, _)| released[k] - starts[k]).collect();

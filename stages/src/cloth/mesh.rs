@@ -54,8 +54,7 @@ impl ClothMesh {
                 return Err(ClothMeshError::BadIndex(t, v, vertices.len()));
             }
         }
-        let triangles: Vec<[u32; 3]> =
-            triangles.into_iter().filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2]).collect();
+        let triangles: Vec<[u32; 3]> = triangles.into_iter().filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2]).collect();
         if triangles.is_empty() {
             return Err(ClothMeshError::Empty);
         }
@@ -98,9 +97,7 @@ impl ClothMesh {
             .iter()
             .filter(|e| !e.is_boundary())
             .map(|e| {
-                let opposite = |f: u32| {
-                    *self.triangles[f as usize].iter().find(|&&v| v != e.v[0] && v != e.v[1]).unwrap()
-                };
+                let opposite = |f: u32| *self.triangles[f as usize].iter().find(|&&v| v != e.v[0] && v != e.v[1]).unwrap();
                 [e.v[0], e.v[1], opposite(e.faces[0]), opposite(e.faces[1])]
             })
             .collect()
@@ -147,12 +144,10 @@ pub fn largest_component(vertices: &[V3], triangles: &[[u32; 3]]) -> (Vec<V3>, V
         *count.entry(root).or_default() += 1;
         first.entry(root).or_insert(i);
     }
-    let Some(best) = count.iter().max_by(|a, b| a.1.cmp(b.1).then(first[b.0].cmp(&first[a.0]))).map(|(&r, _)| r)
-    else {
+    let Some(best) = count.iter().max_by(|a, b| a.1.cmp(b.1).then(first[b.0].cmp(&first[a.0]))).map(|(&r, _)| r) else {
         return (Vec::new(), Vec::new());
     };
-    let kept: Vec<[u32; 3]> =
-        triangles.iter().copied().filter(|t| find(&mut parent, t[0] as usize) == best).collect();
+    let kept: Vec<[u32; 3]> = triangles.iter().copied().filter(|t| find(&mut parent, t[0] as usize) == best).collect();
     compact(vertices.to_vec(), kept)
 }
 

@@ -147,13 +147,8 @@ impl PdSystem {
         };
         let (col_ptr, row_idx, values) = assemble(n, &inertia, &stretch, &bend);
         let symbolic_matrix = SymbolicSparseColMat::new_checked(n, n, col_ptr.clone(), None, row_idx.clone());
-        let symbolic = factorize_symbolic_cholesky(
-            symbolic_matrix.as_ref(),
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            Default::default(),
-        )
-        .expect("symbolic Cholesky of the cloth matrix");
+        let symbolic = factorize_symbolic_cholesky(symbolic_matrix.as_ref(), Side::Upper, SymmetricOrdering::Amd, Default::default())
+            .expect("symbolic Cholesky of the cloth matrix");
         let scratch = MemBuffer::new(
             symbolic
                 .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
@@ -310,12 +305,7 @@ impl PdSystem {
 
 /// Sums `M/dt² + Σ w cᵀc` into the upper triangle, entries in a fixed order (sorted triplets),
 /// so the matrix — and every solve — is the same bytes on every run.
-fn assemble(
-    n: usize,
-    inertia: &[f64],
-    stretch: &[StretchElement],
-    bend: &[BendElement],
-) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+fn assemble(n: usize, inertia: &[f64], stretch: &[StretchElement], bend: &[BendElement]) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
     let mut triplets: Vec<(usize, usize, f64)> = Vec::with_capacity(n + stretch.len() * 12 + bend.len() * 20);
     for (i, m) in inertia.iter().enumerate() {
         triplets.push((i, i, *m));
@@ -358,4 +348,3 @@ fn assemble(
     }
     (col_ptr, row_idx, values)
 }
-

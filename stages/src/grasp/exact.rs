@@ -129,8 +129,13 @@ fn element_depth(scene: &Scene, solid: &Solid3, w: &Isometry3<f64>, stop: f64) -
             }
         }
     }
-    let into_object = best_starts(&mut hand_points).into_iter().map(|start| ascend_hand_surface(scene, solid, w, start)).fold(0.0, f64::max);
-    let into_hand = best_starts(&mut object_points).into_iter().filter(|s| s.0 > 0.0).map(|start| ascend_object_surface(scene, solid, w, start)).fold(0.0, f64::max);
+    let into_object =
+        best_starts(&mut hand_points).into_iter().map(|start| ascend_hand_surface(scene, solid, w, start)).fold(0.0, f64::max);
+    let into_hand = best_starts(&mut object_points)
+        .into_iter()
+        .filter(|s| s.0 > 0.0)
+        .map(|start| ascend_object_surface(scene, solid, w, start))
+        .fold(0.0, f64::max);
     into_object.max(into_hand)
 }
 

@@ -43,10 +43,7 @@ pub fn geodesic(graph: &[Vec<(u32, f64)>], source: usize) -> Vec<f64> {
 
 /// Per-contact Gaussian weights exp(-g^2 / 2 sigma^2), one row per contact.
 pub fn contact_weights(graph: &[Vec<(u32, f64)>], contacts: &[usize], sigma: f64) -> Vec<Vec<f32>> {
-    contacts
-        .iter()
-        .map(|&c| geodesic(graph, c).iter().map(|g| (-(g * g) / (2.0 * sigma * sigma)).exp() as f32).collect())
-        .collect()
+    contacts.iter().map(|&c| geodesic(graph, c).iter().map(|g| (-(g * g) / (2.0 * sigma * sigma)).exp() as f32).collect()).collect()
 }
 
 /// Heatmap: the strongest contact weight at each point (1 at the contacts).

@@ -11,8 +11,8 @@ pub mod palm;
 pub mod scene;
 pub mod workspace;
 
-use crate::hand::ik::{self, IkParams};
 use crate::articulated;
+use crate::hand::ik::{self, IkParams};
 use crate::hand::spec::PalmSampling;
 use crate::hand::HandModel;
 use crate::seed;
@@ -341,11 +341,26 @@ impl<'a> HandContext<'a> {
     pub fn new(hand: &'a HandModel, params: &LabelParams) -> HandContext<'a> {
         let seed_value = seed::derive(hand.seed, &["workspace"]);
         let link_vars: Vec<Vec<usize>> = (0..hand.kin.links.len()).map(|l| hand.kin.variables_of(l)).collect();
-        let group_links: Vec<Vec<usize>> = hand.groups.iter().map(|g| (0..link_vars.len()).filter(|&l| link_vars[l].iter().any(|v| g.vars.contains(v))).collect()).collect();
+        let group_links: Vec<Vec<usize>> = hand
+            .groups
+            .iter()
+            .map(|g| (0..link_vars.len()).filter(|&l| link_vars[l].iter().any(|v| g.vars.contains(v))).collect())
+            .collect();
         let palm_links = (0..link_vars.len()).filter(|&l| link_vars[l].is_empty()).collect();
-        let group_spheres: Vec<Vec<usize>> = hand.groups.iter().map(|g| (0..hand.spheres.len()).filter(|&s| link_vars[hand.spheres[s].link].iter().any(|v| g.vars.contains(v))).collect()).collect();
+        let group_spheres: Vec<Vec<usize>> = hand
+            .groups
+            .iter()
+            .map(|g| (0..hand.spheres.len()).filter(|&s| link_vars[hand.spheres[s].link].iter().any(|v| g.vars.contains(v))).collect())
+            .collect();
         let group_moves = group_links.iter().map(|own: &Vec<usize>| (0..link_vars.len()).map(|l| own.contains(&l)).collect()).collect();
-        HandContext { hand, workspace: Workspace::new(hand, params.workspace_samples, seed_value), group_links, group_spheres, group_moves, palm_links }
+        HandContext {
+            hand,
+            workspace: Workspace::new(hand, params.workspace_samples, seed_value),
+            group_links,
+            group_spheres,
+            group_moves,
+            palm_links,
+        }
     }
 }
 
@@ -418,7 +433,15 @@ const IDLE_CLEARANCE: f64 = 1e-5;
 /// Where an idle finger group goes: its rest values, else opened towards its lower or its upper
 /// limits (25, 50, 75 and 100 % of the way), the first that keeps every link of the group out of
 /// the object and out of every other link. `None` when none does.
-fn idle_configuration(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm_pose: &Isometry3<f64>, q: &[f64], tol: f64) -> Option<Vec<f64>> {
+fn idle_configuration(
+    scene: &Scene,
+    hand: &HandModel,
+    ctx: &HandContext,
+    g: usize,
+    palm_pose: &Isometry3<f64>,
+    q: &[f64],
+    tol: f64,
+) -> Option<Vec<f64>> {
     let group = &hand.groups[g];
     let mut tries = vec![hand.rest.clone()];
     for t in [0.25, 0.5, 0.75, 1.0] {
@@ -453,7 +476,14 @@ fn idle_clear(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm
 }
 
 /// One palm pose and its fingers; `want` asks for exactly that many contacts.
-fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, want: Option<usize>, rng: &mut impl Rng, stats: &mut Stats) -> Option<Grasp> {
+fn attempt(
+    scene: &Scene,
+    ctx: &HandContext,
+    params: &LabelParams,
+    want: Option<usize>,
+    rng: &mut impl Rng,
+    stats: &mut Stats,
+) -> Option<Grasp> {
     let hand = ctx.hand;
     let tol = params.penetration_tolerance;
 
@@ -585,8 +615,10 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, want: Option<
             }
             tried += 1;
             let inverse = palm_pose.inverse();
-            let local: Vec<ik::Target> =
-                targets.iter().map(|&(tip, i, t)| ik::Target { tip, point: inverse * t, normal: Some(inverse * scene.normals[i]) }).collect();
+            let local: Vec<ik::Target> = targets
+                .iter()
+                .map(|&(tip, i, t)| ik::Target { tip, point: inverse * t, normal: Some(inverse * scene.normals[i]) })
+                .collect();
             let shift_limit = if contacts.is_empty() { params.palm_shift } else { 0.0 };
             let sol = ik::solve_with_shift(hand, &group.vars, &local, &q0, shift_limit, &params.ik, rng);
             stats.ik_calls += 1;
@@ -662,7 +694,8 @@ fn attempt(scene: &Scene, ctx: &HandContext, params: &LabelParams, want: Option<
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
     // The judge: exact geometry both ways (the samples above only pre-filtered).
     let sampled = links_depth(scene, hand, &world, &all_links);
-    let penetration = if params.sampled_judge_only { sampled } else { sampled.max(exact::depth_up_to(scene, hand, &world, &all_links, tol)) };
+    let penetration =
+        if params.sampled_judge_only { sampled } else { sampled.max(exact::depth_up_to(scene, hand, &world, &all_links, tol)) };
     if penetration > tol {
         stats.finger_penetration += 1;
         return None;

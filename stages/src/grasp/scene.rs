@@ -34,12 +34,22 @@ pub struct Scene {
 pub const GRAPH_NEIGHBOURS: usize = 8;
 
 impl Scene {
-    pub fn new(mesh: &TriMesh, points: &[Vec3], normals: &[Vec3], regions: &[u16], mass: f64, inertia: [[f64; 3]; 3], grid_cell: f64) -> Result<Scene, String> {
+    pub fn new(
+        mesh: &TriMesh,
+        points: &[Vec3],
+        normals: &[Vec3],
+        regions: &[u16],
+        mass: f64,
+        inertia: [[f64; 3]; 3],
+        grid_cell: f64,
+    ) -> Result<Scene, String> {
         let vertices: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
-        let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED).map_err(|e| format!("object mesh unusable for distance queries: {e:?}"))?;
+        let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED)
+            .map_err(|e| format!("object mesh unusable for distance queries: {e:?}"))?;
         let (lo, hi) = mesh.bounds().ok_or("empty object mesh")?;
         let points: Vec<Point3<f64>> = points.iter().map(|p| Point3::from(*p)).collect();
-        let (clo, chi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+        let (clo, chi) =
+            points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
         let extent = (chi - clo).max();
         let grid = PointGrid::new(&points, grid_cell);
         let graph = knn_graph(&points, GRAPH_NEIGHBOURS);
@@ -155,7 +165,8 @@ struct PointGrid {
 
 impl PointGrid {
     fn new(points: &[Point3<f64>], cell: f64) -> PointGrid {
-        let (lo, hi) = points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
+        let (lo, hi) =
+            points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
         let origin = lo - Vector3::repeat(cell);
         let dims = [0, 1, 2].map(|k| ((hi[k] - origin[k]) / cell).floor() as i64 + 2);
         let mut grid = PointGrid { cell, origin, dims, start: Vec::new(), ids: Vec::new() };

@@ -38,7 +38,11 @@ impl Workspace {
                         }
                         let poses = hand.poses(&q);
                         let tips = group.tips.iter().map(|&t| hand.tip_position(&poses, t)).collect();
-                        let pads = group.tips.iter().map(|&t| hand.tips[t].pad.map(|(n, _)| poses[hand.tips[t].link].rotation * n.into_inner())).collect();
+                        let pads = group
+                            .tips
+                            .iter()
+                            .map(|&t| hand.tips[t].pad.map(|(n, _)| poses[hand.tips[t].link].rotation * n.into_inner()))
+                            .collect();
                         Sample { q, tips, pads }
                     })
                     .collect()

@@ -11,8 +11,8 @@
 use super::model::Kinematics;
 use crate::seed;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use parry3d::math::{Pose, Vector as PVec};
 use parry3d::bounding_volume::BoundingVolume;
+use parry3d::math::{Pose, Vector as PVec};
 use parry3d::shape::SharedShape;
 use rand::Rng;
 
@@ -23,13 +23,22 @@ pub enum Solid {
     Box([f64; 3]),
     Sphere(f64),
     /// Along z, centred at the origin.
-    Cylinder { radius: f64, length: f64 },
+    Cylinder {
+        radius: f64,
+        length: f64,
+    },
     /// Along z, `length` between the cap centres.
-    Capsule { radius: f64, length: f64 },
+    Capsule {
+        radius: f64,
+        length: f64,
+    },
     /// A mesh element (URDF scale applied). Link against link it is checked as its convex
     /// hull; against the object, points inside it are judged on the mesh itself when it is a
     /// closed, consistently oriented surface, else on the hull (which contains it).
-    Mesh { vertices: Vec<[f64; 3]>, faces: Vec<[u32; 3]> },
+    Mesh {
+        vertices: Vec<[f64; 3]>,
+        faces: Vec<[u32; 3]>,
+    },
 }
 
 /// A collision element placed on its link.
@@ -207,7 +216,11 @@ impl Axes {
             return Axes {
                 normals: poly.faces().iter().map(|f| v(f.normal).coords).collect(),
                 vertices: pts.iter().map(|p| v(*p).coords).collect(),
-                edges: poly.edges().iter().map(|e| (v(pts[e.vertices[0] as usize]), v(pts[e.vertices[1] as usize]), v(e.dir).coords)).collect(),
+                edges: poly
+                    .edges()
+                    .iter()
+                    .map(|e| (v(pts[e.vertices[0] as usize]), v(pts[e.vertices[1] as usize]), v(e.dir).coords))
+                    .collect(),
             };
         }
         if let Some(cuboid) = shape.as_cuboid() {
@@ -229,11 +242,19 @@ impl Axes {
         }
         if let Some(c) = shape.as_cylinder() {
             let h = c.half_height as f64;
-            return Axes { normals: vec![Vector3::y()], vertices: Vec::new(), edges: vec![(Point3::new(0.0, -h, 0.0), Point3::new(0.0, h, 0.0), Vector3::y())] };
+            return Axes {
+                normals: vec![Vector3::y()],
+                vertices: Vec::new(),
+                edges: vec![(Point3::new(0.0, -h, 0.0), Point3::new(0.0, h, 0.0), Vector3::y())],
+            };
         }
         if let Some(c) = shape.as_capsule() {
             let (a, b) = (v(c.segment.a), v(c.segment.b));
-            return Axes { normals: Vec::new(), vertices: Vec::new(), edges: (b - a).try_normalize(1e-12).map(|d| vec![(a, b, d)]).unwrap_or_default() };
+            return Axes {
+                normals: Vec::new(),
+                vertices: Vec::new(),
+                edges: (b - a).try_normalize(1e-12).map(|d| vec![(a, b, d)]).unwrap_or_default(),
+            };
         }
         Axes::default()
     }
@@ -261,7 +282,22 @@ impl Clone for LinkCollision {
     fn clone(&self) -> Self {
         LinkCollision {
             elements: self.elements.clone(),
-            placed: self.placed.iter().map(|p| Placed { link: p.link, query: p.query.clone(), inside: p.inside.clone(), surface: p.surface.clone(), probes: p.probes.clone(), cells: p.cells.clone(), local: p.local, shape: p.shape.clone(), bound: p.bound, axes: p.axes.clone() }).collect(),
+            placed: self
+                .placed
+                .iter()
+                .map(|p| Placed {
+                    link: p.link,
+                    query: p.query.clone(),
+                    inside: p.inside.clone(),
+                    surface: p.surface.clone(),
+                    probes: p.probes.clone(),
+                    cells: p.cells.clone(),
+                    local: p.local,
+                    shape: p.shape.clone(),
+                    bound: p.bound,
+                    axes: p.axes.clone(),
+                })
+                .collect(),
             by_link: self.by_link.clone(),
             checked: self.checked.clone(),
             allowed: self.allowed.clone(),
@@ -269,21 +305,32 @@ impl Clone for LinkCollision {
     }
 }
 
-
 pub fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.quaternion();
-    Pose::from_parts(PVec::new(t.x as f32, t.y as f32, t.z as f32), parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize())
+    Pose::from_parts(
+        PVec::new(t.x as f32, t.y as f32, t.z as f32),
+        parry3d::math::Rot3::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
 }
 
 /// The parry shape of a solid, its frame relative to the element frame, and a bounding radius.
 fn shape_of(solid: &Solid) -> Result<(SharedShape, Isometry3<f64>, f64), String> {
-    let y_to_z = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2));
+    let y_to_z =
+        Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2));
     Ok(match solid {
-        Solid::Box(s) => (SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0), Isometry3::identity(), 0.5 * Vector3::from(*s).norm()),
+        Solid::Box(s) => (
+            SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
+            Isometry3::identity(),
+            0.5 * Vector3::from(*s).norm(),
+        ),
         Solid::Sphere(r) => (SharedShape::ball(*r as f32), Isometry3::identity(), *r),
-        Solid::Cylinder { radius, length } => (SharedShape::cylinder(*length as f32 / 2.0, *radius as f32), y_to_z, radius.hypot(length / 2.0)),
-        Solid::Capsule { radius, length } => (SharedShape::capsule_z(*length as f32 / 2.0, *radius as f32), Isometry3::identity(), radius + length / 2.0),
+        Solid::Cylinder { radius, length } => {
+            (SharedShape::cylinder(*length as f32 / 2.0, *radius as f32), y_to_z, radius.hypot(length / 2.0))
+        }
+        Solid::Capsule { radius, length } => {
+            (SharedShape::capsule_z(*length as f32 / 2.0, *radius as f32), Isometry3::identity(), radius + length / 2.0)
+        }
         Solid::Mesh { vertices: v, .. } => {
             let pts: Vec<PVec> = v.iter().map(|p| PVec::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
             let shape = SharedShape::convex_hull(&pts).ok_or_else(|| "mesh has no 3D convex hull (flat or degenerate)".to_string())?;
@@ -322,10 +369,18 @@ impl LinkCollision {
         let mut placed = Vec::new();
         let mut by_link = vec![Vec::new(); kin.links.len()];
         for (i, e) in elements.iter().enumerate() {
-            let (shape, frame, bound) = shape_of(&e.solid).map_err(|why| format!("collision element {i} of link `{}`: {why}", kin.links[e.link].name))?;
+            let (shape, frame, bound) =
+                shape_of(&e.solid).map_err(|why| format!("collision element {i} of link `{}`: {why}", kin.links[e.link].name))?;
             by_link[e.link].push(placed.len());
             let to_shape = frame.inverse();
-            let mut probes: Vec<PVec> = e.probes.iter().map(|p| { let q = to_shape * nalgebra::Point3::from(*p); PVec::new(q.x as f32, q.y as f32, q.z as f32) }).collect();
+            let mut probes: Vec<PVec> = e
+                .probes
+                .iter()
+                .map(|p| {
+                    let q = to_shape * nalgebra::Point3::from(*p);
+                    PVec::new(q.x as f32, q.y as f32, q.z as f32)
+                })
+                .collect();
             let mut hull_surface = None;
             let query = match shape.as_convex_polyhedron() {
                 Some(poly) => {
@@ -364,7 +419,11 @@ impl LinkCollision {
         let body = rigid_bodies(kin);
         let adjacent = |a: usize, b: usize| {
             body[a] == body[b]
-                || kin.joints.iter().any(|j| j.kind != super::model::JointKind::Fixed && ((body[j.parent] == body[a] && body[j.child] == body[b]) || (body[j.parent] == body[b] && body[j.child] == body[a])))
+                || kin.joints.iter().any(|j| {
+                    j.kind != super::model::JointKind::Fixed
+                        && ((body[j.parent] == body[a] && body[j.child] == body[b])
+                            || (body[j.parent] == body[b] && body[j.child] == body[a]))
+                })
         };
         let links: Vec<usize> = (0..kin.links.len()).filter(|&l| !self.by_link[l].is_empty()).collect();
         let mut candidates = Vec::new();
@@ -592,7 +651,9 @@ fn separation_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Pl
         p.axes
             .edges
             .iter()
-            .filter(|(s, e, _)| !hull || [w * s, w * e].iter().any(|q| both.contains_local_point(PVec::new(q.x as f32, q.y as f32, q.z as f32))))
+            .filter(|(s, e, _)| {
+                !hull || [w * s, w * e].iter().any(|q| both.contains_local_point(PVec::new(q.x as f32, q.y as f32, q.z as f32)))
+            })
             .map(|(_, _, d)| w.rotation * d)
             .collect()
     };
@@ -663,5 +724,3 @@ fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
     }
     body
 }
-
-

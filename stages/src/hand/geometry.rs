@@ -1,8 +1,8 @@
 //! Every link's visual and collision geometry as meshes in the link frame. Primitives are
 //! meshed here; mesh files come from the caller's loader, which owns file access.
 
-use super::model::pose;
 use super::collision::Solid;
+use super::model::pose;
 use super::{shapes, HandGeometry, LinkMesh, LinkSolid};
 use crate::mesh::TriMesh;
 use anyhow::Context;
@@ -15,9 +15,19 @@ pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> anyhow::Resul
     for link in &robot.links {
         let mut place = |kind: &str, origin: &urdf_rs::Pose, geometry: &urdf_rs::Geometry| -> anyhow::Result<LinkMesh> {
             let mesh = geometry_mesh(geometry, load).with_context(|| format!("{kind} geometry of link `{}`", link.name))?;
-            anyhow::ensure!(origin.xyz.iter().chain(origin.rpy.iter()).all(|x| x.is_finite()), "{kind} origin of link `{}` is not finite", link.name);
+            anyhow::ensure!(
+                origin.xyz.iter().chain(origin.rpy.iter()).all(|x| x.is_finite()),
+                "{kind} origin of link `{}` is not finite",
+                link.name
+            );
             let iso = pose(origin.xyz.0, origin.rpy.0);
-            Ok(LinkMesh { link: link.name.clone(), mesh: mesh.transformed(|v| { let p = iso * Point3::from(v); [p.x, p.y, p.z] }) })
+            Ok(LinkMesh {
+                link: link.name.clone(),
+                mesh: mesh.transformed(|v| {
+                    let p = iso * Point3::from(v);
+                    [p.x, p.y, p.z]
+                }),
+            })
         };
         for v in &link.visual {
             out.visual.push(place("visual", &v.origin, &v.geometry)?);
@@ -34,7 +44,15 @@ pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> anyhow::Resul
                 urdf_rs::Geometry::Cylinder { radius, length } => Solid::Cylinder { radius: *radius, length: *length },
                 urdf_rs::Geometry::Capsule { radius, length } => Solid::Capsule { radius: *radius, length: *length },
                 urdf_rs::Geometry::Mesh { .. } => Solid::Mesh {
-                    vertices: placed.mesh.vertices.iter().map(|v| { let p = inverse * Point3::from(*v); [p.x, p.y, p.z] }).collect(),
+                    vertices: placed
+                        .mesh
+                        .vertices
+                        .iter()
+                        .map(|v| {
+                            let p = inverse * Point3::from(*v);
+                            [p.x, p.y, p.z]
+                        })
+                        .collect(),
                     faces: placed.mesh.faces.clone(),
                 },
             };

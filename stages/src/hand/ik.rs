@@ -51,14 +51,29 @@ pub struct Target {
 }
 
 /// Move the variables `vars` of `q` so that each `(tip, target)` (palm frame) is reached.
-pub fn solve(hand: &HandModel, vars: &[usize], targets: &[(usize, Point3<f64>)], q0: &[f64], params: &IkParams, rng: &mut impl Rng) -> IkSolution {
+pub fn solve(
+    hand: &HandModel,
+    vars: &[usize],
+    targets: &[(usize, Point3<f64>)],
+    q0: &[f64],
+    params: &IkParams,
+    rng: &mut impl Rng,
+) -> IkSolution {
     let targets: Vec<Target> = targets.iter().map(|&(tip, point)| Target { tip, point, normal: None }).collect();
     solve_with_shift(hand, vars, &targets, q0, 0.0, params, rng)
 }
 
 /// Like [`solve`], but the palm may also translate by up to `shift_limit` (m): low-DOF hands
 /// (a parallel gripper moves its tips along a line) then reach points their fingers alone miss.
-pub fn solve_with_shift(hand: &HandModel, vars: &[usize], targets: &[Target], q0: &[f64], shift_limit: f64, params: &IkParams, rng: &mut impl Rng) -> IkSolution {
+pub fn solve_with_shift(
+    hand: &HandModel,
+    vars: &[usize],
+    targets: &[Target],
+    q0: &[f64],
+    shift_limit: f64,
+    params: &IkParams,
+    rng: &mut impl Rng,
+) -> IkSolution {
     let descend = |q: Vec<f64>| descend(hand, vars, targets, q, shift_limit, params);
     let mut best = descend(q0.to_vec());
     let mut iterations = best.iterations;
@@ -116,7 +131,8 @@ fn descend(hand: &HandModel, vars: &[usize], targets: &[Target], mut q: Vec<f64>
             hand.kin.add_point_jacobian(&poses, t.link, &(poses[t.link] * t.offset), &mut full, 3 * k);
         }
         // A palm shift moves every tip by the same vector: identity columns.
-        let mut jac = DMatrix::from_fn(m, columns, |r, c| if c < vars.len() { full[(r, vars[c])] } else { f64::from(r % 3 == c - vars.len()) });
+        let mut jac =
+            DMatrix::from_fn(m, columns, |r, c| if c < vars.len() { full[(r, vars[c])] } else { f64::from(r % 3 == c - vars.len()) });
         for (k, w) in weights.iter().enumerate() {
             let block = w * jac.rows(3 * k, 3);
             jac.rows_mut(3 * k, 3).copy_from(&block);

@@ -14,7 +14,9 @@ impl Kinematics {
                 let x = d.multiplier * q[d.var] + d.offset;
                 local *= match joint.kind {
                     JointKind::Revolute => Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&joint.axis, x)),
-                    JointKind::Prismatic => Isometry3::from_parts(Translation3::from(joint.axis.into_inner() * x), UnitQuaternion::identity()),
+                    JointKind::Prismatic => {
+                        Isometry3::from_parts(Translation3::from(joint.axis.into_inner() * x), UnitQuaternion::identity())
+                    }
                     JointKind::Fixed => Isometry3::identity(),
                 };
             }

@@ -113,14 +113,21 @@ impl HandModel {
     pub fn build(spec: &HandSpec, mut robot: urdf_rs::Robot, geometry: &HandGeometry, seed_value: u64) -> Result<HandModel, HandError> {
         spec.check().map_err(HandError)?;
         for c in &spec.couplings {
-            let joint = robot.joints.iter_mut().find(|j| j.name == c.joint).ok_or_else(|| HandError(format!("at `couplings`: joint `{}` is not in the URDF", c.joint)))?;
+            let joint = robot
+                .joints
+                .iter_mut()
+                .find(|j| j.name == c.joint)
+                .ok_or_else(|| HandError(format!("at `couplings`: joint `{}` is not in the URDF", c.joint)))?;
             joint.mimic = Some(urdf_rs::Mimic { joint: c.follows.clone(), multiplier: Some(c.multiplier), offset: Some(c.offset) });
         }
         let kin = Kinematics::from_urdf(&robot).map_err(|e| HandError(e.0))?;
         let link = |name: &str, key: &str| kin.link(name).ok_or_else(|| HandError(format!("at `{key}`: link `{name}` is not in the URDF")));
         let palm = link(&spec.palm_link, "palm_link")?;
         if !kin.variables_of(palm).is_empty() {
-            return Err(HandError(format!("at `palm_link`: link `{}` moves with the joints; the palm must be fixed to the URDF root", spec.palm_link)));
+            return Err(HandError(format!(
+                "at `palm_link`: link `{}` moves with the joints; the palm must be fixed to the URDF root",
+                spec.palm_link
+            )));
         }
         let tips = spec
             .fingertips
@@ -129,7 +136,8 @@ impl HandModel {
             .map(|(i, t)| {
                 let pad = match t.normal {
                     Some(n) => Some((
-                        Unit::try_new(Vector3::from(n), 1e-9).ok_or_else(|| HandError(format!("at `fingertips[{i}].normal`: must be a non-zero direction")))?,
+                        Unit::try_new(Vector3::from(n), 1e-9)
+                            .ok_or_else(|| HandError(format!("at `fingertips[{i}].normal`: must be a non-zero direction")))?,
                         t.normal_cone_deg.to_radians().cos(),
                     )),
                     None => None,
@@ -145,13 +153,22 @@ impl HandModel {
         let mut warnings = Vec::new();
         let mut rest = kin.mid_pose();
         for (name, value) in &spec.rest {
-            let v = kin.variables.iter().position(|v| &v.name == name).ok_or_else(|| HandError(format!("at `rest.{name}`: not an actuated joint of the URDF")))?;
+            let v = kin
+                .variables
+                .iter()
+                .position(|v| &v.name == name)
+                .ok_or_else(|| HandError(format!("at `rest.{name}`: not an actuated joint of the URDF")))?;
             let var = &kin.variables[v];
             if !value.is_finite() {
                 return Err(HandError(format!("at `rest.{name}`: must be finite (got {value})")));
             }
             if *value < var.lower || *value > var.upper {
-                warnings.push(format!("at `rest.{name}`: {value} is outside the joint's limits [{}, {}]; clamped to {}", var.lower, var.upper, value.clamp(var.lower, var.upper)));
+                warnings.push(format!(
+                    "at `rest.{name}`: {value} is outside the joint's limits [{}, {}]; clamped to {}",
+                    var.lower,
+                    var.upper,
+                    value.clamp(var.lower, var.upper)
+                ));
             }
             rest[v] = *value;
         }
@@ -174,7 +191,8 @@ impl HandModel {
                 Ok(collision::Element { link, origin: s.origin, solid: s.solid.clone(), probes })
             })
             .collect::<Result<Vec<_>, HandError>>()?;
-        let exact = collision::LinkCollision::new(&kin, elements, &rest, seed::derive(seed_value, &["hand", &spec.name, "matrix"])).map_err(HandError)?;
+        let exact = collision::LinkCollision::new(&kin, elements, &rest, seed::derive(seed_value, &["hand", &spec.name, "matrix"]))
+            .map_err(HandError)?;
 
         let mut rng = seed::rng(seed::derive(seed_value, &["hand", &spec.name, "collision"]));
         let areas: Vec<f64> = geometry.collision.iter().map(|m| m.mesh.surface_area()).collect();
@@ -182,7 +200,8 @@ impl HandModel {
         let mut link_points = vec![Vec::new(); kin.links.len()];
         for (m, area) in geometry.collision.iter().zip(&areas) {
             let count = ((spec.collision_points as f64 * area / total_area.max(1e-300)).round() as usize).max(8);
-            let cloud = surface::sample(&m.mesh, &CloudParams { points: count, oversampling: 4, regions: 1, inward_step_m: 0.0 }, rng.random());
+            let cloud =
+                surface::sample(&m.mesh, &CloudParams { points: count, oversampling: 4, regions: 1, inward_step_m: 0.0 }, rng.random());
             link_points[link_index(&kin, m)?].extend(cloud.points.iter().map(|p| Point3::from(*p)));
         }
         let spheres = fit_spheres(&link_points, spec.spheres_per_link, rng.random());
@@ -228,7 +247,10 @@ impl HandModel {
         for m in source {
             let pose = poses[link_index(&hand.kin, m)?];
             let base = merged.vertices.len() as u32;
-            merged.vertices.extend(m.mesh.vertices.iter().map(|v| { let p = pose * Point3::from(*v); [p.x, p.y, p.z] }));
+            merged.vertices.extend(m.mesh.vertices.iter().map(|v| {
+                let p = pose * Point3::from(*v);
+                [p.x, p.y, p.z]
+            }));
             merged.faces.extend(m.mesh.faces.iter().map(|f| f.map(|i| i + base)));
         }
         if merged.faces.is_empty() {
@@ -273,12 +295,13 @@ impl HandModel {
             parent(a) == Some(b) || parent(b) == Some(a)
         };
         // Which finger group moves each link (none for the palm and what is fixed to it).
-        let group_of: Vec<Option<usize>> = (0..self.kin.links.len())
-            .map(|l| self.groups.iter().position(|g| vars[l].iter().any(|v| g.vars.contains(v))))
-            .collect();
+        let group_of: Vec<Option<usize>> =
+            (0..self.kin.links.len()).map(|l| self.groups.iter().position(|g| vars[l].iter().any(|v| g.vars.contains(v)))).collect();
         let rest = self.poses(&self.rest);
         let mid = self.poses(&self.kin.mid_pose());
-        let overlap = |poses: &[Isometry3<f64>], a: &Sphere, b: &Sphere| (poses[a.link] * a.center - poses[b.link] * b.center).norm() < a.radius + b.radius;
+        let overlap = |poses: &[Isometry3<f64>], a: &Sphere, b: &Sphere| {
+            (poses[a.link] * a.center - poses[b.link] * b.center).norm() < a.radius + b.radius
+        };
         let mut pairs = Vec::new();
         for i in 0..self.spheres.len() {
             for j in i + 1..self.spheres.len() {
@@ -303,7 +326,8 @@ impl HandModel {
     fn geometry_warnings(&self, geometry: &HandGeometry) -> Vec<String> {
         let mut out = Vec::new();
         let poses = self.poses(&self.rest);
-        let tips: Vector3<f64> = (0..self.tips.len()).map(|i| self.tip_position(&poses, i).coords).sum::<Vector3<f64>>() / self.tips.len() as f64;
+        let tips: Vector3<f64> =
+            (0..self.tips.len()).map(|i| self.tip_position(&poses, i).coords).sum::<Vector3<f64>>() / self.tips.len() as f64;
         if tips.norm() > 1e-9 && self.approach.dot(&tips.normalize()) < 0.0 {
             out.push(format!(
                 "at `approach`: points away from the fingertips (their mean at rest is at ({:+.3}, {:+.3}, {:+.3}) m in the palm frame); palms would face away from the object",
@@ -372,7 +396,14 @@ fn element_probes(mesh: &TriMesh, origin: &Isometry3<f64>, seed_value: u64) -> V
     let to_element = origin.inverse();
     let count = ((mesh.surface_area() / (PROBE_SPACING * PROBE_SPACING)) as usize).clamp(64, 6000);
     let samples = surface::sample(mesh, &CloudParams { points: count, oversampling: 2, regions: 1, inward_step_m: 0.0 }, seed_value);
-    mesh.vertices.iter().chain(&samples.points).map(|v| { let p = to_element * Point3::from(*v); [p.x, p.y, p.z] }).collect()
+    mesh.vertices
+        .iter()
+        .chain(&samples.points)
+        .map(|v| {
+            let p = to_element * Point3::from(*v);
+            [p.x, p.y, p.z]
+        })
+        .collect()
 }
 
 fn link_index(kin: &Kinematics, m: &LinkMesh) -> Result<usize, HandError> {

@@ -90,7 +90,10 @@ impl Kinematics {
         let mut parent_of: Vec<Option<usize>> = vec![None; robot.links.len()];
         for (j, joint) in robot.joints.iter().enumerate() {
             let find = |name: &str, role: &str| {
-                link_index.get(name).copied().ok_or_else(|| ModelError(format!("joint `{}` names {role} link `{name}`, which does not exist", joint.name)))
+                link_index
+                    .get(name)
+                    .copied()
+                    .ok_or_else(|| ModelError(format!("joint `{}` names {role} link `{name}`, which does not exist", joint.name)))
             };
             let parent = find(&joint.parent.link, "parent")?;
             let child = find(&joint.child.link, "child")?;
@@ -114,7 +117,10 @@ impl Kinematics {
             match joint.joint_type {
                 T::Fixed | T::Revolute | T::Continuous | T::Prismatic => {}
                 ref other => {
-                    return err(format!("joint `{}` has type {other:?}, which a hand model does not support (use fixed, revolute, continuous or prismatic)", joint.name))
+                    return err(format!(
+                        "joint `{}` has type {other:?}, which a hand model does not support (use fixed, revolute, continuous or prismatic)",
+                        joint.name
+                    ))
                 }
             }
         }
@@ -167,7 +173,10 @@ impl Kinematics {
         }
         if let Some(lost) = (0..robot.links.len()).find(|&i| !seen[i]) {
             let j = parent_of[lost].unwrap();
-            return err(format!("joint `{}` closes a cycle: link `{}` cannot be reached from the root `{}`", robot.joints[j].name, robot.links[lost].name, robot.links[root].name));
+            return err(format!(
+                "joint `{}` closes a cycle: link `{}` cannot be reached from the root `{}`",
+                robot.joints[j].name, robot.links[lost].name, robot.links[root].name
+            ));
         }
 
         // Variables: one per moving joint that does not mimic another.

@@ -25,7 +25,13 @@ fn revolve(rings: &[(f64, f64)], segments: usize) -> TriMesh {
             }
         }
     }
-    let ring = |i: usize, s: usize| -> u32 { if rings[i].1 == 0.0 { starts[i] } else { starts[i] + (s % segments) as u32 } };
+    let ring = |i: usize, s: usize| -> u32 {
+        if rings[i].1 == 0.0 {
+            starts[i]
+        } else {
+            starts[i] + (s % segments) as u32
+        }
+    };
     let mut faces = Vec::new();
     for i in 0..rings.len() - 1 {
         for s in 0..segments {

@@ -21,7 +21,8 @@ pub fn fill(mesh: &TriMesh, volume: f64, count: usize, seed_value: u64) -> Resul
         return Err(format!("cannot fill a body of volume {volume} with {count} particles"));
     }
     let vertices: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
-    let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED).map_err(|e| format!("mesh unusable for inside tests: {e:?}"))?;
+    let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED)
+        .map_err(|e| format!("mesh unusable for inside tests: {e:?}"))?;
     let (lo, hi) = mesh.bounds().ok_or("empty mesh")?;
     let spacing = (volume / count as f64).cbrt();
     let mut rng = seed::rng(seed_value);

@@ -271,7 +271,8 @@ struct Settled {
 fn draw_material(params: &MpmParams, rng: &mut impl Rng) -> (Material, f64) {
     let (lo, hi) = (params.youngs[0].ln(), params.youngs[1].ln());
     let youngs = if hi > lo { rng.random_range(lo..hi).exp() } else { params.youngs[0] };
-    let poisson = if params.poisson[1] > params.poisson[0] { rng.random_range(params.poisson[0]..params.poisson[1]) } else { params.poisson[0] };
+    let poisson =
+        if params.poisson[1] > params.poisson[0] { rng.random_range(params.poisson[0]..params.poisson[1]) } else { params.poisson[0] };
     let plastic = rng.random::<f64>() < params.plastic_fraction;
     let mu = youngs / (2.0 * (1.0 + poisson));
     let yield_stress = plastic.then(|| 2.0 * mu * draw(params.yield_strain, rng));
@@ -280,7 +281,11 @@ fn draw_material(params: &MpmParams, rng: &mut impl Rng) -> (Material, f64) {
 }
 
 fn draw(r: [f64; 2], rng: &mut impl Rng) -> f64 {
-    if r[1] > r[0] { rng.random_range(r[0]..r[1]) } else { r[0] }
+    if r[1] > r[0] {
+        rng.random_range(r[0]..r[1])
+    } else {
+        r[0]
+    }
 }
 
 fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) -> Result<Settled, String> {
@@ -330,7 +335,14 @@ enum PushError {
     Other(String),
 }
 
-fn push_example(body: &Body, params: &MpmParams, settled: &Settled, index: u32, seed_value: u64, dt_factor: f64) -> Result<MpmExample, PushError> {
+fn push_example(
+    body: &Body,
+    params: &MpmParams,
+    settled: &Settled,
+    index: u32,
+    seed_value: u64,
+    dt_factor: f64,
+) -> Result<MpmExample, PushError> {
     let mut rng = seed::rng(seed_value);
     let mut sim = settled.sim.clone();
     if dt_factor != 1.0 {
@@ -376,7 +388,12 @@ fn push_example(body: &Body, params: &MpmParams, settled: &Settled, index: u32, 
         return Err(PushError::Other(format!("cluster {cluster} has no particle within {reach} of its points")));
     }
     let start = sim.time;
-    sim.push = Some(Push { total_force: SimVec::new(force[0] as Real, force[1] as Real, force[2] as Real), start, until: start + push_duration, profile: PushProfile::HalfSine });
+    sim.push = Some(Push {
+        total_force: SimVec::new(force[0] as Real, force[1] as Real, force[2] as Real),
+        start,
+        until: start + push_duration,
+        profile: PushProfile::HalfSine,
+    });
     let mut at_rest = false;
     while sim.time - start < params.horizon {
         let stats = sim.step().map_err(|e: Unstable| PushError::Unstable(format!("pushing: {e}")))?;

@@ -58,7 +58,16 @@ pub struct Particle {
 
 impl Particle {
     pub fn at_rest(x: Vec3, id: u32) -> Particle {
-        Particle { id, x, v: Vec3::zeros(), c: Mat3::zeros(), h: Mat3::zeros(), affine: Mat3::zeros(), svd_v: Mat3::identity(), pushed: false }
+        Particle {
+            id,
+            x,
+            v: Vec3::zeros(),
+            c: Mat3::zeros(),
+            h: Mat3::zeros(),
+            affine: Mat3::zeros(),
+            svd_v: Mat3::identity(),
+            pushed: false,
+        }
     }
 
     /// The elastic deformation gradient F.
@@ -113,7 +122,9 @@ pub struct Fixed {
 pub enum Unstable {
     #[error("non-finite particle state at step {step}")]
     NotFinite { step: u64 },
-    #[error("particle speed {speed:.3} exceeds one cell per step ({limit:.3}) at step {step}: the step is too large for this material or force")]
+    #[error(
+        "particle speed {speed:.3} exceeds one cell per step ({limit:.3}) at step {step}: the step is too large for this material or force"
+    )]
     TooFast { step: u64, speed: f64, limit: f64 },
 }
 
@@ -216,7 +227,11 @@ impl Simulation {
     pub fn set_dt(&mut self, dt: f64) -> Result<(), String> {
         let limit = self.material.max_dt(self.grid.dx as f64, 1.0);
         if !(dt > 0.0 && dt <= limit) {
-            return Err(format!("time step {dt:e} s breaks the CFL limit {limit:e} s (dx {}, wave speed {:.3})", self.grid.dx, self.material.wave_speed()));
+            return Err(format!(
+                "time step {dt:e} s breaks the CFL limit {limit:e} s (dx {}, wave speed {:.3})",
+                self.grid.dx,
+                self.material.wave_speed()
+            ));
         }
         self.dt = dt as Real;
         Ok(())
@@ -518,7 +533,12 @@ impl Simulation {
 
     /// Mass on the grid's active nodes after the last scatter.
     pub fn grid_mass(&self) -> f64 {
-        self.grid.active.iter().flat_map(|&b| self.grid.nodes[b as usize * Grid::BLOCK_NODES..][..Grid::BLOCK_NODES].iter()).map(|n| n[3] as f64).sum()
+        self.grid
+            .active
+            .iter()
+            .flat_map(|&b| self.grid.nodes[b as usize * Grid::BLOCK_NODES..][..Grid::BLOCK_NODES].iter())
+            .map(|n| n[3] as f64)
+            .sum()
     }
 
     /// Total linear momentum of the particles.

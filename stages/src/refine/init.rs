@@ -91,7 +91,14 @@ pub fn fit(hand: &HandModel, contacts: &[Point3<f64>], normals: &[Vector3<f64>],
 }
 
 /// The best-scoring palm pose over all assignments of fingertips to `contacts`.
-pub fn initialize(hand: &HandModel, points: &[Point3<f64>], normals: &[Vector3<f64>], heat: &[f32], contacts: &[usize], sigma: f64) -> Option<Init> {
+pub fn initialize(
+    hand: &HandModel,
+    points: &[Point3<f64>],
+    normals: &[Vector3<f64>],
+    heat: &[f32],
+    contacts: &[usize],
+    sigma: f64,
+) -> Option<Init> {
     if contacts.is_empty() || contacts.len() > hand.tips.len() {
         return None;
     }

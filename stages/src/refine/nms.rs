@@ -29,7 +29,8 @@ mod tests {
     fn picks_separated_peaks() {
         let points: Vec<Point3<f64>> = (0..100).map(|i| Point3::new(i as f64 * 0.01, 0.0, 0.0)).collect();
         // Two bumps, at 0.2 and 0.7.
-        let heat: Vec<f32> = points.iter().map(|p| ((-(p.x - 0.2).powi(2) / 0.002).exp() + (-(p.x - 0.7).powi(2) / 0.002).exp()) as f32).collect();
+        let heat: Vec<f32> =
+            points.iter().map(|p| ((-(p.x - 0.2).powi(2) / 0.002).exp() + (-(p.x - 0.7).powi(2) / 0.002).exp()) as f32).collect();
         let c = nms(&points, &heat, 4, 0.1, 0.5);
         assert_eq!(c.len(), 2);
         assert!((points[c[0]].x - 0.2).abs() < 1e-9 || (points[c[0]].x - 0.7).abs() < 1e-9);

@@ -45,7 +45,20 @@ pub struct RefineParams {
 
 impl Default for RefineParams {
     fn default() -> Self {
-        Self { max_iterations: 100, residual: 1e-6, contact_distance: 5e-3, contact_weight: 1e3, target_weight: 1e2, step_translation: 0.03, step_rotation: 0.3, step_joint: 0.3, sample_margin: 0.01, sample_allowance: 8e-4, tip_penetration: 5e-4, penetration_tolerance: 1e-3 }
+        Self {
+            max_iterations: 100,
+            residual: 1e-6,
+            contact_distance: 5e-3,
+            contact_weight: 1e3,
+            target_weight: 1e2,
+            step_translation: 0.03,
+            step_rotation: 0.3,
+            step_joint: 0.3,
+            sample_margin: 0.01,
+            sample_allowance: 8e-4,
+            tip_penetration: 5e-4,
+            penetration_tolerance: 1e-3,
+        }
     }
 }
 
@@ -119,7 +132,21 @@ pub fn refine(
         let deepest_tip = tip_contacts.phis.iter().copied().fold(0.0, f64::min);
         // The aimed-at rows of the net wrench as a linear map of the forces.
         let g_map = &aim_rows * grasp_map(&tip_contacts.points, &Point3::origin());
-        let Some((dx, forces)) = subproblem(hand, &world, &origin, &q, tips, &tip_contacts, &aims, &samples, &g_map, mu, &aim_values, aim.is_force_closure(), params) else {
+        let Some((dx, forces)) = subproblem(
+            hand,
+            &world,
+            &origin,
+            &q,
+            tips,
+            &tip_contacts,
+            &aims,
+            &samples,
+            &g_map,
+            mu,
+            &aim_values,
+            aim.is_force_closure(),
+            params,
+        ) else {
             break;
         };
         let fvec = nalgebra::DVector::from_iterator(3 * k, forces.iter().flat_map(|f| [f.x, f.y, f.z]));
@@ -141,7 +168,8 @@ pub fn refine(
             && samples.depth <= params.penetration_tolerance
             && !hand.self_collides(&world);
         // The samples only pre-filter: a grasp is judged on the exact geometry, as labels are.
-        let depth = if candidate { samples.depth.max(crate::grasp::exact::object_depth(scene, hand, &world, &all_links)) } else { samples.depth };
+        let depth =
+            if candidate { samples.depth.max(crate::grasp::exact::object_depth(scene, hand, &world, &all_links)) } else { samples.depth };
         let grasp = candidate && depth <= params.penetration_tolerance;
         let current = Refined {
             palm_pose,
@@ -217,13 +245,24 @@ struct TipContacts {
 
 impl TipContacts {
     fn at(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], origin: &Point3<f64>, tips: &[usize]) -> TipContacts {
-        let mut out = TipContacts { centres: Vec::new(), points: Vec::new(), normals: Vec::new(), phis: Vec::new(), grads: Vec::new(), jacobians: Vec::new() };
+        let mut out = TipContacts {
+            centres: Vec::new(),
+            points: Vec::new(),
+            normals: Vec::new(),
+            phis: Vec::new(),
+            grads: Vec::new(),
+            jacobians: Vec::new(),
+        };
         for &t in tips {
             let tip = &hand.tips[t];
             let c = world[tip.link] * tip.offset;
             let (d, proj) = scene.closest(&c);
             let away = c - proj;
-            let g = if away.norm() > 1e-12 { away.normalize() * d.signum() } else { -scene.normals[scene.nearest_point(&c).map_or(0, |x| x.0)] };
+            let g = if away.norm() > 1e-12 {
+                away.normalize() * d.signum()
+            } else {
+                -scene.normals[scene.nearest_point(&c).map_or(0, |x| x.0)]
+            };
             out.phis.push(d - tip.radius);
             out.grads.push(g);
             out.normals.push(-g);
@@ -258,7 +297,14 @@ impl SampleDistances {
 }
 
 impl SampleRows {
-    fn at(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], origin: &Point3<f64>, known: &mut SampleDistances, params: &RefineParams) -> SampleRows {
+    fn at(
+        scene: &Scene,
+        hand: &HandModel,
+        world: &[Isometry3<f64>],
+        origin: &Point3<f64>,
+        known: &mut SampleDistances,
+        params: &RefineParams,
+    ) -> SampleRows {
         let mut out = SampleRows { rows: Vec::new(), depth: 0.0 };
         for link in 0..hand.kin.links.len() {
             let Some((centre, reach)) = hand.link_bounds[link] else { continue };
@@ -310,7 +356,8 @@ pub fn refine_with_restart(
     if first.converged {
         return first;
     }
-    let normals: Vec<Vector3<f64>> = goals.iter().map(|g| scene.nearest_point(g).map_or(Vector3::zeros(), |(i, _)| scene.normals[i])).collect();
+    let normals: Vec<Vector3<f64>> =
+        goals.iter().map(|g| scene.nearest_point(g).map_or(Vector3::zeros(), |(i, _)| scene.normals[i])).collect();
     let fitted = super::init::fit(hand, goals, &normals, tips);
     let second = refine(scene, hand, fitted, hand.rest.clone(), tips, goals, mu, aim, params);
     // Converged beats a grasp that stopped short, which beats none; then the lower residual.
@@ -325,7 +372,10 @@ pub fn refine_with_restart(
 impl Refined {
     /// Fingertips on the surface, with forces, at a pose that keeps out of the object.
     pub fn has_grasp(&self, params: &RefineParams) -> bool {
-        !self.retreated && !self.forces.is_empty() && self.contact_error < params.contact_distance && self.penetration <= params.penetration_tolerance
+        !self.retreated
+            && !self.forces.is_empty()
+            && self.contact_error < params.contact_distance
+            && self.penetration <= params.penetration_tolerance
     }
 }
 
@@ -418,7 +468,13 @@ fn subproblem(
         b.push(rhs);
     };
     for i in 0..nx {
-        let s = if i < 3 { params.step_translation } else if i < 6 { params.step_rotation } else { params.step_joint };
+        let s = if i < 3 {
+            params.step_translation
+        } else if i < 6 {
+            params.step_rotation
+        } else {
+            params.step_joint
+        };
         push(&mut rows, &mut b, &[(i, 1.0)], s);
         push(&mut rows, &mut b, &[(i, -1.0)], s);
         nonneg += 2;

@@ -60,9 +60,15 @@ fn empty_world(dt: f64, steps: usize) -> PhysicsWorld {
 
 fn to_rapier(m: &Matrix3<f64>) -> Matrix {
     Matrix::from_cols_array(&[
-        m[(0, 0)] as f32, m[(1, 0)] as f32, m[(2, 0)] as f32,
-        m[(0, 1)] as f32, m[(1, 1)] as f32, m[(2, 1)] as f32,
-        m[(0, 2)] as f32, m[(1, 2)] as f32, m[(2, 2)] as f32,
+        m[(0, 0)] as f32,
+        m[(1, 0)] as f32,
+        m[(2, 0)] as f32,
+        m[(0, 1)] as f32,
+        m[(1, 1)] as f32,
+        m[(2, 1)] as f32,
+        m[(0, 2)] as f32,
+        m[(1, 2)] as f32,
+        m[(2, 2)] as f32,
     ])
 }
 
@@ -140,11 +146,19 @@ mod tests {
         // force of 1 N along y at x = 0.3: effort 0.3 N m about the axis.
         let (mass, com) = (1.0, Point3::new(0.2, 0.0, 0.0));
         let inertia = Matrix3::from_diagonal_element(0.01);
-        let body = JointBody { revolute: true, axis: Vector3::z(), origin: Point3::origin(), part_mass: mass, part_com: com, part_inertia: inertia };
+        let body = JointBody {
+            revolute: true,
+            axis: Vector3::z(),
+            origin: Point3::origin(),
+            part_mass: mass,
+            part_com: com,
+            part_inertia: inertia,
+        };
         let axis_inertia = 0.01 + mass * 0.2 * 0.2;
         let dt = 0.1;
         let angle = 0.3 * dt * dt / (2.0 * axis_inertia);
-        let points: Vec<Point3<f64>> = (0..50).map(|i| Point3::new(0.1 + 0.01 * i as f64, 0.02 * (i % 3) as f64, 0.01 * (i % 5) as f64)).collect();
+        let points: Vec<Point3<f64>> =
+            (0..50).map(|i| Point3::new(0.1 + 0.01 * i as f64, 0.02 * (i % 3) as f64, 0.01 * (i % 5) as f64)).collect();
         let part: Vec<bool> = (0..50).map(|i| i % 4 != 0).collect();
         let turn = Rotation3::from_axis_angle(&Unit::new_normalize(Vector3::z()), angle);
         let target: Vec<Point3<f64>> = points.iter().zip(&part).map(|(p, &on)| if on { turn * p } else { *p }).collect();
@@ -156,7 +170,14 @@ mod tests {
 
     #[test]
     fn a_sliding_part_moves_as_the_closed_form_says() {
-        let body = JointBody { revolute: false, axis: Vector3::new(1.0, 1.0, 0.0), origin: Point3::new(0.0, 0.1, 0.0), part_mass: 0.5, part_com: Point3::new(0.1, 0.0, 0.0), part_inertia: Matrix3::from_diagonal_element(0.01) };
+        let body = JointBody {
+            revolute: false,
+            axis: Vector3::new(1.0, 1.0, 0.0),
+            origin: Point3::new(0.0, 0.1, 0.0),
+            part_mass: 0.5,
+            part_com: Point3::new(0.1, 0.0, 0.0),
+            part_inertia: Matrix3::from_diagonal_element(0.01),
+        };
         let (dt, f) = (0.1, Vector3::new(0.0, 2.0, 0.5));
         // Only the force's component along the axis drives the slide.
         let along = body.axis.normalize();

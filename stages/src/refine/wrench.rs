@@ -112,7 +112,8 @@ pub fn solve(points: &[Point3<f64>], normals: &[Vector3<f64>], mu: f64, com: &Po
     let dense_rows: Vec<Vec<f64>> = (0..n).map(|r| (0..n).map(|c| if c >= r { p[(r, c)] } else { 0.0 }).collect()).collect();
     let p_csc = CscMatrix::from(&dense_rows);
     let a_csc = CscMatrix::from(&a_rows);
-    let settings = DefaultSettings { verbose: false, tol_gap_abs: 1e-10, tol_gap_rel: 1e-10, tol_feas: 1e-10, ..DefaultSettings::default() };
+    let settings =
+        DefaultSettings { verbose: false, tol_gap_abs: 1e-10, tol_gap_rel: 1e-10, tol_feas: 1e-10, ..DefaultSettings::default() };
     let mut solver = DefaultSolver::new(&p_csc, q.as_slice(), &a_csc, &b, &cones, settings).ok()?;
     solver.solve();
     if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {

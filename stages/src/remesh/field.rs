@@ -201,12 +201,24 @@ pub fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize
                 queue.push_back(n);
             }
         };
-        if i > 0 { visit(idx - 1); }
-        if i + 1 < nx { visit(idx + 1); }
-        if j > 0 { visit(idx - nx); }
-        if j + 1 < ny { visit(idx + nx); }
-        if k > 0 { visit(idx - nx * ny); }
-        if k + 1 < nz { visit(idx + nx * ny); }
+        if i > 0 {
+            visit(idx - 1);
+        }
+        if i + 1 < nx {
+            visit(idx + 1);
+        }
+        if j > 0 {
+            visit(idx - nx);
+        }
+        if j + 1 < ny {
+            visit(idx + nx);
+        }
+        if k > 0 {
+            visit(idx - nx * ny);
+        }
+        if k + 1 < nz {
+            visit(idx + nx * ny);
+        }
     }
     let mut interior = 0;
     for (v, &out) in grid.values.iter_mut().zip(&outside) {

@@ -98,8 +98,7 @@ fn finish(helper: &'static str, m: &TriMesh, params: &RemeshParams) -> anyhow::R
 }
 
 fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> anyhow::Result<Finished> {
-    finish("finish_level_set", surface, params)?
-        .ok_or_else(|| anyhow::anyhow!("level-set mesh could not be finished"))
+    finish("finish_level_set", surface, params)?.ok_or_else(|| anyhow::anyhow!("level-set mesh could not be finished"))
 }
 
 pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> anyhow::Result<Remeshed> {
@@ -141,12 +140,7 @@ pub fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
 
 /// Mesh an analytic signed distance (negative inside) over `[lo, hi]`, then finish it like a
 /// rebuilt mesh. Used for procedural objects.
-pub fn mesh_sdf(
-    lo: [f64; 3],
-    hi: [f64; 3],
-    sdf: impl Fn([f64; 3]) -> f64 + Sync,
-    params: &RemeshParams,
-) -> anyhow::Result<TriMesh> {
+pub fn mesh_sdf(lo: [f64; 3], hi: [f64; 3], sdf: impl Fn([f64; 3]) -> f64 + Sync, params: &RemeshParams) -> anyhow::Result<TriMesh> {
     let h = 1.0 / params.resolution as f64;
     let surface = tetra::extract(&field::Grid::sample(lo, hi, h, sdf));
     let (vb, fb, ..) = finish_rebuilt(&surface, params)?;

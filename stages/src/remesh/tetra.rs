@@ -18,7 +18,11 @@ pub fn extract(grid: &Grid) -> TriMesh {
     let value = |idx: usize| {
         let v = grid.values[idx];
         if v.abs() < tiny {
-            if v < 0.0 { -tiny } else { tiny }
+            if v < 0.0 {
+                -tiny
+            } else {
+                tiny
+            }
         } else {
             v
         }
