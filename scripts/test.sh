@@ -6,6 +6,11 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh requirements-test.txt   # + torch, for the PyTorch wrapper test
 scripts/python_package.sh   # the Python reader package, which the end-to-end tests use
 export PYO3_PYTHON="$PWD/.venv/bin/python"
+# Style is mechanical: formatting and lints first (they fail in seconds, the tests in minutes).
+if [ $# -eq 0 ]; then
+  cargo fmt --all -- --check
+  cargo clippy --all-targets -- -D warnings
+fi
 cargo test --release "$@"
 # The f64 build of the MLS-MPM simulator must keep passing its physical tests too.
 if [ $# -eq 0 ]; then

@@ -221,6 +221,25 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
     let line = text(&v).lines().next().unwrap_or_default().to_string();
     let nums: Vec<f64> = line.split(|c: char| !(c.is_ascii_digit() || c == '.')).filter_map(|t| t.parse().ok()).collect();
     assert!(nums.len() >= 3 && nums[0] >= 0.95 * nums[1], "fewer than 95 % of the rigid labels validate: {line}");
+
+    // A new cloud stage (its version bumped) recomputes the clouds and the labels that read
+    // them, and reuses every remesh and CoACD result (the shards are removed so that their
+    // work is redone; the code is the same, so they come back byte for byte).
+    std::fs::remove_dir_all(a.join("shards")).unwrap();
+    let o = Command::new(exe())
+        .args(["run", recipe.to_str().unwrap(), "--out", a.to_str().unwrap(), "--threads", "2"])
+        .env("CONTACTFORGE_BUMP_STAGE", "cloud")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let bumped = manifest(&a);
+    for (id, obj) in bumped["objects"].as_object().unwrap() {
+        let st = |stage: &str| obj["stages"][stage]["status"].as_str().unwrap_or("-").to_string();
+        assert_eq!((st("prepare"), st("decompose")), ("cached".into(), "cached".into()), "{id}: remesh or CoACD redone");
+        assert_eq!(st("cloud"), "done", "{id}: cloud not recomputed");
+        assert_eq!(st("labels"), "done", "{id}: labels not recomputed after their cloud changed");
+    }
+    assert!(shard_bytes(&a) == sa, "shards differ after recomputing the clouds with the same code");
 }
 
 #[test]
@@ -359,7 +378,7 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     let inp = dir.join("in");
     std::fs::create_dir_all(&inp).unwrap();
     std::fs::write(inp.join("empty.obj"), "").unwrap();
-    std::fs::write(inp.join("garbage.stl"), (0..4000u32).map(|i| (i * 2654435761u32 >> 13) as u8).collect::<Vec<_>>()).unwrap();
+    std::fs::write(inp.join("garbage.stl"), (0..4000u32).map(|i| ((i * 2654435761u32) >> 13) as u8).collect::<Vec<_>>()).unwrap();
     std::fs::write(inp.join("nan.obj"), "v 0 0 0\nv 1 0 0\nv 0 nan 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n").unwrap();
     std::fs::write(inp.join("zero_area.obj"), "v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nf 1 2 3\nf 2 3 4\n").unwrap();
     std::fs::write(inp.join("flat.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n").unwrap();
@@ -745,6 +764,18 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
     start(&repo(), "manifests/demo.toml", &root_run);
     let reference = shard_bytes(&root_run);
     assert!(reference.len() >= 10, "the demo should write its 13 shards, found {}", reference.len());
+    // The demo's shards are pinned: a refactor must leave them byte-identical. A change that
+    // alters them on purpose updates tests/data/demo_shards.sha256 (`sha256sum` of the demo's
+    // shards) and says so in its commit.
+    let pinned = std::fs::read_to_string(repo().join("tests/data/demo_shards.sha256")).unwrap();
+    let got: String = reference
+        .iter()
+        .map(|(name, bytes)| {
+            use sha2::Digest;
+            format!("{}  {name}\n", hex::encode(sha2::Sha256::digest(bytes)))
+        })
+        .collect();
+    assert!(got == pinned, "the demo's shards differ from tests/data/demo_shards.sha256:\n{got}");
     // (b) From another folder with an absolute recipe path.
     let elsewhere = dir.join("elsewhere");
     std::fs::create_dir_all(&elsewhere).unwrap();

@@ -305,7 +305,8 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         h += "<p>No rigid examples to validate.</p>";
     } else {
         // (validated, examples, failure reasons, recovered, recovery tried)
-        let mut per_hand: BTreeMap<&str, (usize, usize, BTreeMap<&str, usize>, usize, usize)> = BTreeMap::new();
+        type Tally<'a> = (usize, usize, BTreeMap<&'a str, usize>, usize, usize);
+        let mut per_hand: BTreeMap<&str, Tally> = BTreeMap::new();
         for (hand, ok, why, recovered) in &st.validation {
             let e = per_hand.entry(hand).or_default();
             e.0 += usize::from(*ok);

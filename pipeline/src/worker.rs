@@ -53,7 +53,7 @@ pub fn decompose_with_timeout(mesh: &TriMesh, params: &CoacdParams, library: &Pa
         }
         anyhow::bail!("worker failed ({status}): {}", err.lines().last().unwrap_or("no message"));
     }
-    Ok(serde_json::from_slice(&out).context("worker output is not valid")?)
+    serde_json::from_slice(&out).context("worker output is not valid")
 }
 
 /// Body of the hidden `__decompose` subcommand.

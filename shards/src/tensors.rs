@@ -164,7 +164,7 @@ impl Record {
             header.insert("__metadata__".into(), json!(self.meta));
         }
         let mut text = serde_json::to_vec(&Value::Object(header)).expect("json");
-        while (8 + text.len()) % 8 != 0 {
+        while !(8 + text.len()).is_multiple_of(8) {
             text.push(b' ');
         }
         let mut out = Vec::with_capacity(8 + text.len() + offset);

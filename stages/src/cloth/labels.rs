@@ -487,10 +487,15 @@ fn run_example(
     Ok((example, sim.steps as u64 * sim.x.len() as u64))
 }
 
+/// A settled garment (vertex positions, steps taken) or why settling failed.
+type Settled = Result<(Vec<V3>, u64), String>;
+/// One example (and the steps it took) or why it failed.
+type Outcome = Result<(ClothExample, u64), String>;
+
 /// Labels for one garment: `materials` fabrics settled in parallel, then `examples` examples in
 /// parallel, each with its own seed, so the result is the same on any number of threads.
 pub fn generate(garment: &Garment, params: &ClothParams, seed_value: u64) -> ClothLabels {
-    let settled: Vec<(Fabric, Result<(Vec<V3>, u64), String>)> = (0..params.materials.max(1))
+    let settled: Vec<(Fabric, Settled)> = (0..params.materials.max(1))
         .into_par_iter()
         .map(|m| {
             let mut rng = seed::rng(seed::derive(seed_value, &["fabric", &m.to_string()]));
@@ -498,7 +503,7 @@ pub fn generate(garment: &Garment, params: &ClothParams, seed_value: u64) -> Clo
             (fabric, settle(garment, params, fabric))
         })
         .collect();
-    let outcomes: Vec<(u32, Result<(ClothExample, u64), String>)> = (0..params.examples)
+    let outcomes: Vec<(u32, Outcome)> = (0..params.examples)
         .into_par_iter()
         .map(|e| {
             let m = e * settled.len() / params.examples.max(1);

@@ -328,7 +328,7 @@ fn assemble(n: usize, inertia: &[f64], stretch: &[StretchElement], bend: &[BendE
         push_outer(&e.v, &e.w, e.weight);
     }
     // Column-major order; a stable sort keeps element order for equal (row, col).
-    triplets.sort_by(|a, b| (a.1, a.0).cmp(&(b.1, b.0)));
+    triplets.sort_by_key(|a| (a.1, a.0));
     let mut col_ptr = vec![0usize; n + 1];
     let mut row_idx = Vec::new();
     let mut values: Vec<f64> = Vec::new();

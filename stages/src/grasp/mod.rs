@@ -475,6 +475,9 @@ fn idle_clear(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm
         && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol)
 }
 
+/// A fingertip aimed at a cloud point: (tip, point index, where the tip's centre goes).
+type TipTarget = (usize, usize, Point3<f64>);
+
 /// One palm pose and its fingers; `want` asks for exactly that many contacts.
 fn attempt(
     scene: &Scene,
@@ -495,7 +498,7 @@ fn attempt(
     let into = palm::jitter(&Unit::new_normalize(scene.normals[s]), params.approach_jitter_deg.to_radians(), rng);
     let roll = rng.random_range(0.0..std::f64::consts::TAU);
     // Pad sampling already knows which configuration and targets its finger group gets.
-    let mut forced: Option<(usize, usize, Vec<(usize, usize, Point3<f64>)>)> = None;
+    let mut forced: Option<(usize, usize, Vec<TipTarget>)> = None;
     let mut palm_pose = match hand.palm_sampling {
         PalmSampling::Approach => {
             let back = rng.random_range(hand.backoff[0]..=hand.backoff[1]);
@@ -557,7 +560,7 @@ fn attempt(
         let group = &hand.groups[g];
         let links = &ctx.group_links[g];
         // Candidate configurations: some tip within reach of touching a free surface point.
-        let mut candidates: Vec<(usize, Vec<(usize, usize, Point3<f64>)>)> = Vec::new();
+        let mut candidates: Vec<(usize, Vec<TipTarget>)> = Vec::new();
         for (k, sample) in ctx.workspace.groups[g].iter().enumerate() {
             let mut targets = Vec::new();
             for (slot, &tip) in group.tips.iter().enumerate() {

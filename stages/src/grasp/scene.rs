@@ -134,7 +134,7 @@ impl Scene {
 
     /// Depth of the deepest of `points` inside the object (0 when none is inside). Points
     /// outside the bounding box by more than `margin` are skipped without a query.
-    pub fn penetration<'a>(&self, points: impl Iterator<Item = Point3<f64>>, margin: f64) -> f64 {
+    pub fn penetration(&self, points: impl Iterator<Item = Point3<f64>>, margin: f64) -> f64 {
         let mut deepest: f64 = 0.0;
         for p in points {
             let c = p.coords;
@@ -242,7 +242,7 @@ pub fn knn_graph(points: &[Point3<f64>], k: usize) -> Vec<Vec<(u32, f64)>> {
         }
     }
     for adj in &mut graph {
-        adj.sort_by(|a, b| a.0.cmp(&b.0));
+        adj.sort_by_key(|a| a.0);
         adj.dedup_by_key(|e| e.0);
     }
     graph

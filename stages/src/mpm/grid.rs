@@ -31,7 +31,7 @@ pub struct Grid {
 
 impl Grid {
     pub fn new(n: usize) -> Grid {
-        assert!(n % BLOCK == 0 && n >= 2 * BLOCK, "grid resolution must be a multiple of {BLOCK}");
+        assert!(n.is_multiple_of(BLOCK) && n >= 2 * BLOCK, "grid resolution must be a multiple of {BLOCK}");
         let nb = n / BLOCK;
         Grid {
             n,

@@ -101,7 +101,7 @@ impl MpmParams {
         range("friction", self.friction, 0.0)?;
         range("push_strain", self.push_strain, 0.0)?;
         range("push_duration", self.push_duration, 0.0)?;
-        if self.grid % super::grid::BLOCK != 0 || self.grid < 16 {
+        if !self.grid.is_multiple_of(super::grid::BLOCK) || self.grid < 16 {
             return Err(format!("grid must be a multiple of {} and at least 16, got {}", super::grid::BLOCK, self.grid));
         }
         if !(self.body_radius > 0.0 && self.body_radius < 0.4) {
@@ -183,7 +183,7 @@ pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body,
         .map(|x| {
             let mut best = (0u32, f32::MAX);
             for (i, p) in points.iter().enumerate() {
-                let d = (0..3).map(|a| (x[a] as f32 - p[a]).powi(2)).sum::<f32>();
+                let d = (0..3).map(|a| (x[a] - p[a]).powi(2)).sum::<f32>();
                 if d < best.1 {
                     best = (i as u32, d);
                 }
@@ -192,7 +192,7 @@ pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body,
         })
         .unzip();
     Ok(Body {
-        positions: filled.positions.iter().map(|x| [x[0] as f32, x[1] as f32, x[2] as f32]).collect(),
+        positions: filled.positions.iter().map(|x| [x[0], x[1], x[2]]).collect(),
         particle_volume: filled.particle_volume,
         scale,
         offset,
@@ -350,7 +350,7 @@ fn push_example(
         sim.set_dt(dt).map_err(PushError::Other)?;
     }
     let settle_steps = sim.steps;
-    let initial: Vec<[f32; 3]> = sim.tracers.iter().map(|t| [t[0] as f32, t[1] as f32, t[2] as f32]).collect();
+    let initial: Vec<[f32; 3]> = sim.tracers.iter().map(|t| [t[0], t[1], t[2]]).collect();
     // Clusters lying on the ground cannot be pushed by a hand; choose among the others.
     let k = params.clusters;
     let mut centroid = vec![[0.0f64; 3]; k];
@@ -421,7 +421,7 @@ fn push_example(
         force,
         push_duration,
         pushed_particles: pushed,
-        target: sim.tracers.iter().take(n).map(|t| [t[0] as f32, t[1] as f32, t[2] as f32]).collect(),
+        target: sim.tracers.iter().take(n).map(|t| [t[0], t[1], t[2]]).collect(),
         initial,
         heatmap,
         force_map,

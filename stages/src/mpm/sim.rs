@@ -303,7 +303,7 @@ impl Simulation {
             self.order[*slot as usize] = i as u32;
             *slot += 1;
         }
-        if self.steps % REORDER_EVERY == 0 {
+        if self.steps.is_multiple_of(REORDER_EVERY) {
             self.sorted.clear();
             self.sorted.extend(self.order.iter().map(|&i| self.particles[i as usize]));
             std::mem::swap(&mut self.particles, &mut self.sorted);
@@ -445,7 +445,7 @@ impl Simulation {
         let stress_scale = -dt * self.particle_volume * 4.0 * inv_dx * inv_dx;
         let model = self.constitutive;
         let (lo, hi) = (dx, (g.n as Real - 2.0) * dx);
-        let renormalize = self.steps % RENORMALIZE_EVERY == 0;
+        let renormalize = self.steps.is_multiple_of(RENORMALIZE_EVERY);
         let partial: Vec<StepStats> = self
             .particles
             .par_chunks_mut(CHUNK)

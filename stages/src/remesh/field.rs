@@ -222,9 +222,8 @@ pub fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize
     }
     let mut interior = 0;
     for (v, &out) in grid.values.iter_mut().zip(&outside) {
-        *v = if out {
-            *v - off
-        } else if *v <= off {
+        // Outside, and cells within the offset of the surface, keep the shifted distance.
+        *v = if out || *v <= off {
             *v - off
         } else {
             interior += 1;
