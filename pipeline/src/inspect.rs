@@ -47,7 +47,13 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
             st.ik_calls
         );
         if !st.contacts.is_empty() {
-            let counts: Vec<String> = st.contacts.iter().map(|(k, n)| format!("{k}: {n} ({:.0} %)", rate(*n, st.accepted))).collect();
+            let counts: Vec<String> = st
+                .contacts
+                .iter()
+                .enumerate()
+                .filter(|(_, n)| **n > 0)
+                .map(|(k, n)| format!("{k}: {n} ({:.0} %)", rate(*n, st.accepted)))
+                .collect();
             println!("    contacts per example: {}", counts.join(", "));
         }
         let reasons: Vec<String> = st.rejections().iter().filter(|(_, n)| *n > 0).map(|(r, n)| format!("{r} {n}")).collect();

@@ -478,8 +478,7 @@ fn a_wanted_contact_distribution_is_honoured_exactly() {
     let (examples, stats) = generate(&scene, &ctx, &params, &mut seed::rng(3));
     let got: Vec<usize> = examples.iter().map(|e| e.contact_points.len()).collect();
     assert_eq!(got, vec![2, 2, 3, 3, 3, 3], "{stats:?}");
-    assert_eq!(stats.contacts.get(&2), Some(&2));
-    assert_eq!(stats.contacts.get(&3), Some(&4));
+    assert_eq!(stats.contacts, vec![0, 0, 2, 4]);
     // Bad tables are refused with the reason.
     for (table, why) in [("0 = 1", "at least 1"), ("two = 1", "whole number"), ("2 = -1", ">= 0"), ("2 = 0", "positive weight")] {
         let err = ContactCounts::try_from(toml::from_str::<std::collections::BTreeMap<String, f64>>(table).unwrap()).unwrap_err();

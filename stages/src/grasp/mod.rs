@@ -279,9 +279,10 @@ pub struct Stats {
     pub idle_finger_penetration: u64,
     pub self_collision: u64,
     pub too_few_contacts: u64,
-    /// Accepted examples per contact count.
-    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub contacts: BTreeMap<usize, u64>,
+    /// Accepted examples per contact count: `contacts[k]` have `k` contacts. (A list, not a
+    /// map: run logs flatten these stats, and serde cannot read integer map keys back there.)
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub contacts: Vec<u64>,
     pub ik_calls: u64,
     pub ik_reached: u64,
     pub ik_iterations: u64,
@@ -297,8 +298,11 @@ impl Stats {
         self.idle_finger_penetration += o.idle_finger_penetration;
         self.self_collision += o.self_collision;
         self.too_few_contacts += o.too_few_contacts;
-        for (k, n) in &o.contacts {
-            *self.contacts.entry(*k).or_default() += n;
+        if self.contacts.len() < o.contacts.len() {
+            self.contacts.resize(o.contacts.len(), 0);
+        }
+        for (k, n) in o.contacts.iter().enumerate() {
+            self.contacts[k] += n;
         }
         self.ik_calls += o.ik_calls;
         self.ik_reached += o.ik_reached;
@@ -387,7 +391,11 @@ pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mu
             if let Some(example) = attempt(scene, ctx, params, want, rng, &mut stats) {
                 stats.accepted += 1;
                 stats.force_closure += u64::from(example.closure_forces.is_some());
-                *stats.contacts.entry(example.contact_points.len()).or_default() += 1;
+                let k = example.contact_points.len();
+                if stats.contacts.len() <= k {
+                    stats.contacts.resize(k + 1, 0);
+                }
+                stats.contacts[k] += 1;
                 fruitless = 0;
                 made += 1;
                 out.push(example);
