@@ -3,6 +3,10 @@
 //! for a while, and the cloud is tracked until the body is at rest again. The pushed cluster is
 //! the contact heatmap, the force the force map, the displacement of the cloud the target.
 
+// The simulator's scalar is f32, or f64 with the `mpm-f64` feature: casts to f32 that are no-ops
+// in the default build are conversions in the other.
+#![allow(clippy::unnecessary_cast)]
+
 use super::{fill, Material, Push, PushProfile, Real, Settings, Simulation, Unstable, Vec3 as SimVec};
 use crate::mass::mass_properties;
 use crate::mesh::{TriMesh, Vec3};
@@ -183,7 +187,7 @@ pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body,
         .map(|x| {
             let mut best = (0u32, f32::MAX);
             for (i, p) in points.iter().enumerate() {
-                let d = (0..3).map(|a| (x[a] - p[a]).powi(2)).sum::<f32>();
+                let d = (0..3).map(|a| (x[a] as f32 - p[a]).powi(2)).sum::<f32>();
                 if d < best.1 {
                     best = (i as u32, d);
                 }
@@ -192,7 +196,7 @@ pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body,
         })
         .unzip();
     Ok(Body {
-        positions: filled.positions.iter().map(|x| [x[0], x[1], x[2]]).collect(),
+        positions: filled.positions.iter().map(|x| [x[0] as f32, x[1] as f32, x[2] as f32]).collect(),
         particle_volume: filled.particle_volume,
         scale,
         offset,
@@ -350,7 +354,7 @@ fn push_example(
         sim.set_dt(dt).map_err(PushError::Other)?;
     }
     let settle_steps = sim.steps;
-    let initial: Vec<[f32; 3]> = sim.tracers.iter().map(|t| [t[0], t[1], t[2]]).collect();
+    let initial: Vec<[f32; 3]> = sim.tracers.iter().map(|t| [t[0] as f32, t[1] as f32, t[2] as f32]).collect();
     // Clusters lying on the ground cannot be pushed by a hand; choose among the others.
     let k = params.clusters;
     let mut centroid = vec![[0.0f64; 3]; k];
@@ -421,7 +425,7 @@ fn push_example(
         force,
         push_duration,
         pushed_particles: pushed,
-        target: sim.tracers.iter().take(n).map(|t| [t[0], t[1], t[2]]).collect(),
+        target: sim.tracers.iter().take(n).map(|t| [t[0] as f32, t[1] as f32, t[2] as f32]).collect(),
         initial,
         heatmap,
         force_map,
