@@ -765,8 +765,8 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
     let reference = shard_bytes(&root_run);
     assert!(reference.len() >= 10, "the demo should write its 13 shards, found {}", reference.len());
     // The demo's shards are pinned: a refactor must leave them byte-identical. A change that
-    // alters them on purpose updates tests/data/demo_shards.sha256 (`sha256sum` of the demo's
-    // shards) and says so in its commit.
+    // alters them on purpose (SCHEMA.md too: every shard embeds it as its schema text) updates
+    // tests/data/demo_shards.sha256 (`sha256sum` of the demo's shards) and says so.
     let pinned = std::fs::read_to_string(repo().join("tests/data/demo_shards.sha256")).unwrap();
     let got: String = reference
         .iter()
