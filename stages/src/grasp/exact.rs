@@ -95,15 +95,13 @@ fn element_depth(scene: &Scene, solid: &Solid3, w: &Isometry3<f64>, stop: f64) -
     let mut object_points: Vec<(f64, Point3<f64>)> = Vec::new();
     // Object side: the vertices of nearby triangles, and each one's point nearest the centre.
     for tri in scene.triangles_in(&aabb) {
-        for v in [tri.a, tri.b, tri.c] {
-            let v = p3(v);
-            object_points.push((depth_in(solid.inside, w, &v).0, v));
-        }
         let nearest = p3(tri.project_local_point(pv(&centre), true).point);
-        object_points.push((depth_in(solid.inside, w, &nearest).0, nearest));
-        let newest = object_points.iter().rev().take(4).map(|c| c.0).fold(0.0, f64::max);
-        if newest > stop {
-            return newest;
+        for x in [p3(tri.a), p3(tri.b), p3(tri.c), nearest] {
+            let d = depth_in(solid.inside, w, &x).0;
+            if d > stop {
+                return d;
+            }
+            object_points.push((d, x));
         }
     }
     // Hand side: probes within reach of the object, a cell at a time (a cell whose centre is

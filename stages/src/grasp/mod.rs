@@ -298,15 +298,20 @@ impl Stats {
         self.idle_finger_penetration += o.idle_finger_penetration;
         self.self_collision += o.self_collision;
         self.too_few_contacts += o.too_few_contacts;
-        if self.contacts.len() < o.contacts.len() {
-            self.contacts.resize(o.contacts.len(), 0);
-        }
-        for (k, n) in o.contacts.iter().enumerate() {
-            self.contacts[k] += n;
+        for (k, &n) in o.contacts.iter().enumerate() {
+            self.count_contacts(k, n);
         }
         self.ik_calls += o.ik_calls;
         self.ik_reached += o.ik_reached;
         self.ik_iterations += o.ik_iterations;
+    }
+
+    /// Counts `n` more accepted examples with `k` contacts.
+    pub fn count_contacts(&mut self, k: usize, n: u64) {
+        if self.contacts.len() <= k {
+            self.contacts.resize(k + 1, 0);
+        }
+        self.contacts[k] += n;
     }
 
     pub fn rejections(&self) -> [(&'static str, u64); 5] {
@@ -391,11 +396,7 @@ pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mu
             if let Some(example) = attempt(scene, ctx, params, want, rng, &mut stats) {
                 stats.accepted += 1;
                 stats.force_closure += u64::from(example.closure_forces.is_some());
-                let k = example.contact_points.len();
-                if stats.contacts.len() <= k {
-                    stats.contacts.resize(k + 1, 0);
-                }
-                stats.contacts[k] += 1;
+                stats.count_contacts(example.contact_points.len(), 1);
                 fruitless = 0;
                 made += 1;
                 out.push(example);

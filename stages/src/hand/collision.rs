@@ -11,7 +11,7 @@
 use super::model::Kinematics;
 use crate::seed;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use parry3d::bounding_volume::BoundingVolume;
+use parry3d::bounding_volume::{Aabb, BoundingVolume};
 use parry3d::math::{Pose, Vector as PVec};
 use parry3d::shape::SharedShape;
 use rand::Rng;
@@ -534,7 +534,13 @@ impl LinkCollision {
                 if (wa.translation.vector - wb.translation.vector).norm() > pa.bound + pb.bound {
                     continue;
                 }
-                let deepest_point = probe_depth(&wa, pa, &wb, pb, enough.max(depth));
+                // Both tests below need the pair's boxes: computed once (a hull's box walks
+                // all its vertices).
+                let boxes = (pa.shape.compute_aabb(&to_pose(&wa)), pb.shape.compute_aabb(&to_pose(&wb)));
+                if !boxes.0.intersects(&boxes.1) {
+                    continue;
+                }
+                let deepest_point = probe_depth(&wa, pa, &wb, pb, &boxes, enough.max(depth));
                 // A point of one deep inside the other bounds the overlap from below; how far
                 // one must move to separate them (what an independent checker's penetration
                 // depth measures) can be twice that for crossing bars, so the judge is the
@@ -543,7 +549,7 @@ impl LinkCollision {
                     // Over the tolerance already: that is all a tolerance test needs.
                     depth = depth.max(deepest_point);
                 } else if deepest_point > 0.0 {
-                    depth = depth.max(separation_depth(&wa, pa, &wb, pb, enough.max(depth)));
+                    depth = depth.max(separation_depth(&wa, pa, &wb, pb, &boxes, enough.max(depth)));
                 }
             }
         }
@@ -592,14 +598,12 @@ impl LinkCollision {
 /// Deepest probe of either element inside the other (0 when none is). Point queries are exact
 /// (closed forms for primitives, face planes for hulls, a closed mesh's own surface), so the
 /// depth is exact up to the probe spacing. Stops at the first probe deeper than `enough`.
-fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, enough: f64) -> f64 {
+/// `boxes`: the two shapes' boxes at these poses.
+fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, boxes: &(Aabb, Aabb), enough: f64) -> f64 {
     let (pa, pb) = (to_pose(wa), to_pose(wb));
-    let (box_a, box_b) = (a.shape.compute_aabb(&pa), b.shape.compute_aabb(&pb));
-    if !box_a.intersects(&box_b) {
-        return 0.0;
-    }
+    let (box_a, box_b) = boxes;
     let mut deepest = 0.0f64;
-    for (from, pose_from, to, w_to, box_to) in [(a, &pa, b, wb, &box_b), (b, &pb, a, wa, &box_a)] {
+    for (from, pose_from, to, w_to, box_to) in [(a, &pa, b, wb, box_b), (b, &pb, a, wa, box_a)] {
         let into = w_to.inverse();
         for p in &from.probes {
             let q = pose_from * *p;
@@ -641,9 +645,9 @@ fn extent(w: &Isometry3<f64>, p: &Placed, d: &Vector3<f64>) -> (f64, f64) {
 /// is the exact penetration depth of two polyhedra; with fewer axes it can only be larger.
 /// 0 when an axis separates; once an axis shows an overlap of at most `enough`, that overlap
 /// is returned at once.
-fn separation_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, enough: f64) -> f64 {
-    let (box_a, box_b) = (a.shape.compute_aabb(&to_pose(wa)), b.shape.compute_aabb(&to_pose(wb)));
-    let Some(both) = box_a.intersection(&box_b).map(|x| x.loosened(1e-3)) else { return 0.0 };
+fn separation_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, boxes: &(Aabb, Aabb), enough: f64) -> f64 {
+    let (box_a, box_b) = boxes;
+    let Some(both) = box_a.intersection(box_b).map(|x| x.loosened(1e-3)) else { return 0.0 };
     // A hull's edges only where the boxes meet (there can be hundreds); a primitive's axis
     // always (a cylinder's side against another's crosses their axes).
     let near = |w: &Isometry3<f64>, p: &Placed| -> Vec<Vector3<f64>> {
