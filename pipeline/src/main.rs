@@ -1,35 +1,12 @@
 //! contactforge: staged, resumable generation of contact-synthesis training data.
 
-mod atomic;
-mod bench;
-mod bench_cloth;
-mod bench_labels;
-mod bench_mpm;
-mod bench_refine;
-mod cache;
-mod cloth;
-mod deformables;
-mod export;
-mod hands;
-mod inspect;
-mod labels;
-mod layout;
-mod manifest;
-mod objects;
-mod plan;
-mod python;
-mod recipe;
-mod refine_cmd;
-mod render;
-mod report;
-mod run;
-mod sources;
-mod svg;
-mod urdf_objects;
-mod validate;
-mod worker;
-
 use clap::{Parser, Subcommand};
+use contactforge::bench::{self, cloth as bench_cloth, labels as bench_labels, mpm as bench_mpm, plan, refine as bench_refine};
+use contactforge::input::{hands, python};
+use contactforge::kinds::coacd_worker as worker;
+use contactforge::run;
+use contactforge::rundir::layout;
+use contactforge::tools::{export, inspect, refine as refine_cmd, report, validate};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -258,7 +235,7 @@ fn main() -> ExitCode {
         Command::Report { run_dir, out, gallery, validate, hands_dirs } => {
             report::report(&report::ReportOptions { run_dir, out, gallery, validate, hands_dirs })
         }
-        Command::Bench { meshes, coacd_objects } => bench::bench(&meshes, coacd_objects),
+        Command::Bench { meshes, coacd_objects } => bench::objects::bench(&meshes, coacd_objects),
         Command::BenchLabels { meshes, hands, objects, examples, ik_targets } => {
             bench_labels::bench_labels(&bench_labels::BenchLabels { meshes, objects, hands, examples, ik_targets })
         }

@@ -1,23 +1,22 @@
 //! `contactforge run`: expand the recipe, run every object through the stage graph in
 //! parallel, then write the shards in a fixed order from the results.
 
-use crate::atomic::RunLock;
-use crate::cache::{Cache, CODE_VERSION};
-use crate::cloth::{self, GarmentSpec};
-use crate::deformables::{self, BodyDone, BodyEntry, BodySpec};
-use crate::hands::{self, LoadedHand};
-use crate::labels::{example_records, hand_record, Labeler};
-use crate::layout::{Layout, Part, Slice, UnitReport};
-use crate::manifest::{EventLog, ObjectEntry, RunManifest, ShardEntry};
-use crate::objects::{load_finished, run_object, Finished, StageKeys, Status};
-use crate::recipe::Recipe;
-use crate::sources::{self, ObjectSpec};
+use crate::input::hands::{self, LoadedHand};
+use crate::input::recipe::Recipe;
+use crate::input::sources::{self, ObjectSpec};
+use crate::kinds::cloth::{self, GarmentSpec};
+use crate::kinds::deformables::{self, BodyDone, BodyEntry, BodySpec};
+use crate::kinds::labels::{example_records, hand_record, Labeler};
+use crate::kinds::objects::{load_finished, run_object, Finished, ObjectSeeds, StageKeys, Status};
+use crate::rundir::atomic::RunLock;
+use crate::rundir::cache::{Cache, CODE_VERSION};
+use crate::rundir::layout::{Layout, Part, Slice, UnitReport};
+use crate::rundir::manifest::{EventLog, ObjectEntry, RunManifest, ShardEntry};
 use anyhow::Context;
 use contactforge_shards::Record;
 use contactforge_shards::{ArticulationRecord, ObjectRecord, ShardMeta, ShardWriter};
-use contactforge_stages::{articulated, seed};
+use contactforge_stages::articulated;
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::Rng;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
@@ -243,27 +242,18 @@ fn remove_leftovers(run_dir: &Path, shard_count: usize) {
     }
 }
 
-/// Sizes for one object: the recipe's list, or sorted uniform draws from the object's seed.
-pub fn scales_for(recipe: &Recipe, object_id: &str) -> Vec<f64> {
-    if let Some(v) = &recipe.scales.values {
-        return v.clone();
-    }
-    let mut rng = seed::rng(seed::derive(recipe.seed, &[object_id, "scales"]));
-    let mut s: Vec<f64> = (0..recipe.scales.count).map(|_| rng.random_range(recipe.scales.min..=recipe.scales.max)).collect();
-    s.sort_by(f64::total_cmp);
-    s
-}
-
 fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<ObjectRecord> {
     let p = &f.prepared;
-    let object_seed = seed::derive(recipe.seed, &[&spec.id]);
+    let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
+    let object_seed = seeds.object;
     let mut piece_vertex_start = vec![0u32];
     let mut piece_face_start = vec![0u32];
     for piece in &f.pieces {
         piece_vertex_start.push(piece_vertex_start.last().unwrap() + piece.vertices.len() as u32);
         piece_face_start.push(piece_face_start.last().unwrap() + piece.faces.len() as u32);
     }
-    scales_for(recipe, &spec.id)
+    seeds
+        .sizes(&recipe.scales)
         .into_iter()
         .enumerate()
         .map(|(i, s)| {
@@ -362,7 +352,7 @@ impl UnitWriter<'_> {
                         continue;
                     };
                     let f = load_finished(cache, keys).with_context(|| format!("object {}", spec.id))?;
-                    let object_seed = seed::derive(recipe.seed, &[&spec.id]);
+                    let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
                     for (i, object) in object_records(recipe, spec, &f).iter().enumerate() {
                         records.push(object.to_record());
                         let examples = example_records(
@@ -370,7 +360,7 @@ impl UnitWriter<'_> {
                             &keys.labels,
                             cache,
                             &spec.id,
-                            object_seed,
+                            &seeds,
                             i,
                             &f.cloud.cloud.points,
                             &f.cloud.regions,

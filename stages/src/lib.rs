@@ -13,6 +13,7 @@ pub mod mass;
 pub mod mesh;
 pub mod mpm;
 pub mod normalize;
+pub mod object;
 pub mod procedural;
 pub mod py;
 pub mod ranges;

@@ -428,16 +428,10 @@ fn a_fingertip_inside_a_neighbouring_finger_hull_is_measured() {
     // the middle finger's distal link; the sphere's centre is 6.78 mm outside that link's hull
     // (trimesh's and parry's triangle-mesh distance agree), so they overlap by 6.62 mm. parry's
     // GJK on the 519-vertex hull put the centre 13.35 mm away (0.05 mm of overlap).
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let dir = root.join("../shared/assets/hands/leap_hand");
-    let Ok(urdf) = std::fs::read_to_string(dir.join("robot.urdf")) else {
+    let Some(hand) = leap_hand_with_meshes() else {
         eprintln!("skipped: ../shared/assets is not present");
         return;
     };
-    let spec: HandSpec = toml::from_str(&std::fs::read_to_string(root.join("manifests/hands/leap_hand.toml")).unwrap()).unwrap();
-    let robot = urdf_rs::read_from_string(&urdf).unwrap();
-    let geometry = geometry::from_urdf(&robot, &mut |f: &str| Ok(obj(&dir.join(f)))).unwrap();
-    let hand = HandModel::build(&spec, robot, &geometry, 1).unwrap();
     let q = [
         0.26637882730480256,
         0.6643391365516661,
@@ -654,4 +648,81 @@ fn crossing_plates_are_judged_by_how_far_they_must_move_apart() {
         let d = hand.exact.pair_depth(&hand.poses(&[lift, std::f64::consts::FRAC_PI_2]), base, plate);
         assert!((d - want).abs() < 1e-5, "lifted {:.1} mm: overlap {:.3} mm, expected {:.3} mm", lift * 1e3, d * 1e3, want * 1e3);
     }
+}
+
+#[test]
+fn leap_hand_links_crossing_edge_to_edge_between_probes_are_caught() {
+    // Two labels of a stress run that our judge passed and the independent checker
+    // (python-fcl on the URDF meshes) did not: hull edges crossing with no probe of either
+    // link inside the other. python-fcl's penetration depths: 1.28 and 1.14 mm.
+    let Some(hand) = leap_hand_with_meshes() else {
+        eprintln!("skipped: ../shared/assets is not present");
+        return;
+    };
+    let cases: [(&str, &str, f64, [f64; 16]); 2] = [
+        (
+            "pip",
+            "dip_2",
+            1.28e-3,
+            [
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                -0.9354764534918322,
+                0.405394455890769,
+                0.4821041085525551,
+                0.2875751710398719,
+                -0.46045315461838376,
+                0.06262363804631313,
+                0.8680174520920448,
+                0.9233327661954757,
+                1.6997789894345334,
+                0.1200272975378878,
+                1.6208756012585581,
+                -0.2906494836743556,
+            ],
+        ),
+        (
+            "dip",
+            "mcp_joint_2",
+            1.14e-3,
+            [
+                0.7342552899685021,
+                0.09197315773293796,
+                1.4415307036096336,
+                0.5977646574602956,
+                0.7849373753878934,
+                0.5437689259925371,
+                0.15254641728319007,
+                0.6776522399936921,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ],
+        ),
+    ];
+    for (a, b, fcl, q) in cases {
+        let poses = hand.poses(&q);
+        let (la, lb) = (hand.kin.link(a).unwrap(), hand.kin.link(b).unwrap());
+        let depth = hand.exact.pair_depth(&poses, la, lb);
+        assert!((depth - fcl).abs() < 0.05e-3, "{a}-{b}: {:.3} mm, python-fcl {:.2} mm", depth * 1e3, fcl * 1e3);
+        assert!(hand.self_collides(&poses), "{a}-{b} at {:.2} mm is not rejected", depth * 1e3);
+    }
+}
+
+/// leap_hand from the shared assets with its real collision meshes; `None` without them.
+fn leap_hand_with_meshes() -> Option<HandModel> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = root.join("../shared/assets/hands/leap_hand");
+    let urdf = std::fs::read_to_string(dir.join("robot.urdf")).ok()?;
+    let spec: HandSpec = toml::from_str(&std::fs::read_to_string(root.join("manifests/hands/leap_hand.toml")).unwrap()).unwrap();
+    let robot = urdf_rs::read_from_string(&urdf).unwrap();
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| Ok(obj(&dir.join(f)))).unwrap();
+    Some(HandModel::build(&spec, robot, &geometry, 1).unwrap())
 }

@@ -89,6 +89,15 @@ fn element_depth(scene: &Scene, solid: &Solid3, w: &Isometry3<f64>, stop: f64) -
         return 0.0;
     }
     let centre = p3(aabb.center());
+    // The signed distance is 1-Lipschitz: a point at distance `r` from the centre lies at least
+    // `sd(centre) - r` outside the object. An element wholly outside neither reaches into the
+    // object nor holds any of it, and a cell (or probe) farther out than the reach is no
+    // candidate: both are skipped without a query.
+    let reach_of_box = (aabb.half_extents().length()) as f64;
+    let (centre_sd, _) = scene.closest(&centre);
+    if centre_sd > reach_of_box {
+        return 0.0;
+    }
     // Hand-surface candidates (depth in the object, point) and object-surface ones (depth in
     // the element, point).
     let mut hand_points: Vec<(f64, Point3<f64>)> = Vec::new();
@@ -108,12 +117,19 @@ fn element_depth(scene: &Scene, solid: &Solid3, w: &Isometry3<f64>, stop: f64) -
     // farther from the object than its radius plus the reach holds no such probe).
     for cell in solid.cells {
         let c = p3(pose * cell.centre);
-        let (sd, _) = scene.closest(&c);
-        if sd > cell.radius as f64 + PROBE_REACH {
+        let radius = cell.radius as f64;
+        if centre_sd - (c - centre).norm() > radius + PROBE_REACH {
+            continue;
+        }
+        let (cell_sd, _) = scene.closest(&c);
+        if cell_sd > radius + PROBE_REACH {
             continue;
         }
         for p in &solid.probes[cell.start..cell.end] {
             let q = p3(pose * *p);
+            if cell_sd - (q - c).norm() > PROBE_REACH {
+                continue;
+            }
             let (sd, nearest) = scene.closest(&q);
             if sd > PROBE_REACH {
                 continue;

@@ -342,6 +342,9 @@ pub struct HandContext<'a> {
     /// those with a link in here.
     group_moves: Vec<Vec<bool>>,
     palm_links: Vec<usize>,
+    /// Per fingertip, the links from it up to the root (the finger, as a checker reading the
+    /// shard sees it): a tip without a contact is an idle finger even when its group has one.
+    tip_chains: Vec<Vec<usize>>,
 }
 
 impl<'a> HandContext<'a> {
@@ -362,7 +365,17 @@ impl<'a> HandContext<'a> {
             .map(|g| (0..hand.spheres.len()).filter(|&s| link_vars[hand.spheres[s].link].iter().any(|v| g.vars.contains(v))).collect())
             .collect();
         let group_moves = group_links.iter().map(|own: &Vec<usize>| (0..link_vars.len()).map(|l| own.contains(&l)).collect()).collect();
+        let mut parent = vec![None; hand.kin.links.len()];
+        for j in &hand.kin.joints {
+            parent[j.child] = Some(j.parent);
+        }
+        let tip_chains = hand
+            .tips
+            .iter()
+            .map(|t| std::iter::successors(Some(t.link), |&l| parent[l]).filter(|&l| parent[l].is_some()).collect())
+            .collect();
         HandContext {
+            tip_chains,
             hand,
             workspace: Workspace::new(hand, params.workspace_samples, seed_value),
             group_links,
@@ -411,15 +424,32 @@ fn target_centre(scene: &Scene, hand: &HandModel, tip: usize, i: usize) -> Point
     scene.points[i] - scene.normals[i] * hand.tips[tip].radius
 }
 
-/// Is any sample of `links` deeper than `tol` inside the object? Links whose bounding sphere
-/// is clear of the object are skipped; the scan stops at the first deep sample.
+/// Is any sample of `links` deeper than `tol` inside the object? The scan stops at the first
+/// deep sample. The signed distance is 1-Lipschitz, so one query at the centre of a sphere
+/// holding samples proves all of them clear when it is at least the radius minus `tol`: links
+/// and then cells that are clear are passed over without a query per sample.
 fn links_penetrate(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize], tol: f64) -> bool {
     links.iter().any(|&l| {
         let Some((c, r)) = hand.link_bounds[l] else { return false };
-        if scene.signed_distance(&(world[l] * c)) > r {
+        let link_centre = world[l] * c;
+        let link_sd = scene.signed_distance(&link_centre);
+        if link_sd > r {
             return false;
         }
-        hand.link_points[l].iter().any(|p| scene.signed_distance(&(world[l] * p)) < -tol)
+        hand.link_cells[l].iter().any(|cell| {
+            let centre = world[l] * cell.centre;
+            if link_sd - (centre - link_centre).norm() - cell.radius >= -tol {
+                return false;
+            }
+            let cell_sd = scene.signed_distance(&centre);
+            if cell_sd - cell.radius >= -tol {
+                return false;
+            }
+            cell.points.iter().any(|p| {
+                let p = world[l] * p;
+                cell_sd - (p - centre).norm() < -tol && scene.signed_distance(&p) < -tol
+            })
+        })
     })
 }
 
@@ -482,6 +512,53 @@ fn idle_clear(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm
     !links_penetrate(scene, hand, &world, links, 0.0)
         && !exact::penetrates(scene, hand, &world, links, IDLE_CLEARANCE)
         && !hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol)
+}
+
+/// The targets a workspace sample of group `g` offers at this palm pose: each of its tips
+/// whose nearest free surface point it can touch within reach, from outside the tangent plane
+/// (a tip starting inside would drag its finger through the object on the way out) and, for a
+/// flat pad, facing it within the pad's cone.
+fn reachable_targets(
+    scene: &Scene,
+    hand: &HandModel,
+    params: &LabelParams,
+    g: usize,
+    sample: &workspace::Sample,
+    palm_pose: &Isometry3<f64>,
+    contacts: &[Contact],
+) -> Vec<TipTarget> {
+    let mut targets = Vec::new();
+    for (slot, &tip) in hand.groups[g].tips.iter().enumerate() {
+        let centre = palm_pose * sample.tips[slot];
+        let Some((i, _)) = scene.nearest_point(&centre) else { continue };
+        if contacts.iter().any(|c| c.point == i) || !scene.can_touch(i) {
+            continue;
+        }
+        let target = scene.points[i] - scene.normals[i] * hand.tips[tip].radius;
+        let outside = (centre - scene.points[i]).dot(&scene.normals[i]) < 0.0;
+        let facing = match (sample.pads[slot], hand.tips[tip].pad) {
+            (Some(pad), Some((_, cos_cone))) => (palm_pose.rotation * pad).dot(&scene.normals[i]) >= cos_cone,
+            _ => true,
+        };
+        if outside && facing && (target - centre).norm() <= params.reach {
+            targets.push((tip, i, target));
+        }
+    }
+    targets
+}
+
+/// Links on the chain of a fingertip without a contact in a group with one (idle groups were
+/// judged whole already), and on no contacting tip's chain.
+fn idle_finger_links(ctx: &HandContext, contacts: &[Contact]) -> Vec<usize> {
+    let touching = |l: &usize| contacts.iter().any(|c| ctx.tip_chains[c.tip].contains(l));
+    let has_contact = |t: &usize| contacts.iter().any(|c| c.tip == *t);
+    let partial: Vec<usize> =
+        ctx.hand.groups.iter().filter(|g| g.tips.iter().any(has_contact)).flat_map(|g| g.tips.iter().copied()).collect();
+    let mut links: Vec<usize> =
+        partial.into_iter().filter(|t| !has_contact(t)).flat_map(|t| ctx.tip_chains[t].iter().copied()).filter(|l| !touching(l)).collect();
+    links.sort_unstable();
+    links.dedup();
+    links
 }
 
 /// A fingertip aimed at a cloud point: (tip, point index, where the tip's centre goes).
@@ -568,52 +645,33 @@ fn attempt(
     for &g in &order {
         let group = &hand.groups[g];
         let links = &ctx.group_links[g];
-        // Candidate configurations: some tip within reach of touching a free surface point.
-        let mut candidates: Vec<(usize, Vec<TipTarget>)> = Vec::new();
-        for (k, sample) in ctx.workspace.groups[g].iter().enumerate() {
-            let mut targets = Vec::new();
-            for (slot, &tip) in group.tips.iter().enumerate() {
-                let centre = palm_pose * sample.tips[slot];
-                let Some((i, _)) = scene.nearest_point(&centre) else { continue };
-                if contacts.iter().any(|c| c.point == i) || !scene.can_touch(i) {
-                    continue;
-                }
-                let target = scene.points[i] - scene.normals[i] * hand.tips[tip].radius;
-                // Only tips on the outer side of the tangent plane: one that starts inside
-                // would drag its finger through the object on the way out.
-                let outside = (centre - scene.points[i]).dot(&scene.normals[i]) < 0.0;
-                // A flat pad only pushes along its own normal, within its cone.
-                let facing = match (sample.pads[slot], hand.tips[tip].pad) {
-                    (Some(pad), Some((_, cos_cone))) => (palm_pose.rotation * pad).dot(&scene.normals[i]) >= cos_cone,
-                    _ => true,
-                };
-                if outside && facing && (target - centre).norm() <= params.reach {
-                    targets.push((tip, i, target));
-                }
-            }
-            if !targets.is_empty() {
-                candidates.push((k, targets));
-            }
-        }
-        candidates.shuffle(rng);
-        if let Some((fg, k, targets)) = &forced {
-            if *fg == g {
-                candidates.insert(0, (*k, targets.clone()));
-            }
-        }
-        // With a wanted count, a finger whose contacts would go past it stays idle.
-        if let Some(want) = want {
-            candidates.retain(|(_, targets)| contacts.len() + targets.len() <= want);
-        }
+        // Candidate configurations, in random order and found as needed: some tip within
+        // reach of touching a free surface point (a forced one first).
+        let mut order: Vec<usize> = (0..ctx.workspace.groups[g].len()).collect();
+        order.shuffle(rng);
+        let mut forced_here = forced.as_ref().filter(|f| f.0 == g).map(|(_, k, targets)| (*k, targets.clone()));
+        let mut next = order.iter();
         let mut placed = false;
         let mut tried = 0;
-        for (k, targets) in &candidates {
-            if tried == params.candidates_per_group {
-                break;
+        while tried < params.candidates_per_group {
+            let (k, targets) = match forced_here.take() {
+                Some(c) => c,
+                None => {
+                    let Some(&k) = next.next() else { break };
+                    let targets = reachable_targets(scene, hand, params, g, &ctx.workspace.groups[g][k], &palm_pose, &contacts);
+                    if targets.is_empty() {
+                        continue;
+                    }
+                    (k, targets)
+                }
+            };
+            // With a wanted count, a finger whose contacts would go past it stays idle.
+            if want.is_some_and(|want| contacts.len() + targets.len() > want) {
+                continue;
             }
             let mut q0 = q.clone();
             for &v in &group.vars {
-                q0[v] = ctx.workspace.groups[g][*k].q[v];
+                q0[v] = ctx.workspace.groups[g][k].q[v];
             }
             // A start whose finger already lies inside the object would end there too (IK
             // only closes the last centimetres): skip it if a link sphere centre is inside.
@@ -703,6 +761,15 @@ fn attempt(
         return None;
     }
     let world = world_of(&palm_pose, &q);
+    // A finger without a contact in a group that has one (a gripper's second jaw) touches
+    // nothing either: the links on its chain and on no contact's chain.
+    let idle_links = idle_finger_links(ctx, &contacts);
+    if !idle_links.is_empty() && links_penetrate(scene, hand, &world, &idle_links, 0.0)
+        || exact::penetrates(scene, hand, &world, &idle_links, IDLE_CLEARANCE)
+    {
+        stats.idle_finger_penetration += 1;
+        return None;
+    }
     let all_links: Vec<usize> = (0..hand.kin.links.len()).collect();
     // The judge: exact geometry both ways (the samples above only pre-filtered).
     let sampled = links_depth(scene, hand, &world, &all_links);

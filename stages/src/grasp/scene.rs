@@ -206,22 +206,47 @@ impl PointGrid {
         if (0..3).any(|i| k[i] < -1 || k[i] > self.dims[i]) {
             return None;
         }
+        // How far `p` sits inside its own cell from the low and the high side, per axis: a
+        // neighbour's box is that far away along the axis it lies on.
+        let low: [f64; 3] = [0, 1, 2].map(|i| p[i] - (self.origin[i] + k[i] as f64 * self.cell));
+        let high: [f64; 3] = [0, 1, 2].map(|i| self.cell - low[i]);
+        let limit = self.cell * self.cell;
+        // Squared distances; the home cell first, then only neighbours whose box can hold a
+        // point at least as near as the best so far (and within one cell of `p`).
         let mut best: Option<(usize, f64)> = None;
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let Some(c) = self.slot([k[0] + dx, k[1] + dy, k[2] + dz]) else { continue };
-                    for &i in &self.ids[self.start[c] as usize..self.start[c + 1] as usize] {
-                        let d = (points[i as usize] - p).norm();
-                        // Ties go to the lower index so results never depend on visiting order.
-                        if best.is_none_or(|(bi, bd)| d < bd || (d == bd && (i as usize) < bi)) {
-                            best = Some((i as usize, d));
-                        }
+        let visit = |c: usize, best: &mut Option<(usize, f64)>| {
+            for &i in &self.ids[self.start[c] as usize..self.start[c + 1] as usize] {
+                let d = (points[i as usize] - p).norm_squared();
+                // Ties go to the lower index so results never depend on visiting order.
+                if best.is_none_or(|(bi, bd)| d < bd || (d == bd && (i as usize) < bi)) {
+                    *best = Some((i as usize, d));
+                }
+            }
+        };
+        if let Some(c) = self.slot(k) {
+            visit(c, &mut best);
+        }
+        for dz in -1i64..=1 {
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    if (dx, dy, dz) == (0, 0, 0) {
+                        continue;
                     }
+                    let gap = |d: i64, i: usize| match d {
+                        -1 => low[i] * low[i],
+                        1 => high[i] * high[i],
+                        _ => 0.0,
+                    };
+                    let box_distance = gap(dx, 0) + gap(dy, 1) + gap(dz, 2);
+                    if box_distance > limit || best.is_some_and(|(_, bd)| box_distance > bd) {
+                        continue;
+                    }
+                    let Some(c) = self.slot([k[0] + dx, k[1] + dy, k[2] + dz]) else { continue };
+                    visit(c, &mut best);
                 }
             }
         }
-        best.filter(|&(_, d)| d <= self.cell)
+        best.filter(|&(_, d)| d <= limit).map(|(i, d)| (i, d.sqrt()))
     }
 }
 

@@ -15,6 +15,7 @@ use parry3d::bounding_volume::{Aabb, BoundingVolume};
 use parry3d::math::{Pose, Vector as PVec};
 use parry3d::shape::SharedShape;
 use rand::Rng;
+use std::cell::OnceCell;
 
 /// One URDF collision element, in its link's frame: what a shard stores to re-check labels.
 #[derive(Clone, Debug, PartialEq)]
@@ -95,13 +96,25 @@ pub enum Inside {
 impl Inside {
     /// Depth of `q` (shape frame) inside, 0 outside, and the nearest boundary point (shape frame).
     pub fn depth(&self, q: &nalgebra::Point3<f64>) -> (f64, nalgebra::Point3<f64>) {
+        self.depth_from(q, &mut 0)
+    }
+
+    /// [`depth`](Self::depth), trying the face plane `hint` first and leaving in it the plane a
+    /// point was found outside of: neighbouring points of a run are mostly outside the same one.
+    pub fn depth_from(&self, q: &nalgebra::Point3<f64>, hint: &mut usize) -> (f64, nalgebra::Point3<f64>) {
         match self {
             Inside::Planes(planes) => {
+                if let Some((n, off)) = planes.get(*hint) {
+                    if off - n.dot(&q.coords) <= 0.0 {
+                        return (0.0, *q);
+                    }
+                }
                 let (mut depth, mut normal) = (f64::INFINITY, Vector3::zeros());
-                for (n, off) in planes {
+                for (i, (n, off)) in planes.iter().enumerate() {
                     let d = off - n.dot(&q.coords);
                     // Outside one face plane is outside the hull: most probes stop here.
                     if d <= 0.0 {
+                        *hint = i;
                         return (0.0, *q);
                     }
                     if d < depth {
@@ -201,10 +214,18 @@ struct Placed {
 #[derive(Clone, Default)]
 struct Axes {
     normals: Vec<Vector3<f64>>,
+    /// A sphere around each of a hull's faces (centre, radius; empty for primitives), to pass
+    /// over faces far from where two shapes meet.
+    face_spheres: Vec<(nalgebra::Point3<f64>, f64)>,
     /// A hull's vertices (empty for primitives, whose support map is used instead).
     vertices: Vec<Vector3<f64>>,
+    /// Each hull vertex's neighbours along the hull's edges, for a support walk.
+    neighbours: Vec<Vec<u32>>,
     /// Edge end points and unit direction.
     edges: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>, Vector3<f64>)>,
+    /// A hull edge's two face normals, in the order of `edges` (empty for primitives): an
+    /// edge pair is an axis candidate only where their arcs cross on the Gauss map.
+    edge_faces: Vec<Option<[Vector3<f64>; 2]>>,
 }
 
 impl Axes {
@@ -213,13 +234,42 @@ impl Axes {
         let v = |p: PVec| Point3::new(p.x as f64, p.y as f64, p.z as f64);
         if let Some(poly) = shape.as_convex_polyhedron() {
             let pts = poly.points();
+            let mut neighbours = vec![Vec::new(); pts.len()];
+            for e in poly.edges() {
+                let [a, b] = e.vertices;
+                neighbours[a as usize].push(b);
+                neighbours[b as usize].push(a);
+            }
+            let adjacent = poly.vertices_adj_to_face();
+            let face_spheres = poly
+                .faces()
+                .iter()
+                .map(|f| {
+                    let first = f.first_vertex_or_edge as usize;
+                    let corners: Vec<Point3<f64>> =
+                        adjacent[first..first + f.num_vertices_or_edges as usize].iter().map(|&i| v(pts[i as usize])).collect();
+                    let centre = Point3::from(corners.iter().map(|c| c.coords).sum::<Vector3<f64>>() / corners.len() as f64);
+                    (centre, corners.iter().map(|c| (c - centre).norm()).fold(0.0, f64::max))
+                })
+                .collect();
             return Axes {
                 normals: poly.faces().iter().map(|f| v(f.normal).coords).collect(),
+                face_spheres,
                 vertices: pts.iter().map(|p| v(*p).coords).collect(),
+                neighbours,
                 edges: poly
                     .edges()
                     .iter()
                     .map(|e| (v(pts[e.vertices[0] as usize]), v(pts[e.vertices[1] as usize]), v(e.dir).coords))
+                    .collect(),
+                // (parry leaves an edge's face as a triangle id when that triangle found no face.)
+                edge_faces: poly
+                    .edges()
+                    .iter()
+                    .map(|e| {
+                        let [f, g] = e.faces.map(|f| poly.faces().get(f as usize).map(|f| v(f.normal).coords));
+                        f.zip(g).map(|(f, g)| [f, g])
+                    })
                     .collect(),
             };
         }
@@ -238,23 +288,19 @@ impl Axes {
                     edges.push((Point3::from(a), Point3::from(b), Vector3::ith(k, 1.0)));
                 }
             }
-            return Axes { normals: vec![Vector3::x(), Vector3::y(), Vector3::z()], vertices: Vec::new(), edges };
+            return Axes { normals: vec![Vector3::x(), Vector3::y(), Vector3::z()], edges, ..Axes::default() };
         }
         if let Some(c) = shape.as_cylinder() {
             let h = c.half_height as f64;
             return Axes {
                 normals: vec![Vector3::y()],
-                vertices: Vec::new(),
                 edges: vec![(Point3::new(0.0, -h, 0.0), Point3::new(0.0, h, 0.0), Vector3::y())],
+                ..Axes::default()
             };
         }
         if let Some(c) = shape.as_capsule() {
             let (a, b) = (v(c.segment.a), v(c.segment.b));
-            return Axes {
-                normals: Vec::new(),
-                vertices: Vec::new(),
-                edges: (b - a).try_normalize(1e-12).map(|d| vec![(a, b, d)]).unwrap_or_default(),
-            };
+            return Axes { edges: (b - a).try_normalize(1e-12).map(|d| vec![(a, b, d)]).unwrap_or_default(), ..Axes::default() };
         }
         Axes::default()
     }
@@ -512,17 +558,26 @@ impl LinkCollision {
 
     /// How deep links `a` and `b` overlap at these link poses (m; 0 when apart).
     pub fn pair_depth(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> f64 {
-        self.pair_depth_above(poses, a, b, 0.0)
+        self.pair_depth_above(poses, &self.boxes(), a, b, 0.0)
+    }
+
+    /// One empty box slot per element: [`pair_depth_above`](Self::pair_depth_above) fills
+    /// each at most once per set of poses (a hull's box walks all its vertices, and an
+    /// element takes part in many pairs).
+    fn boxes(&self) -> Vec<OnceCell<Aabb>> {
+        (0..self.placed.len()).map(|_| OnceCell::new()).collect()
     }
 
     /// Do links `a` and `b` overlap at all? (The matrix's rules need no depth.)
     fn pair_overlaps(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> bool {
-        self.pair_depth_above(poses, a, b, f64::MIN_POSITIVE) > 0.0
+        self.pair_depth_above(poses, &self.boxes(), a, b, f64::MIN_POSITIVE) > 0.0
     }
 
     /// Like [`pair_depth`](Self::pair_depth), but any value at or below `enough` may stand for
     /// all of them: a test against a tolerance stops as soon as the answer is known.
-    fn pair_depth_above(&self, poses: &[Isometry3<f64>], a: usize, b: usize, enough: f64) -> f64 {
+    /// `boxes`: the elements' boxes at `poses`, filled as needed.
+    fn pair_depth_above(&self, poses: &[Isometry3<f64>], boxes: &[OnceCell<Aabb>], a: usize, b: usize, enough: f64) -> f64 {
+        let box_of = |i: usize, w: &Isometry3<f64>| *boxes[i].get_or_init(|| self.placed[i].shape.compute_aabb(&to_pose(w)));
         let mut depth: f64 = 0.0;
         for &i in &self.by_link[a] {
             let pa = &self.placed[i];
@@ -534,13 +589,12 @@ impl LinkCollision {
                 if (wa.translation.vector - wb.translation.vector).norm() > pa.bound + pb.bound {
                     continue;
                 }
-                // Both tests below need the pair's boxes: computed once (a hull's box walks
-                // all its vertices).
-                let boxes = (pa.shape.compute_aabb(&to_pose(&wa)), pb.shape.compute_aabb(&to_pose(&wb)));
+                let boxes = (box_of(i, &wa), box_of(j, &wb));
                 if !boxes.0.intersects(&boxes.1) {
                     continue;
                 }
-                let deepest_point = probe_depth(&wa, pa, &wb, pb, &boxes, enough.max(depth));
+                let pair = PosedPair { wa, a: pa, wb, b: pb, boxes };
+                let (deepest_point, towards) = probe_depth(&pair, enough.max(depth));
                 // A point of one deep inside the other bounds the overlap from below; how far
                 // one must move to separate them (what an independent checker's penetration
                 // depth measures) can be twice that for crossing bars, so the judge is the
@@ -548,8 +602,11 @@ impl LinkCollision {
                 if enough > 0.0 && deepest_point > enough {
                     // Over the tolerance already: that is all a tolerance test needs.
                     depth = depth.max(deepest_point);
-                } else if deepest_point > 0.0 {
-                    depth = depth.max(separation_depth(&wa, pa, &wb, pb, &boxes, enough.max(depth)));
+                } else if deepest_point > 0.0 || !matrix_rule(enough) {
+                    // The separating-axis test runs even when no probe is inside: two hull
+                    // edges can cross by more than the tolerance between probes (a leap_hand
+                    // pip against a neighbour's dip, 1.3 mm).
+                    depth = depth.max(separation_depth(&pair, towards, enough.max(depth)));
                 }
             }
         }
@@ -560,13 +617,14 @@ impl LinkCollision {
     /// when `moving` is `None`): (link a, link b, depth in m), or `None` when nothing overlaps.
     pub fn deepest(&self, poses: &[Isometry3<f64>], moving: Option<&[bool]>) -> Option<(usize, usize, f64)> {
         let mut worst: Option<(usize, usize, f64)> = None;
+        let boxes = self.boxes();
         for &(a, b) in &self.checked {
             if let Some(m) = moving {
                 if !m[a] && !m[b] {
                     continue;
                 }
             }
-            let d = self.pair_depth(poses, a, b);
+            let d = self.pair_depth_above(poses, &boxes, a, b, 0.0);
             if d > 0.0 && worst.is_none_or(|w| d > w.2) {
                 worst = Some((a, b, d));
             }
@@ -576,7 +634,8 @@ impl LinkCollision {
 
     /// Does a checked pair (with a link in `moving`, if given) overlap by more than `tol`?
     pub fn collides(&self, poses: &[Isometry3<f64>], moving: Option<&[bool]>, tol: f64) -> bool {
-        self.checked.iter().any(|&(a, b)| moving.is_none_or(|m| m[a] || m[b]) && self.pair_depth_above(poses, a, b, tol) > tol)
+        let boxes = self.boxes();
+        self.checked.iter().any(|&(a, b)| moving.is_none_or(|m| m[a] || m[b]) && self.pair_depth_above(poses, &boxes, a, b, tol) > tol)
     }
 
     /// Link pairs that overlap at `poses` by more than `tol`, allowed ones included except the
@@ -595,22 +654,49 @@ impl LinkCollision {
     }
 }
 
+/// Is this `pair_depth_above` bound the allowed-collision matrix's question "any overlap at
+/// all?" (the smallest positive number)? Its rules stay on probes: near-touching curved
+/// primitives can leave the separating-axis bound a hair above 0, which would allow a pair
+/// that must be checked.
+fn matrix_rule(enough: f64) -> bool {
+    enough > 0.0 && enough < 1e-9
+}
+
+/// Two placed elements at their world poses, with their boxes there.
+struct PosedPair<'a> {
+    wa: Isometry3<f64>,
+    a: &'a Placed,
+    wb: Isometry3<f64>,
+    b: &'a Placed,
+    boxes: (Aabb, Aabb),
+}
+
 /// Deepest probe of either element inside the other (0 when none is). Point queries are exact
 /// (closed forms for primitives, face planes for hulls, a closed mesh's own surface), so the
 /// depth is exact up to the probe spacing. Stops at the first probe deeper than `enough`.
 /// `boxes`: the two shapes' boxes at these poses.
-fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, boxes: &(Aabb, Aabb), enough: f64) -> f64 {
+fn probe_depth(pair: &PosedPair, enough: f64) -> (f64, Option<Vector3<f64>>) {
+    let PosedPair { wa, a, wb, b, boxes } = pair;
     let (pa, pb) = (to_pose(wa), to_pose(wb));
     let (box_a, box_b) = boxes;
-    let mut deepest = 0.0f64;
+    let mut deepest = (0.0f64, None);
     for (from, pose_from, to, w_to, box_to) in [(a, &pa, b, wb, box_b), (b, &pb, a, wa, box_a)] {
         let into = w_to.inverse();
-        for p in &from.probes {
+        let mut hint = 0;
+        // A cell of probes whose sphere misses the other shape's box holds no probe inside it.
+        let cells = from.cells.iter().filter(|c| {
+            let centre = *pose_from * c.centre;
+            (centre - centre.clamp(box_to.mins, box_to.maxs)).length() <= c.radius + 1e-6
+        });
+        for p in cells.flat_map(|c| &from.probes[c.start..c.end]) {
             let q = pose_from * *p;
             if box_to.contains_local_point(q) {
                 let local = into * nalgebra::Point3::new(q.x as f64, q.y as f64, q.z as f64);
-                deepest = deepest.max(to.query.depth(&local).0);
-                if enough > 0.0 && deepest > enough {
+                let (d, boundary) = to.query.depth_from(&local, &mut hint);
+                if d > deepest.0 {
+                    deepest = (d, (w_to.rotation * (boundary - local)).try_normalize(1e-12));
+                }
+                if enough > 0.0 && deepest.0 > enough {
                     return deepest;
                 }
             }
@@ -620,15 +706,16 @@ fn probe_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed,
 }
 
 /// The extent `(min, max)` of `d·x` over a placed shape at world pose `w` (world direction).
-fn extent(w: &Isometry3<f64>, p: &Placed, d: &Vector3<f64>) -> (f64, f64) {
+/// A hull's extremes are found by walking its edges uphill from `warm` (the vertices found for
+/// the previous direction, updated): a vertex with no higher neighbour is the maximum of a
+/// linear function over a convex polytope, and nearby directions need a few steps only.
+fn extent(w: &Isometry3<f64>, p: &Placed, d: &Vector3<f64>, warm: &mut [usize; 2]) -> (f64, f64) {
     let local = w.rotation.inverse() * d;
     let offset = d.dot(&w.translation.vector);
     if !p.axes.vertices.is_empty() {
-        let (lo, hi) = p.axes.vertices.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            let x = local.dot(v);
-            (lo.min(x), hi.max(x))
-        });
-        return (lo + offset, hi + offset);
+        warm[0] = climb(&p.axes, &-local, warm[0]);
+        warm[1] = climb(&p.axes, &local, warm[1]);
+        return (local.dot(&p.axes.vertices[warm[0]]) + offset, local.dot(&p.axes.vertices[warm[1]]) + offset);
     }
     let support = p.shape.as_support_map().expect("link shapes are convex");
     let at = |dir: Vector3<f64>| {
@@ -638,6 +725,25 @@ fn extent(w: &Isometry3<f64>, p: &Placed, d: &Vector3<f64>) -> (f64, f64) {
     (at(-local) + offset, at(local) + offset)
 }
 
+/// The hull vertex farthest along `d`, walking uphill along edges from vertex `from`.
+fn climb(axes: &Axes, d: &Vector3<f64>, from: usize) -> usize {
+    let mut at = from;
+    let mut height = d.dot(&axes.vertices[at]);
+    loop {
+        let mut next = at;
+        for &n in &axes.neighbours[at] {
+            let h = d.dot(&axes.vertices[n as usize]);
+            if h > height {
+                (next, height) = (n as usize, h);
+            }
+        }
+        if next == at {
+            return at;
+        }
+        at = next;
+    }
+}
+
 /// The smallest translation that separates two overlapping convex shapes, bounded from above
 /// by the separating-axis test: the least overlap of their projections over the candidate
 /// axes (both shapes' face normals, the direction between their centres, and cross products
@@ -645,33 +751,72 @@ fn extent(w: &Isometry3<f64>, p: &Placed, d: &Vector3<f64>) -> (f64, f64) {
 /// is the exact penetration depth of two polyhedra; with fewer axes it can only be larger.
 /// 0 when an axis separates; once an axis shows an overlap of at most `enough`, that overlap
 /// is returned at once.
-fn separation_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Placed, boxes: &(Aabb, Aabb), enough: f64) -> f64 {
+fn separation_depth(pair: &PosedPair, hint: Option<Vector3<f64>>, enough: f64) -> f64 {
+    let PosedPair { wa, a, wb, b, boxes } = pair;
     let (box_a, box_b) = boxes;
-    let Some(both) = box_a.intersection(box_b).map(|x| x.loosened(1e-3)) else { return 0.0 };
-    // A hull's edges only where the boxes meet (there can be hundreds); a primitive's axis
-    // always (a cylinder's side against another's crosses their axes).
-    let near = |w: &Isometry3<f64>, p: &Placed| -> Vec<Vector3<f64>> {
+    let Some(both) = box_a.intersection(box_b) else { return 0.0 };
+    // The shapes' overlap along a coordinate axis is at most their boxes' overlap there, and
+    // every direction bounds the depth from above: the boxes' thinnest overlap is a bound too.
+    let thinnest = (both.maxs - both.mins).min_element() as f64;
+    if thinnest <= enough {
+        return thinnest.max(0.0);
+    }
+    // Under a tolerance, only the faces and edges that reach where the boxes meet, loosened by
+    // it: the witness features of an axis whose overlap `o` is at most `enough` hold points of
+    // the two shapes `o` apart, each in its own box, so both lie within `o` of the boxes'
+    // intersection and no such axis is lost. The exact value (`enough` 0) uses every one.
+    let region = (enough > 0.0).then(|| both.loosened((enough + 1e-4) as f32));
+    let reaches = |centre: PVec, radius: f32| region.is_none_or(|r| (centre - centre.clamp(r.mins, r.maxs)).length() <= radius);
+    let f32v = |q: nalgebra::Point3<f64>| PVec::new(q.x as f32, q.y as f32, q.z as f32);
+    type NearEdge = (Vector3<f64>, Option<[Vector3<f64>; 2]>);
+    let near = |w: &Isometry3<f64>, p: &Placed| -> Vec<NearEdge> {
         let hull = !p.axes.vertices.is_empty();
         p.axes
             .edges
             .iter()
-            .filter(|(s, e, _)| {
-                !hull || [w * s, w * e].iter().any(|q| both.contains_local_point(PVec::new(q.x as f32, q.y as f32, q.z as f32)))
+            .enumerate()
+            // A primitive's axis always (a cylinder's side against another's crosses them).
+            .filter(|(_, (s, e, _))| {
+                let (s, e) = (f32v(w * s), f32v(w * e));
+                !hull || reaches((s + e) * 0.5, (e - s).length() * 0.5)
             })
-            .map(|(_, _, d)| w.rotation * d)
+            .map(|(i, (_, _, d))| (w.rotation * d, p.axes.edge_faces.get(i).copied().flatten().map(|n| n.map(|n| w.rotation * n))))
             .collect()
     };
-    let (edges_a, edges_b) = (near(wa, a), near(wb, b));
     let between = box_b.center() - box_a.center();
-    let faces = a.axes.normals.iter().map(|n| wa.rotation * n).chain(b.axes.normals.iter().map(|n| wb.rotation * n));
     let centres = Vector3::new(between.x as f64, between.y as f64, between.z as f64).try_normalize(1e-12);
-    let crossed = edges_a.iter().flat_map(|ea| edges_b.iter().filter_map(move |eb| ea.cross(eb).try_normalize(1e-9)));
-    let overlap = |d: &Vector3<f64>| {
-        let ((a_lo, a_hi), (b_lo, b_hi)) = (extent(wa, a, d), extent(wb, b, d));
+    // Two hull edges give a face of the shapes' Minkowski difference (the only cross products
+    // that can be the least overlap) only where their arcs cross on the Gauss map. Built only
+    // when the cheaper axes have not settled the question.
+    let crossed = || -> Vec<Vector3<f64>> {
+        let (edges_a, edges_b) = (near(wa, a), near(wb, b));
+        let mut axes = Vec::new();
+        for (ea, fa) in &edges_a {
+            for (eb, fb) in &edges_b {
+                let face = match (fa, fb) {
+                    (Some([a1, a2]), Some([b1, b2])) => arcs_cross(a1, a2, &-b1, &-b2),
+                    _ => true,
+                };
+                if face {
+                    axes.extend(ea.cross(eb).try_normalize(1e-9));
+                }
+            }
+        }
+        axes
+    };
+    let (mut warm_a, mut warm_b) = ([0; 2], [0; 2]);
+    let mut overlap = |d: &Vector3<f64>| {
+        let ((a_lo, a_hi), (b_lo, b_hi)) = (extent(wa, a, d, &mut warm_a), extent(wb, b, d, &mut warm_b));
         (a_hi - b_lo).min(b_hi - a_lo)
     };
     let mut best = (f64::INFINITY, Vector3::z());
-    for d in faces.chain(centres).chain(crossed) {
+    let axes = hint
+        .into_iter()
+        .chain(centres)
+        .chain(face_axes(wa, a, &reaches))
+        .chain(face_axes(wb, b, &reaches))
+        .chain(std::iter::once_with(crossed).flatten());
+    for d in axes {
         let o = overlap(&d);
         if o <= 0.0 {
             return 0.0;
@@ -716,6 +861,30 @@ fn separation_depth(wa: &Isometry3<f64>, a: &Placed, wb: &Isometry3<f64>, b: &Pl
     least
 }
 
+/// A placed shape's face normals (world) whose faces reach where `reaches` says.
+fn face_axes<'a>(w: &'a Isometry3<f64>, p: &'a Placed, reaches: &'a impl Fn(PVec, f32) -> bool) -> impl Iterator<Item = Vector3<f64>> + 'a {
+    p.axes
+        .normals
+        .iter()
+        .enumerate()
+        .filter(move |&(i, _)| {
+            p.axes.face_spheres.get(i).is_none_or(|(c, r)| {
+                let c = w * c;
+                reaches(PVec::new(c.x as f32, c.y as f32, c.z as f32), *r as f32)
+            })
+        })
+        .map(move |(_, n)| w.rotation * n)
+}
+
+/// Do the arcs `a`-`b` and `c`-`d` (each less than half a great circle) cross on the unit
+/// sphere? The edge-pair test of the separating-axis theorem on the Gauss map.
+fn arcs_cross(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>) -> bool {
+    let (b_x_a, d_x_c) = (b.cross(a), d.cross(c));
+    let (cba, dba) = (c.dot(&b_x_a), d.dot(&b_x_a));
+    let (adc, bdc) = (a.dot(&d_x_c), b.dot(&d_x_c));
+    cba * dba < 0.0 && adc * bdc < 0.0 && cba * bdc > 0.0
+}
+
 /// Links joined by fixed joints move as one body: each link's body id (its topmost link
 /// reached through fixed joints only).
 fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
@@ -727,4 +896,146 @@ fn rigid_bodies(kin: &Kinematics) -> Vec<usize> {
         }
     }
     body
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point3;
+
+    /// A hull of random points on an ellipsoid, as the separating-axis test sees it.
+    fn random_hull(rng: &mut impl Rng, size: f64) -> Placed {
+        let points: Vec<PVec> = (0..60)
+            .map(|_| {
+                let d = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize();
+                PVec::new((d.x * size) as f32, (d.y * size * 0.5) as f32, (d.z * size * 0.3) as f32)
+            })
+            .collect();
+        let shape = SharedShape::convex_hull(&points).expect("hull");
+        Placed {
+            link: 0,
+            query: Inside::Planes(Vec::new()),
+            inside: Inside::Planes(Vec::new()),
+            surface: shape.clone(),
+            probes: Vec::new(),
+            cells: Vec::new(),
+            local: Isometry3::identity(),
+            axes: Axes::of(&shape),
+            shape,
+            bound: size,
+        }
+    }
+
+    /// The hull's vertices at pose `w`, straight from parry's triangle mesh of it.
+    fn corners(p: &Placed, w: &Isometry3<f64>) -> (Vec<Point3<f64>>, Vec<[u32; 3]>) {
+        let (v, f) = p.shape.as_convex_polyhedron().unwrap().to_trimesh();
+        (v.iter().map(|q| w * Point3::new(q.x as f64, q.y as f64, q.z as f64)).collect(), f)
+    }
+
+    /// A box hull with points on its faces and edges too: coplanar triangles that parry merges
+    /// into one face, leaving vertices inside faces and along edges.
+    fn box_hull_with_face_points() -> Placed {
+        let mut points = Vec::new();
+        for x in [-1.0f32, 0.0, 1.0] {
+            for y in [-1.0f32, 0.0, 1.0] {
+                for z in [-1.0f32, 0.0, 1.0] {
+                    if x != 0.0 || y != 0.0 || z != 0.0 {
+                        points.push(PVec::new(x * 0.02, y * 0.01, z * 0.005));
+                    }
+                }
+            }
+        }
+        let mut hull = random_hull(&mut seed::rng(1), 0.02);
+        hull.shape = SharedShape::convex_hull(&points).expect("hull");
+        hull.axes = Axes::of(&hull.shape);
+        hull
+    }
+
+    #[test]
+    fn the_uphill_walk_finds_the_farthest_vertex() {
+        let mut rng = seed::rng(3);
+        let boxy = box_hull_with_face_points();
+        for from in 0..boxy.axes.vertices.len() {
+            for _ in 0..20 {
+                let d = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                let walked = d.dot(&boxy.axes.vertices[climb(&boxy.axes, &d, from)]);
+                let best = boxy.axes.vertices.iter().map(|v| d.dot(v)).fold(f64::NEG_INFINITY, f64::max);
+                assert!((walked - best).abs() < 1e-12, "from vertex {from}: walk {walked} against {best}");
+            }
+        }
+        for _ in 0..20 {
+            let hull = random_hull(&mut rng, 0.02);
+            for _ in 0..50 {
+                let d = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                let from = rng.random_range(0..hull.axes.vertices.len());
+                let walked = d.dot(&hull.axes.vertices[climb(&hull.axes, &d, from)]);
+                let best = hull.axes.vertices.iter().map(|v| d.dot(v)).fold(f64::NEG_INFINITY, f64::max);
+                assert!((walked - best).abs() < 1e-12, "walk {walked} against {best}");
+            }
+        }
+    }
+
+    /// Overlapping random hulls: the pruned separating-axis depth (Gauss-map edge pairs, uphill
+    /// extents, then the pattern search) matches the least overlap over every face normal and
+    /// every edge-pair cross product of parry's triangle meshes, each projected over all
+    /// vertices (the exact penetration depth of two polyhedra).
+    #[test]
+    fn pruned_separating_axes_give_the_full_test_depth() {
+        let mut rng = seed::rng(5);
+        let mut compared = 0;
+        for _ in 0..60 {
+            let (a, b) = (random_hull(&mut rng, 0.02), random_hull(&mut rng, 0.015));
+            let rot = |rng: &mut rand_chacha::ChaCha8Rng| {
+                UnitQuaternion::from_euler_angles(rng.random_range(0.0..6.3), rng.random_range(0.0..6.3), rng.random_range(0.0..6.3))
+            };
+            let wa = Isometry3::from_parts(Translation3::identity(), rot(&mut rng));
+            let offset = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize();
+            let wb = Isometry3::from_parts(Translation3::from(offset * rng.random_range(0.005..0.025)), rot(&mut rng));
+            let boxes = (a.shape.compute_aabb(&to_pose(&wa)), b.shape.compute_aabb(&to_pose(&wb)));
+            let pair = PosedPair { wa, a: &a, wb, b: &b, boxes };
+            let ours = separation_depth(&pair, None, 0.0);
+            let ((va, fa), (vb, fb)) = (corners(&a, &wa), corners(&b, &wb));
+            let normals = |v: &[Point3<f64>], f: &[[u32; 3]]| -> Vec<Vector3<f64>> {
+                f.iter()
+                    .filter_map(|t| {
+                        (v[t[1] as usize] - v[t[0] as usize]).cross(&(v[t[2] as usize] - v[t[0] as usize])).try_normalize(1e-15)
+                    })
+                    .collect()
+            };
+            let edges = |v: &[Point3<f64>], f: &[[u32; 3]]| -> Vec<Vector3<f64>> {
+                f.iter().flat_map(|t| (0..3).map(move |k| v[t[(k + 1) % 3] as usize] - v[t[k] as usize])).collect()
+            };
+            let mut axes = normals(&va, &fa);
+            axes.extend(normals(&vb, &fb));
+            for ea in edges(&va, &fa) {
+                for eb in edges(&vb, &fb) {
+                    axes.extend(ea.cross(&eb).try_normalize(1e-12));
+                }
+            }
+            let span = |v: &[Point3<f64>], d: &Vector3<f64>| {
+                v.iter().map(|p| p.coords.dot(d)).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x), hi.max(x)))
+            };
+            let full = axes
+                .iter()
+                .map(|d| {
+                    let ((alo, ahi), (blo, bhi)) = (span(&va, d), span(&vb, d));
+                    (ahi - blo).min(bhi - alo)
+                })
+                .fold(f64::INFINITY, f64::min)
+                .max(0.0);
+            if full > 0.0 {
+                compared += 1;
+            }
+            // parry's f32 hulls are convex only to a few micrometres, so neither list is exact
+            // to better than that; 10 um is 1 % of the tolerance the judge applies.
+            assert!((ours - full).abs() <= 1e-5, "pruned {ours} against the full test {full}");
+            // Against a tolerance (faces and edges near the overlap only, early exits) the
+            // verdict is the same on either side of the depth.
+            for tol in [full * 0.8, full * 1.25].into_iter().filter(|_| full > 1e-4) {
+                let judged = separation_depth(&pair, None, tol);
+                assert_eq!(judged <= tol, full <= tol, "depth {full}, tolerance {tol}: judged {judged}");
+            }
+        }
+        assert!(compared >= 30, "only {compared} overlapping pairs");
+    }
 }

@@ -51,6 +51,34 @@ pub struct Tip {
     pub pad: Option<(Unit<Vector3<f64>>, f64)>,
 }
 
+/// Collision samples of one link inside a small sphere (link frame).
+#[derive(Clone, Debug)]
+pub struct SampleCell {
+    pub centre: Point3<f64>,
+    pub radius: f64,
+    pub points: Vec<Point3<f64>>,
+}
+
+/// Edge of the cubes a link's samples are grouped by (m): a few samples each at the default
+/// spacing of 4-5 mm.
+const SAMPLE_CELL: f64 = 0.008;
+
+fn sample_cells(points: &[Point3<f64>]) -> Vec<SampleCell> {
+    let key = |p: &Point3<f64>| [p.x, p.y, p.z].map(|x| (x / SAMPLE_CELL).floor() as i64);
+    let mut by_cell: std::collections::BTreeMap<[i64; 3], Vec<Point3<f64>>> = Default::default();
+    for p in points {
+        by_cell.entry(key(p)).or_default().push(*p);
+    }
+    by_cell
+        .into_values()
+        .map(|points| {
+            let centre = Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64);
+            let radius = points.iter().map(|p| (p - centre).norm()).fold(0.0, f64::max);
+            SampleCell { centre, radius, points }
+        })
+        .collect()
+}
+
 #[derive(Clone, Debug)]
 pub struct Sphere {
     pub link: usize,
@@ -87,6 +115,9 @@ pub struct HandModel {
     /// A sphere around each link's samples (centre in the link frame, radius), so whole links
     /// far from the object skip their point checks.
     pub link_bounds: Vec<Option<(Point3<f64>, f64)>>,
+    /// The same samples grouped into small cells per link, so a cell clear of the object is
+    /// passed over with one distance query.
+    pub link_cells: Vec<Vec<SampleCell>>,
     pub spheres: Vec<Sphere>,
     /// Sphere pairs checked for self-collision: links of different finger groups that do not
     /// already overlap at rest.
@@ -215,6 +246,7 @@ impl HandModel {
                 Some((c, pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)))
             })
             .collect();
+        let link_cells = link_points.iter().map(|pts| sample_cells(pts)).collect();
         let mut hand = HandModel {
             name: spec.name.clone(),
             seed: seed_value,
@@ -227,6 +259,7 @@ impl HandModel {
             rest,
             link_points,
             link_bounds,
+            link_cells,
             spheres,
             sphere_pairs: Vec::new(),
             groups: Vec::new(),

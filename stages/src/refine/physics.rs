@@ -5,6 +5,12 @@
 use nalgebra::{Matrix3, Point3, Vector3};
 use rapier3d::prelude::*;
 
+/// The paper's rigid success: the pushed object's points within this mean distance of the
+/// target cloud (m) ...
+pub const SUCCESS_TOLERANCE: f64 = 1e-3;
+/// ... simulated in this many steps over the motion's horizon.
+pub const SUCCESS_STEPS: usize = 200;
+
 #[derive(Clone, Debug)]
 pub struct PhysicsCheck {
     pub mean_error: f64,

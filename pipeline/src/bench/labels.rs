@@ -2,16 +2,16 @@
 //! objects, fingertip IK success on FK-reachable targets, and PyBullet's IK on the same targets
 //! (the way ManiFM used it), printed side by side.
 
-use crate::bench::cpu_seconds;
-use crate::hands::{self, LoadedHand};
-use crate::labels::scene_at;
-use crate::objects::{object_cloud, prepare};
-use crate::recipe::Recipe;
-use crate::sources;
+use crate::input::hands::{self, LoadedHand};
+use crate::input::recipe::Recipe;
+use crate::input::sources;
+use crate::kinds::objects::prepare;
+use crate::measure::cpu_seconds;
 use anyhow::Context;
 use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams, Stats};
 use contactforge_stages::hand::ik::{self, IkParams};
-use contactforge_stages::{seed, surface};
+use contactforge_stages::object::{self, Cloud, ObjectSeeds, Prepared};
+use contactforge_stages::seed;
 use nalgebra::Point3;
 use rand::Rng;
 use std::path::{Path, PathBuf};
@@ -26,9 +26,8 @@ pub struct BenchLabels {
 
 pub struct Preprocessed {
     pub id: String,
-    pub prepared: crate::objects::Prepared,
-    pub cloud: surface::PointCloud,
-    pub regions: Vec<u16>,
+    pub prepared: Prepared,
+    pub cloud: Cloud,
 }
 
 /// The first `count` .obj meshes of a folder through the object stages (default settings, no
@@ -53,8 +52,9 @@ pub fn preprocess(meshes: &Path, count: usize) -> anyhow::Result<(Recipe, Vec<Pr
     for spec in sources::expand(&recipe)? {
         match prepare(&spec, &recipe) {
             Ok(prepared) => {
-                let c = object_cloud(&prepared, &recipe, &spec.id);
-                objects.push(Preprocessed { id: spec.id.clone(), prepared, cloud: c.cloud, regions: c.regions });
+                let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
+                let cloud = object::cloud(&prepared, &recipe.cloud, &seeds, &seeds.sizes(&recipe.scales));
+                objects.push(Preprocessed { id: spec.id.clone(), prepared, cloud });
             }
             Err(e) => {
                 println!("skipped {}: {e:#}", spec.source);
@@ -155,7 +155,7 @@ fn label_all(
     let all: Vec<usize> = (0..hand.model.kin.links.len()).collect();
     for o in objects {
         for (i, &s) in scales.iter().enumerate() {
-            let scene = scene_at(&o.prepared, &o.cloud, &o.regions, &[], recipe.objects.density, s, grid_cell(&hand.model, params))?;
+            let scene = object::label_scene(&o.prepared, &o.cloud, recipe.objects.density, s, grid_cell(&hand.model, params))?;
             let t0 = cpu_seconds(libc::RUSAGE_THREAD);
             let mut rng = seed::rng(seed::derive(1, &[&o.id, &i.to_string()]));
             let (grasps, st) = generate(&scene, &ctx, params, &mut rng);
@@ -212,7 +212,7 @@ fn ik_versus_pybullet(hand: &LoadedHand, count: usize) -> anyhow::Result<()> {
         "  contactforge DLS: {:.1} % within 5 mm, {:.3} ms per solve (median error {:.2e} m)",
         100.0 * ours_yield,
         ours_ms,
-        crate::bench::median(errors)
+        crate::measure::median(errors)
     );
 
     // The same targets through PyBullet, as ManiFM called it.

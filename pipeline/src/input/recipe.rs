@@ -5,6 +5,7 @@ use anyhow::{bail, Context};
 use contactforge_stages::decompose::CoacdParams;
 use contactforge_stages::grasp::LabelParams;
 use contactforge_stages::mpm::labels::MpmParams;
+pub use contactforge_stages::object::{ObjectParams, Scales};
 use contactforge_stages::remesh::RemeshParams;
 use contactforge_stages::surface::CloudParams;
 use serde::{Deserialize, Serialize};
@@ -85,41 +86,6 @@ pub struct Source {
 pub struct ProceduralSource {
     /// How many shapes to draw from the built-in family (boxes, spheres, superquadrics, ...).
     pub count: usize,
-}
-
-/// Object sizes (longest bounding-box edge, metres): a fixed list, or `count` draws in [min, max].
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Scales {
-    pub values: Option<Vec<f64>>,
-    pub count: usize,
-    pub min: f64,
-    pub max: f64,
-}
-
-impl Default for Scales {
-    fn default() -> Self {
-        Self { values: None, count: 4, min: 0.05, max: 0.4 }
-    }
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ObjectParams {
-    /// Larger inputs are refused before any work.
-    pub max_input_faces: usize,
-    /// Objects whose remeshed volume in the unit box is below this are dropped.
-    pub min_volume: f64,
-    /// kg / m^3, for mass and inertia.
-    pub density: f64,
-    /// Seconds one object may spend in convex decomposition before it is failed.
-    pub timeout_s: f64,
-}
-
-impl Default for ObjectParams {
-    fn default() -> Self {
-        Self { max_input_faces: 2_000_000, min_volume: 0.01, density: 1000.0, timeout_s: 600.0 }
-    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -25,7 +25,7 @@
 //! Left out, as none of their loaders reads them and we do not compute them: the MPM and
 //! cloth `response_matrix`, `target_state_normal`, and the MPM `keypoints`.
 
-use crate::python;
+use crate::input::python;
 use anyhow::Context;
 use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, Record, ShardReader, Tensor};
 use contactforge_stages::py;
@@ -59,7 +59,7 @@ fn call(
 ) -> anyhow::Result<()> {
     py::with_helpers(|py, _| {
         static MODULE: OnceLock<Py<PyModule>> = OnceLock::new();
-        let m = py::module(py, &MODULE, include_str!("py/export.py"), c"contactforge_export")?;
+        let m = py::module(py, &MODULE, include_str!("export.py"), c"contactforge_export")?;
         let c = PyDict::new(py);
         for (name, dtype, none) in casts {
             c.set_item(name, (dtype, none))?;

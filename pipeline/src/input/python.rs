@@ -74,7 +74,7 @@ fn load_with(path: &Path, weld: bool) -> anyhow::Result<TriMesh> {
     anyhow::ensure!(meta.len() > 0, "file is empty");
     py::with_helpers(|py, _| {
         static LOADER: OnceLock<Py<PyModule>> = OnceLock::new();
-        let loader = py::module(py, &LOADER, include_str!("py/load.py"), c"contactforge_load")?;
+        let loader = py::module(py, &LOADER, include_str!("load.py"), c"contactforge_load")?;
         let (v, f): (Bound<PyBytes>, Bound<PyBytes>) =
             loader.getattr("load")?.call1((path.to_string_lossy().into_owned(), ext, weld))?.extract()?;
         Ok(TriMesh::from_bytes(v.as_bytes(), f.as_bytes()))

@@ -2,45 +2,19 @@
 //! check, recentre, mass) -> decompose (CoACD, in a worker process with a timeout) -> cloud
 //! (points, normals, regions). Each stage's output is cached under a key of its inputs.
 
-use crate::cache::{key, Cache};
-use crate::labels::{label_object, HandLabelKey, Labeler};
-use crate::recipe::Recipe;
-use crate::sources::{ObjectSpec, Origin};
-use crate::{python, worker};
-use contactforge_stages::articulated::{self, Articulation, Joint, JointKind};
-use contactforge_stages::mass::{mass_properties, MassProperties};
-use contactforge_stages::normalize::{unit_box, Similarity};
-use contactforge_stages::remesh::{remesh, Route};
-use contactforge_stages::surface::PointCloud;
-use contactforge_stages::{procedural, regions, seed, surface, validate, TriMesh};
+use crate::input::python;
+use crate::input::recipe::Recipe;
+use crate::input::sources::{ObjectSpec, Origin};
+use crate::kinds::coacd_worker as worker;
+use crate::kinds::labels::{label_object, HandLabelKey, Labeler};
+use crate::rundir::cache::{key, Cache};
+use contactforge_stages::articulated::MeshParts;
+use contactforge_stages::object::{self, PartSource};
+pub use contactforge_stages::object::{Cloud, ObjectSeeds, Prepared};
+use contactforge_stages::{procedural, TriMesh};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::time::Instant;
-
-/// The remeshed object in its unit frame: bounding box normalized, then centre of mass at 0.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Prepared {
-    pub mesh: TriMesh,
-    pub mesh_hash: String,
-    pub similarity: Similarity,
-    pub com_unit: [f64; 3],
-    pub mass_unit: MassProperties,
-    pub route: Route,
-    pub input_faces: usize,
-    pub notes: Vec<String>,
-    /// For articulated objects: the joint and the moving part's mass properties, this frame.
-    #[serde(default)]
-    pub articulation: Option<Articulation>,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Cloud {
-    pub cloud: PointCloud,
-    pub regions: Vec<u16>,
-    /// For articulated objects: 1 where a point lies on the moving part, else 0.
-    #[serde(default)]
-    pub part_ids: Vec<u8>,
-}
 
 /// A deterministic stage failure, cached like a result so reruns skip it quickly.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -166,7 +140,7 @@ pub fn source_hash(spec: &ObjectSpec) -> anyhow::Result<String> {
         }
         Origin::Procedural(shape) => hex::encode(Sha256::digest(serde_json::to_vec(shape)?)),
         Origin::Articulated(shape) => hex::encode(Sha256::digest(serde_json::to_vec(shape)?)),
-        Origin::ArticulatedUrdf(path) => crate::urdf_objects::content_hash(path)?,
+        Origin::ArticulatedUrdf(path) => crate::input::urdf_objects::content_hash(path)?,
     })
 }
 
@@ -221,27 +195,32 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         };
 
         let t = Instant::now();
-        let object_seed = object_seed(recipe, &spec.id);
+        let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
+        let sizes = seeds.sizes(&recipe.scales);
         let ckey = key(
             "cloud",
-            &[&prepared.mesh_hash, &json(&recipe.cloud), &object_seed.to_string(), &format!("{:?}", inward_steps(recipe, &spec.id))],
+            &[
+                &prepared.mesh_hash,
+                &json(&recipe.cloud),
+                &seeds.object.to_string(),
+                &format!("{:?}", object::inward_steps(&recipe.cloud, &sizes)),
+            ],
         );
         let computed = if cache.contains("cloud", &ckey) {
             Ok(((), true))
         } else {
-            cache.put("cloud", &ckey, &object_cloud(&prepared, recipe, &spec.id)).map(|()| ((), false))
+            cache.put("cloud", &ckey, &object::cloud(&prepared, &recipe.cloud, &seeds, &sizes)).map(|()| ((), false))
         };
         rec.step("cloud", t, computed)?;
 
         let t = Instant::now();
         let labels = match labeler {
             Some(l) => {
-                let scales = crate::run::scales_for(recipe, &spec.id);
                 let load_cloud = || cache.get::<Cloud>("cloud", &ckey).ok_or_else(|| anyhow::anyhow!("cached cloud missing"));
                 rec.step(
                     "labels",
                     t,
-                    label_object(l, recipe, &scales, object_seed, &prepared, &ckey, load_cloud, cache).map_err(|e| e.context("labels")),
+                    label_object(l, recipe, &sizes, &seeds, &prepared, &ckey, load_cloud, cache).map_err(|e| e.context("labels")),
                 )?
             }
             None => {
@@ -253,32 +232,6 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         Ok((keys, prepared.notes))
     })();
     ObjectRun { stages: rec.stages, result }
-}
-
-/// The object's seed: from the recipe seed and the object id only, so nothing depends on thread
-/// count or order. Its cloud and regions draw from named children of it.
-pub fn object_seed(recipe: &Recipe, id: &str) -> u64 {
-    seed::derive(recipe.seed, &[id])
-}
-
-/// The inward step in mesh (unit-box) units, one per size of the object: it must hold at every
-/// size.
-fn inward_steps(recipe: &Recipe, id: &str) -> Vec<f64> {
-    crate::run::scales_for(recipe, id).into_iter().filter(|s| *s > 0.0).map(|s| recipe.cloud.inward_step_m / s).collect()
-}
-
-/// The cloud stage: surface samples with inward normals, k-means regions and (articulated
-/// objects) part ids. Runs and benchmarks both call this, so they see the same clouds.
-pub fn object_cloud(prepared: &Prepared, recipe: &Recipe, id: &str) -> Cloud {
-    let object_seed = object_seed(recipe, id);
-    let (cloud, faces) =
-        surface::sample_with_faces(&prepared.mesh, &recipe.cloud, seed::derive(object_seed, &["cloud"]), &inward_steps(recipe, id));
-    let regions = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, seed::derive(object_seed, &["regions"]));
-    let part_ids = match &prepared.articulation {
-        Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
-        None => Vec::new(),
-    };
-    Cloud { cloud, regions, part_ids }
 }
 
 fn prepare_key(source_hash: &str, recipe: &Recipe) -> String {
@@ -297,86 +250,27 @@ fn json<T: Serialize>(v: &T) -> String {
     serde_json::to_string(v).expect("parameters serialize")
 }
 
-/// Validate, normalize, remesh, check volume, recentre at the centre of mass.
+/// Load the object's source (a mesh file through trimesh, a procedural shape, a URDF object)
+/// and run the prepare stage on it.
 pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
-    let mut loaded_parts = None;
-    let raw = match &spec.origin {
-        Origin::File(path) => python::load_mesh(path)?,
-        Origin::Procedural(shape) => procedural::mesh(shape, &recipe.remesh)?,
-        Origin::Articulated(shape) => procedural::mesh(&shape.union(), &recipe.remesh)?,
+    let (objects, remesh) = (&recipe.objects, &recipe.remesh);
+    match &spec.origin {
+        Origin::File(path) => object::prepare(python::load_mesh(path)?, None, objects, remesh),
+        Origin::Procedural(shape) => object::prepare(procedural::mesh(shape, remesh)?, None, objects, remesh),
+        Origin::Articulated(shape) => {
+            let on_part = |x: [f64; 3]| shape.on_part(x);
+            let part = PartSource { joint: &shape.joint, on_part: &on_part };
+            object::prepare(procedural::mesh(&shape.union(), remesh)?, Some(part), objects, remesh)
+        }
         Origin::ArticulatedUrdf(path) => {
-            let parts = crate::urdf_objects::load(path)?;
-            let mut both = parts.base.clone();
+            let parts = crate::input::urdf_objects::load(path)?;
+            let mut both: TriMesh = parts.base.clone();
             let base = both.vertices.len() as u32;
             both.vertices.extend(&parts.part.vertices);
             both.faces.extend(parts.part.faces.iter().map(|f| f.map(|i| i + base)));
-            loaded_parts = Some(parts);
-            both
+            let split = MeshParts::new(&parts.base, &parts.part).map_err(anyhow::Error::msg)?;
+            let on_part = |x: [f64; 3]| split.on_part(x);
+            object::prepare(both, Some(PartSource { joint: &parts.joint, on_part: &on_part }), objects, remesh)
         }
-    };
-    let input_faces = raw.faces.len();
-    let (mesh, findings) = validate::validate(raw, recipe.objects.max_input_faces)?;
-    let mut notes = Vec::new();
-    if findings.degenerate_faces > 0 {
-        notes.push(format!("{} zero-area faces (collapsed by the remesh)", findings.degenerate_faces));
     }
-    let (unit, similarity) = unit_box(&mesh);
-    let remeshed = remesh(&unit, &recipe.remesh)?;
-    if remeshed.pieces_out < remeshed.pieces_in {
-        notes.push(format!("kept {} of {} disjoint pieces (dropped the negligible ones)", remeshed.pieces_out, remeshed.pieces_in));
-    }
-    if remeshed.route == Route::Rebuilt {
-        notes.push("not a closed manifold: rebuilt from a distance field".into());
-    }
-    if remeshed.simplify_tolerance > 0.0 {
-        notes.push(format!("simplified with tolerance {:.1e}", remeshed.simplify_tolerance));
-    }
-    let mass = mass_properties(&remeshed.mesh);
-    anyhow::ensure!(
-        mass.volume >= recipe.objects.min_volume,
-        "volume {:.4} of the unit box is below objects.min_volume = {} (thin or tiny object)",
-        mass.volume,
-        recipe.objects.min_volume
-    );
-    let com = mass.center_of_mass;
-    let centred = remeshed.mesh.transformed(|p| [p[0] - com[0], p[1] - com[1], p[2] - com[2]]);
-    let mass_unit = mass_properties(&centred);
-    let mut prepared = Prepared {
-        mesh_hash: centred.content_hash(),
-        mesh: centred,
-        similarity,
-        com_unit: com,
-        mass_unit,
-        route: remeshed.route,
-        input_faces,
-        notes,
-        articulation: None,
-    };
-    match &spec.origin {
-        Origin::Articulated(shape) => prepared.articulation = Some(articulation(&shape.joint, &prepared, |x| shape.on_part(x))?),
-        Origin::ArticulatedUrdf(_) => {
-            let parts = loaded_parts.as_ref().expect("URDF objects load their parts");
-            let split = articulated::MeshParts::new(&parts.base, &parts.part).map_err(anyhow::Error::msg)?;
-            prepared.articulation = Some(articulation(&parts.joint, &prepared, |x| split.on_part(x))?);
-        }
-        _ => {}
-    }
-    Ok(prepared)
-}
-
-/// From the prepared (unit, centred) frame back to the frame the source shape is described in.
-fn to_shape_frame(p: &Prepared, x: [f64; 3]) -> [f64; 3] {
-    let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
-    [0, 1, 2].map(|i| (x[i] + com[i]) / k + c[i])
-}
-
-/// The joint moved into the prepared frame, and the faces of the prepared mesh on the part.
-fn articulation(joint: &Joint, p: &Prepared, on_part_source: impl Fn([f64; 3]) -> bool) -> anyhow::Result<Articulation> {
-    let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
-    let mut joint = joint.clone();
-    joint.origin = [0, 1, 2].map(|i| (joint.origin[i] - c[i]) * k - com[i]);
-    if joint.kind == JointKind::Prismatic {
-        joint.range = joint.range.map(|r| r * k);
-    }
-    articulated::split(&p.mesh, joint, |x| on_part_source(to_shape_frame(p, x))).map_err(anyhow::Error::msg)
 }

@@ -7,9 +7,9 @@
 //! shows a run in progress, one that was killed, or one written by distributed workers
 //! (`run --shard i/n`), which never write `run.json` past its first, all-pending version.
 
-use crate::atomic::write_atomic;
-use crate::layout::Slice;
-use crate::objects::StageReport;
+use crate::kinds::objects::StageReport;
+use crate::rundir::atomic::write_atomic;
+use crate::rundir::layout::Slice;
 use contactforge_stages::grasp::Stats;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -50,10 +50,10 @@ pub struct RunManifest {
     pub objects: BTreeMap<String, ObjectEntry>,
     /// Deformable (MLS-MPM) bodies, when the recipe has a [deformables] section.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub deformables: BTreeMap<String, crate::deformables::BodyEntry>,
+    pub deformables: BTreeMap<String, crate::kinds::deformables::BodyEntry>,
     /// Garments, when the recipe has a [cloth] section.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub cloth: BTreeMap<String, crate::deformables::BodyEntry>,
+    pub cloth: BTreeMap<String, crate::kinds::deformables::BodyEntry>,
     pub shards: Vec<ShardEntry>,
     /// True once every shard of the run has been written.
     pub complete: bool,
@@ -90,7 +90,8 @@ impl RunManifest {
                 }
             }
         }
-        let reports: Vec<_> = crate::layout::unit_reports(run_dir).into_iter().filter(|(_, r)| r.recipe_hash == self.recipe_hash).collect();
+        let reports: Vec<_> =
+            crate::rundir::layout::unit_reports(run_dir).into_iter().filter(|(_, r)| r.recipe_hash == self.recipe_hash).collect();
         for (_, r) in &reports {
             self.objects.extend(r.objects.clone());
             self.deformables.extend(r.deformables.clone());
@@ -100,7 +101,7 @@ impl RunManifest {
         if count > 0 && reports.len() == count && reports.iter().enumerate().all(|(i, (k, r))| *k == i && r.shard_count == count) {
             self.shards = reports
                 .iter()
-                .map(|(k, r)| ShardEntry { file: format!("shards/{}", crate::layout::Layout::file_name(*k)), records: r.records })
+                .map(|(k, r)| ShardEntry { file: format!("shards/{}", crate::rundir::layout::Layout::file_name(*k)), records: r.records })
                 .collect();
             self.complete = true;
         }

@@ -1,4 +1,4 @@
-"""Writes ManiFM's files (called from pipeline/src/export.rs): pickles holding a list of item
+"""Writes ManiFM's files (called from pipeline/src/tools/export.rs): pickles holding a list of item
 dicts (rigid, MPM) and cloth npz archives.
 
 Fields arrive as plain values, lists, or (dtype, shape, bytes) triples that become numpy

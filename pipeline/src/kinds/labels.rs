@@ -2,15 +2,14 @@
 //! (stages::grasp) and cache them per hand, so adding a hand or changing its config redoes only
 //! that hand. Also turns cached grasps into shard records.
 
-use crate::cache::{key, Cache};
-use crate::hands::LoadedHand;
-use crate::objects::{Cloud, Prepared};
-use crate::recipe::{Recipe, RigidLabels};
+use crate::input::hands::LoadedHand;
+use crate::input::recipe::{Recipe, RigidLabels};
+use crate::rundir::cache::{key, Cache};
 use contactforge_shards::{ExampleRecord, HandRecord};
-use contactforge_stages::grasp::scene::{knn_graph, Scene};
+use contactforge_stages::grasp::scene::knn_graph;
 use contactforge_stages::grasp::{dense, generate, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
-use contactforge_stages::surface::PointCloud;
-use contactforge_stages::{articulated, seed};
+use contactforge_stages::object::{label_scene, Cloud, ObjectSeeds, Prepared};
+use contactforge_stages::seed;
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -43,42 +42,13 @@ pub struct HandLabelKey {
     pub stats: Stats,
 }
 
-/// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia
-/// scaled, and for articulated objects the joint and the points on the moving part.
-pub fn scene_at(
-    prepared: &Prepared,
-    cloud: &PointCloud,
-    regions: &[u16],
-    part_ids: &[u8],
-    density: f64,
-    s: f64,
-    grid_cell: f64,
-) -> anyhow::Result<Scene> {
-    let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
-    let points: Vec<[f64; 3]> = cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
-    let m = prepared.mass_unit.scaled(s);
-    let inertia = m.inertia_unit_density.map(|r| r.map(|x| x * density));
-    let mut scene =
-        Scene::new(&mesh, &points, &cloud.normals, regions, m.volume * density, inertia, grid_cell).map_err(anyhow::Error::msg)?;
-    if let Some(a) = &prepared.articulation {
-        let a = a.scaled(s);
-        let joint_inertia = articulated::joint_inertia(&a.joint, &a.part, density);
-        scene = scene.with_joint(part_ids, a.joint, joint_inertia).map_err(anyhow::Error::msg)?;
-    }
-    Ok(scene)
-}
-
-pub fn label_seed(object_seed: u64, hand: &str, scale_index: usize) -> u64 {
-    seed::derive(object_seed, &["labels", hand, &scale_index.to_string()])
-}
-
 /// Run (or reuse) the labels of every hand for one object. Returns the per-hand keys and
 /// whether everything came from the cache.
 pub fn label_object(
     labeler: &Labeler,
     recipe: &Recipe,
     scales: &[f64],
-    object_seed: u64,
+    seeds: &ObjectSeeds,
     prepared: &Prepared,
     cloud_key: &str,
     cloud: impl Fn() -> anyhow::Result<Cloud>,
@@ -96,7 +66,7 @@ pub fn label_object(
                 &hand.content_hash,
                 &json(&labeler.params),
                 &json(&scales),
-                &object_seed.to_string(),
+                &seeds.object.to_string(),
                 &json(&recipe.objects.density),
             ],
         );
@@ -111,8 +81,8 @@ pub fn label_object(
                 .par_iter()
                 .enumerate()
                 .map(|(i, &s)| {
-                    let scene = scene_at(prepared, &c.cloud, &c.regions, &c.part_ids, recipe.objects.density, s, cell)?;
-                    let mut rng = seed::rng(label_seed(object_seed, &hand.model.name, i));
+                    let scene = label_scene(prepared, c, recipe.objects.density, s, cell)?;
+                    let mut rng = seed::rng(seeds.labels(&hand.model.name, i));
                     let (grasps, stats) = generate(&scene, ctx, &labeler.params, &mut rng);
                     Ok(ScaleLabels { grasps, stats })
                 })
@@ -132,7 +102,7 @@ pub fn example_records(
     keys: &[HandLabelKey],
     cache: &Cache,
     object_id: &str,
-    object_seed: u64,
+    seeds: &ObjectSeeds,
     scale_index: usize,
     cloud_points: &[[f64; 3]],
     regions: &[u16],
@@ -152,7 +122,7 @@ pub fn example_records(
         let per_scale: Vec<ScaleLabels> = cache
             .get("labels", &hk.key)
             .ok_or_else(|| anyhow::anyhow!("the cached labels of object {object_id} are missing; delete <run>/cache/labels and rerun"))?;
-        let seed_value = label_seed(object_seed, &hand.model.name, scale_index);
+        let seed_value = seeds.labels(&hand.model.name, scale_index);
         for (e, g) in per_scale[scale_index].grasps.iter().enumerate() {
             let d = dense(g, &view, &hand.model);
             out.push(ExampleRecord {

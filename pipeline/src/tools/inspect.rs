@@ -1,8 +1,8 @@
 //! `status` and `inspect`: reading run directories and shards for people.
 
-use crate::manifest::RunManifest;
-use crate::objects::Status;
-use crate::render;
+use crate::kinds::objects::Status;
+use crate::rundir::manifest::RunManifest;
+use crate::tools::render;
 use anyhow::Context;
 use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
 use std::collections::BTreeMap;

@@ -1,9 +1,9 @@
 //! The cloth stage of a run: which garments the recipe names, preparing and labelling each
 //! (cached per garment), and turning the labels into shard records.
 
-use crate::cache::{key, Cache};
-use crate::deformables::BodyDone;
-use crate::recipe::{Cloth, Recipe};
+use crate::input::recipe::{Cloth, Recipe};
+use crate::kinds::deformables::BodyDone;
+use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
 use contactforge_shards::ClothExampleRecord;
 use contactforge_stages::cloth::garment::{outline_mesh, prepare, Outline};
@@ -53,7 +53,7 @@ pub fn garments(recipe: &Recipe, c: &Cloth) -> anyhow::Result<Vec<GarmentSpec>> 
             k += 1;
             id = format!("cloth-{stem}-{k}");
         }
-        out.push(GarmentSpec { id, source: crate::sources::recipe_relative(recipe, &f), kind: GarmentKind::File(f) });
+        out.push(GarmentSpec { id, source: crate::input::sources::recipe_relative(recipe, &f), kind: GarmentKind::File(f) });
     }
     for outline in &c.outlines {
         for i in 0..c.per_outline {
@@ -86,7 +86,7 @@ fn garment_content(spec: &GarmentSpec, c: &Cloth) -> anyhow::Result<String> {
 fn prepared_garment(spec: &GarmentSpec, c: &Cloth) -> anyhow::Result<contactforge_stages::cloth::ClothMesh> {
     let (vertices, triangles) = match &spec.kind {
         GarmentKind::File(path) => {
-            let mesh = crate::python::load_mesh_welded(path).with_context(|| format!("{}", path.display()))?;
+            let mesh = crate::input::python::load_mesh_welded(path).with_context(|| format!("{}", path.display()))?;
             (mesh.vertices.iter().map(|p| V3::new(p[0], p[1], p[2])).collect::<Vec<_>>(), mesh.faces)
         }
         GarmentKind::Outline { outline, aspect } => {

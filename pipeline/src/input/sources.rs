@@ -1,6 +1,6 @@
 //! Expanding a recipe's sources into the sorted list of objects a run works on.
 
-use crate::recipe::Recipe;
+use crate::input::recipe::Recipe;
 use contactforge_stages::articulated::{self, ArticulatedShape};
 use contactforge_stages::procedural::{self, Shape};
 use contactforge_stages::seed;

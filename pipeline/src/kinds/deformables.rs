@@ -1,10 +1,10 @@
 //! The MLS-MPM stage of a run: which bodies get deformable labels, computing them (cached per
 //! body), and turning them into shard records.
 
-use crate::cache::{key, Cache};
-use crate::objects::prepared_cached;
-use crate::recipe::{Deformables, Recipe};
-use crate::sources::{ObjectSpec, Origin};
+use crate::input::recipe::{Deformables, Recipe};
+use crate::input::sources::{ObjectSpec, Origin};
+use crate::kinds::objects::prepared_cached;
+use crate::rundir::cache::{key, Cache};
 use contactforge_shards::MpmExampleRecord;
 use contactforge_stages::mesh::TriMesh;
 use contactforge_stages::mpm::labels::{self, body, rope_mesh, MpmLabels, MpmParams};

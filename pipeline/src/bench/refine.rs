@@ -9,14 +9,13 @@
 //! (wrench residual < 1e-6). The share of task-oriented refinements that also converge is
 //! printed too.
 
-use crate::bench::median;
-use crate::hands::{self, LoadedHand};
-use crate::labels::scene_at;
-use crate::validate::{PHYSICS_STEPS, PHYSICS_TOLERANCE};
+use crate::input::hands::{self, LoadedHand};
+use crate::measure::median;
 use contactforge_stages::grasp::forces::Motion;
 use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
+use contactforge_stages::object::label_scene;
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
-use contactforge_stages::refine::physics;
+use contactforge_stages::refine::physics::{self, SUCCESS_STEPS as PHYSICS_STEPS, SUCCESS_TOLERANCE as PHYSICS_TOLERANCE};
 use contactforge_stages::refine::wrench::Aim;
 use contactforge_stages::seed;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
@@ -31,7 +30,7 @@ pub fn bench_refine(
     examples: usize,
     list_failures: bool,
 ) -> anyhow::Result<()> {
-    let (recipe, objects_ready) = crate::bench_labels::preprocess(meshes, objects)?;
+    let (recipe, objects_ready) = crate::bench::labels::preprocess(meshes, objects)?;
     println!("refinement, Table II protocol: {} objects x 2 scales, up to {examples} ground-truth grasps each", objects_ready.len());
     println!("(start: palm 30 cm back along its approach axis, random rotation <= 60 deg, shift <= 5 cm, fingers at rest;");
     println!(" an attempt that fails is retried once from the palm pose fitting the rest fingertips onto the contacts;");
@@ -44,7 +43,7 @@ pub fn bench_refine(
         let mut scenes = Vec::new();
         for o in &objects_ready {
             for s in [0.1, 0.2] {
-                scenes.push(scene_at(&o.prepared, &o.cloud, &o.regions, &[], recipe.objects.density, s, cell)?);
+                scenes.push(label_scene(&o.prepared, &o.cloud, recipe.objects.density, s, cell)?);
             }
         }
         let refine_params = RefineParams::default();

@@ -3,7 +3,7 @@
 //! step and vertex-iterations per CPU-second on one thread, and CPU-seconds per labelled example.
 //! DiffCloth reports 164 ms per step on a 1.4k-vertex shirt with self-collision (DESIGN.md §5).
 
-use crate::bench::cpu_seconds;
+use crate::measure::cpu_seconds;
 use contactforge_stages::cloth::garment::{outline_mesh, prepare, GarmentParams, Outline};
 use contactforge_stages::cloth::labels::{generate, ClothParams, Garment};
 use contactforge_stages::cloth::{ClothMesh, ClothSim, Fabric, Settings, V3};
@@ -22,7 +22,7 @@ const TARGET_MS_PER_STEP: f64 = 16.0;
 fn garment(dir: Option<&Path>, file: &str, fallback: Outline, vertices: usize) -> anyhow::Result<(String, ClothMesh)> {
     let params = GarmentParams { max_vertices: vertices, ..GarmentParams::default() };
     if let Some(path) = dir.map(|d| d.join(file)).filter(|p| p.exists()) {
-        let mesh = crate::python::load_mesh_welded(&path)?;
+        let mesh = crate::input::python::load_mesh_welded(&path)?;
         let v: Vec<V3> = mesh.vertices.iter().map(|p| V3::new(p[0], p[1], p[2])).collect();
         let prepared = prepare(&v, &mesh.faces, &params).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         return Ok((format!("{} ({})", file, path.display()), prepared));

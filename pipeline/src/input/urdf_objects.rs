@@ -2,8 +2,8 @@
 //! to it) on a single revolute, continuous or prismatic joint. Loads the meshes of both sides
 //! at joint value 0 (clamped into the limits), in the URDF root frame.
 
-use crate::hands::resolve_mesh;
-use crate::python;
+use crate::input::hands::resolve_mesh;
+use crate::input::python;
 use anyhow::Context;
 use contactforge_stages::articulated::{Joint, JointKind};
 use contactforge_stages::hand::geometry;

@@ -1,7 +1,7 @@
 //! Loading hands: the config TOML, its URDF and every mesh the URDF names. All file access for
 //! hands happens here; the model itself is built in `stages::hand`.
 
-use crate::python;
+use crate::input::python;
 use anyhow::Context;
 use contactforge_stages::hand::collision::Allowed;
 use contactforge_stages::hand::spec::HandSpec;

@@ -6,7 +6,7 @@
 //! wrench-based refinement from there (palm pose, joints, forces, residual), which needs the
 //! surface's exact distance.
 
-use crate::hands;
+use crate::input::hands;
 use contactforge_stages::grasp::scene::Scene;
 use contactforge_stages::refine::{init, nms, optimize, wrench};
 use nalgebra::{Point3, Vector3, Vector6};

@@ -8,7 +8,7 @@
 //! wrench-based refinement from there (fingers at rest), and the physics check with the refined
 //! forces at the refined contacts: that is `recovered`.
 
-use crate::hands::{self, HandSources, LoadedHand};
+use crate::input::hands::{self, HandSources, LoadedHand};
 use anyhow::Context;
 use contactforge_shards::{ExampleRecord, HandRecord, ObjectRecord, ShardReader};
 use contactforge_stages::articulated::{self, Joint, JointKind};
@@ -21,11 +21,11 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// A label validates when the force step reproduces its wrench this closely (relative) ...
+// A label validates when the force step reproduces its wrench within WRENCH_TOLERANCE
+// (relative) and those forces move the object onto the target cloud (the paper's rigid
+// success, PHYSICS_*).
+use contactforge_stages::refine::physics::{SUCCESS_STEPS as PHYSICS_STEPS, SUCCESS_TOLERANCE as PHYSICS_TOLERANCE};
 const WRENCH_TOLERANCE: f64 = 1e-6;
-/// ... and those forces move the object onto the target cloud within this mean distance (m).
-pub(crate) const PHYSICS_TOLERANCE: f64 = 1e-3;
-pub(crate) const PHYSICS_STEPS: usize = 200;
 
 #[derive(Default, Serialize)]
 struct Tally {
@@ -223,7 +223,7 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
         ("init", |r| r.ms_init),
         ("refine", |r| r.ms_refine),
     ] {
-        report.median_ms.insert(label.into(), crate::bench::median(results.iter().map(get).collect()));
+        report.median_ms.insert(label.into(), crate::measure::median(results.iter().map(get).collect()));
     }
     let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
     println!(
@@ -262,7 +262,7 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
     println!(
         "  heatmap NMS recovers {:.1} % of the stored contacts; palm initialization median IoU {:.3} ({} examples)",
         100.0 * recall,
-        crate::bench::median(ious.clone()),
+        crate::measure::median(ious.clone()),
         ious.len()
     );
     println!(
@@ -271,7 +271,7 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
     );
     report.results = results;
     if let Some(path) = report_path {
-        crate::atomic::write_atomic(path, &serde_json::to_vec_pretty(&report)?)?;
+        crate::rundir::atomic::write_atomic(path, &serde_json::to_vec_pretty(&report)?)?;
         println!("report: {}", path.display());
     }
     Ok(())

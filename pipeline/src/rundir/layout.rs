@@ -6,11 +6,11 @@
 //! and still produce files byte-identical to a single-machine run: every shard's bytes are a
 //! function of the recipe, the code version and its own range only.
 
-use crate::atomic::write_atomic;
-use crate::cache::CODE_VERSION;
-use crate::deformables::BodyEntry;
-use crate::manifest::ObjectEntry;
-use crate::recipe::Recipe;
+use crate::input::recipe::Recipe;
+use crate::kinds::deformables::BodyEntry;
+use crate::rundir::atomic::write_atomic;
+use crate::rundir::cache::CODE_VERSION;
+use crate::rundir::manifest::ObjectEntry;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -72,6 +72,11 @@ impl Layout {
 
     pub fn len(&self) -> usize {
         self.units.len()
+    }
+
+    /// No shards at all (a recipe whose sources match nothing).
+    pub fn is_empty(&self) -> bool {
+        self.units.is_empty()
     }
 
     pub fn file_name(k: usize) -> String {

@@ -3,16 +3,17 @@
 //! come from timing each stage once, with the recipe's own settings, on a built-in procedural
 //! object on this machine (a proxy: real meshes vary, CoACD most of all).
 
-use crate::bench::cpu_seconds;
-use crate::hands::{self, LoadedHand};
-use crate::labels::scene_at;
-use crate::objects::prepare;
-use crate::recipe::Recipe;
-use crate::sources::{self, ObjectSpec, Origin};
-use crate::{python, worker};
+use crate::input::hands::{self, LoadedHand};
+use crate::input::python;
+use crate::input::recipe::Recipe;
+use crate::input::sources::{self, ObjectSpec, Origin};
+use crate::kinds::coacd_worker as worker;
+use crate::kinds::objects::prepare;
+use crate::measure::cpu_seconds;
 use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams};
 use contactforge_stages::mpm::{self, labels::MpmParams};
-use contactforge_stages::{procedural, regions, seed, surface};
+use contactforge_stages::object::{self, ObjectSeeds};
+use contactforge_stages::{procedural, seed};
 
 /// A one-thread pool, so CPU time measured around it is one core's work.
 fn pool1() -> anyhow::Result<rayon::ThreadPool> {
@@ -66,7 +67,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         );
     }
     let garments = match &recipe.cloth {
-        Some(c) => crate::cloth::garments(&recipe, c)?.len(),
+        Some(c) => crate::kinds::cloth::garments(&recipe, c)?.len(),
         None => 0,
     };
     let cloth_examples = recipe.cloth.as_ref().map_or(0, |c| garments * c.params.examples);
@@ -78,7 +79,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     }
     let records = records + mpm_examples + cloth_examples;
     println!("  records: at most {records}");
-    let layout = crate::layout::Layout::new(&recipe, objects, bodies, garments);
+    let layout = crate::rundir::layout::Layout::new(&recipe, objects, bodies, garments);
     println!(
         "  shards: {} (up to {} records each; `run --shard i/n` gives worker i the shards k with k % n == i)",
         layout.len(),
@@ -102,8 +103,9 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         0.0
     };
     let t = cpu_seconds(libc::RUSAGE_THREAD);
-    let cloud = surface::sample(&prepared.mesh, &recipe.cloud, 1);
-    let reg = regions::regions(&cloud.points, &cloud.normals, recipe.cloud.regions, 2);
+    // The cloud a run would make of this object (its seeds, its sizes' inward-step filter).
+    let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
+    let cloud = object::cloud(&prepared, &recipe.cloud, &seeds, &seeds.sizes(&recipe.scales));
     let cloud_s = cpu_seconds(libc::RUSAGE_THREAD) - t;
     println!("  prepare (load, remesh, mass): {prepare_s:.2} CPU-s per object");
     // CoACD's cost depends on the shape far more than the other stages; with its default
@@ -128,7 +130,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             let ctx = HandContext::new(&hand.model, &params);
             let s = 0.5 * (recipe.scales.min + recipe.scales.max);
             let t = cpu_seconds(libc::RUSAGE_THREAD);
-            let scene = scene_at(&prepared, &cloud, &reg, &[], recipe.objects.density, s, grid_cell(&hand.model, &params))?;
+            let scene = object::label_scene(&prepared, &cloud, recipe.objects.density, s, grid_cell(&hand.model, &params))?;
             let (grasps, _) = generate(&scene, &ctx, &params, &mut seed::rng(4));
             let view = scene.view();
             for g in &grasps {

@@ -1,7 +1,9 @@
 //! `contactforge bench`: the object stages' speed and quality on a folder of meshes, printed
 //! side by side with the reference figures from DESIGN.md.
 
-use crate::python;
+use crate::measure::{cpu_seconds, median};
+
+use crate::input::python;
 use crate::run::{run, RunOptions};
 use contactforge_stages::decompose::CoacdParams;
 use contactforge_stages::normalize::unit_box;
@@ -9,33 +11,6 @@ use contactforge_stages::remesh::{field::point_triangle_distance, remesh, Remesh
 use contactforge_stages::surface::{sample, CloudParams};
 use contactforge_stages::{validate, TriMesh};
 use std::path::{Path, PathBuf};
-
-pub fn cpu_seconds(who: i32) -> f64 {
-    // SAFETY: getrusage only writes the struct we hand it.
-    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-    unsafe { libc::getrusage(who, &mut u) };
-    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
-    t(u.ru_utime) + t(u.ru_stime)
-}
-
-/// Runs `scripts/<script>` with the project's Python on a JSON job file and parses the last
-/// line it prints as JSON. The inner `Err` is why it could not measure (most often: its
-/// comparison package is not installed), which benches print instead of failing.
-pub fn reference_script(script: &str, job: &serde_json::Value) -> anyhow::Result<Result<serde_json::Value, String>> {
-    let dir = std::env::temp_dir().join(format!("contactforge-{}-{}", script.trim_end_matches(".py"), std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let job_path = dir.join("job.json");
-    std::fs::write(&job_path, serde_json::to_vec(job)?)?;
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts").join(script);
-    let python = crate::python::venv_python().ok_or_else(|| anyhow::anyhow!("no .venv python found (run scripts/setup.sh)"))?;
-    let out = std::process::Command::new(python).arg(path).arg(&job_path).output()?;
-    let _ = std::fs::remove_dir_all(&dir);
-    if !out.status.success() {
-        return Ok(Err(String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("failed").to_string()));
-    }
-    let last = out.stdout.rsplit(|&c| c == b'\n').find(|l| !l.is_empty()).unwrap_or(&[]);
-    Ok(Ok(serde_json::from_slice(last)?))
-}
 
 /// Symmetric Hausdorff distance estimated from 2000 surface samples of each mesh.
 fn hausdorff(a: &TriMesh, b: &TriMesh) -> f64 {
@@ -55,14 +30,6 @@ fn hausdorff(a: &TriMesh, b: &TriMesh) -> f64 {
             .fold(0.0, f64::max)
     };
     one_way(a, b).max(one_way(b, a))
-}
-
-pub fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
@@ -111,7 +78,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     let mut ccpu = Vec::new();
     for (f, m) in files.iter().zip(&units).take(coacd_objects) {
         let t0 = cpu_seconds(libc::RUSAGE_CHILDREN);
-        let pieces = crate::worker::decompose_with_timeout(m, &coacd, &lib, 1800.0)?;
+        let pieces = crate::kinds::coacd_worker::decompose_with_timeout(m, &coacd, &lib, 1800.0)?;
         let dt = cpu_seconds(libc::RUSAGE_CHILDREN) - t0;
         println!("{:<32} {:>4} pieces {:>9.1} CPU-s", f.file_name().unwrap().to_string_lossy(), pieces.len(), dt);
         ccpu.push(dt);
@@ -128,7 +95,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir)?;
     std::fs::write(&recipe_path, recipe_text)?;
     let t = std::time::Instant::now();
-    let s = run(&recipe_path, &RunOptions { out: Some(dir.join("run")), threads: 0, slice: crate::layout::Slice::WHOLE })?;
+    let s = run(&recipe_path, &RunOptions { out: Some(dir.join("run")), threads: 0, slice: crate::rundir::layout::Slice::WHOLE })?;
     let wall = t.elapsed().as_secs_f64();
     println!(
         "\nend to end ({} objects, {} records, all cores): {:.1} s wall, {:.0} objects/hour",

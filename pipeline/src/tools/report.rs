@@ -3,10 +3,10 @@
 //! deformable and cloth parameters), how many rigid labels re-validate, what failed — with a
 //! gallery of rendered examples. Charts are inline SVG; pictures are PNGs beside the page.
 
-use crate::atomic::write_atomic;
-use crate::manifest::RunManifest;
-use crate::svg::{bars, escape, histogram};
-use crate::{inspect, render, validate};
+use crate::rundir::atomic::write_atomic;
+use crate::rundir::manifest::RunManifest;
+use crate::tools::svg::{bars, escape, histogram};
+use crate::tools::{inspect, render, validate};
 use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::fmt::Write;

@@ -2,7 +2,7 @@
 //! scene (about 10k particles, 64^3 grid, fixed-corotated with plasticity, f32), and the same
 //! scene in Taichi's CPU backend in the same run (scripts/bench_taichi_mpm.py).
 
-use crate::bench::cpu_seconds;
+use crate::measure::cpu_seconds;
 use contactforge_stages::mpm::fill::lattice_box;
 use contactforge_stages::mpm::labels::{self, MpmParams};
 use contactforge_stages::mpm::{Material, Settings, Simulation};

@@ -151,7 +151,7 @@ pub fn encode_png(img: &Image, out: &mut Vec<u8>) -> anyhow::Result<()> {
 pub fn write_png(img: &Image, path: &Path) -> anyhow::Result<()> {
     let mut bytes = Vec::new();
     encode_png(img, &mut bytes)?;
-    crate::atomic::write_atomic(path, &bytes)
+    crate::rundir::atomic::write_atomic(path, &bytes)
 }
 
 #[cfg(test)]

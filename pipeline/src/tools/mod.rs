@@ -1,0 +1,10 @@
+//! Commands over finished shards and runs: `inspect` (+ `render`), `report` (+ `svg`),
+//! `export`, `validate` and `refine`.
+
+pub mod export;
+pub mod inspect;
+pub mod refine;
+pub mod render;
+pub mod report;
+pub mod svg;
+pub mod validate;

@@ -1,0 +1,229 @@
+//! The object stages as pure functions, and the seed tree that makes them reproducible:
+//! `prepare` (validate, normalize to the unit box, remesh, volume check, recentre at the centre
+//! of mass, mass properties, the joint of an articulated object), `cloud` (surface points with
+//! inward normals, regions, moving-part ids) and the label scene of a prepared object at one
+//! size. Runs, `plan`, `validate`, `report` and the benchmarks all call these, so none of them
+//! rebuilds the chain by hand. Loading files and caching stay in the pipeline.
+
+use crate::articulated::{self, Articulation, Joint, JointKind};
+use crate::grasp::scene::Scene;
+use crate::mass::{mass_properties, MassProperties};
+use crate::normalize::{unit_box, Similarity};
+use crate::remesh::{remesh, RemeshParams, Route};
+use crate::surface::{self, CloudParams, PointCloud};
+use crate::{regions, seed, validate, TriMesh};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Limits and physical constants of the object stages (the recipe's `[objects]` section).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObjectParams {
+    /// Larger inputs are refused before any work.
+    pub max_input_faces: usize,
+    /// Objects whose remeshed volume in the unit box is below this are dropped.
+    pub min_volume: f64,
+    /// kg / m^3, for mass and inertia.
+    pub density: f64,
+    /// Seconds one object may spend in convex decomposition before it is failed.
+    pub timeout_s: f64,
+}
+
+impl Default for ObjectParams {
+    fn default() -> Self {
+        Self { max_input_faces: 2_000_000, min_volume: 0.01, density: 1000.0, timeout_s: 600.0 }
+    }
+}
+
+/// Object sizes (longest bounding-box edge, metres): a fixed list, or `count` draws in [min, max].
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scales {
+    pub values: Option<Vec<f64>>,
+    pub count: usize,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Default for Scales {
+    fn default() -> Self {
+        Self { values: None, count: 4, min: 0.05, max: 0.4 }
+    }
+}
+
+/// The seeds of one object, all from the recipe seed and the object id only (never from thread
+/// count, order or where a run starts):
+///
+/// ```text
+/// recipe seed ─┬─ [id]            object ─┬─ ["cloud"]                       surface samples
+///              │                          ├─ ["regions"]                     k-means regions
+///              │                          └─ ["labels", hand, scale index]   rigid labels
+///              └─ [id, "scales"]  the object's sizes
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ObjectSeeds {
+    pub object: u64,
+    scales: u64,
+}
+
+impl ObjectSeeds {
+    pub fn new(recipe_seed: u64, id: &str) -> ObjectSeeds {
+        ObjectSeeds { object: seed::derive(recipe_seed, &[id]), scales: seed::derive(recipe_seed, &[id, "scales"]) }
+    }
+
+    pub fn cloud(&self) -> u64 {
+        seed::derive(self.object, &["cloud"])
+    }
+
+    pub fn regions(&self) -> u64 {
+        seed::derive(self.object, &["regions"])
+    }
+
+    pub fn labels(&self, hand: &str, scale_index: usize) -> u64 {
+        seed::derive(self.object, &["labels", hand, &scale_index.to_string()])
+    }
+
+    /// The object's sizes: the recipe's list, or sorted uniform draws.
+    pub fn sizes(&self, scales: &Scales) -> Vec<f64> {
+        if let Some(v) = &scales.values {
+            return v.clone();
+        }
+        let mut rng = seed::rng(self.scales);
+        let mut s: Vec<f64> = (0..scales.count).map(|_| rng.random_range(scales.min..=scales.max)).collect();
+        s.sort_by(f64::total_cmp);
+        s
+    }
+}
+
+/// The remeshed object in its unit frame: bounding box normalized, then centre of mass at 0.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Prepared {
+    pub mesh: TriMesh,
+    pub mesh_hash: String,
+    pub similarity: Similarity,
+    pub com_unit: [f64; 3],
+    pub mass_unit: MassProperties,
+    pub route: Route,
+    pub input_faces: usize,
+    pub notes: Vec<String>,
+    /// For articulated objects: the joint and the moving part's mass properties, this frame.
+    #[serde(default)]
+    pub articulation: Option<Articulation>,
+}
+
+/// The cloud stage's output.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Cloud {
+    pub cloud: PointCloud,
+    pub regions: Vec<u16>,
+    /// For articulated objects: 1 where a point lies on the moving part, else 0.
+    #[serde(default)]
+    pub part_ids: Vec<u8>,
+}
+
+/// How an articulated object's source describes its moving part: the joint, and which points
+/// (in the source frame) lie on the part.
+pub struct PartSource<'a> {
+    pub joint: &'a Joint,
+    pub on_part: &'a dyn Fn([f64; 3]) -> bool,
+}
+
+/// The prepare stage: validate, normalize, remesh, check the volume, recentre at the centre of
+/// mass; for an articulated object, move its joint into that frame and find the part's faces.
+pub fn prepare(raw: TriMesh, part: Option<PartSource>, params: &ObjectParams, remesh_params: &RemeshParams) -> anyhow::Result<Prepared> {
+    let input_faces = raw.faces.len();
+    let (mesh, findings) = validate::validate(raw, params.max_input_faces)?;
+    let mut notes = Vec::new();
+    if findings.degenerate_faces > 0 {
+        notes.push(format!("{} zero-area faces (collapsed by the remesh)", findings.degenerate_faces));
+    }
+    let (unit, similarity) = unit_box(&mesh);
+    let remeshed = remesh(&unit, remesh_params)?;
+    if remeshed.pieces_out < remeshed.pieces_in {
+        notes.push(format!("kept {} of {} disjoint pieces (dropped the negligible ones)", remeshed.pieces_out, remeshed.pieces_in));
+    }
+    if remeshed.route == Route::Rebuilt {
+        notes.push("not a closed manifold: rebuilt from a distance field".into());
+    }
+    if remeshed.simplify_tolerance > 0.0 {
+        notes.push(format!("simplified with tolerance {:.1e}", remeshed.simplify_tolerance));
+    }
+    let mass = mass_properties(&remeshed.mesh);
+    anyhow::ensure!(
+        mass.volume >= params.min_volume,
+        "volume {:.4} of the unit box is below objects.min_volume = {} (thin or tiny object)",
+        mass.volume,
+        params.min_volume
+    );
+    let com = mass.center_of_mass;
+    let centred = remeshed.mesh.transformed(|p| [p[0] - com[0], p[1] - com[1], p[2] - com[2]]);
+    let mass_unit = mass_properties(&centred);
+    let mut prepared = Prepared {
+        mesh_hash: centred.content_hash(),
+        mesh: centred,
+        similarity,
+        com_unit: com,
+        mass_unit,
+        route: remeshed.route,
+        input_faces,
+        notes,
+        articulation: None,
+    };
+    if let Some(part) = part {
+        prepared.articulation = Some(articulation(part.joint, &prepared, part.on_part)?);
+    }
+    Ok(prepared)
+}
+
+/// From the prepared (unit, centred) frame back to the frame the source shape is described in.
+fn to_shape_frame(p: &Prepared, x: [f64; 3]) -> [f64; 3] {
+    let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
+    [0, 1, 2].map(|i| (x[i] + com[i]) / k + c[i])
+}
+
+/// The joint moved into the prepared frame, and the faces of the prepared mesh on the part.
+fn articulation(joint: &Joint, p: &Prepared, on_part_source: &dyn Fn([f64; 3]) -> bool) -> anyhow::Result<Articulation> {
+    let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
+    let mut joint = joint.clone();
+    joint.origin = [0, 1, 2].map(|i| (joint.origin[i] - c[i]) * k - com[i]);
+    if joint.kind == JointKind::Prismatic {
+        joint.range = joint.range.map(|r| r * k);
+    }
+    articulated::split(&p.mesh, joint, |x| on_part_source(to_shape_frame(p, x))).map_err(anyhow::Error::msg)
+}
+
+/// The inward step in mesh (unit-box) units, one per size of the object: it must hold at every
+/// size.
+pub fn inward_steps(params: &CloudParams, sizes: &[f64]) -> Vec<f64> {
+    sizes.iter().filter(|s| **s > 0.0).map(|s| params.inward_step_m / s).collect()
+}
+
+/// The cloud stage: surface samples with inward normals (kept only where the inward step holds
+/// at every one of `sizes`), k-means regions and (articulated objects) part ids.
+pub fn cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSeeds, sizes: &[f64]) -> Cloud {
+    let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, params, seeds.cloud(), &inward_steps(params, sizes));
+    let regions = regions::regions(&cloud.points, &cloud.normals, params.regions, seeds.regions());
+    let part_ids = match &prepared.articulation {
+        Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
+        None => Vec::new(),
+    };
+    Cloud { cloud, regions, part_ids }
+}
+
+/// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia
+/// scaled (at `density`), and for articulated objects the joint and the points on the moving
+/// part.
+pub fn label_scene(prepared: &Prepared, cloud: &Cloud, density: f64, s: f64, grid_cell: f64) -> anyhow::Result<Scene> {
+    let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
+    let points: Vec<[f64; 3]> = cloud.cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
+    let m = prepared.mass_unit.scaled(s);
+    let inertia = m.inertia_unit_density.map(|r| r.map(|x| x * density));
+    let mut scene = Scene::new(&mesh, &points, &cloud.cloud.normals, &cloud.regions, m.volume * density, inertia, grid_cell)
+        .map_err(anyhow::Error::msg)?;
+    if let Some(a) = &prepared.articulation {
+        let a = a.scaled(s);
+        let joint_inertia = articulated::joint_inertia(&a.joint, &a.part, density);
+        scene = scene.with_joint(&cloud.part_ids, a.joint, joint_inertia).map_err(anyhow::Error::msg)?;
+    }
+    Ok(scene)
+}
