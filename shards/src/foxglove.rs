@@ -12,7 +12,7 @@
 //! Example `i` of a shard is shown at `i` seconds (its record's log time is `i`, in ns). The
 //! record channels stay the data of record; these are derived from them at write time.
 
-use crate::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, Record};
+use crate::{AnyRecord, ObjectRecord, Record};
 use serde_json::{json, Value};
 
 pub const CLOUD_TOPIC: &str = "/foxglove/cloud";
@@ -41,13 +41,12 @@ pub fn views(records: &[Record]) -> anyhow::Result<Vec<(usize, View)>> {
     let mut out = Vec::new();
     let mut object: Option<ObjectRecord> = None;
     for (i, r) in records.iter().enumerate() {
-        let view = match r.meta.get("kind").map(String::as_str) {
-            Some("object") => {
-                object = Some(ObjectRecord::from_record(r)?);
+        let view = match AnyRecord::decode(r)? {
+            AnyRecord::Object(o) => {
+                object = Some(o);
                 continue;
             }
-            Some("rigid_example") => {
-                let e = ExampleRecord::from_record(r)?;
+            AnyRecord::RigidExample(e) => {
                 let o = object.as_ref().filter(|o| o.object_id == e.object_id && o.scale_index == e.scale_index);
                 let o = o.ok_or_else(|| anyhow::anyhow!("record {i}: rigid example without its object record before it"))?;
                 View {
@@ -58,15 +57,13 @@ pub fn views(records: &[Record]) -> anyhow::Result<Vec<(usize, View)>> {
                     arrows: e.contact_points.iter().copied().zip(e.forces.iter().copied()).collect(),
                 }
             }
-            Some("mpm_example") => {
-                let e = MpmExampleRecord::from_record(r)?;
+            AnyRecord::MpmExample(e) => {
                 let hot: Vec<usize> = (0..e.points.len()).filter(|&k| e.heatmap[k] > 0.0).collect();
                 let centre: [f64; 3] =
                     std::array::from_fn(|a| hot.iter().map(|&k| e.points[k][a] as f64).sum::<f64>() / hot.len().max(1) as f64);
                 View { arrows: vec![(centre, e.force)], cloud: e.points, heat: e.heatmap, target: e.target_points, hand: Vec::new() }
             }
-            Some("cloth_example") => {
-                let e = ClothExampleRecord::from_record(r)?;
+            AnyRecord::ClothExample(e) => {
                 let arrows = e
                     .grasp_points
                     .iter()
@@ -75,7 +72,6 @@ pub fn views(records: &[Record]) -> anyhow::Result<Vec<(usize, View)>> {
                     .collect();
                 View { arrows, cloud: e.points, heat: e.heatmap, target: e.target_points, hand: Vec::new() }
             }
-            _ => continue,
         };
         out.push((i, view));
     }

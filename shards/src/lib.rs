@@ -1,37 +1,33 @@
 //! The on-disk format of contactforge, and nothing else knows it.
 //!
 //! A shard is an MCAP file. Each record is one MCAP message whose payload is a safetensors
-//! buffer ([`tensors`]); [`object`] and [`example`] map the record kinds to and from it (hands
-//! travel as attachments); [`mcap_io`] writes and reads shards. The full schema is in `shards/SCHEMA.md`.
+//! buffer ([`tensors`]). A record kind ([`Kind`]: name, topic, schema) is one module named after
+//! it ([`object`], [`rigid_example`], [`mpm_example`], [`cloth_example`]; hands travel as
+//! attachments, [`hand`]) whose fields are declared once with [`record!`] ([`fields`]: codecs
+//! and the declared schema, which a test holds to `shards/SCHEMA.md`); [`mcap_io`] writes and
+//! reads shards.
 
-pub mod cloth;
-pub mod deformable;
-pub mod example;
+pub mod cloth_example;
+pub mod fields;
 pub mod foxglove;
+pub mod hand;
+mod kind;
 mod lz4_frame;
 pub mod mcap_io;
+pub mod mpm_example;
 pub mod object;
+pub mod rigid_example;
 pub mod tensors;
 
-pub use cloth::ClothExampleRecord;
-pub use deformable::MpmExampleRecord;
-pub use example::{ExampleRecord, HandRecord};
+pub use cloth_example::ClothExampleRecord;
+pub use hand::HandRecord;
+pub use kind::{AnyRecord, Kind};
 pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
+pub use mpm_example::MpmExampleRecord;
 pub use object::{ArticulationRecord, ObjectRecord};
+pub use rigid_example::RigidExampleRecord;
 pub use tensors::{Layout, Record, Tensor};
 
-/// Topic and schema of object records.
-pub const OBJECT_TOPIC: &str = "/objects";
-pub const OBJECT_SCHEMA: &str = "contactforge.ObjectRecord.v1";
-/// Topic and schema of rigid example records.
-pub const EXAMPLE_TOPIC: &str = "/examples";
-pub const EXAMPLE_SCHEMA: &str = "contactforge.RigidExample.v1";
-/// Topic and schema of 3D deformable (MLS-MPM) example records.
-pub const MPM_EXAMPLE_TOPIC: &str = "/mpm_examples";
-pub const MPM_EXAMPLE_SCHEMA: &str = "contactforge.MpmExample.v1";
-/// Topic and schema of cloth example records.
-pub const CLOTH_EXAMPLE_TOPIC: &str = "/cloth_examples";
-pub const CLOTH_EXAMPLE_SCHEMA: &str = "contactforge.ClothExample.v1";
 /// Hands are attachments named `hands/<name>` with this media type.
 pub const HAND_MEDIA_TYPE: &str = "application/x-safetensors; schema=contactforge.Hand.v1";
 /// Payload encoding of every record channel.

@@ -1,10 +1,7 @@
 //! Writing and reading shard files.
 
 use crate::tensors::Record;
-use crate::{
-    CLOTH_EXAMPLE_SCHEMA, CLOTH_EXAMPLE_TOPIC, EXAMPLE_SCHEMA, EXAMPLE_TOPIC, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME,
-    MPM_EXAMPLE_SCHEMA, MPM_EXAMPLE_TOPIC, OBJECT_SCHEMA, OBJECT_TOPIC,
-};
+use crate::{Kind, HAND_MEDIA_TYPE, MESSAGE_ENCODING, METADATA_NAME};
 use anyhow::{bail, Context};
 use mcap::records::{MessageHeader, MessageIndexEntry, Metadata};
 use std::collections::BTreeMap;
@@ -14,14 +11,6 @@ use std::path::{Path, PathBuf};
 /// Target uncompressed chunk size. Records are larger than this, so each record gets its own
 /// chunk and random access decompresses only the record asked for.
 const CHUNK_BYTES: u64 = 32 * 1024;
-
-/// Record kind (the `kind` meta entry) -> topic and schema name.
-const CHANNELS: [(&str, &str, &str); 4] = [
-    ("object", OBJECT_TOPIC, OBJECT_SCHEMA),
-    ("rigid_example", EXAMPLE_TOPIC, EXAMPLE_SCHEMA),
-    ("mpm_example", MPM_EXAMPLE_TOPIC, MPM_EXAMPLE_SCHEMA),
-    ("cloth_example", CLOTH_EXAMPLE_TOPIC, CLOTH_EXAMPLE_SCHEMA),
-];
 
 /// What every shard's metadata record says about the shard.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -53,17 +42,16 @@ impl ShardWriter {
             .profile("")
             .create(BufWriter::new(file))?;
         // Channels in a fixed order of first use, so equal records give equal bytes.
-        let mut channels: Vec<(&str, u16)> = Vec::new();
+        let mut channels: Vec<(Kind, u16)> = Vec::new();
         for (i, record) in records.iter().enumerate() {
-            let kind = record.meta.get("kind").map(String::as_str).unwrap_or("");
-            let Some(&(_, topic, schema_name)) = CHANNELS.iter().find(|(k, _, _)| *k == kind) else {
-                bail!("record {i} has unknown kind {kind:?}");
+            let Some(kind) = Kind::of(record) else {
+                bail!("record {i} has unknown kind {:?}", record.meta.get("kind"));
             };
             let channel = match channels.iter().find(|(k, _)| *k == kind) {
                 Some(&(_, c)) => c,
                 None => {
-                    let schema = writer.add_schema(schema_name, "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
-                    let c = writer.add_channel(schema, topic, MESSAGE_ENCODING, &BTreeMap::new())?;
+                    let schema = writer.add_schema(kind.schema(), "markdown", OBJECT_SCHEMA_TEXT.as_bytes())?;
+                    let c = writer.add_channel(schema, kind.topic(), MESSAGE_ENCODING, &BTreeMap::new())?;
                     channels.push((kind, c));
                     c
                 }
@@ -201,7 +189,7 @@ pub struct ShardReader {
     bytes: memmap2::Mmap,
     summary: mcap::Summary,
     /// (chunk index position, message index entry, record kind), in record order.
-    index: Vec<(usize, MessageIndexEntry, &'static str)>,
+    index: Vec<(usize, MessageIndexEntry, Kind)>,
 }
 
 impl ShardReader {
@@ -215,7 +203,7 @@ impl ShardReader {
         let mut index = Vec::new();
         for (ci, chunk) in summary.chunk_indexes.iter().enumerate() {
             for (channel, entries) in summary.read_message_indexes(&bytes, chunk)? {
-                if let Some(&(kind, _, _)) = CHANNELS.iter().find(|(_, topic, _)| *topic == channel.topic) {
+                if let Some(kind) = Kind::from_topic(&channel.topic) {
                     index.extend(entries.into_iter().map(|e| (ci, e, kind)));
                 }
             }
@@ -269,10 +257,15 @@ impl ShardReader {
         self.index.get(i).map(|(_, e, _)| e.log_time)
     }
 
-    /// Kind of record `i` (`object`, `rigid_example`, `mpm_example`), from its channel, without
+    /// Kind of record `i`, from its channel, without
     /// decoding it.
-    pub fn kind(&self, i: usize) -> Option<&'static str> {
+    pub fn kind(&self, i: usize) -> Option<Kind> {
         self.index.get(i).map(|(_, _, k)| *k)
+    }
+
+    /// Record `i` decoded into the type of its kind.
+    pub fn any_record(&self, i: usize) -> anyhow::Result<crate::AnyRecord> {
+        crate::AnyRecord::decode(&self.record(i)?).with_context(|| format!("record {i}"))
     }
 
     /// The hand records attached to the shard, by name.

@@ -235,14 +235,9 @@ impl Record {
     }
 }
 
-/// `to - from` per point, flat (a target cloud's motion).
-pub(crate) fn displacements(from: &[[f32; 3]], to: &[[f32; 3]]) -> Vec<f32> {
-    from.iter().zip(to).flat_map(|(a, b)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]]).collect()
-}
-
-/// Groups a flat tensor into rows of `N` (points, forces).
-pub(crate) fn rows<T: Copy, const N: usize>(v: &[T]) -> Vec<[T; N]> {
-    v.chunks_exact(N).map(|c| std::array::from_fn(|i| c[i])).collect()
+/// `to - from` per point (a target cloud's motion).
+pub(crate) fn displacements(from: &[[f32; 3]], to: &[[f32; 3]]) -> Vec<[f32; 3]> {
+    from.iter().zip(to).map(|(a, b)| [b[0] - a[0], b[1] - a[1], b[2] - a[2]]).collect()
 }
 
 #[cfg(test)]

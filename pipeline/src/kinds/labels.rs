@@ -5,7 +5,7 @@
 use crate::input::hands::LoadedHand;
 use crate::input::recipe::{Recipe, RigidLabels};
 use crate::rundir::cache::{key, Cache};
-use contactforge_shards::{ExampleRecord, HandRecord};
+use contactforge_shards::{HandRecord, RigidExampleRecord};
 use contactforge_stages::grasp::scene::knn_graph;
 use contactforge_stages::grasp::{dense, generate, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
 use contactforge_stages::object::{label_scene, Cloud, ObjectSeeds, Prepared};
@@ -108,7 +108,7 @@ pub fn example_records(
     regions: &[u16],
     part_ids: &[u8],
     scale: f64,
-) -> anyhow::Result<Vec<ExampleRecord>> {
+) -> anyhow::Result<Vec<RigidExampleRecord>> {
     let points: Vec<Point3<f64>> = cloud_points.iter().map(|p| Point3::new(p[0] * scale, p[1] * scale, p[2] * scale)).collect();
     let graph = knn_graph(&points, contactforge_stages::grasp::scene::GRAPH_NEIGHBOURS);
     let (lo, hi) = points.iter().fold(([f64::MAX; 3], [f64::MIN; 3]), |(lo, hi), p| {
@@ -125,7 +125,7 @@ pub fn example_records(
         let seed_value = seeds.labels(&hand.model.name, scale_index);
         for (e, g) in per_scale[scale_index].grasps.iter().enumerate() {
             let d = dense(g, &view, &hand.model);
-            out.push(ExampleRecord {
+            out.push(RigidExampleRecord {
                 object_id: object_id.into(),
                 scale_index: scale_index as u32,
                 hand: hand.model.name.clone(),

@@ -27,7 +27,7 @@
 
 use crate::input::python;
 use anyhow::Context;
-use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, Record, ShardReader, Tensor};
+use contactforge_shards::{AnyRecord, ClothExampleRecord, MpmExampleRecord, ObjectRecord, RigidExampleRecord, ShardReader, Tensor};
 use contactforge_stages::py;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -131,7 +131,7 @@ fn outward(normals: &[[f32; 3]]) -> Field {
     f32s(vec![normals.len(), 3], normals.iter().flatten().map(|c| -c))
 }
 
-fn rigid_group(dir: &Path, object: &ObjectRecord, hand: &str, examples: &[ExampleRecord]) -> anyhow::Result<PathBuf> {
+fn rigid_group(dir: &Path, object: &ObjectRecord, hand: &str, examples: &[RigidExampleRecord]) -> anyhow::Result<PathBuf> {
     let points = object.points.len();
     let shared = vec![
         ("hand", Field::Text(manifm_hand(hand).to_string())),
@@ -259,18 +259,15 @@ pub fn export(shards: &[PathBuf], format: &str, dir: &Path) -> anyhow::Result<()
     for shard in shards {
         let reader = ShardReader::open(shard)?;
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
-        let mut rigid: BTreeMap<(String, u32, String), Vec<ExampleRecord>> = BTreeMap::new();
+        let mut rigid: BTreeMap<(String, u32, String), Vec<RigidExampleRecord>> = BTreeMap::new();
         let mut mpm: BTreeMap<String, Vec<MpmExampleRecord>> = BTreeMap::new();
         let mut cloth: Vec<ClothExampleRecord> = Vec::new();
         for i in 0..reader.len() {
-            let record: Record = reader.record(i)?;
-            match reader.kind(i) {
-                Some("object") => {
-                    let o = ObjectRecord::from_record(&record)?;
+            match reader.any_record(i)? {
+                AnyRecord::Object(o) => {
                     objects.insert((o.object_id.clone(), o.scale_index), o);
                 }
-                Some("rigid_example") => {
-                    let e = ExampleRecord::from_record(&record)?;
+                AnyRecord::RigidExample(e) => {
                     anyhow::ensure!(
                         e.contact_ids.len() <= MAX_CONTACTS,
                         "{}: an example with {} contacts does not fit ManiFM's {MAX_CONTACTS}",
@@ -279,12 +276,10 @@ pub fn export(shards: &[PathBuf], format: &str, dir: &Path) -> anyhow::Result<()
                     );
                     rigid.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_default().push(e);
                 }
-                Some("mpm_example") => {
-                    let e = MpmExampleRecord::from_record(&record)?;
+                AnyRecord::MpmExample(e) => {
                     mpm.entry(e.body_id.clone()).or_default().push(e);
                 }
-                Some("cloth_example") => cloth.push(ClothExampleRecord::from_record(&record)?),
-                _ => {}
+                AnyRecord::ClothExample(e) => cloth.push(e),
             }
         }
         let mut tally = |part: &'static str, examples: usize| {

@@ -4,7 +4,7 @@ use crate::kinds::objects::Status;
 use crate::rundir::manifest::RunManifest;
 use crate::tools::render;
 use anyhow::Context;
-use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
+use contactforge_shards::{AnyRecord, ClothExampleRecord, Kind, MpmExampleRecord, ObjectRecord, RigidExampleRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -106,11 +106,11 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     for (name, _) in reader.hands()? {
         println!("  hand attachment: {name}");
     }
-    match record.meta.get("kind").map(String::as_str) {
-        Some("rigid_example") => print_example(&ExampleRecord::from_record(&record)?, index),
-        Some("mpm_example") => print_mpm(&MpmExampleRecord::from_record(&record)?, index),
-        Some("cloth_example") => print_cloth(&ClothExampleRecord::from_record(&record)?, index),
-        _ => print_object(&ObjectRecord::from_record(&record)?, index),
+    match AnyRecord::decode(&record)? {
+        AnyRecord::RigidExample(e) => print_example(&e, index),
+        AnyRecord::MpmExample(e) => print_mpm(&e, index),
+        AnyRecord::ClothExample(e) => print_cloth(&e, index),
+        AnyRecord::Object(o) => print_object(&o, index),
     }
     for (k, t) in &record.tensors {
         println!("  tensor {k:<20} {} {:?}", t.dtype, t.shape);
@@ -118,7 +118,7 @@ pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_example(e: &ExampleRecord, index: usize) {
+fn print_example(e: &RigidExampleRecord, index: usize) {
     println!("record {index}: rigid example {} of object {} at scale {} by {}", e.example_index, e.object_id, e.scale_index, e.hand);
     let p = &e.palm_pose;
     println!(
@@ -237,14 +237,12 @@ pub fn picture(shard: &Path, index: usize, path: &Path) -> anyhow::Result<()> {
 
 /// What `render` draws for record `index` of a shard.
 pub fn scene(reader: &ShardReader, index: usize) -> anyhow::Result<render::Scene> {
-    let record = reader.record(index)?;
-    Ok(match record.meta.get("kind").map(String::as_str) {
-        Some("rigid_example") => {
-            let e = ExampleRecord::from_record(&record)?;
+    Ok(match reader.any_record(index)? {
+        AnyRecord::RigidExample(e) => {
             // The example's cloud lives in its object record, earlier in the same shard.
             let object = (0..index)
                 .rev()
-                .filter(|&i| reader.kind(i) == Some("object"))
+                .filter(|&i| reader.kind(i) == Some(Kind::Object))
                 .map(|i| reader.record(i).and_then(|r| ObjectRecord::from_record(&r)))
                 .find(|o| o.as_ref().map_or(true, |o| o.object_id == e.object_id && o.scale_index == e.scale_index))
                 .ok_or_else(|| anyhow::anyhow!("no object record for {} before it in the shard", e.object_id))??;
@@ -257,8 +255,7 @@ pub fn scene(reader: &ShardReader, index: usize) -> anyhow::Result<render::Scene
                 context: e.hand_points,
             }
         }
-        Some("mpm_example") => {
-            let e = MpmExampleRecord::from_record(&record)?;
+        AnyRecord::MpmExample(e) => {
             let hot: Vec<usize> = (0..e.points.len()).filter(|&i| e.heatmap[i] > 0.0).collect();
             let centroid: [f32; 3] = std::array::from_fn(|a| hot.iter().map(|&i| e.points[i][a]).sum::<f32>() / hot.len().max(1) as f32);
             let norm = (e.force.iter().map(|f| f * f).sum::<f64>()).sqrt().max(1e-12);
@@ -271,15 +268,11 @@ pub fn scene(reader: &ShardReader, index: usize) -> anyhow::Result<render::Scene
                 context: e.target_points,
             }
         }
-        Some("cloth_example") => {
-            let e = ClothExampleRecord::from_record(&record)?;
+        AnyRecord::ClothExample(e) => {
             // One arrow per grasp, from where it was taken to where it was let go.
             let arrows = e.grasp_points.iter().zip(&e.grasp_motion).map(|(&g, m)| (e.points[g as usize], *m)).collect();
             render::Scene { arrow_scale: 1.0, arrows, points: e.points, heat: e.heatmap, context: e.target_points }
         }
-        _ => {
-            let o = ObjectRecord::from_record(&record)?;
-            render::Scene { points: o.points, heat: vec![], context: vec![], arrows: vec![], arrow_scale: 1.0 }
-        }
+        AnyRecord::Object(o) => render::Scene { points: o.points, heat: vec![], context: vec![], arrows: vec![], arrow_scale: 1.0 },
     })
 }

@@ -7,7 +7,7 @@ use crate::rundir::atomic::write_atomic;
 use crate::rundir::manifest::RunManifest;
 use crate::tools::svg::{bars, escape, histogram};
 use crate::tools::{inspect, render, validate};
-use contactforge_shards::{ClothExampleRecord, ExampleRecord, MpmExampleRecord, ObjectRecord, ShardReader};
+use contactforge_shards::{AnyRecord, ClothExampleRecord, Kind, MpmExampleRecord, ObjectRecord, RigidExampleRecord, ShardReader};
 use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
@@ -59,31 +59,32 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
 
     // Which records get validated and drawn, evenly spaced over each kind (kinds come from
     // the channels, without decoding).
-    let mut by_kind: BTreeMap<&str, Vec<(usize, usize)>> = BTreeMap::new();
+    let mut by_kind: BTreeMap<Kind, Vec<(usize, usize)>> = BTreeMap::new();
     for (s, r) in readers.iter().enumerate() {
         for i in 0..r.len() {
-            by_kind.entry(r.kind(i).unwrap_or("")).or_default().push((s, i));
+            if let Some(kind) = r.kind(i) {
+                by_kind.entry(kind).or_default().push((s, i));
+            }
         }
     }
-    let positions = |kind: &str| by_kind.get(kind).cloned().unwrap_or_default();
+    let positions = |kind: Kind| by_kind.get(&kind).cloned().unwrap_or_default();
     let spread = |all: Vec<(usize, usize)>, n: usize| -> Vec<(usize, usize)> {
         if all.len() <= n {
             return all;
         }
         (0..n).map(|k| all[k * all.len() / n]).collect()
     };
-    let rigid = positions("rigid_example");
+    let rigid = positions(Kind::RigidExample);
     let to_validate: std::collections::BTreeSet<(usize, usize)> = spread(rigid.clone(), opts.validate).into_iter().collect();
-    let kinds_present: Vec<&str> =
-        ["rigid_example", "mpm_example", "cloth_example"].into_iter().filter(|k| !positions(k).is_empty()).collect();
+    let kinds_present: Vec<Kind> = Kind::ALL.into_iter().filter(|k| k.is_example() && !positions(*k).is_empty()).collect();
     let mut pictures: Vec<(usize, usize)> = Vec::new();
     for (n, kind) in kinds_present.iter().enumerate() {
         // The gallery is shared among the kinds present; rigid examples get the remainder.
         let share = opts.gallery / kinds_present.len() + usize::from(n < opts.gallery % kinds_present.len());
-        pictures.extend(spread(positions(kind), share));
+        pictures.extend(spread(positions(*kind), share));
     }
     if kinds_present.is_empty() {
-        pictures = spread(positions("object"), opts.gallery);
+        pictures = spread(positions(Kind::Object), opts.gallery);
     }
 
     let mut stats = Stats::default();
@@ -93,16 +94,13 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
         let name = shards[s].file_name().unwrap_or_default().to_string_lossy().into_owned();
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
         for i in 0..reader.len() {
-            let record = reader.record(i)?;
-            match record.meta.get("kind").map(String::as_str) {
-                Some("object") => {
-                    let o = ObjectRecord::from_record(&record)?;
-                    *stats.kinds.entry("object").or_default() += 1;
+            match reader.any_record(i)? {
+                AnyRecord::Object(o) => {
+                    *stats.kinds.entry(Kind::Object.name()).or_default() += 1;
                     stats.scales.push(o.scale_m);
                     objects.insert((o.object_id.clone(), o.scale_index), o);
                 }
-                Some("rigid_example") => {
-                    let e = ExampleRecord::from_record(&record)?;
+                AnyRecord::RigidExample(e) => {
                     stats.add_rigid(&e);
                     if let (true, Some(obj)) = (to_validate.contains(&(s, i)), objects.get(&(e.object_id.clone(), e.scale_index))) {
                         stats.articulated += usize::from(e.joint.is_some());
@@ -110,9 +108,8 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
                         stats.validation.push((r.hand, r.validated, r.reason, r.recovered));
                     }
                 }
-                Some("mpm_example") => stats.add_mpm(&MpmExampleRecord::from_record(&record)?),
-                Some("cloth_example") => stats.add_cloth(&ClothExampleRecord::from_record(&record)?),
-                _ => {}
+                AnyRecord::MpmExample(e) => stats.add_mpm(&e),
+                AnyRecord::ClothExample(e) => stats.add_cloth(&e),
             }
         }
         if shards.len() >= 50 && (s + 1) % (shards.len() / 10) == 0 {
@@ -153,8 +150,8 @@ fn norm(v: &[f64]) -> f64 {
 }
 
 impl Stats {
-    fn add_rigid(&mut self, e: &ExampleRecord) {
-        *self.kinds.entry("rigid_example").or_default() += 1;
+    fn add_rigid(&mut self, e: &RigidExampleRecord) {
+        *self.kinds.entry(Kind::RigidExample.name()).or_default() += 1;
         *self.examples_per_hand.entry(e.hand.clone()).or_default() += 1;
         *self.examples_per_object.entry(e.object_id.clone()).or_default() += 1;
         self.contacts_per_example.push(e.contact_points.len() as f64);
@@ -174,7 +171,7 @@ impl Stats {
     }
 
     fn add_mpm(&mut self, e: &MpmExampleRecord) {
-        *self.kinds.entry("mpm_example").or_default() += 1;
+        *self.kinds.entry(Kind::MpmExample.name()).or_default() += 1;
         self.mpm_force.push(norm(&e.force));
         self.mpm_youngs.push(e.youngs);
         self.mpm_at_rest.0 += usize::from(e.at_rest);
@@ -182,7 +179,7 @@ impl Stats {
     }
 
     fn add_cloth(&mut self, e: &ClothExampleRecord) {
-        *self.kinds.entry("cloth_example").or_default() += 1;
+        *self.kinds.entry(Kind::ClothExample.name()).or_default() += 1;
         *self.cloth_motions.entry(e.motion.clone()).or_default() += 1;
         self.cloth_stretch.push(e.stretch);
         self.cloth_at_rest.0 += usize::from(e.at_rest);
@@ -191,11 +188,9 @@ impl Stats {
 }
 
 fn caption(reader: &ShardReader, i: usize, shard: &Path) -> anyhow::Result<String> {
-    let record = reader.record(i)?;
     let at = format!("{}#{i}", shard.file_name().unwrap_or_default().to_string_lossy());
-    Ok(match record.meta.get("kind").map(String::as_str) {
-        Some("rigid_example") => {
-            let e = ExampleRecord::from_record(&record)?;
+    Ok(match reader.any_record(i)? {
+        AnyRecord::RigidExample(e) => {
             format!(
                 "{} by {}, scale {}, {} contacts, mu {:.2} ({at})",
                 e.object_id,
@@ -205,15 +200,11 @@ fn caption(reader: &ShardReader, i: usize, shard: &Path) -> anyhow::Result<Strin
                 e.friction
             )
         }
-        Some("mpm_example") => {
-            let e = MpmExampleRecord::from_record(&record)?;
+        AnyRecord::MpmExample(e) => {
             format!("{} push {}, E {:.0}, |F| {:.3} ({at})", e.body_id, e.example_index, e.youngs, norm(&e.force))
         }
-        Some("cloth_example") => {
-            let e = ClothExampleRecord::from_record(&record)?;
-            format!("{} {} ({at})", e.garment_id, e.motion)
-        }
-        _ => format!("{} ({at})", record.meta.get("object_id").cloned().unwrap_or_default()),
+        AnyRecord::ClothExample(e) => format!("{} {} ({at})", e.garment_id, e.motion),
+        AnyRecord::Object(o) => format!("{} ({at})", o.object_id),
     })
 }
 

@@ -10,7 +10,7 @@
 
 use crate::input::hands::{self, HandSources, LoadedHand};
 use anyhow::Context;
-use contactforge_shards::{ExampleRecord, HandRecord, ObjectRecord, ShardReader};
+use contactforge_shards::{HandRecord, Kind, ObjectRecord, RigidExampleRecord, ShardReader};
 use contactforge_stages::articulated::{self, Joint, JointKind};
 use contactforge_stages::grasp::scene::Scene;
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
@@ -139,7 +139,7 @@ impl<'a> Validator<'a> {
     /// Example `index` of shard `shard`, whose object record is `obj`: in joint space on
     /// articulated objects, else the label check and the recovery from its heatmap. An object
     /// whose mesh makes no label scene fails its examples with that reason.
-    pub fn check(&mut self, shard: &str, index: usize, obj: &ObjectRecord, e: &ExampleRecord) -> ExampleResult {
+    pub fn check(&mut self, shard: &str, index: usize, obj: &ObjectRecord, e: &RigidExampleRecord) -> ExampleResult {
         let Some(hand) = self.shard_hands.get(&e.hand).and_then(|hash| self.hands.get(hash)) else {
             return ExampleResult {
                 reason: Some(format!("hand `{}` is not attached to the shard", e.hand)),
@@ -172,14 +172,14 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
         validator.next_shard(&reader, shard)?;
         let name = shard.file_name().unwrap_or_default().to_string_lossy().into_owned();
         for i in 0..reader.len() {
-            let record = reader.record(i)?;
-            match record.meta.get("kind").map(String::as_str) {
-                Some("object") => {
-                    let o = ObjectRecord::from_record(&record)?;
+            // Only objects and rigid examples are decoded; the kind comes from the channel.
+            match reader.kind(i) {
+                Some(Kind::Object) => {
+                    let o = ObjectRecord::from_record(&reader.record(i)?)?;
                     objects.insert((o.object_id.clone(), o.scale_index), o);
                 }
-                Some("rigid_example") => {
-                    let e = ExampleRecord::from_record(&record)?;
+                Some(Kind::RigidExample) => {
+                    let e = RigidExampleRecord::from_record(&reader.record(i)?)?;
                     let Some(obj) = objects.get(&(e.object_id.clone(), e.scale_index)) else {
                         anyhow::bail!("{name} record {i}: example before its object record (shards must be whole)");
                     };
@@ -307,7 +307,7 @@ struct Recovery {
 /// and forces.
 fn recover(
     obj: &ObjectRecord,
-    e: &ExampleRecord,
+    e: &RigidExampleRecord,
     hand: Option<&LoadedHand>,
     scene: Option<&Scene>,
     aim: &wrench::Aim,
@@ -408,7 +408,7 @@ impl ExampleResult {
         }
     }
 
-    fn new(shard: &str, index: usize, e: &ExampleRecord) -> ExampleResult {
+    fn new(shard: &str, index: usize, e: &RigidExampleRecord) -> ExampleResult {
         ExampleResult {
             shard: shard.into(),
             index,
@@ -434,7 +434,7 @@ impl ExampleResult {
 
 /// The force step at the stored contacts for the stored wrench. Records its time and relative
 /// residual in `result`, and the reason when it fails.
-fn stored_force_step(e: &ExampleRecord, result: &mut ExampleResult) -> Option<(Vec<Point3<f64>>, wrench::ForceStep)> {
+fn stored_force_step(e: &RigidExampleRecord, result: &mut ExampleResult) -> Option<(Vec<Point3<f64>>, wrench::ForceStep)> {
     let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
     let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
     let w = Vector6::from_row_slice(&e.wrench);
@@ -463,7 +463,7 @@ fn validate_joint(
     shard: &str,
     index: usize,
     obj: &ObjectRecord,
-    e: &ExampleRecord,
+    e: &RigidExampleRecord,
     hand: Option<&LoadedHand>,
     scene: Option<&Scene>,
 ) -> ExampleResult {
@@ -522,7 +522,7 @@ fn validate_one(
     shard: &str,
     index: usize,
     obj: &ObjectRecord,
-    e: &ExampleRecord,
+    e: &RigidExampleRecord,
     hand: Option<&LoadedHand>,
     scene: Option<&Scene>,
 ) -> ExampleResult {
@@ -550,7 +550,7 @@ fn validate_one(
 
 /// The stored hand pose judged on the exact geometry: no link deeper than 1 mm in the object
 /// (both ways), no link pair outside the allowed-collision matrix overlapping by more than 1 mm.
-fn hand_geometry_fault(e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> Option<String> {
+fn hand_geometry_fault(e: &RigidExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> Option<String> {
     let (hand, scene) = (hand?, scene?);
     let m = &hand.model;
     if e.joint_pos.len() != m.kin.dof() {
@@ -573,7 +573,7 @@ fn hand_geometry_fault(e: &ExampleRecord, hand: Option<&LoadedHand>, scene: Opti
 const JUDGE_PENETRATION: f64 = 1e-3;
 
 /// The object record's cloud, and where the example's target motion takes it.
-fn cloud_and_target(obj: &ObjectRecord, e: &ExampleRecord) -> (Vec<Point3<f64>>, Vec<Point3<f64>>) {
+fn cloud_and_target(obj: &ObjectRecord, e: &RigidExampleRecord) -> (Vec<Point3<f64>>, Vec<Point3<f64>>) {
     let points = cloud_of(obj);
     let target = points.iter().zip(&e.target_motion).map(|(p, m)| p + Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64)).collect();
     (points, target)
