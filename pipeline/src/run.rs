@@ -4,18 +4,15 @@
 use crate::input::hands::{self, LoadedHand};
 use crate::input::recipe::Recipe;
 use crate::input::sources::{self, ObjectSpec};
-use crate::kinds::cloth::{self, GarmentSpec};
-use crate::kinds::deformables::{self, BodyDone, BodyEntry, BodySpec};
 use crate::kinds::labels::{example_records, hand_record, Labeler};
-use crate::kinds::objects::{load_finished, run_object, Finished, ObjectSeeds, StageKeys, Status};
+use crate::kinds::objects::{load_finished, object_records, run_object, ObjectSeeds, StageKeys, Status};
+use crate::kinds::{self, JobDone, Simulated};
 use crate::rundir::atomic::RunLock;
 use crate::rundir::cache::{Cache, CODE_VERSION};
 use crate::rundir::layout::{Layout, Part, Slice, UnitReport};
-use crate::rundir::manifest::{EventLog, ObjectEntry, RunManifest, ShardEntry};
+use crate::rundir::manifest::{merge_jobs, EventLog, JobEntry, ObjectEntry, RunManifest, ShardEntry};
 use anyhow::Context;
-use contactforge_shards::Record;
-use contactforge_shards::{ArticulationRecord, ObjectRecord, ShardMeta, ShardWriter};
-use contactforge_stages::articulated;
+use contactforge_shards::{Record, ShardMeta, ShardWriter};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -48,12 +45,9 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     let _lock = if slice.is_whole() { RunLock::acquire(&run_dir)? } else { RunLock::acquire_slice(&run_dir, &slice.to_string())? };
     let specs = sources::expand(&recipe)?;
     anyhow::ensure!(!specs.is_empty(), "the recipe's sources match no objects");
-    let body_specs = recipe.deformables.as_ref().map(|d| deformables::bodies(&recipe, d, &specs)).unwrap_or_default();
-    let garment_specs = match &recipe.cloth {
-        Some(c) => cloth::garments(&recipe, c)?,
-        None => Vec::new(),
-    };
-    let layout = Layout::new(&recipe, specs.len(), body_specs.len(), garment_specs.len());
+    let simulated = kinds::simulated(&recipe, &specs)?;
+    let parts: Vec<_> = simulated.iter().map(|k| (k.part(), k.count(), k.records_per_item())).collect();
+    let layout = Layout::new(&recipe, specs.len(), &parts);
     let recipe_hash = recipe.hash();
     let cache = Cache::new(run_dir.join("cache"));
     let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
@@ -161,28 +155,10 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     progress.done();
     let objects: BTreeMap<usize, (ObjectEntry, Option<StageKeys>)> = object_items.iter().copied().zip(results).collect();
 
-    // Deformable bodies and garments: each is one cached job; a failure is recorded and the
-    // run goes on.
-    let bodies: BTreeMap<usize, (BodyEntry, Option<BodyDone>)> = match &recipe.deformables {
-        Some(d) => run_jobs(
-            &pool,
-            items(Part::Bodies),
-            "deformable bodies",
-            |j| (body_specs[j].id.clone(), body_specs[j].source.clone()),
-            |j| deformables::label_body(&body_specs[j], &recipe, d, &cache),
-        ),
-        None => BTreeMap::new(),
-    };
-    let garments: BTreeMap<usize, (BodyEntry, Option<BodyDone>)> = match &recipe.cloth {
-        Some(c) => run_jobs(
-            &pool,
-            items(Part::Garments),
-            "garments",
-            |j| (garment_specs[j].id.clone(), garment_specs[j].source.clone()),
-            |j| cloth::label_garment(&garment_specs[j], &recipe, c, &cache),
-        ),
-        None => BTreeMap::new(),
-    };
+    // Simulated items (deformable bodies, garments): each is one cached job; a failure is
+    // recorded and the run goes on.
+    let jobs: Vec<Jobs> =
+        simulated.iter().enumerate().map(|(i, kind)| run_jobs(&pool, items(Part::Simulated(i)), kind.as_ref(), &cache)).collect();
 
     let writer = UnitWriter {
         recipe: &recipe,
@@ -192,12 +168,11 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         hands: &hands,
         layout: &layout,
         specs: &specs,
-        body_specs: &body_specs,
-        garment_specs: &garment_specs,
+        simulated: &simulated,
     };
     let hand_records: Vec<(String, Record)> = hands.iter().map(|h| (h.model.name.clone(), hand_record(h).to_record())).collect();
     for &k in &todo {
-        let report = writer.write(k, &objects, &bodies, &garments, &hand_records)?;
+        let report = writer.write(k, &objects, &jobs, &hand_records)?;
         reports.insert(k, report);
     }
 
@@ -208,8 +183,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     if slice.is_whole() {
         for r in reports.values() {
             manifest.objects.extend(r.objects.clone());
-            manifest.deformables.extend(r.deformables.clone());
-            manifest.cloth.extend(r.cloth.clone());
+            merge_jobs(&mut manifest.jobs, &r.jobs);
         }
         manifest.shards =
             reports.iter().map(|(&k, r)| ShardEntry { file: format!("shards/{}", Layout::file_name(k)), records: r.records }).collect();
@@ -242,68 +216,6 @@ fn remove_leftovers(run_dir: &Path, shard_count: usize) {
     }
 }
 
-fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<ObjectRecord> {
-    let p = &f.prepared;
-    let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
-    let object_seed = seeds.object;
-    let mut piece_vertex_start = vec![0u32];
-    let mut piece_face_start = vec![0u32];
-    for piece in &f.pieces {
-        piece_vertex_start.push(piece_vertex_start.last().unwrap() + piece.vertices.len() as u32);
-        piece_face_start.push(piece_face_start.last().unwrap() + piece.faces.len() as u32);
-    }
-    seeds
-        .sizes(&recipe.scales)
-        .into_iter()
-        .enumerate()
-        .map(|(i, s)| {
-            let mass = p.mass_unit.scaled(s);
-            let f32s = |v: &[[f64; 3]]| v.iter().map(|q| q.map(|c| (c * s) as f32)).collect::<Vec<_>>();
-            ObjectRecord {
-                object_id: spec.id.clone(),
-                source: spec.source.clone(),
-                source_hash: f.source_hash.clone(),
-                mesh_hash: p.mesh_hash.clone(),
-                remesh_route: p.route.as_str().to_string(),
-                seed: object_seed,
-                scale_index: i as u32,
-                scale_m: s,
-                density: recipe.objects.density,
-                mass_kg: mass.volume * recipe.objects.density,
-                volume_m3: mass.volume,
-                inertia: std::array::from_fn(|k| mass.inertia_unit_density[k / 3][k % 3] * recipe.objects.density),
-                norm_center: p.similarity.center,
-                norm_factor: p.similarity.factor,
-                com_unit: p.com_unit,
-                points: f32s(&f.cloud.cloud.points),
-                normals: f.cloud.cloud.normals.iter().map(|n| n.map(|c| c as f32)).collect(),
-                region_ids: f.cloud.regions.clone(),
-                mesh_vertices: f32s(&p.mesh.vertices),
-                mesh_faces: p.mesh.faces.clone(),
-                piece_vertices: f.pieces.iter().flat_map(|m| f32s(&m.vertices)).collect(),
-                piece_faces: f.pieces.iter().flat_map(|m| m.faces.clone()).collect(),
-                piece_vertex_start: piece_vertex_start.clone(),
-                piece_face_start: piece_face_start.clone(),
-                articulation: p.articulation.as_ref().map(|a| {
-                    let a = a.scaled(s);
-                    let rho = recipe.objects.density;
-                    ArticulationRecord {
-                        joint_kind: a.joint.kind.as_str().to_string(),
-                        joint_axis: a.joint.axis,
-                        joint_origin: a.joint.origin,
-                        joint_range: a.joint.range,
-                        joint_inertia: articulated::joint_inertia(&a.joint, &a.part, rho),
-                        part_mass_kg: a.part.volume * rho,
-                        part_com: a.part.center_of_mass,
-                        part_inertia: std::array::from_fn(|k| a.part.inertia_unit_density[k / 3][k % 3] * rho),
-                        part_ids: f.cloud.part_ids.clone(),
-                    }
-                }),
-            }
-        })
-        .collect()
-}
-
 /// Everything needed to turn one unit's finished work into its shard and report.
 struct UnitWriter<'a> {
     recipe: &'a Recipe,
@@ -313,11 +225,11 @@ struct UnitWriter<'a> {
     hands: &'a [LoadedHand],
     layout: &'a Layout,
     specs: &'a [ObjectSpec],
-    body_specs: &'a [BodySpec],
-    garment_specs: &'a [GarmentSpec],
+    simulated: &'a [Box<dyn Simulated + 'a>],
 }
 
-type Jobs = BTreeMap<usize, (BodyEntry, Option<BodyDone>)>;
+/// One simulated kind's finished items: manifest entry and, when it finished, what it left.
+type Jobs = BTreeMap<usize, (JobEntry, Option<JobDone>)>;
 
 impl UnitWriter<'_> {
     /// Shard `k` from its items' outputs, read back from the cache; then its report. An object
@@ -327,8 +239,7 @@ impl UnitWriter<'_> {
         &self,
         k: usize,
         objects: &BTreeMap<usize, (ObjectEntry, Option<StageKeys>)>,
-        bodies: &Jobs,
-        garments: &Jobs,
+        jobs: &[Jobs],
         hand_records: &[(String, Record)],
     ) -> anyhow::Result<UnitReport> {
         let (recipe, cache, hands) = (self.recipe, self.cache, self.hands);
@@ -370,29 +281,15 @@ impl UnitWriter<'_> {
                         records.extend(examples.iter().map(|e| e.to_record()));
                     }
                 }
-                Part::Bodies => {
-                    let body = &self.body_specs[j];
-                    let (entry, done) = &bodies[&j];
-                    report.deformables.insert(body.id.clone(), entry.clone());
+                Part::Simulated(p) => {
+                    let kind = &self.simulated[p];
+                    let (entry, done) = &jobs[p][&j];
+                    report.jobs.entry(kind.part().to_string()).or_default().insert(kind.item(j).0.to_string(), entry.clone());
                     let Some(done) = done else {
                         failed += 1;
                         continue;
                     };
-                    let d = recipe.deformables.as_ref().expect("bodies come from the deformables section");
-                    let labels = deformables::load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
-                    records.extend(deformables::records(body, &d.params, &labels).iter().map(|r| r.to_record()));
-                }
-                Part::Garments => {
-                    let garment = &self.garment_specs[j];
-                    let (entry, done) = &garments[&j];
-                    report.cloth.insert(garment.id.clone(), entry.clone());
-                    let Some(done) = done else {
-                        failed += 1;
-                        continue;
-                    };
-                    let c = recipe.cloth.as_ref().expect("garments come from the cloth section");
-                    let labels = cloth::load(cache, &done.key).with_context(|| format!("garment {}", garment.id))?;
-                    records.extend(cloth::records(garment, recipe, c, &labels).iter().map(|r| r.to_record()));
+                    records.extend(kind.records(j, done, cache)?);
                 }
             }
         }
@@ -421,7 +318,7 @@ impl UnitWriter<'_> {
         put("shard_index", k.to_string());
         put("shard_count", self.layout.len().to_string());
         put("records", records.to_string());
-        put("part", unit.part.as_str().into());
+        put("part", self.layout.part_name(unit.part).into());
         put("items", format!("{}..{}", unit.items.start, unit.items.end));
         put("items_failed", failed.to_string());
         put("hands", self.hands.iter().map(|h| h.model.name.clone()).collect::<Vec<_>>().join(","));
@@ -429,29 +326,24 @@ impl UnitWriter<'_> {
     }
 }
 
-/// Runs one cached job per item in parallel with progress; every item gets its manifest entry
-/// (a failure keeps its reason; the run goes on) and, when it finished, what it left.
-fn run_jobs(
-    pool: &rayon::ThreadPool,
-    items: Vec<usize>,
-    noun: &'static str,
-    names: impl Fn(usize) -> (String, String) + Sync,
-    job: impl Fn(usize) -> anyhow::Result<BodyDone> + Sync,
-) -> Jobs {
-    let progress = Progress::new(items.len(), noun);
-    let results: Vec<(usize, anyhow::Result<BodyDone>)> = pool.install(|| {
+/// Runs one cached job per item of a simulated kind in parallel with progress; every item gets
+/// its manifest entry (a failure keeps its reason; the run goes on) and, when it finished, what
+/// it left.
+fn run_jobs(pool: &rayon::ThreadPool, items: Vec<usize>, kind: &dyn Simulated, cache: &Cache) -> Jobs {
+    let progress = Progress::new(items.len(), kind.noun());
+    let results: Vec<(usize, anyhow::Result<JobDone>)> = pool.install(|| {
         items
             .into_par_iter()
             .map(|j| {
-                let r = job(j);
+                let r = kind.run(j, cache);
                 let status = match &r {
                     Ok(done) if done.cached => "cached",
                     Ok(_) => "done",
                     Err(_) => "failed",
                 };
                 let reason = r.as_ref().err().map(|e| format!("{e:#}"));
-                let (id, source) = names(j);
-                progress.finished(&id, &source, status, reason.as_deref());
+                let (id, source) = kind.item(j);
+                progress.finished(id, source, status, reason.as_deref());
                 (j, r)
             })
             .collect()
@@ -460,7 +352,7 @@ fn run_jobs(
     results
         .into_iter()
         .map(|(j, r)| {
-            let mut entry = BodyEntry { source: names(j).1, ..Default::default() };
+            let mut entry = JobEntry { source: kind.item(j).1.to_string(), ..Default::default() };
             let done = match r {
                 Ok(d) => {
                     entry.status = "done".into();

@@ -53,7 +53,11 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             hands.iter().map(|h| h.model.name.as_str()).collect::<Vec<_>>().join(", ")
         );
     }
-    let bodies = recipe.deformables.as_ref().map_or(0, |d| d.objects.min(objects) + d.ropes);
+    let simulated = crate::kinds::simulated(&recipe, &specs)?;
+    let planned: Vec<(&'static str, usize, usize)> =
+        simulated.iter().map(|k| (k.part(), k.planned_len(objects), k.records_per_item())).collect();
+    let items_of = |part: &str| planned.iter().find(|p| p.0 == part).map_or(0, |p| p.1);
+    let bodies = items_of("deformables");
     let mpm_examples = recipe.deformables.as_ref().map_or(0, |d| bodies * d.params.examples);
     if let Some(d) = &recipe.deformables {
         println!(
@@ -66,10 +70,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
             d.params.grid
         );
     }
-    let garments = match &recipe.cloth {
-        Some(c) => crate::kinds::cloth::garments(&recipe, c)?.len(),
-        None => 0,
-    };
+    let garments = items_of("cloth");
     let cloth_examples = recipe.cloth.as_ref().map_or(0, |c| garments * c.params.examples);
     if let Some(c) = &recipe.cloth {
         println!(
@@ -79,7 +80,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     }
     let records = records + mpm_examples + cloth_examples;
     println!("  records: at most {records}");
-    let layout = crate::rundir::layout::Layout::new(&recipe, objects, bodies, garments);
+    let layout = crate::rundir::layout::Layout::new(&recipe, objects, &planned);
     println!(
         "  shards: {} (up to {} records each; `run --shard i/n` gives worker i the shards k with k % n == i)",
         layout.len(),

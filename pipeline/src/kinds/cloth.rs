@@ -1,11 +1,11 @@
-//! The cloth stage of a run: which garments the recipe names, preparing and labelling each
+//! The cloth kind of a run: which garments the recipe names, preparing and labelling each
 //! (cached per garment), and turning the labels into shard records.
 
 use crate::input::recipe::{Cloth, Recipe};
-use crate::kinds::deformables::BodyDone;
+use crate::kinds::{JobDone, Simulated};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
-use contactforge_shards::ClothExampleRecord;
+use contactforge_shards::{ClothExampleRecord, Record};
 use contactforge_stages::cloth::garment::{outline_mesh, prepare, Outline};
 use contactforge_stages::cloth::labels::{generate, ClothLabels, ClothParams, Garment};
 use contactforge_stages::cloth::V3;
@@ -14,9 +14,48 @@ use rand::Rng;
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
 
-pub struct GarmentSpec {
-    pub id: String,
-    pub source: String,
+/// The garments of a run (`[cloth]`).
+pub struct Garments<'r> {
+    recipe: &'r Recipe,
+    section: &'r Cloth,
+    garments: Vec<GarmentSpec>,
+}
+
+impl<'r> Garments<'r> {
+    pub fn new(recipe: &'r Recipe, section: &'r Cloth) -> anyhow::Result<Garments<'r>> {
+        Ok(Garments { recipe, section, garments: garments(recipe, section)? })
+    }
+}
+
+impl Simulated for Garments<'_> {
+    fn part(&self) -> &'static str {
+        "cloth"
+    }
+    fn noun(&self) -> &'static str {
+        "garments"
+    }
+    fn records_per_item(&self) -> usize {
+        self.section.params.examples
+    }
+    fn count(&self) -> usize {
+        self.garments.len()
+    }
+    fn item(&self, j: usize) -> (&str, &str) {
+        (&self.garments[j].id, &self.garments[j].source)
+    }
+    fn run(&self, j: usize, cache: &Cache) -> anyhow::Result<JobDone> {
+        label_garment(&self.garments[j], self.recipe, self.section, cache)
+    }
+    fn records(&self, j: usize, done: &JobDone, cache: &Cache) -> anyhow::Result<Vec<Record>> {
+        let garment = &self.garments[j];
+        let labels = load(cache, &done.key).with_context(|| format!("garment {}", garment.id))?;
+        Ok(records(garment, self.recipe, self.section, &labels).iter().map(|r| r.to_record()).collect())
+    }
+}
+
+struct GarmentSpec {
+    id: String,
+    source: String,
     kind: GarmentKind,
 }
 
@@ -31,7 +70,7 @@ enum GarmentKind {
 
 /// The garments of a recipe's `[cloth]` section: files (sorted, ids from their stems), then
 /// `per_outline` garments of each outline.
-pub fn garments(recipe: &Recipe, c: &Cloth) -> anyhow::Result<Vec<GarmentSpec>> {
+fn garments(recipe: &Recipe, c: &Cloth) -> anyhow::Result<Vec<GarmentSpec>> {
     let mut files: Vec<PathBuf> = c.files.iter().map(|f| recipe.base_dir.join(f)).collect();
     if let Some(pattern) = &c.glob {
         let full = recipe.base_dir.join(pattern);
@@ -97,12 +136,12 @@ fn prepared_garment(spec: &GarmentSpec, c: &Cloth) -> anyhow::Result<contactforg
     prepare(&vertices, &triangles, &c.garment).map_err(|e| anyhow::anyhow!("{}: {e}", spec.source))
 }
 
-pub fn garment_seed(recipe: &Recipe, spec: &GarmentSpec) -> u64 {
+fn garment_seed(recipe: &Recipe, spec: &GarmentSpec) -> u64 {
     seed::derive(recipe.seed, &[&spec.id])
 }
 
 /// Computes (or finds in the cache) one garment's labels.
-pub fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cache) -> anyhow::Result<BodyDone> {
+fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cache) -> anyhow::Result<JobDone> {
     let content = garment_content(spec, c)?;
     let garment_seed = garment_seed(recipe, spec);
     let params = &c.params;
@@ -111,17 +150,17 @@ pub fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cac
         let garment = Garment::new(&spec.id, prepared_garment(spec, c)?, params.points, seed::derive(garment_seed, &["cloud"]));
         Ok(generate(&garment, params, garment_seed))
     })?;
-    Ok(BodyDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
+    Ok(JobDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
 }
 
-pub fn load(cache: &Cache, key: &str) -> anyhow::Result<ClothLabels> {
+fn load(cache: &Cache, key: &str) -> anyhow::Result<ClothLabels> {
     cache.get("cloth", key).ok_or_else(|| {
         anyhow::anyhow!("the cached cloth output {key} is missing or unreadable; delete it under <run>/cache/cloth/ and rerun")
     })
 }
 
 /// Shard records of one garment's examples.
-pub fn records(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, labels: &ClothLabels) -> Vec<ClothExampleRecord> {
+fn records(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, labels: &ClothLabels) -> Vec<ClothExampleRecord> {
     let garment_seed = garment_seed(recipe, spec);
     let settings = &c.params.settings;
     labels

@@ -1,21 +1,64 @@
-//! The MLS-MPM stage of a run: which bodies get deformable labels, computing them (cached per
+//! The MLS-MPM kind of a run: which bodies get deformable labels, computing them (cached per
 //! body), and turning them into shard records.
 
 use crate::input::recipe::{Deformables, Recipe};
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::objects::prepared_cached;
+use crate::kinds::{JobDone, Simulated};
 use crate::rundir::cache::{key, Cache};
-use contactforge_shards::MpmExampleRecord;
+use anyhow::Context;
+use contactforge_shards::{MpmExampleRecord, Record};
 use contactforge_stages::mesh::TriMesh;
 use contactforge_stages::mpm::labels::{self, body, rope_mesh, MpmLabels, MpmParams};
 use contactforge_stages::seed;
 use rand::Rng;
-use serde::{Deserialize, Serialize};
+
+/// The deformable bodies of a run (`[deformables]`).
+pub struct Bodies<'r> {
+    recipe: &'r Recipe,
+    section: &'r Deformables,
+    bodies: Vec<BodySpec>,
+}
+
+impl<'r> Bodies<'r> {
+    pub fn new(recipe: &'r Recipe, section: &'r Deformables, objects: &[ObjectSpec]) -> Bodies<'r> {
+        Bodies { recipe, section, bodies: bodies(recipe, section, objects) }
+    }
+}
+
+impl Simulated for Bodies<'_> {
+    fn part(&self) -> &'static str {
+        "deformables"
+    }
+    fn noun(&self) -> &'static str {
+        "deformable bodies"
+    }
+    fn records_per_item(&self) -> usize {
+        self.section.params.examples
+    }
+    fn count(&self) -> usize {
+        self.bodies.len()
+    }
+    fn planned_len(&self, objects: usize) -> usize {
+        self.section.objects.min(objects) + self.section.ropes
+    }
+    fn item(&self, j: usize) -> (&str, &str) {
+        (&self.bodies[j].id, &self.bodies[j].source)
+    }
+    fn run(&self, j: usize, cache: &Cache) -> anyhow::Result<JobDone> {
+        label_body(&self.bodies[j], self.recipe, self.section, cache)
+    }
+    fn records(&self, j: usize, done: &JobDone, cache: &Cache) -> anyhow::Result<Vec<Record>> {
+        let body = &self.bodies[j];
+        let labels = load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
+        Ok(records(body, &self.section.params, &labels).iter().map(|r| r.to_record()).collect())
+    }
+}
 
 /// One deformable body of a run.
-pub struct BodySpec {
-    pub id: String,
-    pub source: String,
+struct BodySpec {
+    id: String,
+    source: String,
     kind: BodyKind,
 }
 
@@ -27,26 +70,10 @@ enum BodyKind {
     },
 }
 
-/// Per-body entry of the run manifest.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-pub struct BodyEntry {
-    pub source: String,
-    /// done or failed
-    pub status: String,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub reason: Option<String>,
-    pub examples: usize,
-    /// Examples that ended early, with their reason.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub failed_examples: Vec<String>,
-    #[serde(default)]
-    pub cached: bool,
-}
-
 /// The bodies a recipe asks for: the first `objects` mesh objects of the run (in id order,
 /// whether or not their rigid stages succeed), then the ropes. The list depends on the recipe
 /// alone, so the layout of shards is known before any work runs.
-pub fn bodies(recipe: &Recipe, d: &Deformables, objects: &[ObjectSpec]) -> Vec<BodySpec> {
+fn bodies(recipe: &Recipe, d: &Deformables, objects: &[ObjectSpec]) -> Vec<BodySpec> {
     let mut out: Vec<BodySpec> = objects
         .iter()
         // Articulated objects are two rigid parts and a joint, not one deformable body.
@@ -88,16 +115,8 @@ fn body_input(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) 
     }
 }
 
-/// What a finished body leaves for the shard writer: its cache key and example count.
-pub struct BodyDone {
-    pub key: String,
-    pub examples: usize,
-    pub failures: Vec<(u32, String)>,
-    pub cached: bool,
-}
-
 /// Computes (or finds in the cache) one body's labels.
-pub fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) -> anyhow::Result<BodyDone> {
+fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) -> anyhow::Result<JobDone> {
     let (mesh, params, content) = body_input(spec, recipe, d, cache)?;
     let body_seed = seed::derive(recipe.seed, &[&spec.id]);
     let k = key("mpm", &[&content, &serde_json::to_string(&params)?, &body_seed.to_string()]);
@@ -105,17 +124,17 @@ pub fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cac
         let b = body(&mesh, &params, seed::derive(body_seed, &["body"])).map_err(|e| anyhow::anyhow!("body: {e}"))?;
         Ok(labels::generate(&b, &params, body_seed))
     })?;
-    Ok(BodyDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
+    Ok(JobDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
 }
 
-pub fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {
+fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {
     cache
         .get("mpm", key)
         .ok_or_else(|| anyhow::anyhow!("the cached mpm output {key} is missing or unreadable; delete it under <run>/cache/mpm/ and rerun"))
 }
 
 /// Shard records of one body's examples.
-pub fn records(spec: &BodySpec, params: &MpmParams, labels: &MpmLabels) -> Vec<MpmExampleRecord> {
+fn records(spec: &BodySpec, params: &MpmParams, labels: &MpmLabels) -> Vec<MpmExampleRecord> {
     let b = &labels.body;
     labels
         .examples

@@ -1,9 +1,62 @@
-//! The kinds of data a run makes, each a cached job per item: objects (the object stage graph
-//! and its CoACD worker process) with their rigid labels, deformable bodies (MLS-MPM) and
-//! garments (cloth), and how each becomes shard records.
+//! The kinds of data a run makes, each a cached job per item, and how each becomes shard
+//! records: objects (the object stage graph and its CoACD worker process, `objects.rs`) with
+//! their rigid labels (`labels.rs`), and the simulated kinds behind [`Simulated`]: deformable
+//! bodies (MLS-MPM, `deformables.rs`) and garments (cloth, `cloth.rs`).
+//!
+//! A new simulator is one file here implementing [`Simulated`] and one line in [`simulated`]:
+//! the run schedules its items, caches their outputs, lays them out in shards and reports them
+//! without knowing what they are.
 
 pub mod cloth;
 pub mod coacd_worker;
 pub mod deformables;
 pub mod labels;
 pub mod objects;
+
+use crate::input::recipe::Recipe;
+use crate::input::sources::ObjectSpec;
+use crate::rundir::cache::Cache;
+use contactforge_shards::Record;
+
+/// A simulated kind of item: its items come from one recipe section and are fixed before any
+/// work runs; each item is one cached job; a finished job becomes shard records.
+pub trait Simulated: Sync {
+    /// Its name in shard metadata (`part`), in `run.json` and in the unit reports.
+    fn part(&self) -> &'static str;
+    /// What progress lines call its items.
+    fn noun(&self) -> &'static str;
+    /// How many records one item makes when every example succeeds (it sizes the shards).
+    fn records_per_item(&self) -> usize;
+    fn count(&self) -> usize;
+    /// How many items a run over `objects` recipe objects would have (`plan --objects N`).
+    fn planned_len(&self, _objects: usize) -> usize {
+        self.count()
+    }
+    /// Id and source (as the recipe wrote it) of item `j`.
+    fn item(&self, j: usize) -> (&str, &str);
+    /// Computes item `j`, or finds it in the cache.
+    fn run(&self, j: usize, cache: &Cache) -> anyhow::Result<JobDone>;
+    /// The shard records of a finished item, from the cache.
+    fn records(&self, j: usize, done: &JobDone, cache: &Cache) -> anyhow::Result<Vec<Record>>;
+}
+
+/// What a finished simulated item leaves for the shard writer: its cache key and example count.
+pub struct JobDone {
+    pub key: String,
+    pub examples: usize,
+    /// Examples that ended early, with their reason.
+    pub failures: Vec<(u32, String)>,
+    pub cached: bool,
+}
+
+/// The simulated kinds a recipe asks for, in layout order (after the objects).
+pub fn simulated<'r>(recipe: &'r Recipe, objects: &[ObjectSpec]) -> anyhow::Result<Vec<Box<dyn Simulated + 'r>>> {
+    let mut out: Vec<Box<dyn Simulated + 'r>> = Vec::new();
+    if let Some(d) = &recipe.deformables {
+        out.push(Box::new(deformables::Bodies::new(recipe, d, objects)));
+    }
+    if let Some(c) = &recipe.cloth {
+        out.push(Box::new(cloth::Garments::new(recipe, c)?));
+    }
+    Ok(out)
+}

@@ -1,6 +1,7 @@
 //! The object stage graph for one object: load -> prepare (validate, normalize, remesh, volume
 //! check, recentre, mass) -> decompose (CoACD, in a worker process with a timeout) -> cloud
-//! (points, normals, regions). Each stage's output is cached under a key of its inputs.
+//! (points, normals, regions). Each stage's output is cached under a key of its inputs. Also
+//! turns a finished object into its object records.
 
 use crate::input::python;
 use crate::input::recipe::Recipe;
@@ -8,7 +9,8 @@ use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::coacd_worker as worker;
 use crate::kinds::labels::{label_object, HandLabelKey, Labeler};
 use crate::rundir::cache::{key, Cache};
-use contactforge_stages::articulated::MeshParts;
+use contactforge_shards::{ArticulationRecord, ObjectRecord};
+use contactforge_stages::articulated::{self, MeshParts};
 use contactforge_stages::object::{self, PartSource};
 pub use contactforge_stages::object::{Cloud, ObjectSeeds, Prepared};
 use contactforge_stages::{procedural, TriMesh};
@@ -273,4 +275,68 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
             object::prepare(both, Some(PartSource { joint: &parts.joint, on_part: &on_part }), objects, remesh)
         }
     }
+}
+
+/// The object records of a finished object, one per size: the cloud, mesh and pieces scaled
+/// from the unit box, with mass properties at the recipe's density.
+pub fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<ObjectRecord> {
+    let p = &f.prepared;
+    let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
+    let object_seed = seeds.object;
+    let mut piece_vertex_start = vec![0u32];
+    let mut piece_face_start = vec![0u32];
+    for piece in &f.pieces {
+        piece_vertex_start.push(piece_vertex_start.last().unwrap() + piece.vertices.len() as u32);
+        piece_face_start.push(piece_face_start.last().unwrap() + piece.faces.len() as u32);
+    }
+    seeds
+        .sizes(&recipe.scales)
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mass = p.mass_unit.scaled(s);
+            let f32s = |v: &[[f64; 3]]| v.iter().map(|q| q.map(|c| (c * s) as f32)).collect::<Vec<_>>();
+            ObjectRecord {
+                object_id: spec.id.clone(),
+                source: spec.source.clone(),
+                source_hash: f.source_hash.clone(),
+                mesh_hash: p.mesh_hash.clone(),
+                remesh_route: p.route.as_str().to_string(),
+                seed: object_seed,
+                scale_index: i as u32,
+                scale_m: s,
+                density: recipe.objects.density,
+                mass_kg: mass.volume * recipe.objects.density,
+                volume_m3: mass.volume,
+                inertia: std::array::from_fn(|k| mass.inertia_unit_density[k / 3][k % 3] * recipe.objects.density),
+                norm_center: p.similarity.center,
+                norm_factor: p.similarity.factor,
+                com_unit: p.com_unit,
+                points: f32s(&f.cloud.cloud.points),
+                normals: f.cloud.cloud.normals.iter().map(|n| n.map(|c| c as f32)).collect(),
+                region_ids: f.cloud.regions.clone(),
+                mesh_vertices: f32s(&p.mesh.vertices),
+                mesh_faces: p.mesh.faces.clone(),
+                piece_vertices: f.pieces.iter().flat_map(|m| f32s(&m.vertices)).collect(),
+                piece_faces: f.pieces.iter().flat_map(|m| m.faces.clone()).collect(),
+                piece_vertex_start: piece_vertex_start.clone(),
+                piece_face_start: piece_face_start.clone(),
+                articulation: p.articulation.as_ref().map(|a| {
+                    let a = a.scaled(s);
+                    let rho = recipe.objects.density;
+                    ArticulationRecord {
+                        joint_kind: a.joint.kind.as_str().to_string(),
+                        joint_axis: a.joint.axis,
+                        joint_origin: a.joint.origin,
+                        joint_range: a.joint.range,
+                        joint_inertia: articulated::joint_inertia(&a.joint, &a.part, rho),
+                        part_mass_kg: a.part.volume * rho,
+                        part_com: a.part.center_of_mass,
+                        part_inertia: std::array::from_fn(|k| a.part.inertia_unit_density[k / 3][k % 3] * rho),
+                        part_ids: f.cloud.part_ids.clone(),
+                    }
+                }),
+            }
+        })
+        .collect()
 }

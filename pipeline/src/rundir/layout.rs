@@ -7,30 +7,19 @@
 //! function of the recipe, the code version and its own range only.
 
 use crate::input::recipe::Recipe;
-use crate::kinds::deformables::BodyEntry;
 use crate::rundir::atomic::write_atomic;
 use crate::rundir::cache::CODE_VERSION;
-use crate::rundir::manifest::ObjectEntry;
+use crate::rundir::manifest::{JobEntries, ObjectEntry};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+/// Which items a shard holds: objects, or the items of the `i`-th simulated kind.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Part {
     Objects,
-    Bodies,
-    Garments,
-}
-
-impl Part {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Part::Objects => "objects",
-            Part::Bodies => "deformables",
-            Part::Garments => "cloth",
-        }
-    }
+    Simulated(usize),
 }
 
 /// One shard's share of the work: a range of one part's items.
@@ -42,23 +31,24 @@ pub struct Unit {
 
 pub struct Layout {
     pub units: Vec<Unit>,
+    /// Names of the simulated parts (shard metadata `part`), by index.
+    simulated: Vec<&'static str>,
 }
 
 impl Layout {
-    /// Objects come first, then deformable bodies, then garments. Each part is cut into
-    /// ranges whose record count stays within `shard_size` when every label succeeds (one
-    /// item at least), so a shard's contents never wait on how another shard turned out.
-    pub fn new(recipe: &Recipe, objects: usize, bodies: usize, garments: usize) -> Layout {
+    /// Objects come first, then each simulated kind's items (`(name, items, records per
+    /// item)`, in order). Each part is cut into ranges whose record count stays within
+    /// `shard_size` when every label succeeds (one item at least), so a shard's contents never
+    /// wait on how another shard turned out.
+    pub fn new(recipe: &Recipe, objects: usize, simulated: &[(&'static str, usize, usize)]) -> Layout {
         let hands = recipe.labels.as_ref().map_or(0, |l| l.hands.len());
         let examples = recipe.labels.as_ref().map_or(0, |l| l.params.examples);
         let scales = recipe.scales.values.as_ref().map_or(recipe.scales.count, Vec::len);
         let per_object = scales * (1 + hands * examples);
-        let per_body = recipe.deformables.as_ref().map_or(1, |d| d.params.examples);
-        let per_garment = recipe.cloth.as_ref().map_or(1, |c| c.params.examples);
+        let parts = std::iter::once((Part::Objects, objects, per_object))
+            .chain(simulated.iter().enumerate().map(|(i, &(_, count, each))| (Part::Simulated(i), count, each)));
         let mut units = Vec::new();
-        for (part, count, records_each) in
-            [(Part::Objects, objects, per_object), (Part::Bodies, bodies, per_body), (Part::Garments, garments, per_garment)]
-        {
+        for (part, count, records_each) in parts {
             let step = (recipe.shard_size / records_each.max(1)).max(1);
             let mut start = 0;
             while start < count {
@@ -67,7 +57,15 @@ impl Layout {
                 start = end;
             }
         }
-        Layout { units }
+        Layout { units, simulated: simulated.iter().map(|s| s.0).collect() }
+    }
+
+    /// The part's name in shard metadata: `objects`, or the simulated kind's name.
+    pub fn part_name(&self, part: Part) -> &'static str {
+        match part {
+            Part::Objects => "objects",
+            Part::Simulated(i) => self.simulated[i],
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -137,10 +135,9 @@ pub struct UnitReport {
     pub records: usize,
     #[serde(default)]
     pub objects: BTreeMap<String, ObjectEntry>,
-    #[serde(default)]
-    pub deformables: BTreeMap<String, BodyEntry>,
-    #[serde(default)]
-    pub cloth: BTreeMap<String, BodyEntry>,
+    /// The simulated kinds' items, by part.
+    #[serde(flatten)]
+    pub jobs: JobEntries,
 }
 
 impl UnitReport {

@@ -33,6 +33,33 @@ pub struct ObjectEntry {
     pub labels: BTreeMap<String, Stats>,
 }
 
+/// Per-item entry of a simulated kind (deformable body, garment) in the run manifest.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct JobEntry {
+    pub source: String,
+    /// done or failed
+    pub status: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    pub examples: usize,
+    /// Examples that ended early, with their reason.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub failed_examples: Vec<String>,
+    #[serde(default)]
+    pub cached: bool,
+}
+
+/// Entries of the simulated kinds, by part (`deformables`, `cloth`), then by item id. Flattened
+/// into `run.json` and the unit reports, so each part is a top-level key there.
+pub type JobEntries = BTreeMap<String, BTreeMap<String, JobEntry>>;
+
+/// Adds `more` into `into`, part by part.
+pub fn merge_jobs(into: &mut JobEntries, more: &JobEntries) {
+    for (part, entries) in more {
+        into.entry(part.clone()).or_default().extend(entries.clone());
+    }
+}
+
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct ShardEntry {
     pub file: String,
@@ -48,12 +75,10 @@ pub struct RunManifest {
     pub seed: u64,
     pub threads: usize,
     pub objects: BTreeMap<String, ObjectEntry>,
-    /// Deformable (MLS-MPM) bodies, when the recipe has a [deformables] section.
-    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub deformables: BTreeMap<String, crate::kinds::deformables::BodyEntry>,
-    /// Garments, when the recipe has a [cloth] section.
-    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub cloth: BTreeMap<String, crate::kinds::deformables::BodyEntry>,
+    /// Deformable (MLS-MPM) bodies under `deformables`, garments under `cloth`, when the
+    /// recipe has those sections.
+    #[serde(flatten)]
+    pub jobs: JobEntries,
     pub shards: Vec<ShardEntry>,
     /// True once every shard of the run has been written.
     pub complete: bool,
@@ -94,8 +119,7 @@ impl RunManifest {
             crate::rundir::layout::unit_reports(run_dir).into_iter().filter(|(_, r)| r.recipe_hash == self.recipe_hash).collect();
         for (_, r) in &reports {
             self.objects.extend(r.objects.clone());
-            self.deformables.extend(r.deformables.clone());
-            self.cloth.extend(r.cloth.clone());
+            merge_jobs(&mut self.jobs, &r.jobs);
         }
         let count = reports.first().map_or(0, |(_, r)| r.shard_count);
         if count > 0 && reports.len() == count && reports.iter().enumerate().all(|(i, (k, r))| *k == i && r.shard_count == count) {

@@ -61,14 +61,11 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
             println!("    rejections (a pose can be counted more than once): {}", reasons.join(", "));
         }
     }
-    for (noun, jobs) in [("deformable bodies", &m.deformables), ("garments (cloth)", &m.cloth)] {
-        if jobs.is_empty() {
-            continue;
-        }
+    for (part, jobs) in &m.jobs {
         let done: Vec<_> = jobs.values().filter(|b| b.status == "done").collect();
         let examples: usize = done.iter().map(|b| b.examples).sum();
         let ended: usize = done.iter().map(|b| b.failed_examples.len()).sum();
-        println!("{noun}: {} total, {} done; {examples} examples, {ended} ended early", jobs.len(), done.len());
+        println!("{part}: {} total, {} done; {examples} examples, {ended} ended early", jobs.len(), done.len());
         for (id, b) in jobs {
             match b.status.as_str() {
                 "failed" => println!("FAILED {id} ({}): {}", b.source, b.reason.as_deref().unwrap_or("?")),

@@ -261,15 +261,16 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         )
     };
     h += &row("objects", m.objects.values().map(|o| o.status.as_str()).collect());
-    h += &row("deformable bodies", m.deformables.values().map(|o| o.status.as_str()).collect());
-    h += &row("garments", m.cloth.values().map(|o| o.status.as_str()).collect());
+    for (part, jobs) in &m.jobs {
+        h += &row(part, jobs.values().map(|o| o.status.as_str()).collect());
+    }
     h += "</table>";
     let failures: Vec<String> = m
         .objects
         .iter()
         .filter(|(_, o)| o.status == "failed")
         .map(|(id, o)| format!("<li><b>{}</b> ({}): {}</li>", escape(id), escape(&o.source), escape(o.reason.as_deref().unwrap_or("?"))))
-        .chain(m.deformables.iter().chain(&m.cloth).filter(|(_, b)| b.status == "failed").map(|(id, b)| {
+        .chain(m.jobs.values().flatten().filter(|(_, b)| b.status == "failed").map(|(id, b)| {
             format!("<li><b>{}</b> ({}): {}</li>", escape(id), escape(&b.source), escape(b.reason.as_deref().unwrap_or("?")))
         }))
         .collect();
