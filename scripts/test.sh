@@ -12,6 +12,12 @@ if [ $# -eq 0 ]; then
   cargo clippy --all-targets -- -D warnings
 fi
 cargo test --release "$@"
+# The stages crate's examples (built by `cargo test`) must run and check what they print.
+if [ $# -eq 0 ]; then
+  for example in label_box push_rope drop_sheet; do
+    target/release/examples/$example
+  done
+fi
 # The f64 build of the MLS-MPM simulator must keep passing its physical tests too.
 if [ $# -eq 0 ]; then
   cargo test --release -p contactforge-stages --features mpm-f64 --test mpm --test mpm_labels
