@@ -2,7 +2,7 @@
 //! runs with the GIL released; each tensor crosses into Python once, as a `bytes` object that
 //! numpy wraps without copying (`numpy.frombuffer`, done in the Python layer).
 
-use contactforge_shards::{Layout, ShardReader};
+use contactforge_shards::{Kind, Layout, ShardReader};
 use pyo3::exceptions::{PyIndexError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -40,7 +40,7 @@ impl Shard {
 
     /// Record kinds in shard order, read from the channels (nothing is decoded).
     fn kinds(&self) -> Vec<&'static str> {
-        (0..self.reader.len()).map(|i| self.reader.kind(i).unwrap_or("")).collect()
+        (0..self.reader.len()).map(|i| self.reader.kind(i).map_or("", Kind::name)).collect()
     }
 
     /// MCAP log time of record `i` (its index in the shard).
