@@ -577,6 +577,66 @@ fn attempt(
     let tol = params.penetration_tolerance;
 
     // 1. Palm pose facing a random surface point.
+    let start = palm_start(scene, ctx, params, rng);
+    let mut partial = Partial { palm_pose: start.pose, q: hand.rest.clone(), contacts: Vec::new() };
+    if links_penetrate(scene, hand, &world_of(hand, &partial.palm_pose, &partial.q), &ctx.palm_links, tol) {
+        stats.palm_collision += 1;
+        return None;
+    }
+
+    // 2. Each finger group, in random order: reach for nearby surface points, else stay idle.
+    let mut order: Vec<usize> = (0..hand.groups.len()).collect();
+    order.shuffle(rng);
+    let mut idle: Vec<usize> = Vec::new();
+    for &g in &order {
+        let forced = start.forced.as_ref().filter(|f| f.0 == g).map(|(_, k, targets)| (*k, targets.clone()));
+        if reach(scene, ctx, params, want, g, forced, &mut partial, stats, rng) {
+            continue;
+        }
+        // Idle: the finger rests, else opens along its limits (towards each limit in turn, a
+        // quarter of the way at a time), and must then touch nothing: not the object, not
+        // the palm, not another finger.
+        match idle_configuration(scene, hand, ctx, g, &partial.palm_pose, &partial.q, tol) {
+            Some(qi) => partial.q = qi,
+            None => {
+                stats.idle_finger_penetration += 1;
+                return None;
+            }
+        }
+        idle.push(g);
+    }
+    // A later finger may have shifted the palm: idle fingers must still touch nothing there.
+    for &g in &idle {
+        if !idle_clear(scene, hand, ctx, g, &partial.palm_pose, &partial.q, tol) {
+            match idle_configuration(scene, hand, ctx, g, &partial.palm_pose, &partial.q, tol) {
+                Some(qi) => partial.q = qi,
+                None => {
+                    stats.idle_finger_penetration += 1;
+                    return None;
+                }
+            }
+        }
+    }
+
+    // 3. The whole hand, judged on the exact geometry.
+    let (world, penetration) = judge(scene, ctx, params, want, &partial, stats)?;
+    let Partial { palm_pose, q, mut contacts } = partial;
+    contacts.sort_by_key(|c| c.tip);
+    Some(label(scene, hand, params, palm_pose, q, &world, &contacts, penetration, rng))
+}
+
+/// Where an attempt starts: a palm pose and, with pad sampling, the finger group, workspace
+/// sample and targets that pose was chosen for.
+struct PalmStart {
+    pose: Isometry3<f64>,
+    forced: Option<(usize, usize, Vec<TipTarget>)>,
+}
+
+/// Step 1 of an attempt: a palm pose facing a random surface point (with approach sampling,
+/// backed off along the normal; with pad sampling, a pad on the point and the other pad aimed
+/// where the closing axis leaves the object).
+fn palm_start(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng) -> PalmStart {
+    let hand = ctx.hand;
     let s = match &scene.contactable {
         Some(ids) => ids[rng.random_range(0..ids.len())],
         None => rng.random_range(0..scene.points.len()),
@@ -585,7 +645,7 @@ fn attempt(
     let roll = rng.random_range(0.0..std::f64::consts::TAU);
     // Pad sampling already knows which configuration and targets its finger group gets.
     let mut forced: Option<(usize, usize, Vec<TipTarget>)> = None;
-    let mut palm_pose = match hand.palm_sampling {
+    let pose = match hand.palm_sampling {
         PalmSampling::Approach => {
             let back = rng.random_range(hand.backoff[0]..=hand.backoff[1]);
             palm::facing(&hand.approach, &into, roll, scene.points[s] - scene.normals[s] * back)
@@ -630,140 +690,143 @@ fn attempt(
             Isometry3::from_parts(nalgebra::Translation3::from(scene.points[s] - tip), rotation)
         }
     };
-    let world_of = |pose: &Isometry3<f64>, q: &[f64]| -> Vec<Isometry3<f64>> { hand.poses(q).into_iter().map(|p| pose * p).collect() };
-    let mut q = hand.rest.clone();
-    if links_penetrate(scene, hand, &world_of(&palm_pose, &q), &ctx.palm_links, tol) {
-        stats.palm_collision += 1;
-        return None;
-    }
+    PalmStart { pose, forced }
+}
 
-    // 2. Each finger group, in random order: reach for nearby surface points, else stay idle.
-    let mut contacts: Vec<Contact> = Vec::new();
-    let mut order: Vec<usize> = (0..hand.groups.len()).collect();
+/// Where an attempt stands: the palm pose (fingers may shift it), the joint values and the
+/// contacts made so far.
+struct Partial {
+    palm_pose: Isometry3<f64>,
+    q: Vec<f64>,
+    contacts: Vec<Contact>,
+}
+
+/// Every link's world pose with the palm at `pose`.
+fn world_of(hand: &HandModel, pose: &Isometry3<f64>, q: &[f64]) -> Vec<Isometry3<f64>> {
+    hand.poses(q).into_iter().map(|p| pose * p).collect()
+}
+
+/// Step 2 for finger group `g`: tries its candidate configurations (`forced` first) until IK
+/// reaches targets with no penetration and no self-collision, then adds its contacts to
+/// `partial`. False when none works (the finger then stays idle).
+#[allow(clippy::too_many_arguments)]
+fn reach(
+    scene: &Scene,
+    ctx: &HandContext,
+    params: &LabelParams,
+    want: Option<usize>,
+    g: usize,
+    forced: Option<(usize, Vec<TipTarget>)>,
+    partial: &mut Partial,
+    stats: &mut Stats,
+    rng: &mut impl Rng,
+) -> bool {
+    let (hand, tol) = (ctx.hand, params.penetration_tolerance);
+    let group = &hand.groups[g];
+    let links = &ctx.group_links[g];
+    // Candidate configurations, in random order and found as needed: some tip within
+    // reach of touching a free surface point (a forced one first).
+    let mut order: Vec<usize> = (0..ctx.workspace.groups[g].len()).collect();
     order.shuffle(rng);
-    let mut idle: Vec<usize> = Vec::new();
-    for &g in &order {
-        let group = &hand.groups[g];
-        let links = &ctx.group_links[g];
-        // Candidate configurations, in random order and found as needed: some tip within
-        // reach of touching a free surface point (a forced one first).
-        let mut order: Vec<usize> = (0..ctx.workspace.groups[g].len()).collect();
-        order.shuffle(rng);
-        let mut forced_here = forced.as_ref().filter(|f| f.0 == g).map(|(_, k, targets)| (*k, targets.clone()));
-        let mut next = order.iter();
-        let mut placed = false;
-        let mut tried = 0;
-        while tried < params.candidates_per_group {
-            let (k, targets) = match forced_here.take() {
-                Some(c) => c,
-                None => {
-                    let Some(&k) = next.next() else { break };
-                    let targets = reachable_targets(scene, hand, params, g, &ctx.workspace.groups[g][k], &palm_pose, &contacts);
-                    if targets.is_empty() {
-                        continue;
-                    }
-                    (k, targets)
+    let mut forced_here = forced;
+    let mut next = order.iter();
+    let mut tried = 0;
+    while tried < params.candidates_per_group {
+        let (k, targets) = match forced_here.take() {
+            Some(c) => c,
+            None => {
+                let Some(&k) = next.next() else { break };
+                let targets = reachable_targets(scene, hand, params, g, &ctx.workspace.groups[g][k], &partial.palm_pose, &partial.contacts);
+                if targets.is_empty() {
+                    continue;
                 }
-            };
-            // With a wanted count, a finger whose contacts would go past it stays idle.
-            if want.is_some_and(|want| contacts.len() + targets.len() > want) {
-                continue;
+                (k, targets)
             }
-            let mut q0 = q.clone();
-            for &v in &group.vars {
-                q0[v] = ctx.workspace.groups[g][k].q[v];
-            }
-            // A start whose finger already lies inside the object would end there too (IK
-            // only closes the last centimetres): skip it if a link sphere centre is inside.
-            let start = world_of(&palm_pose, &q0);
-            let inside = ctx.group_spheres[g].iter().any(|&si| {
-                let sp = &hand.spheres[si];
-                scene.signed_distance(&(start[sp.link] * sp.center)) < 0.0
-            });
-            if inside {
-                continue;
-            }
-            tried += 1;
-            let inverse = palm_pose.inverse();
-            let local: Vec<ik::Target> = targets
-                .iter()
-                .map(|&(tip, i, t)| ik::Target { tip, point: inverse * t, normal: Some(inverse * scene.normals[i]) })
-                .collect();
-            let shift_limit = if contacts.is_empty() { params.palm_shift } else { 0.0 };
-            let sol = ik::solve_with_shift(hand, &group.vars, &local, &q0, shift_limit, &params.ik, rng);
-            stats.ik_calls += 1;
-            stats.ik_iterations += sol.iterations as u64;
-            if !sol.reached {
-                continue;
-            }
-            stats.ik_reached += 1;
-            let pose = palm_pose * nalgebra::Translation3::from(sol.shift);
-            let world = world_of(&pose, &sol.q);
-            if links_penetrate(scene, hand, &world, links, tol) {
-                stats.finger_penetration += 1;
-                continue;
-            }
-            if sol.shift != Vector3::zeros() && links_penetrate(scene, hand, &world, &ctx.palm_links, tol) {
-                stats.palm_collision += 1;
-                continue;
-            }
-            // Fingers must not cross the palm, the ones already placed (or resting), or
-            // themselves: exact link geometry, every pair outside the allowed-collision matrix.
-            let local = hand.poses(&sol.q);
-            if hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol) {
-                stats.self_collision += 1;
-                continue;
-            }
-            palm_pose = pose;
-            q = sol.q;
-            contacts.extend(targets.iter().map(|&(tip, point, _)| Contact { tip, point }));
-            placed = true;
-            break;
-        }
-        if placed {
+        };
+        // With a wanted count, a finger whose contacts would go past it stays idle.
+        if want.is_some_and(|want| partial.contacts.len() + targets.len() > want) {
             continue;
         }
-        // Idle: the finger rests, else opens along its limits (towards each limit in turn, a
-        // quarter of the way at a time), and must then touch nothing: not the object, not
-        // the palm, not another finger.
-        match idle_configuration(scene, hand, ctx, g, &palm_pose, &q, tol) {
-            Some(qi) => q = qi,
-            None => {
-                stats.idle_finger_penetration += 1;
-                return None;
-            }
+        let mut q0 = partial.q.clone();
+        for &v in &group.vars {
+            q0[v] = ctx.workspace.groups[g][k].q[v];
         }
-        idle.push(g);
-    }
-    // A later finger may have shifted the palm: idle fingers must still touch nothing there.
-    for &g in &idle {
-        if !idle_clear(scene, hand, ctx, g, &palm_pose, &q, tol) {
-            match idle_configuration(scene, hand, ctx, g, &palm_pose, &q, tol) {
-                Some(qi) => q = qi,
-                None => {
-                    stats.idle_finger_penetration += 1;
-                    return None;
-                }
-            }
+        // A start whose finger already lies inside the object would end there too (IK
+        // only closes the last centimetres): skip it if a link sphere centre is inside.
+        let start = world_of(hand, &partial.palm_pose, &q0);
+        let inside = ctx.group_spheres[g].iter().any(|&si| {
+            let sp = &hand.spheres[si];
+            scene.signed_distance(&(start[sp.link] * sp.center)) < 0.0
+        });
+        if inside {
+            continue;
         }
+        tried += 1;
+        let inverse = partial.palm_pose.inverse();
+        let local: Vec<ik::Target> =
+            targets.iter().map(|&(tip, i, t)| ik::Target { tip, point: inverse * t, normal: Some(inverse * scene.normals[i]) }).collect();
+        let shift_limit = if partial.contacts.is_empty() { params.palm_shift } else { 0.0 };
+        let sol = ik::solve_with_shift(hand, &group.vars, &local, &q0, shift_limit, &params.ik, rng);
+        stats.ik_calls += 1;
+        stats.ik_iterations += sol.iterations as u64;
+        if !sol.reached {
+            continue;
+        }
+        stats.ik_reached += 1;
+        let pose = partial.palm_pose * nalgebra::Translation3::from(sol.shift);
+        let world = world_of(hand, &pose, &sol.q);
+        if links_penetrate(scene, hand, &world, links, tol) {
+            stats.finger_penetration += 1;
+            continue;
+        }
+        if sol.shift != Vector3::zeros() && links_penetrate(scene, hand, &world, &ctx.palm_links, tol) {
+            stats.palm_collision += 1;
+            continue;
+        }
+        // Fingers must not cross the palm, the ones already placed (or resting), or
+        // themselves: exact link geometry, every pair outside the allowed-collision matrix.
+        let local = hand.poses(&sol.q);
+        if hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol) {
+            stats.self_collision += 1;
+            continue;
+        }
+        partial.palm_pose = pose;
+        partial.q = sol.q;
+        partial.contacts.extend(targets.iter().map(|&(tip, point, _)| Contact { tip, point }));
+        return true;
     }
+    false
+}
+
+/// Step 3: the finished hand as a whole. Enough contacts, no self-collision, idle jaws touching
+/// nothing, and the judge (exact geometry both ways) within the tolerance. Returns the link
+/// poses and the penetration depth.
+fn judge(
+    scene: &Scene,
+    ctx: &HandContext,
+    params: &LabelParams,
+    want: Option<usize>,
+    partial: &Partial,
+    stats: &mut Stats,
+) -> Option<(Vec<Isometry3<f64>>, f64)> {
+    let (hand, tol) = (ctx.hand, params.penetration_tolerance);
     let enough = match want {
-        Some(want) => contacts.len() == want,
-        None => contacts.len() >= params.min_contacts.max(1),
+        Some(want) => partial.contacts.len() == want,
+        None => partial.contacts.len() >= params.min_contacts.max(1),
     };
     if !enough {
         stats.too_few_contacts += 1;
         return None;
     }
-    let local_poses = hand.poses(&q);
+    let local_poses = hand.poses(&partial.q);
     if hand.exact.collides(&local_poses, None, tol) {
         stats.self_collision += 1;
         return None;
     }
-    let world = world_of(&palm_pose, &q);
+    let world = world_of(hand, &partial.palm_pose, &partial.q);
     // A finger without a contact in a group that has one (a gripper's second jaw) touches
     // nothing either: the links on its chain and on no contact's chain.
-    let idle_links = idle_finger_links(ctx, &contacts);
+    let idle_links = idle_finger_links(ctx, &partial.contacts);
     if !idle_links.is_empty() && links_penetrate(scene, hand, &world, &idle_links, 0.0)
         || exact::penetrates(scene, hand, &world, &idle_links, IDLE_CLEARANCE)
     {
@@ -779,8 +842,7 @@ fn attempt(
         stats.finger_penetration += 1;
         return None;
     }
-    contacts.sort_by_key(|c| c.tip);
-    Some(label(scene, hand, params, palm_pose, q, &world, &contacts, penetration, rng))
+    Some((world, penetration))
 }
 
 #[allow(clippy::too_many_arguments)]
