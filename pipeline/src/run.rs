@@ -52,17 +52,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     let cache = Cache::new(run_dir.join("cache"));
     let threads = if opts.threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.threads };
 
-    // A shard already written for this recipe and code is skipped; its report stands in.
-    let mut reports: BTreeMap<usize, UnitReport> = BTreeMap::new();
-    let mut todo: Vec<usize> = Vec::new();
-    for k in (0..layout.len()).filter(|&k| slice.owns(k)) {
-        match UnitReport::finished(&run_dir, k, &recipe_hash, layout.len()) {
-            Some(r) => {
-                reports.insert(k, r);
-            }
-            None => todo.push(k),
-        }
-    }
+    let (mut reports, todo) = finished_shards(&run_dir, &layout, slice, &recipe_hash);
     let skipped = reports.len();
     if skipped > 0 {
         eprintln!("{skipped} of this run's shards are already written; skipping their work");
@@ -92,68 +82,11 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     let events = Mutex::new(EventLog::create(&run_dir, (!slice.is_whole()).then_some(slice))?);
 
     // Hands are loaded once; a broken hand config stops the run before any object work.
-    let hands: Vec<LoadedHand> = match &recipe.labels {
-        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
-        None => Vec::new(),
-    };
-    if let Some(counts) = recipe.labels.as_ref().and_then(|l| l.params.contacts.as_ref()) {
-        for h in &hands {
-            anyhow::ensure!(
-                counts.most() <= h.model.tips.len(),
-                "labels.params.contacts: asks for examples with {} contacts, but hand {} ({}) has only {} fingertips",
-                counts.most(),
-                h.model.name,
-                h.urdf.display(),
-                h.model.tips.len()
-            );
-        }
-    }
-    for h in &hands {
-        for w in &h.model.warnings {
-            eprintln!("warning: hand {} ({}): {w}", h.model.name, h.urdf.display());
-        }
-    }
+    let hands = load_hands(&recipe)?;
     let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l));
 
-    let object_items = items(Part::Objects);
-    let progress = Progress::new(object_items.len(), "objects");
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-    let results: Vec<(ObjectEntry, Option<StageKeys>)> = pool.install(|| {
-        object_items
-            .par_iter()
-            .map(|&j| {
-                let spec = &specs[j];
-                let outcome = run_object(spec, &recipe, &cache, labeler.as_ref());
-                let mut entry = ObjectEntry {
-                    source: spec.source.clone(),
-                    stages: outcome.stages.iter().map(|(n, r)| (n.to_string(), r.clone())).collect(),
-                    ..Default::default()
-                };
-                let keys = match outcome.result {
-                    Ok((keys, notes)) => {
-                        entry.status = "done".into();
-                        entry.labels = keys.labels.iter().map(|k| (hands[k.hand].model.name.clone(), k.stats.clone())).collect();
-                        entry.notes = notes;
-                        let cached = outcome.stages.iter().all(|(_, r)| r.status != Status::Done);
-                        progress.finished(&spec.id, &spec.source, if cached { "cached" } else { "done" }, None);
-                        Some(keys)
-                    }
-                    Err(reason) => {
-                        entry.status = "failed".into();
-                        entry.reason = Some(reason.clone());
-                        progress.finished(&spec.id, &spec.source, "failed", Some(&reason));
-                        None
-                    }
-                };
-                if let Err(e) = events.lock().unwrap().append(&spec.id, &entry) {
-                    progress.line(&format!("warning: cannot log progress: {e:#}"));
-                }
-                (entry, keys)
-            })
-            .collect()
-    });
-    progress.done();
-    let objects: BTreeMap<usize, (ObjectEntry, Option<StageKeys>)> = object_items.iter().copied().zip(results).collect();
+    let objects = run_objects(&pool, items(Part::Objects), &specs, &recipe, &cache, labeler.as_ref(), &events);
 
     // Simulated items (deformable bodies, garments): each is one cached job; a failure is
     // recorded and the run goes on.
@@ -195,6 +128,99 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         }
     }
     Ok(summary)
+}
+
+/// Shards of this slice already written for this recipe and code (their reports stand in for
+/// their work), and the shards still to do.
+fn finished_shards(run_dir: &Path, layout: &Layout, slice: Slice, recipe_hash: &str) -> (BTreeMap<usize, UnitReport>, Vec<usize>) {
+    let mut reports: BTreeMap<usize, UnitReport> = BTreeMap::new();
+    let mut todo: Vec<usize> = Vec::new();
+    for k in (0..layout.len()).filter(|&k| slice.owns(k)) {
+        match UnitReport::finished(run_dir, k, recipe_hash, layout.len()) {
+            Some(r) => {
+                reports.insert(k, r);
+            }
+            None => todo.push(k),
+        }
+    }
+    (reports, todo)
+}
+
+/// The recipe's hands, checked against its contact counts, with their config warnings printed.
+fn load_hands(recipe: &Recipe) -> anyhow::Result<Vec<LoadedHand>> {
+    let hands: Vec<LoadedHand> = match &recipe.labels {
+        Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
+        None => Vec::new(),
+    };
+    if let Some(counts) = recipe.labels.as_ref().and_then(|l| l.params.contacts.as_ref()) {
+        for h in &hands {
+            anyhow::ensure!(
+                counts.most() <= h.model.tips.len(),
+                "labels.params.contacts: asks for examples with {} contacts, but hand {} ({}) has only {} fingertips",
+                counts.most(),
+                h.model.name,
+                h.urdf.display(),
+                h.model.tips.len()
+            );
+        }
+    }
+    for h in &hands {
+        for w in &h.model.warnings {
+            eprintln!("warning: hand {} ({}): {w}", h.model.name, h.urdf.display());
+        }
+    }
+    Ok(hands)
+}
+
+/// Every object of `items` through its stage graph in parallel, with progress and an event
+/// line per finished object; a failed object keeps its reason and the run goes on.
+fn run_objects(
+    pool: &rayon::ThreadPool,
+    object_items: Vec<usize>,
+    specs: &[ObjectSpec],
+    recipe: &Recipe,
+    cache: &Cache,
+    labeler: Option<&Labeler>,
+    events: &Mutex<EventLog>,
+) -> BTreeMap<usize, (ObjectEntry, Option<StageKeys>)> {
+    let hands = labeler.map_or(&[][..], |l| l.hands);
+    let progress = Progress::new(object_items.len(), "objects");
+    let results: Vec<(ObjectEntry, Option<StageKeys>)> = pool.install(|| {
+        object_items
+            .par_iter()
+            .map(|&j| {
+                let spec = &specs[j];
+                let outcome = run_object(spec, recipe, cache, labeler);
+                let mut entry = ObjectEntry {
+                    source: spec.source.clone(),
+                    stages: outcome.stages.iter().map(|(n, r)| (n.to_string(), r.clone())).collect(),
+                    ..Default::default()
+                };
+                let keys = match outcome.result {
+                    Ok((keys, notes)) => {
+                        entry.status = "done".into();
+                        entry.labels = keys.labels.iter().map(|k| (hands[k.hand].model.name.clone(), k.stats.clone())).collect();
+                        entry.notes = notes;
+                        let cached = outcome.stages.iter().all(|(_, r)| r.status != Status::Done);
+                        progress.finished(&spec.id, &spec.source, if cached { "cached" } else { "done" }, None);
+                        Some(keys)
+                    }
+                    Err(reason) => {
+                        entry.status = "failed".into();
+                        entry.reason = Some(reason.clone());
+                        progress.finished(&spec.id, &spec.source, "failed", Some(&reason));
+                        None
+                    }
+                };
+                if let Err(e) = events.lock().unwrap().append(&spec.id, &entry) {
+                    progress.line(&format!("warning: cannot log progress: {e:#}"));
+                }
+                (entry, keys)
+            })
+            .collect()
+    });
+    progress.done();
+    object_items.iter().copied().zip(results).collect()
 }
 
 /// Shards (and their reports) beyond this layout, from an earlier, larger run of the directory,
