@@ -781,13 +781,18 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
     std::fs::create_dir_all(&elsewhere).unwrap();
     let absolute_run = dir.join("absolute");
     start(&elsewhere, recipe.to_str().unwrap(), &absolute_run);
+    // (b) computed everything again; (c) and (d) start from (a)'s cache (its keys hold content
+    // hashes, never paths), so they test what paths can still reach: sources, hand files,
+    // layout and the shard bytes, in a fraction of the time.
     // (c) A copy of the recipe's folder (recipe and hands) somewhere else, run by a relative path
     // from yet another folder.
     copy_tree(&repo().join("manifests"), &dir.join("copy/checkout/manifests"));
     let copy_run = dir.join("copy-run");
+    copy_tree(&root_run.join("cache"), &copy_run.join("cache"));
     start(&dir.join("copy"), "checkout/manifests/demo.toml", &copy_run);
     // (d) Through Ray, two workers of one thread each (the script makes the recipe path absolute).
     let ray_run = dir.join("ray");
+    copy_tree(&root_run.join("cache"), &ray_run.join("cache"));
     let o = Command::new(python())
         .current_dir(&elsewhere)
         .arg(repo().join("scripts/ray_generate.py"))

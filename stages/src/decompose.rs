@@ -27,6 +27,15 @@ pub struct CoacdParams {
     pub seed: u32,
 }
 
+impl CoacdParams {
+    /// Checks every key; the error names it.
+    pub fn validate(&self) -> Result<(), crate::params::ParamError> {
+        crate::params::require(["auto", "on", "off"].contains(&self.preprocess_mode.as_str()), "preprocess_mode", || {
+            "must be auto, on or off".into()
+        })
+    }
+}
+
 impl Default for CoacdParams {
     /// CoACD's own Python defaults.
     fn default() -> Self {

@@ -9,6 +9,7 @@ use crate::articulated::{self, Articulation, Joint, JointKind};
 use crate::grasp::scene::Scene;
 use crate::mass::{mass_properties, MassProperties};
 use crate::normalize::{unit_box, Similarity};
+use crate::params::{require, ParamError};
 use crate::remesh::{remesh, RemeshParams, Route};
 use crate::surface::{self, CloudParams, PointCloud};
 use crate::{regions, seed, validate, TriMesh};
@@ -27,6 +28,15 @@ pub struct ObjectParams {
     pub density: f64,
     /// Seconds one object may spend in convex decomposition before it is failed.
     pub timeout_s: f64,
+}
+
+impl ObjectParams {
+    /// Checks every key; the error names it.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        require(self.density > 0.0, "density", || "must be positive".into())?;
+        require(self.timeout_s > 0.0, "timeout_s", || "must be positive".into())?;
+        require((0.0..1.0).contains(&self.min_volume), "min_volume", || "must be in [0, 1) (a fraction of the unit box)".into())
+    }
 }
 
 impl Default for ObjectParams {

@@ -21,6 +21,13 @@ pub struct CloudParams {
     pub inward_step_m: f64,
 }
 
+impl CloudParams {
+    /// Checks every key; the error names it.
+    pub fn validate(&self) -> Result<(), crate::params::ParamError> {
+        crate::params::require(self.points > 0 && self.regions > 0, "", || "points and regions must be at least 1".into())
+    }
+}
+
 impl Default for CloudParams {
     fn default() -> Self {
         Self { points: 2048, oversampling: 8, regions: 32, inward_step_m: 1e-3 }

@@ -2,7 +2,7 @@
 
 use contactforge_stages::hand::shapes;
 use contactforge_stages::mpm::labels::{body, generate, rope_mesh, MpmParams};
-use contactforge_stages::mpm::{Material, Settings, Simulation, Vec3};
+use contactforge_stages::mpm::{Material, MpmError, Settings, Simulation, Vec3};
 
 fn small() -> MpmParams {
     MpmParams {
@@ -78,7 +78,8 @@ fn time_step_beyond_cfl_is_refused() {
     assert!(sim.dt as f64 <= limit);
     assert!(sim.set_dt(0.5 * limit).is_ok());
     let err = sim.set_dt(2.0 * limit).unwrap_err();
-    assert!(err.contains("CFL"), "{err}");
+    assert!(matches!(err, MpmError::Setup(ref why) if why.contains("CFL")), "{err}");
     let bad = Material { poisson: 0.5, ..material };
-    assert!(Simulation::new(&[Vec3::new(0.5, 0.5, 0.5)], 1e-6, bad, Settings::default()).is_err());
+    let err = Simulation::new(&[Vec3::new(0.5, 0.5, 0.5)], 1e-6, bad, Settings::default()).err().expect("refused");
+    assert!(matches!(err, MpmError::Param(ref p) if p.key == "poisson"), "{err}");
 }

@@ -217,60 +217,22 @@ impl Recipe {
             }
             _ => {}
         }
-        if !(self.objects.density > 0.0) {
-            fail("objects.density", "must be positive".into())?;
-        }
-        if !(self.objects.timeout_s > 0.0) {
-            fail("objects.timeout_s", "must be positive".into())?;
-        }
-        if !(0.0..1.0).contains(&self.objects.min_volume) {
-            fail("objects.min_volume", "must be in [0, 1) (a fraction of the unit box)".into())?;
-        }
-        if !(8..=512).contains(&self.remesh.resolution) {
-            fail("remesh.resolution", format!("must be in 8..=512, got {}", self.remesh.resolution))?;
-        }
-        if !(self.remesh.offset_cells >= 0.5) {
-            fail("remesh.offset_cells", "must be >= 0.5 or closed inputs may leak".into())?;
-        }
-        if self.remesh.face_budget < 100 {
-            fail("remesh.face_budget", "must be at least 100".into())?;
-        }
-        if !["auto", "on", "off"].contains(&self.decompose.coacd.preprocess_mode.as_str()) {
-            fail("decompose.coacd.preprocess_mode", "must be auto, on or off".into())?;
-        }
-        if self.cloud.points == 0 || self.cloud.regions == 0 {
-            fail("cloud", "points and regions must be at least 1".into())?;
-        }
+        // Each stage's parameters check themselves; the key comes back with its section.
+        self.objects.validate().map_err(|e| e.within("objects"))?;
+        self.remesh.validate().map_err(|e| e.within("remesh"))?;
+        self.decompose.coacd.validate().map_err(|e| e.within("decompose.coacd"))?;
+        self.cloud.validate().map_err(|e| e.within("cloud"))?;
         if let Some(l) = &self.labels {
             if l.hands.is_empty() {
                 fail("labels.hands", "name at least one hand config".into())?;
             }
-            let p = &l.params;
-            let range = |key: &str, r: [f64; 2], lo: f64| -> anyhow::Result<()> {
-                if !(r[0].is_finite() && r[1].is_finite() && lo <= r[0] && r[0] <= r[1]) {
-                    fail(key, format!("need {lo} <= min <= max (got {:?})", r))?;
-                }
-                Ok(())
-            };
-            range("labels.params.friction", p.friction, 0.0)?;
-            range("labels.params.normal_force", p.normal_force, 0.0)?;
-            if p.attempts_per_example == 0 || p.workspace_samples == 0 || p.candidates_per_group == 0 {
-                fail("labels.params", "attempts_per_example, workspace_samples and candidates_per_group must be at least 1".into())?;
-            }
-            if !(p.dt > 0.0 && p.reach > 0.0 && p.max_motion > 0.0 && p.penetration_tolerance >= 0.0) {
-                fail("labels.params", "dt, max_motion and reach must be positive, penetration_tolerance >= 0".into())?;
-            }
-            if !(0.0..=90.0).contains(&p.approach_jitter_deg) {
-                fail("labels.params.approach_jitter_deg", "must be in [0, 90]".into())?;
-            }
+            l.params.validate().map_err(|e| e.within("labels.params"))?;
         }
         if let Some(d) = &self.deformables {
             if d.objects + d.ropes == 0 {
                 fail("deformables", "ask for at least one body (objects or ropes)".into())?;
             }
-            if let Err(why) = d.params.validate() {
-                fail("deformables.params", why)?;
-            }
+            d.params.validate().map_err(|e| e.within("deformables.params"))?;
             let [lo, hi] = d.rope_radius;
             if !(lo > 0.0 && hi >= lo && 4.0 * hi < d.rope_length && d.rope_length < 0.8) {
                 fail(
@@ -286,9 +248,7 @@ impl Recipe {
             if c.glob.is_none() && c.files.is_empty() && (c.outlines.is_empty() || c.per_outline == 0) {
                 fail("cloth", "name garments: `glob`, `files`, or `outlines` with per_outline >= 1".into())?;
             }
-            if let Err(why) = c.params.validate() {
-                fail("cloth.params", why)?;
-            }
+            c.params.validate().map_err(|e| e.within("cloth.params"))?;
             if !(c.spacing > 0.0 && c.garment.size > 0.0 && c.garment.max_vertices >= 16) {
                 fail(
                     "cloth",
@@ -329,5 +289,14 @@ mod tests {
         assert!(format!("{err:#}").contains("at `scales`"), "{err:#}");
         let err = Recipe::parse("name='x'\n[[sources]]\nglob='*.obj'\nfiles=['a.obj']\n").unwrap_err();
         assert!(format!("{err:#}").contains("sources[0]"), "{err:#}");
+        // Stage parameters check themselves; the recipe puts their section in front of the key.
+        let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[deformables]\nropes=1\n[deformables.params]\ngrid=20\n")
+            .unwrap_err();
+        assert!(format!("{err:#}").contains("at `deformables.params.grid`: must be a multiple of"), "{err:#}");
+        let err = Recipe::parse(
+            "name='x'\n[[sources]]\nprocedural={count=2}\n[labels]\nhands=['h.toml']\n[labels.params]\nfriction=[0.9, 0.2]\n",
+        )
+        .unwrap_err();
+        assert!(format!("{err:#}").contains("at `labels.params.friction`: must be an increasing range"), "{err:#}");
     }
 }

@@ -8,6 +8,7 @@ use super::mesh::ClothMesh;
 use super::sim::{ClothSim, Settings};
 use super::solver::Fabric;
 use super::V3;
+use crate::params::{range, require, ParamError};
 use crate::{seed, surface};
 use rand::Rng;
 use rayon::prelude::*;
@@ -78,9 +79,8 @@ impl Default for ClothParams {
 }
 
 impl ClothParams {
-    /// Checks ranges and settings; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        let range = crate::ranges::check;
+    /// Checks ranges and settings; the error names the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
         range("density", self.density, 1e-6)?;
         range("stretch", self.stretch, 1e-6)?;
         range("bend", self.bend, 0.0)?;
@@ -88,26 +88,21 @@ impl ClothParams {
         range("drag_distance", self.drag_distance, 0.0)?;
         range("lift", self.lift, 0.0)?;
         range("grasp_speed", self.grasp_speed, 1e-6)?;
-        if self.grasps[0] == 0 || self.grasps[0] > self.grasps[1] {
-            return Err(format!("grasps must be an increasing range starting at 1 or more, got {:?}", self.grasps));
-        }
-        if !(0.0..=1.0).contains(&self.fold_fraction) {
-            return Err(format!("fold_fraction must be in [0, 1], got {}", self.fold_fraction));
-        }
-        if self.points == 0 || self.materials == 0 {
-            return Err("points and materials must be at least 1".into());
-        }
+        require(self.grasps[0] > 0 && self.grasps[0] <= self.grasps[1], "grasps", || {
+            format!("must be an increasing range starting at 1 or more, got {:?}", self.grasps)
+        })?;
+        require((0.0..=1.0).contains(&self.fold_fraction), "fold_fraction", || format!("must be in [0, 1], got {}", self.fold_fraction))?;
+        require(self.points > 0 && self.materials > 0, "", || "points and materials must be at least 1".into())?;
         let s = &self.settings;
-        if !(s.dt > 0.0 && s.dt <= 0.1 && s.iterations > 0 && s.thickness > 0.0 && s.tolerance > 0.0) {
-            return Err(format!(
-                "settings need 0 < dt <= 0.1, iterations >= 1, thickness > 0, tolerance > 0 (got dt {}, iterations {}, thickness {})",
+        require(s.dt > 0.0 && s.dt <= 0.1 && s.iterations > 0 && s.thickness > 0.0 && s.tolerance > 0.0, "settings", || {
+            format!(
+                "need 0 < dt <= 0.1, iterations >= 1, thickness > 0, tolerance > 0 (got dt {}, iterations {}, thickness {})",
                 s.dt, s.iterations, s.thickness
-            ));
-        }
-        if !(self.settle_time > 0.0 && self.release_time >= 0.0 && self.rest_speed > 0.0 && self.heat_radius > 0.0) {
-            return Err("settle_time, rest_speed and heat_radius must be positive, release_time >= 0".into());
-        }
-        Ok(())
+            )
+        })?;
+        require(self.settle_time > 0.0 && self.release_time >= 0.0 && self.rest_speed > 0.0 && self.heat_radius > 0.0, "", || {
+            "settle_time, rest_speed and heat_radius must be positive, release_time >= 0".into()
+        })
     }
 
     /// Seed of example `index` of a garment whose labels use `garment_seed`.

@@ -15,6 +15,7 @@ use crate::articulated;
 use crate::hand::ik::{self, IkParams};
 use crate::hand::spec::PalmSampling;
 use crate::hand::HandModel;
+use crate::params::{range, require, ParamError};
 use crate::seed;
 use forces::{contact_wrench, motion_from_wrench, sample_in_cone};
 use nalgebra::{Isometry3, Point3, Unit, Vector3, Vector6};
@@ -69,6 +70,21 @@ pub struct LabelParams {
     /// and what it catches.
     #[serde(skip)]
     pub sampled_judge_only: bool,
+}
+
+impl LabelParams {
+    /// Checks every key; the error names it.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        range("friction", self.friction, 0.0)?;
+        range("normal_force", self.normal_force, 0.0)?;
+        require(self.attempts_per_example > 0 && self.workspace_samples > 0 && self.candidates_per_group > 0, "", || {
+            "attempts_per_example, workspace_samples and candidates_per_group must be at least 1".into()
+        })?;
+        require(self.dt > 0.0 && self.reach > 0.0 && self.max_motion > 0.0 && self.penetration_tolerance >= 0.0, "", || {
+            "dt, max_motion and reach must be positive, penetration_tolerance >= 0".into()
+        })?;
+        require((0.0..=90.0).contains(&self.approach_jitter_deg), "approach_jitter_deg", || "must be in [0, 90]".into())
+    }
 }
 
 impl Default for LabelParams {

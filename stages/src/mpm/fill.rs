@@ -1,7 +1,7 @@
 //! Turning a closed surface into simulation particles: a jittered lattice of points inside the
 //! mesh, with the lattice spacing chosen for a wanted particle count.
 
-use super::{Real, Vec3};
+use super::{MpmError, Real, Vec3};
 use crate::mesh::TriMesh;
 use crate::seed;
 use parry3d::math::Vector as PVec;
@@ -16,14 +16,14 @@ pub struct Filled {
 }
 
 /// Fills a watertight, outward-oriented mesh with about `count` particles.
-pub fn fill(mesh: &TriMesh, volume: f64, count: usize, seed_value: u64) -> Result<Filled, String> {
+pub fn fill(mesh: &TriMesh, volume: f64, count: usize, seed_value: u64) -> Result<Filled, MpmError> {
     if !(volume > 0.0) || count == 0 {
-        return Err(format!("cannot fill a body of volume {volume} with {count} particles"));
+        return Err(MpmError::Body(format!("cannot fill a body of volume {volume} with {count} particles")));
     }
     let vertices: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
     let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED)
-        .map_err(|e| format!("mesh unusable for inside tests: {e:?}"))?;
-    let (lo, hi) = mesh.bounds().ok_or("empty mesh")?;
+        .map_err(|e| MpmError::Body(format!("mesh unusable for inside tests: {e:?}")))?;
+    let (lo, hi) = mesh.bounds().ok_or_else(|| MpmError::Body("empty mesh".into()))?;
     let spacing = (volume / count as f64).cbrt();
     let mut rng = seed::rng(seed_value);
     let cells = [0, 1, 2].map(|a| ((hi[a] - lo[a]) / spacing).ceil() as usize + 1);
@@ -43,7 +43,7 @@ pub fn fill(mesh: &TriMesh, volume: f64, count: usize, seed_value: u64) -> Resul
         }
     }
     if positions.is_empty() {
-        return Err("no lattice point fell inside the mesh".into());
+        return Err(MpmError::Body("no lattice point fell inside the mesh".into()));
     }
     let particle_volume = volume / positions.len() as f64;
     Ok(Filled { positions, particle_volume })

@@ -7,9 +7,10 @@
 // in the default build are conversions in the other.
 #![allow(clippy::unnecessary_cast)]
 
-use super::{fill, Material, Push, PushProfile, Real, Settings, Simulation, Unstable, Vec3 as SimVec};
+use super::{fill, Material, MpmError, Push, PushProfile, Real, Settings, Simulation, Unstable, Vec3 as SimVec};
 use crate::mass::mass_properties;
 use crate::mesh::{TriMesh, Vec3};
+use crate::params::{range, require, ParamError};
 use crate::surface::{self, CloudParams};
 use crate::{regions, seed};
 use rand::Rng;
@@ -94,30 +95,26 @@ impl Default for MpmParams {
 }
 
 impl MpmParams {
-    pub fn validate(&self) -> Result<(), String> {
-        let range = crate::ranges::check;
+    /// Checks every range and count; the error names the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
         range("youngs", self.youngs, f64::MIN_POSITIVE)?;
         range("poisson", self.poisson, 0.0)?;
-        if self.poisson[1] >= 0.5 {
-            return Err(format!("poisson must stay below 0.5, got {:?}", self.poisson));
-        }
+        require(self.poisson[1] < 0.5, "poisson", || format!("must stay below 0.5, got {:?}", self.poisson))?;
         range("yield_strain", self.yield_strain, f64::MIN_POSITIVE)?;
         range("friction", self.friction, 0.0)?;
         range("push_strain", self.push_strain, 0.0)?;
         range("push_duration", self.push_duration, 0.0)?;
-        if !self.grid.is_multiple_of(super::grid::BLOCK) || self.grid < 16 {
-            return Err(format!("grid must be a multiple of {} and at least 16, got {}", super::grid::BLOCK, self.grid));
-        }
-        if !(self.body_radius > 0.0 && self.body_radius < 0.4) {
-            return Err(format!("body_radius must lie in (0, 0.4) of the domain, got {}", self.body_radius));
-        }
-        if self.particles == 0 || self.points == 0 || self.clusters == 0 || self.clusters > self.points || self.materials == 0 {
-            return Err("particles, points, materials and clusters must be positive, clusters <= points".into());
-        }
-        if !(0.0..=1.0).contains(&self.plastic_fraction) {
-            return Err(format!("plastic_fraction must lie in [0, 1], got {}", self.plastic_fraction));
-        }
-        Ok(())
+        require(self.grid.is_multiple_of(super::grid::BLOCK) && self.grid >= 16, "grid", || {
+            format!("must be a multiple of {} and at least 16, got {}", super::grid::BLOCK, self.grid)
+        })?;
+        require(self.body_radius > 0.0 && self.body_radius < 0.4, "body_radius", || {
+            format!("must lie in (0, 0.4) of the domain, got {}", self.body_radius)
+        })?;
+        let counts = self.particles > 0 && self.points > 0 && self.clusters > 0 && self.clusters <= self.points && self.materials > 0;
+        require(counts, "", || "particles, points, materials and clusters must be positive, clusters <= points".into())?;
+        require((0.0..=1.0).contains(&self.plastic_fraction), "plastic_fraction", || {
+            format!("must lie in [0, 1], got {}", self.plastic_fraction)
+        })
     }
 
     fn dx(&self) -> f64 {
@@ -157,11 +154,11 @@ pub struct Body {
 /// Normalizes a closed, outward mesh (any frame) into the unit ball about its centroid of
 /// volume, scales it to `body_radius`, stands it on the ground in the middle of the domain and
 /// fills it with particles.
-pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body, String> {
+pub fn body(mesh: &TriMesh, params: &MpmParams, seed_value: u64) -> Result<Body, MpmError> {
     params.validate()?;
     let mass = mass_properties(mesh);
     if !(mass.volume > 0.0) {
-        return Err(format!("the body mesh encloses no volume ({})", mass.volume));
+        return Err(MpmError::Body(format!("the body mesh encloses no volume ({})", mass.volume)));
     }
     let c = mass.center_of_mass;
     let radius = mesh.vertices.iter().map(|v| crate::mesh::norm(crate::mesh::sub(*v, c))).fold(0.0, f64::max);
@@ -292,7 +289,7 @@ fn draw(r: [f64; 2], rng: &mut impl Rng) -> f64 {
     }
 }
 
-fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) -> Result<Settled, String> {
+fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) -> Result<Settled, MpmError> {
     let settings = Settings {
         grid: params.grid,
         cfl: params.cfl,
@@ -308,7 +305,7 @@ fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) ->
     // Let gravity load the body for at least a few wave crossings before testing for rest.
     let min_time = (0.02f64).min(params.settle_time);
     while sim.time < params.settle_time {
-        let stats = sim.step().map_err(|e| format!("settling: {e}"))?;
+        let stats = sim.step().map_err(|source| MpmError::Unstable { phase: "settling", source })?;
         if sim.time >= min_time && stats.max_speed < params.rest_speed {
             break;
         }
@@ -322,7 +319,7 @@ const RETRIES: u32 = 2;
 
 /// One push; when it outruns the grid, the same push again with half the step (the draws come
 /// from the same seed, so only the integration changes), up to RETRIES times.
-fn push_with_retries(body: &Body, params: &MpmParams, settled: &Settled, index: u32, seed_value: u64) -> Result<MpmExample, String> {
+fn push_with_retries(body: &Body, params: &MpmParams, settled: &Settled, index: u32, seed_value: u64) -> Result<MpmExample, MpmError> {
     let mut reasons = Vec::new();
     for attempt in 0..=RETRIES {
         match push_example(body, params, settled, index, seed_value, 0.5f64.powi(attempt as i32)) {
@@ -331,12 +328,13 @@ fn push_with_retries(body: &Body, params: &MpmParams, settled: &Settled, index: 
             Err(PushError::Other(why)) => return Err(why),
         }
     }
-    Err(format!("{} (also at 1/2 and 1/4 of the step)", reasons[0]))
+    Err(MpmError::Push(format!("{} (also at 1/2 and 1/4 of the step)", reasons[0])))
 }
 
 enum PushError {
+    /// Outran the grid: worth retrying with a smaller step.
     Unstable(String),
-    Other(String),
+    Other(MpmError),
 }
 
 fn push_example(
@@ -370,7 +368,7 @@ fn push_example(
     let floor = params.ground() + 2.0 * params.dx();
     let candidates: Vec<usize> = (0..k).filter(|&c| count[c] > 0 && centroid[c][1] / count[c] as f64 > floor).collect();
     if candidates.is_empty() {
-        return Err(PushError::Other("no surface cluster clear of the ground".into()));
+        return Err(PushError::Other(MpmError::Push("no surface cluster clear of the ground".into())));
     }
     let cluster = candidates[rng.random_range(0..candidates.len())];
     let inward = crate::mesh::normalized(normal[cluster]);
@@ -389,7 +387,7 @@ fn push_example(
         pushed += u32::from(particle.pushed);
     }
     if pushed == 0 {
-        return Err(PushError::Other(format!("cluster {cluster} has no particle within {reach} of its points")));
+        return Err(PushError::Other(MpmError::Push(format!("cluster {cluster} has no particle within {reach} of its points"))));
     }
     let start = sim.time;
     sim.push = Some(Push {
@@ -447,7 +445,7 @@ fn tilt(axis: Vec3, cone: f64, rng: &mut impl Rng) -> Vec3 {
 /// All examples of one body. Materials settle in parallel, then their examples run in
 /// parallel; each example depends only on its own seed, so thread count changes nothing.
 pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
-    let settled: Vec<Result<Settled, String>> = (0..params.materials)
+    let settled: Vec<Result<Settled, MpmError>> = (0..params.materials)
         .into_par_iter()
         .map(|m| {
             let mut rng = seed::rng(seed::derive(seed_value, &["material", &m.to_string()]));
@@ -455,7 +453,7 @@ pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
             settle(body, params, material, friction)
         })
         .collect();
-    let outcomes: Vec<(u32, Result<MpmExample, String>, u64)> = (0..params.examples)
+    let outcomes: Vec<(u32, Result<MpmExample, MpmError>, u64)> = (0..params.examples)
         .into_par_iter()
         .map(|e| {
             let m = e * params.materials / params.examples.max(1);
@@ -487,7 +485,7 @@ pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
         labels.push_particle_steps += steps;
         match result {
             Ok(x) => labels.examples.push(x),
-            Err(reason) => labels.failures.push((index, reason)),
+            Err(reason) => labels.failures.push((index, reason.to_string())),
         }
     }
     labels

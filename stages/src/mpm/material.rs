@@ -4,6 +4,7 @@
 
 use super::svd::Svd;
 use super::{Mat3, Real, Vec3};
+use crate::params::{require, ParamError};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -18,22 +19,19 @@ pub struct Material {
 }
 
 impl Material {
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.youngs.is_finite() && self.youngs > 0.0) {
-            return Err(format!("Young's modulus must be positive, got {}", self.youngs));
+    /// Checks the material's constants; the error names the field.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        require(self.youngs.is_finite() && self.youngs > 0.0, "youngs", || {
+            format!("Young's modulus must be positive, got {}", self.youngs)
+        })?;
+        require(self.poisson > -1.0 && self.poisson < 0.5, "poisson", || {
+            format!("Poisson ratio must lie in (-1, 0.5), got {}", self.poisson)
+        })?;
+        require(self.density.is_finite() && self.density > 0.0, "density", || format!("density must be positive, got {}", self.density))?;
+        match self.yield_stress {
+            Some(y) => require(y.is_finite() && y > 0.0, "yield_stress", || format!("yield stress must be positive, got {y}")),
+            None => Ok(()),
         }
-        if !(self.poisson > -1.0 && self.poisson < 0.5) {
-            return Err(format!("Poisson ratio must lie in (-1, 0.5), got {}", self.poisson));
-        }
-        if !(self.density.is_finite() && self.density > 0.0) {
-            return Err(format!("density must be positive, got {}", self.density));
-        }
-        if let Some(y) = self.yield_stress {
-            if !(y.is_finite() && y > 0.0) {
-                return Err(format!("yield stress must be positive, got {y}"));
-            }
-        }
-        Ok(())
     }
 
     /// Lame parameters (mu, lambda).

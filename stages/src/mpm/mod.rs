@@ -20,4 +20,23 @@ pub type Vec3 = nalgebra::Vector3<Real>;
 pub type Mat3 = nalgebra::Matrix3<Real>;
 
 pub use material::Material;
+
+/// Why a deformable body, its simulation or one of its pushes could not be made.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum MpmError {
+    #[error(transparent)]
+    Param(#[from] crate::params::ParamError),
+    /// The body mesh cannot be filled with particles (no volume, no inside).
+    #[error("{0}")]
+    Body(String),
+    /// The simulation cannot start: no stable time step, a particle outside the domain.
+    #[error("{0}")]
+    Setup(String),
+    /// The simulation stopped early in `phase`.
+    #[error("{phase}: {source}")]
+    Unstable { phase: &'static str, source: Unstable },
+    /// A push outran the grid at every step size tried.
+    #[error("{0}")]
+    Push(String),
+}
 pub use sim::{Fixed, Particle, Push, PushProfile, Settings, Simulation, StepStats, Unstable};

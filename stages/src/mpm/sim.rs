@@ -5,6 +5,7 @@
 use super::grid::{stencil, Grid, Node};
 use super::material::{Constitutive, Material};
 use super::svd::svd3_warm;
+use super::MpmError;
 use super::{Mat3, Real, Vec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -190,17 +191,17 @@ unsafe impl Sync for SharedNodes {}
 
 impl Simulation {
     /// `particle_volume` is each particle's share of the body's rest volume.
-    pub fn new(positions: &[Vec3], particle_volume: f64, material: Material, settings: Settings) -> Result<Simulation, String> {
+    pub fn new(positions: &[Vec3], particle_volume: f64, material: Material, settings: Settings) -> Result<Simulation, MpmError> {
         material.validate()?;
         let grid = Grid::new(settings.grid);
         let dt = settings.max_dt.min(material.max_dt(grid.dx as f64, settings.cfl));
         if !(dt > 0.0) {
-            return Err(format!("no stable time step for {material:?}"));
+            return Err(MpmError::Setup(format!("no stable time step for {material:?}")));
         }
         let lo = (WALL_CELLS as Real) * grid.dx;
         let hi = 1.0 - lo;
         if let Some(p) = positions.iter().find(|p| p.iter().any(|c| !(lo..=hi).contains(c))) {
-            return Err(format!("particle at {p:?} lies outside the simulated domain [{lo}, {hi}]^3"));
+            return Err(MpmError::Setup(format!("particle at {p:?} lies outside the simulated domain [{lo}, {hi}]^3")));
         }
         Ok(Simulation {
             constitutive: Constitutive::new(&material),
@@ -224,14 +225,14 @@ impl Simulation {
     }
 
     /// Overrides the time step; refuses one beyond the CFL limit of the material.
-    pub fn set_dt(&mut self, dt: f64) -> Result<(), String> {
+    pub fn set_dt(&mut self, dt: f64) -> Result<(), MpmError> {
         let limit = self.material.max_dt(self.grid.dx as f64, 1.0);
         if !(dt > 0.0 && dt <= limit) {
-            return Err(format!(
+            return Err(MpmError::Setup(format!(
                 "time step {dt:e} s breaks the CFL limit {limit:e} s (dx {}, wave speed {:.3})",
                 self.grid.dx,
                 self.material.wave_speed()
-            ));
+            )));
         }
         self.dt = dt as Real;
         Ok(())

@@ -35,6 +35,16 @@ pub struct RemeshParams {
     pub simplify_tolerance: f64,
 }
 
+impl RemeshParams {
+    /// Checks every key; the error names it.
+    pub fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::require;
+        require((8..=512).contains(&self.resolution), "resolution", || format!("must be in 8..=512, got {}", self.resolution))?;
+        require(self.offset_cells >= 0.5, "offset_cells", || "must be >= 0.5 or closed inputs may leak".into())?;
+        require(self.face_budget >= 100, "face_budget", || "must be at least 100".into())
+    }
+}
+
 impl Default for RemeshParams {
     fn default() -> Self {
         Self {
