@@ -180,11 +180,22 @@ pub struct MeshParts {
     part: parry3d::shape::TriMesh,
 }
 
+/// Why an articulated object cannot be split into its base and moving part.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ArticulationError {
+    #[error("{what} mesh unusable: {why}")]
+    Mesh { what: &'static str, why: String },
+    #[error("the moving part of the articulated object has no volume (is the gap between it and the base too small to mesh?)")]
+    NoPartVolume,
+    #[error("the articulated object has no base: every face is on the moving part")]
+    NoBase,
+}
+
 impl MeshParts {
-    pub fn new(base: &crate::TriMesh, part: &crate::TriMesh) -> Result<MeshParts, String> {
-        let convert = |m: &crate::TriMesh, what: &str| {
+    pub fn new(base: &crate::TriMesh, part: &crate::TriMesh) -> Result<MeshParts, ArticulationError> {
+        let convert = |m: &crate::TriMesh, what: &'static str| {
             let v = m.vertices.iter().map(|p| parry3d::math::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
-            parry3d::shape::TriMesh::new(v, m.faces.clone()).map_err(|e| format!("{what} mesh unusable: {e:?}"))
+            parry3d::shape::TriMesh::new(v, m.faces.clone()).map_err(|e| ArticulationError::Mesh { what, why: format!("{e:?}") })
         };
         Ok(MeshParts { base: convert(base, "base")?, part: convert(part, "part")? })
     }
@@ -198,7 +209,7 @@ impl MeshParts {
 
 /// Split `mesh` into the moving part's faces (those `on_part` says so for, judged at the face
 /// centroid) and compute the articulation: the part's mass properties in the mesh's frame.
-pub fn split(mesh: &crate::TriMesh, joint: Joint, on_part: impl Fn([f64; 3]) -> bool) -> Result<Articulation, String> {
+pub fn split(mesh: &crate::TriMesh, joint: Joint, on_part: impl Fn([f64; 3]) -> bool) -> Result<Articulation, ArticulationError> {
     let mut part = crate::TriMesh::default();
     let mut index = std::collections::HashMap::new();
     let mut part_faces = Vec::new();
@@ -217,12 +228,10 @@ pub fn split(mesh: &crate::TriMesh, joint: Joint, on_part: impl Fn([f64; 3]) -> 
     }
     let part_mass = crate::mass::mass_properties(&part);
     if !(part_mass.volume > 1e-6) {
-        return Err(
-            "the moving part of the articulated object has no volume (is the gap between it and the base too small to mesh?)".into()
-        );
+        return Err(ArticulationError::NoPartVolume);
     }
     if part_faces.len() == mesh.faces.len() {
-        return Err("the articulated object has no base: every face is on the moving part".into());
+        return Err(ArticulationError::NoBase);
     }
     Ok(Articulation { joint, part: part_mass, part_faces })
 }

@@ -5,13 +5,14 @@
 //! size. Runs, `plan`, `validate`, `report` and the benchmarks all call these, so none of them
 //! rebuilds the chain by hand. Loading files and caching stay in the pipeline.
 
-use crate::articulated::{self, Articulation, Joint, JointKind};
-use crate::grasp::scene::Scene;
+use crate::articulated::{self, Articulation, ArticulationError, Joint, JointKind};
+use crate::grasp::scene::{Scene, SceneError};
 use crate::mass::{mass_properties, MassProperties};
 use crate::normalize::{unit_box, Similarity};
 use crate::params::{require, ParamError};
-use crate::remesh::{remesh, RemeshParams, Route};
+use crate::remesh::{remesh, RemeshError, RemeshParams, Route};
 use crate::surface::{self, CloudParams, PointCloud};
+use crate::validate::InvalidMesh;
 use crate::{regions, seed, validate, TriMesh};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -138,9 +139,29 @@ pub struct PartSource<'a> {
     pub on_part: &'a dyn Fn([f64; 3]) -> bool,
 }
 
+/// Why an object cannot become training data; the text is what the run manifest records.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ObjectError {
+    #[error(transparent)]
+    Invalid(#[from] InvalidMesh),
+    #[error(transparent)]
+    Remesh(#[from] RemeshError),
+    #[error("volume {volume:.4} of the unit box is below objects.min_volume = {min} (thin or tiny object)")]
+    TooSmall { volume: f64, min: f64 },
+    #[error(transparent)]
+    Articulation(#[from] ArticulationError),
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+}
+
 /// The prepare stage: validate, normalize, remesh, check the volume, recentre at the centre of
 /// mass; for an articulated object, move its joint into that frame and find the part's faces.
-pub fn prepare(raw: TriMesh, part: Option<PartSource>, params: &ObjectParams, remesh_params: &RemeshParams) -> anyhow::Result<Prepared> {
+pub fn prepare(
+    raw: TriMesh,
+    part: Option<PartSource>,
+    params: &ObjectParams,
+    remesh_params: &RemeshParams,
+) -> Result<Prepared, ObjectError> {
     let input_faces = raw.faces.len();
     let (mesh, findings) = validate::validate(raw, params.max_input_faces)?;
     let mut notes = Vec::new();
@@ -159,12 +180,9 @@ pub fn prepare(raw: TriMesh, part: Option<PartSource>, params: &ObjectParams, re
         notes.push(format!("simplified with tolerance {:.1e}", remeshed.simplify_tolerance));
     }
     let mass = mass_properties(&remeshed.mesh);
-    anyhow::ensure!(
-        mass.volume >= params.min_volume,
-        "volume {:.4} of the unit box is below objects.min_volume = {} (thin or tiny object)",
-        mass.volume,
-        params.min_volume
-    );
+    if !(mass.volume >= params.min_volume) {
+        return Err(ObjectError::TooSmall { volume: mass.volume, min: params.min_volume });
+    }
     let com = mass.center_of_mass;
     let centred = remeshed.mesh.transformed(|p| [p[0] - com[0], p[1] - com[1], p[2] - com[2]]);
     let mass_unit = mass_properties(&centred);
@@ -192,14 +210,14 @@ fn to_shape_frame(p: &Prepared, x: [f64; 3]) -> [f64; 3] {
 }
 
 /// The joint moved into the prepared frame, and the faces of the prepared mesh on the part.
-fn articulation(joint: &Joint, p: &Prepared, on_part_source: &dyn Fn([f64; 3]) -> bool) -> anyhow::Result<Articulation> {
+fn articulation(joint: &Joint, p: &Prepared, on_part_source: &dyn Fn([f64; 3]) -> bool) -> Result<Articulation, ArticulationError> {
     let (c, k, com) = (p.similarity.center, p.similarity.factor, p.com_unit);
     let mut joint = joint.clone();
     joint.origin = [0, 1, 2].map(|i| (joint.origin[i] - c[i]) * k - com[i]);
     if joint.kind == JointKind::Prismatic {
         joint.range = joint.range.map(|r| r * k);
     }
-    articulated::split(&p.mesh, joint, |x| on_part_source(to_shape_frame(p, x))).map_err(anyhow::Error::msg)
+    articulated::split(&p.mesh, joint, |x| on_part_source(to_shape_frame(p, x)))
 }
 
 /// The inward step in mesh (unit-box) units, one per size of the object: it must hold at every
@@ -223,17 +241,16 @@ pub fn cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSeeds, siz
 /// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia
 /// scaled (at `density`), and for articulated objects the joint and the points on the moving
 /// part.
-pub fn label_scene(prepared: &Prepared, cloud: &Cloud, density: f64, s: f64, grid_cell: f64) -> anyhow::Result<Scene> {
+pub fn label_scene(prepared: &Prepared, cloud: &Cloud, density: f64, s: f64, grid_cell: f64) -> Result<Scene, SceneError> {
     let mesh = prepared.mesh.transformed(|v| v.map(|c| c * s));
     let points: Vec<[f64; 3]> = cloud.cloud.points.iter().map(|p| p.map(|c| c * s)).collect();
     let m = prepared.mass_unit.scaled(s);
     let inertia = m.inertia_unit_density.map(|r| r.map(|x| x * density));
-    let mut scene = Scene::new(&mesh, &points, &cloud.cloud.normals, &cloud.regions, m.volume * density, inertia, grid_cell)
-        .map_err(anyhow::Error::msg)?;
+    let mut scene = Scene::new(&mesh, &points, &cloud.cloud.normals, &cloud.regions, m.volume * density, inertia, grid_cell)?;
     if let Some(a) = &prepared.articulation {
         let a = a.scaled(s);
         let joint_inertia = articulated::joint_inertia(&a.joint, &a.part, density);
-        scene = scene.with_joint(&cloud.part_ids, a.joint, joint_inertia).map_err(anyhow::Error::msg)?;
+        scene = scene.with_joint(&cloud.part_ids, a.joint, joint_inertia)?;
     }
     Ok(scene)
 }

@@ -123,7 +123,7 @@ pub fn family_member(i: usize, rng: &mut impl Rng) -> (String, Shape) {
     (format!("{kind}-{i:03}"), shape)
 }
 
-pub fn mesh(shape: &Shape, params: &RemeshParams) -> anyhow::Result<TriMesh> {
+pub fn mesh(shape: &Shape, params: &RemeshParams) -> Result<TriMesh, crate::remesh::RemeshError> {
     mesh_sdf([-0.55; 3], [0.55; 3], |p| shape.sdf(p), params)
 }
 

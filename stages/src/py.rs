@@ -18,7 +18,7 @@ pub fn configure(site_packages: Option<PathBuf>) {
 }
 
 /// Run `f` with the interpreter attached and our helper module imported.
-pub fn with_helpers<R>(f: impl for<'py> FnOnce(Python<'py>, &Bound<'py, PyModule>) -> PyResult<R>) -> anyhow::Result<R> {
+pub fn with_helpers<R>(f: impl for<'py> FnOnce(Python<'py>, &Bound<'py, PyModule>) -> PyResult<R>) -> Result<R, PythonError> {
     Python::attach(|py| {
         let module = helpers(py).map_err(|e| describe(py, e))?;
         f(py, &module).map_err(|e| describe(py, e))
@@ -48,16 +48,22 @@ pub fn module<'py>(py: Python<'py>, slot: &OnceLock<Py<PyModule>>, source: &str,
     Ok(slot.get_or_init(|| m.unbind()).bind(py).clone())
 }
 
+/// A Python exception as one line: its type, its message, and a hint when packages are missing.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{kind}: {text}{hint}")]
+pub struct PythonError {
+    pub kind: String,
+    pub text: String,
+    hint: &'static str,
+}
+
 /// Turn a Python exception into a one-line reason, with a hint when packages are missing.
-pub fn describe(py: Python<'_>, err: PyErr) -> anyhow::Error {
+pub fn describe(py: Python<'_>, err: PyErr) -> PythonError {
     // One line: users read this in the console and the run manifest.
     let text = err.value(py).to_string().lines().next().unwrap_or("").to_string();
     let kind = err.get_type(py).name().map(|n| n.to_string()).unwrap_or_default();
-    if kind == "ModuleNotFoundError" {
-        anyhow::anyhow!("{kind}: {text} (install the pinned Python packages: scripts/setup.sh)")
-    } else {
-        anyhow::anyhow!("{kind}: {text}")
-    }
+    let hint = if kind == "ModuleNotFoundError" { " (install the pinned Python packages: scripts/setup.sh)" } else { "" };
+    PythonError { kind, text, hint }
 }
 
 pub fn bytes<'py>(py: Python<'py>, data: &[u8]) -> Bound<'py, PyBytes> {

@@ -79,4 +79,5 @@ fn load_with(path: &Path, weld: bool) -> anyhow::Result<TriMesh> {
             loader.getattr("load")?.call1((path.to_string_lossy().into_owned(), ext, weld))?.extract()?;
         Ok(TriMesh::from_bytes(v.as_bytes(), f.as_bytes()))
     })
+    .map_err(anyhow::Error::from)
 }

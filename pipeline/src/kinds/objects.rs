@@ -257,12 +257,12 @@ fn json<T: Serialize>(v: &T) -> String {
 pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
     let (objects, remesh) = (&recipe.objects, &recipe.remesh);
     match &spec.origin {
-        Origin::File(path) => object::prepare(python::load_mesh(path)?, None, objects, remesh),
-        Origin::Procedural(shape) => object::prepare(procedural::mesh(shape, remesh)?, None, objects, remesh),
+        Origin::File(path) => Ok(object::prepare(python::load_mesh(path)?, None, objects, remesh)?),
+        Origin::Procedural(shape) => Ok(object::prepare(procedural::mesh(shape, remesh)?, None, objects, remesh)?),
         Origin::Articulated(shape) => {
             let on_part = |x: [f64; 3]| shape.on_part(x);
             let part = PartSource { joint: &shape.joint, on_part: &on_part };
-            object::prepare(procedural::mesh(&shape.union(), remesh)?, Some(part), objects, remesh)
+            Ok(object::prepare(procedural::mesh(&shape.union(), remesh)?, Some(part), objects, remesh)?)
         }
         Origin::ArticulatedUrdf(path) => {
             let parts = crate::input::urdf_objects::load(path)?;
@@ -270,9 +270,9 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
             let base = both.vertices.len() as u32;
             both.vertices.extend(&parts.part.vertices);
             both.faces.extend(parts.part.faces.iter().map(|f| f.map(|i| i + base)));
-            let split = MeshParts::new(&parts.base, &parts.part).map_err(anyhow::Error::msg)?;
+            let split = MeshParts::new(&parts.base, &parts.part)?;
             let on_part = |x: [f64; 3]| split.on_part(x);
-            object::prepare(both, Some(PartSource { joint: &parts.joint, on_part: &on_part }), objects, remesh)
+            Ok(object::prepare(both, Some(PartSource { joint: &parts.joint, on_part: &on_part }), objects, remesh)?)
         }
     }
 }

@@ -70,6 +70,7 @@ fn call(
         m.getattr(function)?.call1(pyo3::types::PyTuple::new(py, all)?)?;
         Ok(())
     })
+    .map_err(anyhow::Error::from)
 }
 
 fn dict<'py>(py: Python<'py>, fields: Vec<(&str, Field)>) -> PyResult<Bound<'py, PyAny>> {

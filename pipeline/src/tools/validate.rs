@@ -12,7 +12,7 @@ use crate::input::hands::{self, HandSources, LoadedHand};
 use anyhow::Context;
 use contactforge_shards::{HandRecord, Kind, ObjectRecord, RigidExampleRecord, ShardReader};
 use contactforge_stages::articulated::{self, Joint, JointKind};
-use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::grasp::scene::{Scene, SceneError};
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
 use contactforge_stages::refine::{init, nms, physics, wrench};
 use nalgebra::{Matrix3, Point3, Vector3, Vector6};
@@ -85,7 +85,7 @@ pub struct Validator<'a> {
     hands: BTreeMap<String, LoadedHand>,
     /// The current shard's hands: name to content hash.
     shard_hands: BTreeMap<String, String>,
-    scenes: BTreeMap<(String, u32, String), Result<Scene, String>>,
+    scenes: BTreeMap<(String, u32, String), Result<Scene, SceneError>>,
 }
 
 impl<'a> Validator<'a> {
@@ -278,7 +278,7 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
 }
 
 /// The label scene of an object record for a hand: its mesh, cloud, mass and inertia.
-fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, String> {
+fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, SceneError> {
     let mesh = contactforge_stages::mesh::TriMesh {
         vertices: obj.mesh_vertices.iter().map(|v| v.map(f64::from)).collect(),
         faces: obj.mesh_faces.clone(),

@@ -9,6 +9,17 @@ use parry3d::math::Vector as PVec;
 use parry3d::query::{PointQuery, Ray, RayCast};
 use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
 
+/// Why an object cannot be labelled.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SceneError {
+    #[error("object mesh unusable for distance queries: {0}")]
+    Mesh(String),
+    #[error("empty object mesh")]
+    Empty,
+    #[error("no cloud point lies on the moving part")]
+    NoPartPoints,
+}
+
 pub struct Scene {
     pub points: Vec<Point3<f64>>,
     /// Unit normals pointing into the object.
@@ -42,11 +53,11 @@ impl Scene {
         mass: f64,
         inertia: [[f64; 3]; 3],
         grid_cell: f64,
-    ) -> Result<Scene, String> {
+    ) -> Result<Scene, SceneError> {
         let vertices: Vec<PVec> = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
-        let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED)
-            .map_err(|e| format!("object mesh unusable for distance queries: {e:?}"))?;
-        let (lo, hi) = mesh.bounds().ok_or("empty object mesh")?;
+        let surface =
+            PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED).map_err(|e| SceneError::Mesh(format!("{e:?}")))?;
+        let (lo, hi) = mesh.bounds().ok_or(SceneError::Empty)?;
         let points: Vec<Point3<f64>> = points.iter().map(|p| Point3::from(*p)).collect();
         let (clo, chi) =
             points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
@@ -72,10 +83,10 @@ impl Scene {
 
     /// Make this an articulated scene: only points with `part_ids[i] == 1` can be touched, and
     /// labels are projected on `joint` (which sees `inertia`).
-    pub fn with_joint(mut self, part_ids: &[u8], joint: Joint, inertia: f64) -> Result<Scene, String> {
+    pub fn with_joint(mut self, part_ids: &[u8], joint: Joint, inertia: f64) -> Result<Scene, SceneError> {
         let ids: Vec<usize> = (0..part_ids.len()).filter(|&i| part_ids[i] == 1).collect();
         if ids.is_empty() {
-            return Err("no cloud point lies on the moving part".into());
+            return Err(SceneError::NoPartPoints);
         }
         self.contactable = Some(ids);
         self.joint = Some((joint, inertia));

@@ -91,8 +91,19 @@ pub struct Remeshed {
 
 type Finished = (Vec<u8>, Vec<u8>, usize, usize, f64);
 
+/// Why a remesh failed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RemeshError {
+    /// A manifold3d finishing helper raised.
+    #[error(transparent)]
+    Python(#[from] crate::py::PythonError),
+    /// The rebuilt surface did not come out a closed manifold.
+    #[error("level-set mesh could not be finished")]
+    Unfinished,
+}
+
 /// Call one of the Python finishing helpers (`repair_if_manifold`, `finish_level_set`).
-fn finish(helper: &'static str, m: &TriMesh, params: &RemeshParams) -> anyhow::Result<Option<Finished>> {
+fn finish(helper: &'static str, m: &TriMesh, params: &RemeshParams) -> Result<Option<Finished>, RemeshError> {
     py::with_helpers(|py, helpers| {
         helpers
             .getattr(helper)?
@@ -105,13 +116,14 @@ fn finish(helper: &'static str, m: &TriMesh, params: &RemeshParams) -> anyhow::R
             ))?
             .extract()
     })
+    .map_err(RemeshError::from)
 }
 
-fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> anyhow::Result<Finished> {
-    finish("finish_level_set", surface, params)?.ok_or_else(|| anyhow::anyhow!("level-set mesh could not be finished"))
+fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> Result<Finished, RemeshError> {
+    finish("finish_level_set", surface, params)?.ok_or(RemeshError::Unfinished)
 }
 
-pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> anyhow::Result<Remeshed> {
+pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> Result<Remeshed, RemeshError> {
     let (route, finished) = match finish("repair_if_manifold", mesh, params)? {
         Some(done) => (Route::Kept, done),
         None => (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(mesh, params), params)?),
@@ -150,7 +162,7 @@ pub fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
 
 /// Mesh an analytic signed distance (negative inside) over `[lo, hi]`, then finish it like a
 /// rebuilt mesh. Used for procedural objects.
-pub fn mesh_sdf(lo: [f64; 3], hi: [f64; 3], sdf: impl Fn([f64; 3]) -> f64 + Sync, params: &RemeshParams) -> anyhow::Result<TriMesh> {
+pub fn mesh_sdf(lo: [f64; 3], hi: [f64; 3], sdf: impl Fn([f64; 3]) -> f64 + Sync, params: &RemeshParams) -> Result<TriMesh, RemeshError> {
     let h = 1.0 / params.resolution as f64;
     let surface = tetra::extract(&field::Grid::sample(lo, hi, h, sdf));
     let (vb, fb, ..) = finish_rebuilt(&surface, params)?;
