@@ -11,7 +11,7 @@ use contactforge_stages::{mass, procedural, regions, seed, surface};
 fn main() -> anyhow::Result<()> {
     let spec: HandSpec = toml::from_str(include_str!("../../manifests/hands/forge_hand.toml"))?;
     let robot = urdf_rs::read_from_string(include_str!("../../manifests/hands/forge_hand.urdf"))?;
-    let shapes = geometry::from_urdf(&robot, &mut |file: &str| anyhow::bail!("forge_hand names no mesh file, not even {file}"))?;
+    let shapes = geometry::from_urdf(&robot, &mut |file: &str| Err(format!("forge_hand names no mesh file, not even {file}")))?;
     let hand = HandModel::build(&spec, robot, &shapes, 1)?;
 
     // A 6 x 4 x 9 cm box of 500 kg/m^3, its cloud (inward normals) and k-means regions.

@@ -92,13 +92,24 @@ type RunFn = unsafe extern "C" fn(
 type FreeFn = unsafe extern "C" fn(CoacdMeshArray);
 type LogFn = unsafe extern "C" fn(*const c_char);
 
+/// Why CoACD could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DecomposeError {
+    #[error(transparent)]
+    Param(#[from] crate::params::ParamError),
+    #[error("cannot load CoACD from {path}: {source}")]
+    Library { path: std::path::PathBuf, source: libloading::Error },
+    #[error("CoACD library lacks {symbol}: {source}")]
+    Symbol { symbol: &'static str, source: libloading::Error },
+}
+
 /// Decompose a closed mesh into convex pieces. `library` is the wheel's `lib_coacd.so`.
-pub fn decompose(mesh: &TriMesh, params: &CoacdParams, library: &Path) -> anyhow::Result<Vec<TriMesh>> {
+pub fn decompose(mesh: &TriMesh, params: &CoacdParams, library: &Path) -> Result<Vec<TriMesh>, DecomposeError> {
+    params.validate()?;
     let preprocess = match params.preprocess_mode.as_str() {
         "auto" => 0,
         "on" => 1,
-        "off" => 2,
-        other => anyhow::bail!("coacd preprocess_mode must be auto, on or off, not {other:?}"),
+        _ => 2,
     };
     let mut vertices: Vec<f64> = mesh.vertices.iter().flatten().copied().collect();
     let mut triangles: Vec<c_int> = mesh.faces.iter().flatten().map(|&i| i as c_int).collect();
@@ -111,10 +122,11 @@ pub fn decompose(mesh: &TriMesh, params: &CoacdParams, library: &Path) -> anyhow
     // SAFETY: the symbols and their signatures are those of the pinned coacd wheel; the input
     // buffers outlive the call and the returned array is freed by the library's own function.
     unsafe {
-        let lib = libloading::Library::new(library).map_err(|e| anyhow::anyhow!("cannot load CoACD from {}: {e}", library.display()))?;
-        let run: libloading::Symbol<RunFn> = lib.get(b"CoACD_run")?;
-        let free: libloading::Symbol<FreeFn> = lib.get(b"CoACD_freeMeshArray")?;
-        let log: libloading::Symbol<LogFn> = lib.get(b"CoACD_setLogLevel")?;
+        let lib = libloading::Library::new(library).map_err(|source| DecomposeError::Library { path: library.to_path_buf(), source })?;
+        let symbol = |symbol: &'static str| move |source| DecomposeError::Symbol { symbol, source };
+        let run: libloading::Symbol<RunFn> = lib.get(b"CoACD_run").map_err(symbol("CoACD_run"))?;
+        let free: libloading::Symbol<FreeFn> = lib.get(b"CoACD_freeMeshArray").map_err(symbol("CoACD_freeMeshArray"))?;
+        let log: libloading::Symbol<LogFn> = lib.get(b"CoACD_setLogLevel").map_err(symbol("CoACD_setLogLevel"))?;
         log(c"off".as_ptr());
         let out = run(
             &input,

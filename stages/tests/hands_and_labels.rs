@@ -16,7 +16,7 @@ const SPEC: &str = include_str!("../../manifests/hands/forge_hand.toml");
 fn forge_hand() -> HandModel {
     let spec: HandSpec = toml::from_str(SPEC).unwrap();
     let robot = urdf_rs::read_from_string(URDF).unwrap();
-    let geometry = geometry::from_urdf(&robot, &mut |f: &str| anyhow::bail!("no mesh files expected, got {f}")).unwrap();
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| Err(format!("no mesh files expected, got {f}"))).unwrap();
     HandModel::build(&spec, robot, &geometry, 7).unwrap()
 }
 
@@ -158,7 +158,7 @@ fn broken_urdfs_are_reported_by_name() {
         assert!(URDF.contains(from), "test case does not apply: {from}");
         let text = URDF.replacen(from, to, 1);
         let result = urdf_rs::read_from_string(&text).map_err(|e| e.to_string()).and_then(|robot| {
-            let g = geometry::from_urdf(&robot, &mut |f: &str| anyhow::bail!("no mesh {f}")).map_err(|e| format!("{e:#}"))?;
+            let g = geometry::from_urdf(&robot, &mut |f: &str| Err(format!("no mesh {f}"))).map_err(|e| format!("{e:#}"))?;
             HandModel::build(&spec, robot, &g, 0).map(|_| ()).map_err(|e| e.to_string())
         });
         let msg = result.expect_err(&format!("{expect}: accepted"));
@@ -635,7 +635,7 @@ fn crossing_plates_are_judged_by_how_far_they_must_move_apart() {
     )
     .unwrap();
     let robot = urdf_rs::read_from_string(urdf).unwrap();
-    let geometry = geometry::from_urdf(&robot, &mut |f: &str| anyhow::bail!("no mesh files expected, got {f}")).unwrap();
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| Err(format!("no mesh files expected, got {f}"))).unwrap();
     let hand = HandModel::build(&spec, robot, &geometry, 1).unwrap();
     let (base, plate) = (hand.kin.link("base").unwrap(), hand.kin.link("plate").unwrap());
     assert!(hand.exact.checked.contains(&(base.min(plate), base.max(plate))), "the plates must be checked against each other");

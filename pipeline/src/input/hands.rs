@@ -122,7 +122,8 @@ fn build(spec: HandSpec, sources: HandSources, urdf: PathBuf) -> anyhow::Result<
         std::fs::write(&path, bytes)?;
         python::load_mesh(&path).with_context(|| format!("mesh `{filename}`"))
     };
-    let geometry = geometry::from_urdf(&robot, &mut mesh_file).with_context(|| format!("{}", urdf.display()));
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| mesh_file(f).map_err(|e| format!("{e:#}")))
+        .with_context(|| format!("{}", urdf.display()));
     let _ = std::fs::remove_dir_all(&scratch);
     let geometry = geometry?;
     let content_hash = hasher.finish();

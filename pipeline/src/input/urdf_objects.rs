@@ -68,11 +68,11 @@ pub fn load(path: &Path) -> anyhow::Result<Parts> {
     let var = &kin.variables[0];
     let q0 = 0.0f64.clamp(var.lower, var.upper);
     let poses = kin.link_poses(&[q0]);
-    let mut load_mesh = |filename: &str| -> anyhow::Result<TriMesh> {
+    let load_mesh = |filename: &str| -> anyhow::Result<TriMesh> {
         let file = resolve_mesh(filename, path)?;
         python::load_mesh(&file).with_context(|| format!("mesh {}", file.display()))
     };
-    let geometry = geometry::from_urdf(&robot, &mut load_mesh)?;
+    let geometry = geometry::from_urdf(&robot, &mut |f: &str| load_mesh(f).map_err(|e| format!("{e:#}")))?;
     let (mut base, mut part) = (TriMesh::default(), TriMesh::default());
     for m in &geometry.collision {
         let link = kin.link(&m.link).expect("geometry names URDF links");

@@ -5,21 +5,29 @@ use super::collision::Solid;
 use super::model::pose;
 use super::{shapes, HandGeometry, LinkMesh, LinkSolid};
 use crate::mesh::TriMesh;
-use anyhow::Context;
 use nalgebra::Point3;
 
-pub type MeshLoader<'a> = dyn FnMut(&str) -> anyhow::Result<TriMesh> + 'a;
+/// Loads a mesh file the URDF names (the caller owns file access); the error is one line.
+pub type MeshLoader<'a> = dyn FnMut(&str) -> Result<TriMesh, String> + 'a;
 
-pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> anyhow::Result<HandGeometry> {
+/// Why a link's geometry cannot be built.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum GeometryError {
+    #[error("{kind} geometry of link `{link}`: {why}")]
+    Element { kind: &'static str, link: String, why: String },
+    #[error("{kind} origin of link `{link}` is not finite")]
+    Origin { kind: &'static str, link: String },
+}
+
+/// Every link's visual and collision meshes and its exact collision solids.
+pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> Result<HandGeometry, GeometryError> {
     let mut out = HandGeometry::default();
     for link in &robot.links {
-        let mut place = |kind: &str, origin: &urdf_rs::Pose, geometry: &urdf_rs::Geometry| -> anyhow::Result<LinkMesh> {
-            let mesh = geometry_mesh(geometry, load).with_context(|| format!("{kind} geometry of link `{}`", link.name))?;
-            anyhow::ensure!(
-                origin.xyz.iter().chain(origin.rpy.iter()).all(|x| x.is_finite()),
-                "{kind} origin of link `{}` is not finite",
-                link.name
-            );
+        let mut place = |kind: &'static str, origin: &urdf_rs::Pose, geometry: &urdf_rs::Geometry| -> Result<LinkMesh, GeometryError> {
+            let mesh = geometry_mesh(geometry, load).map_err(|why| GeometryError::Element { kind, link: link.name.clone(), why })?;
+            if !origin.xyz.iter().chain(origin.rpy.iter()).all(|x| x.is_finite()) {
+                return Err(GeometryError::Origin { kind, link: link.name.clone() });
+            }
             let iso = pose(origin.xyz.0, origin.rpy.0);
             Ok(LinkMesh {
                 link: link.name.clone(),
@@ -63,10 +71,12 @@ pub fn from_urdf(robot: &urdf_rs::Robot, load: &mut MeshLoader) -> anyhow::Resul
     Ok(out)
 }
 
-fn geometry_mesh(geometry: &urdf_rs::Geometry, load: &mut MeshLoader) -> anyhow::Result<TriMesh> {
+fn geometry_mesh(geometry: &urdf_rs::Geometry, load: &mut MeshLoader) -> Result<TriMesh, String> {
     use urdf_rs::Geometry as G;
-    let positive = |what: &str, x: f64| -> anyhow::Result<f64> {
-        anyhow::ensure!(x.is_finite() && x > 0.0, "{what} must be positive and finite (got {x})");
+    let positive = |what: &str, x: f64| -> Result<f64, String> {
+        if !(x.is_finite() && x > 0.0) {
+            return Err(format!("{what} must be positive and finite (got {x})"));
+        }
         Ok(x)
     };
     Ok(match geometry {
@@ -77,7 +87,9 @@ fn geometry_mesh(geometry: &urdf_rs::Geometry, load: &mut MeshLoader) -> anyhow:
         G::Mesh { filename, scale } => {
             let mesh = load(filename)?;
             let s = scale.map(|s| s.0).unwrap_or([1.0; 3]);
-            anyhow::ensure!(s.iter().all(|x| x.is_finite() && *x != 0.0), "mesh `{filename}` has a zero or non-finite scale");
+            if !s.iter().all(|x| x.is_finite() && *x != 0.0) {
+                return Err(format!("mesh `{filename}` has a zero or non-finite scale"));
+            }
             mesh.transformed(|v| [v[0] * s[0], v[1] * s[1], v[2] * s[2]])
         }
     })
