@@ -44,7 +44,7 @@ fn parse_spec(text: &str) -> anyhow::Result<HandSpec> {
         let path = e.path().to_string();
         anyhow::anyhow!("at `{path}`: {}", e.into_inner().message())
     })?;
-    spec.check().map_err(anyhow::Error::msg)?;
+    spec.check()?;
     Ok(spec)
 }
 

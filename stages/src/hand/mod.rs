@@ -142,7 +142,7 @@ pub struct HandError(pub String);
 
 impl HandModel {
     pub fn build(spec: &HandSpec, mut robot: urdf_rs::Robot, geometry: &HandGeometry, seed_value: u64) -> Result<HandModel, HandError> {
-        spec.check().map_err(HandError)?;
+        spec.check().map_err(|e| HandError(e.to_string()))?;
         for c in &spec.couplings {
             let joint = robot
                 .joints

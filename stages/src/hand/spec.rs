@@ -1,6 +1,7 @@
 //! Hand configuration (`manifests/hands/<name>.toml`): which URDF, which link is the palm, where
 //! the fingertips touch, and how palm poses are drawn.
 
+use crate::params::{require, ParamError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -88,25 +89,17 @@ fn default_spheres_per_link() -> usize {
 
 impl HandSpec {
     /// Value checks, each naming its key.
-    pub fn check(&self) -> Result<(), String> {
-        if self.fingertips.is_empty() {
-            return Err("at `fingertips`: a hand needs at least one fingertip".into());
-        }
+    pub fn check(&self) -> Result<(), ParamError> {
+        require(!self.fingertips.is_empty(), "fingertips", || "a hand needs at least one fingertip".into())?;
         let n = self.approach.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !(n.is_finite() && n > 1e-9) {
-            return Err("at `approach`: must be a non-zero direction".into());
-        }
+        require(n.is_finite() && n > 1e-9, "approach", || "must be a non-zero direction".into())?;
         let [lo, hi] = self.backoff;
-        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
-            return Err(format!("at `backoff`: need 0 <= min <= max (got {lo}, {hi})"));
-        }
-        if self.palm_sampling == PalmSampling::Pad && self.fingertips.iter().any(|t| t.normal.is_none()) {
-            return Err("at `palm_sampling`: `pad` needs a `normal` on every fingertip".into());
-        }
+        require(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi, "backoff", || format!("need 0 <= min <= max (got {lo}, {hi})"))?;
+        let pads = self.palm_sampling != PalmSampling::Pad || self.fingertips.iter().all(|t| t.normal.is_some());
+        require(pads, "palm_sampling", || "`pad` needs a `normal` on every fingertip".into())?;
         for (i, t) in self.fingertips.iter().enumerate() {
-            if !(t.radius.is_finite() && t.radius >= 0.0) || t.offset.iter().any(|x| !x.is_finite()) {
-                return Err(format!("at `fingertips[{i}]`: radius must be >= 0 and the offset finite"));
-            }
+            let ok = t.radius.is_finite() && t.radius >= 0.0 && t.offset.iter().all(|x| x.is_finite());
+            require(ok, &format!("fingertips[{i}]"), || "radius must be >= 0 and the offset finite".into())?;
         }
         Ok(())
     }
