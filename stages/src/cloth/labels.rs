@@ -5,7 +5,7 @@
 //! heatmap, their motion the motion map, the displacement of the cloud the target.
 
 use super::mesh::ClothMesh;
-use super::sim::{ClothSim, Settings};
+use super::sim::{ClothSim, Settings, Unstable};
 use super::solver::Fabric;
 use super::V3;
 use crate::params::{range, require, ParamError};
@@ -274,8 +274,17 @@ fn rms_speed(sim: &ClothSim) -> f64 {
     (2.0 * sim.kinetic_energy() / mass.max(1e-30)).sqrt()
 }
 
+/// Why a cloth example could not be made: the simulation stopped early, in this phase.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{phase}: {source}")]
+pub struct ClothError {
+    /// `settling`, `<motion> example <i>` or `<motion> example <i> after release`.
+    pub phase: String,
+    pub source: Unstable,
+}
+
 /// Drops the garment flat: lifted `drop_height` above the ground, falling until at rest.
-fn settle(garment: &Garment, params: &ClothParams, fabric: Fabric) -> Result<(Vec<V3>, u64), String> {
+fn settle(garment: &Garment, params: &ClothParams, fabric: Fabric) -> Result<(Vec<V3>, u64), ClothError> {
     let (lo, _) = bounds(&garment.mesh.rest);
     let ground = params.settings.ground.map(|g| g.offset).unwrap_or(0.0);
     let lift = V3::new(0.0, ground + params.drop_height - lo.y, 0.0);
@@ -284,7 +293,7 @@ fn settle(garment: &Garment, params: &ClothParams, fabric: Fabric) -> Result<(Ve
     let max_steps = (params.settle_time / params.settings.dt).ceil() as usize;
     let min_steps = (0.3 / params.settings.dt).ceil() as usize;
     for step in 0..max_steps {
-        sim.step().map_err(|e| format!("settling: {e}"))?;
+        sim.step().map_err(|source| ClothError { phase: "settling".into(), source })?;
         if step >= min_steps && rms_speed(&sim) < params.rest_speed {
             break;
         }
@@ -401,7 +410,7 @@ fn run_example(
     settled: &[V3],
     index: u32,
     seed_value: u64,
-) -> Result<(ClothExample, u64), String> {
+) -> Result<(ClothExample, u64), ClothError> {
     let mut rng = seed::rng(seed_value);
     let motion = if rng.random::<f64>() < params.fold_fraction { Motion::Fold } else { Motion::Drag };
     let (grasps, plan) = plan_example(garment, params, settled, motion, &mut rng);
@@ -423,14 +432,14 @@ fn run_example(
         let s = step as f64 / move_steps as f64;
         let targets: Vec<(usize, V3)> = grasps.iter().enumerate().map(|(k, &v)| (v, plan.at(k, starts[k], s))).collect();
         sim.move_attachments(&targets);
-        sim.step().map_err(|e| format!("{} example {index}: {e}", motion.name()))?;
+        sim.step().map_err(|source| ClothError { phase: format!("{} example {index}", motion.name()), source })?;
     }
     let released: Vec<V3> = grasps.iter().map(|&v| sim.x[v]).collect();
     sim.attach(&[]);
     let release_steps = (params.release_time / dt).ceil() as usize;
     let mut at_rest = false;
     for _ in 0..release_steps {
-        sim.step().map_err(|e| format!("{} example {index} after release: {e}", motion.name()))?;
+        sim.step().map_err(|source| ClothError { phase: format!("{} example {index} after release", motion.name()), source })?;
         if rms_speed(&sim) < params.rest_speed {
             at_rest = true;
             break;
@@ -483,9 +492,9 @@ fn run_example(
 }
 
 /// A settled garment (vertex positions, steps taken) or why settling failed.
-type Settled = Result<(Vec<V3>, u64), String>;
+type Settled = Result<(Vec<V3>, u64), ClothError>;
 /// One example (and the steps it took) or why it failed.
-type Outcome = Result<(ClothExample, u64), String>;
+type Outcome = Result<(ClothExample, u64), ClothError>;
 
 /// Labels for one garment: `materials` fabrics settled in parallel, then `examples` examples in
 /// parallel, each with its own seed, so the result is the same on any number of threads.
@@ -524,7 +533,7 @@ pub fn generate(garment: &Garment, params: &ClothParams, seed_value: u64) -> Clo
                 labels.example_vertex_steps += cost;
                 labels.examples.push(example);
             }
-            Err(reason) => labels.failures.push((index, reason)),
+            Err(reason) => labels.failures.push((index, reason.to_string())),
         }
     }
     labels
