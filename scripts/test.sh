@@ -20,5 +20,7 @@ if [ $# -eq 0 ]; then
 fi
 # The f64 build of the MLS-MPM simulator must keep passing its physical tests too.
 if [ $# -eq 0 ]; then
-  cargo test --release -p contactforge-stages --features mpm-f64 --test mpm --test mpm_labels
+  # Selected from the whole workspace, so dependencies keep the features of the build above
+  # and only the stages crate is rebuilt (with `-p`, cargo re-resolves them and rebuilds parry).
+  cargo test --release --workspace --features contactforge-stages/mpm-f64 --test mpm --test mpm_labels
 fi
