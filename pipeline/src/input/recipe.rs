@@ -290,7 +290,7 @@ mod tests {
         let err = Recipe::parse("name='x'\n[[sources]]\nglob='*.obj'\nfiles=['a.obj']\n").unwrap_err();
         assert!(format!("{err:#}").contains("sources[0]"), "{err:#}");
         // Stage parameters check themselves; the recipe puts their section in front of the key.
-        let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[deformables]\nropes=1\n[deformables.params]\ngrid=20\n")
+        let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[deformables]\nropes=1\n[deformables.params]\ngrid=8\n")
             .unwrap_err();
         assert!(format!("{err:#}").contains("at `deformables.params.grid`: must be a multiple of"), "{err:#}");
         let err = Recipe::parse(
