@@ -1,4 +1,4 @@
-//! Measuring helpers shared by the benches, `plan` and `validate`: CPU time and medians.
+//! Measuring helpers shared by the benches, `plan` and the tools: CPU time, medians, percentages.
 
 /// CPU seconds used so far by `who` (`libc::RUSAGE_THREAD`, `RUSAGE_SELF` or `RUSAGE_CHILDREN`).
 pub fn cpu_seconds(who: i32) -> f64 {
@@ -16,4 +16,34 @@ pub fn median(mut v: Vec<f64>) -> f64 {
     }
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// Whole-number counts (`usize`, `u64`, `u32`) as the tools and benches keep them.
+pub trait Count: Copy {
+    fn as_f64(self) -> f64;
+}
+impl Count for usize {
+    fn as_f64(self) -> f64 {
+        self as f64
+    }
+}
+impl Count for u64 {
+    fn as_f64(self) -> f64 {
+        self as f64
+    }
+}
+impl Count for u32 {
+    fn as_f64(self) -> f64 {
+        f64::from(self)
+    }
+}
+
+/// `part` as a percentage of `whole`; 0 when there is nothing to count.
+pub fn percent(part: impl Count, whole: impl Count) -> f64 {
+    let whole = whole.as_f64();
+    if whole == 0.0 {
+        0.0
+    } else {
+        100.0 * part.as_f64() / whole
+    }
 }

@@ -101,7 +101,6 @@ fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], param
     let exact = label_all(hand, objects, scales, params, recipe)?;
     let sampled = label_all(hand, objects, scales, &LabelParams { sampled_judge_only: true, ..params.clone() }, recipe)?;
     let name = &hand.model.name;
-    let pct = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
     let target = if name == "leap_hand" { " (target >= 100)" } else { "" };
     println!(
         "\n{name}: {} valid examples in {:.2} CPU-s = {:.1} examples per CPU-second with the exact judge{target}",
@@ -116,18 +115,22 @@ fn bench_hand(hand: &LoadedHand, objects: &[Preprocessed], scales: &[f64], param
         sampled.produced as f64 / sampled.cpu,
         (exact.produced as f64 / exact.cpu) / (sampled.produced as f64 / sampled.cpu),
         sampled.too_deep,
-        pct(sampled.too_deep as u64, sampled.produced as u64),
+        crate::measure::percent(sampled.too_deep as u64, sampled.produced as u64),
         sampled.deepest * 1e3
     );
     let stats = &exact.stats;
-    println!("  force closure: {} of the examples ({:.1} %)", stats.force_closure, pct(stats.force_closure, stats.accepted));
+    println!(
+        "  force closure: {} of the examples ({:.1} %)",
+        stats.force_closure,
+        crate::measure::percent(stats.force_closure, stats.accepted)
+    );
     println!(
         "  palm poses tried {}, accepted {} ({:.1} %); label IK: {} solves, {:.1} % within 5 mm, {:.1} iterations each",
         stats.attempts,
         stats.accepted,
-        pct(stats.accepted, stats.attempts),
+        crate::measure::percent(stats.accepted, stats.attempts),
         stats.ik_calls,
-        pct(stats.ik_reached, stats.ik_calls),
+        crate::measure::percent(stats.ik_reached, stats.ik_calls),
         stats.ik_iterations as f64 / stats.ik_calls.max(1) as f64
     );
     println!("  rejections: {}", stats.rejections().iter().map(|(r, n)| format!("{r} {n}")).collect::<Vec<_>>().join(", "));

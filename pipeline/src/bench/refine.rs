@@ -48,7 +48,7 @@ pub fn bench_refine(
         }
         let refine_params = RefineParams::default();
         let mut rng = seed::rng(9);
-        let (mut ok_task, mut ok_fc, mut n, mut n_fc, mut converged_task) = (0, 0, 0, 0, 0);
+        let (mut ok_task, mut ok_fc, mut n, mut n_fc, mut converged_task) = (0usize, 0usize, 0usize, 0usize, 0usize);
         let mut ms = Vec::new();
         let mut reasons = std::collections::BTreeMap::<&str, usize>::new();
         for scene in &scenes {
@@ -146,15 +146,17 @@ pub fn bench_refine(
                 }
             }
         }
-        let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
         let closure = if n_fc == 0 {
             "no force-closure grasps among them".to_string()
         } else {
-            format!("force closure {:.1} % of the {n_fc} force-closure ones", pct(ok_fc, n_fc))
+            format!("force closure {:.1} % of the {n_fc} force-closure ones", crate::measure::percent(ok_fc, n_fc))
         };
         println!("\n{}: success task-oriented {:.1} % of {n} grasps, {closure} (paper, LeapHand: 91.9 / 95.1 %; our target for LeapHand >= 95 / 95); median {:.1} ms per refinement (target <= 50)",
-            hand.model.name, pct(ok_task, n), median(ms));
-        println!("  task-oriented refinements that also reach a wrench residual below 1e-6: {:.1} %", pct(converged_task, n));
+            hand.model.name, crate::measure::percent(ok_task, n), median(ms));
+        println!(
+            "  task-oriented refinements that also reach a wrench residual below 1e-6: {:.1} %",
+            crate::measure::percent(converged_task, n)
+        );
         println!("  failures: {}", reasons.iter().map(|(r, c)| format!("{r} {c}")).collect::<Vec<_>>().join(", "));
     }
     Ok(())

@@ -36,14 +36,13 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
         }
     }
     for (h, st) in &per_hand {
-        let rate = |a: u64, b: u64| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
         println!(
             "  labels {h}: {} examples from {} palm poses ({:.1} %), {} force closure; IK reached {:.1} % of {} solves",
             st.accepted,
             st.attempts,
-            rate(st.accepted, st.attempts),
+            crate::measure::percent(st.accepted, st.attempts),
             st.force_closure,
-            rate(st.ik_reached, st.ik_calls),
+            crate::measure::percent(st.ik_reached, st.ik_calls),
             st.ik_calls
         );
         if !st.contacts.is_empty() {
@@ -52,7 +51,7 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
                 .iter()
                 .enumerate()
                 .filter(|(_, n)| **n > 0)
-                .map(|(k, n)| format!("{k}: {n} ({:.0} %)", rate(*n, st.accepted)))
+                .map(|(k, n)| format!("{k}: {n} ({:.0} %)", crate::measure::percent(*n, st.accepted)))
                 .collect();
             println!("    contacts per example: {}", counts.join(", "));
         }

@@ -216,7 +216,6 @@ fn counted(map: &BTreeMap<String, usize>) -> Vec<(String, f64)> {
 
 fn page(m: &RunManifest, run_dir: &Path, shards: &[PathBuf], st: &Stats, gallery: &str) -> String {
     let mut h = String::new();
-    let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
     let _ = write!(
         h,
         r#"<!doctype html><html><head><meta charset="utf-8"><title>contactforge report: {name}</title><style>
@@ -314,17 +313,20 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
             h,
             "<p>{ok} of {} sampled examples validate ({:.1} %){}.</p><div class=\"charts\">",
             st.validation.len(),
-            pct(ok, st.validation.len()),
+            crate::measure::percent(ok, st.validation.len()),
             if st.articulated > 0 {
                 format!("; {} of them are on articulated objects, validated and recovered in joint space", st.articulated)
             } else {
                 String::new()
             }
         );
-        h += &bars("validated per hand (%)", &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.0, e.1))).collect::<Vec<_>>());
+        h += &bars(
+            "validated per hand (%)",
+            &per_hand.iter().map(|(k, e)| (k.to_string(), crate::measure::percent(e.0, e.1))).collect::<Vec<_>>(),
+        );
         h += &bars(
             "recovered from the heatmap alone per hand (%)",
-            &per_hand.iter().map(|(k, e)| (k.to_string(), pct(e.3, e.4))).collect::<Vec<_>>(),
+            &per_hand.iter().map(|(k, e)| (k.to_string(), crate::measure::percent(e.3, e.4))).collect::<Vec<_>>(),
         );
         h += "</div><p>Validated: the force step at the stored contacts reproduces the stored wrench and rapier moves the object onto the target within 1 mm. Recovered: NMS contacts from the heatmap, palm initialization, refinement from the rest pose, and the same physics check with the refined forces.</p><ul>";
         for (hand, (_, _, reasons, _, _)) in &per_hand {

@@ -225,22 +225,21 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
     ] {
         report.median_ms.insert(label.into(), crate::measure::median(results.iter().map(get).collect()));
     }
-    let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
     println!(
         "validated {} of {} rigid examples ({:.1} %){}",
         report.validated,
         report.examples,
-        pct(report.validated, report.examples),
+        crate::measure::percent(report.validated, report.examples),
         if articulated > 0 { format!("; {articulated} of them on articulated objects, checked in joint space") } else { String::new() }
     );
     for (h, t) in &report.per_hand {
-        println!("  {h}: {} of {} ({:.1} %)", t.validated, t.examples, pct(t.validated, t.examples));
+        println!("  {h}: {} of {} ({:.1} %)", t.validated, t.examples, crate::measure::percent(t.validated, t.examples));
         for (why, n) in &t.failures {
             println!("    {n} failed: {why}");
         }
     }
     let attempted = results.iter().filter(|r| r.recovered.is_some()).count();
-    println!("recovered {} of {attempted} from their heatmap alone (NMS, palm initialization, refinement from the rest pose, physics) ({:.1} %){}", report.recovered, pct(report.recovered, attempted),
+    println!("recovered {} of {attempted} from their heatmap alone (NMS, palm initialization, refinement from the rest pose, physics) ({:.1} %){}", report.recovered, crate::measure::percent(report.recovered, attempted),
         if articulated > 0 {
             let of_joint = results.iter().filter(|r| r.articulated && r.recovered.is_some()).count();
             let ok_joint = results.iter().filter(|r| r.articulated && r.recovered == Some(true)).count();
@@ -251,7 +250,7 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
         });
     for (h, t) in &report.per_hand {
         let tried = t.recovered + t.recovery_failures.values().sum::<usize>();
-        println!("  {h}: {} of {tried} ({:.1} %)", t.recovered, pct(t.recovered, tried));
+        println!("  {h}: {} of {tried} ({:.1} %)", t.recovered, crate::measure::percent(t.recovered, tried));
         for (why, n) in &t.recovery_failures {
             println!("    {n} not recovered: {why}");
         }
