@@ -47,3 +47,8 @@ pub fn percent(part: impl Count, whole: impl Count) -> f64 {
         100.0 * part.as_f64() / whole
     }
 }
+
+/// A one-thread pool, so CPU time measured around it is one core's work.
+pub fn one_thread_pool() -> anyhow::Result<rayon::ThreadPool> {
+    Ok(rayon::ThreadPoolBuilder::new().num_threads(1).build()?)
+}

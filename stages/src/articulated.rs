@@ -111,7 +111,7 @@ pub struct Articulation {
     pub joint: Joint,
     pub part: MassProperties,
     /// Faces of the object mesh that belong to the moving part (sorted).
-    pub part_faces: Vec<u32>,
+    pub(crate) part_faces: Vec<u32>,
 }
 
 impl Articulation {
@@ -161,7 +161,7 @@ pub fn displacement(effort: f64, inertia: f64, dt: f64) -> f64 {
 
 /// The part's rigid motion for joint displacement `dq`, as (translation, rotation vector) with
 /// p' = R p + t.
-pub fn part_motion(joint: &Joint, dq: f64) -> (Vector3<f64>, Vector3<f64>) {
+pub(crate) fn part_motion(joint: &Joint, dq: f64) -> (Vector3<f64>, Vector3<f64>) {
     let a = Unit::new_normalize(Vector3::from(joint.axis));
     match joint.kind {
         JointKind::Prismatic => (a.into_inner() * dq, Vector3::zeros()),

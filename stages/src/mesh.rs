@@ -58,16 +58,16 @@ impl TriMesh {
     }
 
     /// Area-weighted normal (twice the area, pointing along the right-hand winding).
-    pub fn face_cross(&self, f: usize) -> Vec3 {
+    pub(crate) fn face_cross(&self, f: usize) -> Vec3 {
         let [a, b, c] = self.triangle(f);
         cross(sub(b, a), sub(c, a))
     }
 
-    pub fn face_area(&self, f: usize) -> f64 {
+    pub(crate) fn face_area(&self, f: usize) -> f64 {
         0.5 * norm(self.face_cross(f))
     }
 
-    pub fn surface_area(&self) -> f64 {
+    pub(crate) fn surface_area(&self) -> f64 {
         (0..self.faces.len()).map(|f| self.face_area(f)).sum()
     }
 
@@ -79,7 +79,7 @@ impl TriMesh {
         }))
     }
 
-    pub fn transformed(&self, f: impl Fn(Vec3) -> Vec3) -> TriMesh {
+    pub(crate) fn transformed(&self, f: impl Fn(Vec3) -> Vec3) -> TriMesh {
         TriMesh { vertices: self.vertices.iter().map(|&p| f(p)).collect(), faces: self.faces.clone() }
     }
 
@@ -102,10 +102,10 @@ impl TriMesh {
     }
 
     /// Flat little-endian arrays, the form the Python helpers and shards exchange.
-    pub fn vertex_bytes(&self) -> Vec<u8> {
+    pub(crate) fn vertex_bytes(&self) -> Vec<u8> {
         self.vertices.iter().flatten().flat_map(|c| c.to_le_bytes()).collect()
     }
-    pub fn face_bytes(&self) -> Vec<u8> {
+    pub(crate) fn face_bytes(&self) -> Vec<u8> {
         self.faces.iter().flatten().flat_map(|i| i.to_le_bytes()).collect()
     }
     pub fn from_bytes(vertex_bytes: &[u8], face_bytes: &[u8]) -> TriMesh {
@@ -118,6 +118,6 @@ impl TriMesh {
     }
 }
 
-pub fn hex_string(bytes: &[u8]) -> String {
+pub(crate) fn hex_string(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

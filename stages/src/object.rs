@@ -115,7 +115,7 @@ pub struct Prepared {
     pub com_unit: [f64; 3],
     pub mass_unit: MassProperties,
     pub route: Route,
-    pub input_faces: usize,
+    pub(crate) input_faces: usize,
     pub notes: Vec<String>,
     /// For articulated objects: the joint and the moving part's mass properties, this frame.
     #[serde(default)]

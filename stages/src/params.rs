@@ -23,7 +23,7 @@ impl ParamError {
 }
 
 /// Fails with `reason` at `key` unless `ok`.
-pub fn require(ok: bool, key: &str, reason: impl FnOnce() -> String) -> Result<(), ParamError> {
+pub(crate) fn require(ok: bool, key: &str, reason: impl FnOnce() -> String) -> Result<(), ParamError> {
     if ok {
         Ok(())
     } else {

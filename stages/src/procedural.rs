@@ -48,7 +48,7 @@ pub enum Shape {
 }
 
 impl Shape {
-    pub fn sdf(&self, p: Vec3) -> f64 {
+    pub(crate) fn sdf(&self, p: Vec3) -> f64 {
         match self {
             Shape::Box { half, rounding } => {
                 let q = [0, 1, 2].map(|k| p[k].abs() - (half[k] - rounding));

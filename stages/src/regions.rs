@@ -23,7 +23,7 @@ pub fn regions(points: &[Vec3], normals: &[Vec3], k: usize, seed_value: u64) -> 
 }
 
 /// Cluster id per row (0..k): k-means++ seeding, Lloyd iterations until assignments settle.
-pub fn kmeans<const D: usize>(x: &[[f64; D]], k: usize, seed_value: u64) -> Vec<u16> {
+pub(crate) fn kmeans<const D: usize>(x: &[[f64; D]], k: usize, seed_value: u64) -> Vec<u16> {
     let k = k.min(x.len()).max(1);
     let mut rng = seed::rng(seed_value);
     // k-means++: each next centre drawn with probability proportional to squared distance.

@@ -49,7 +49,7 @@ pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointClo
 /// Like [`sample`], also giving the face each point lies on. With `inward_steps` (mesh units),
 /// only samples whose every step that far along their inward normal lands inside the mesh are
 /// kept, unless fewer than `params.points` would remain (an object thin all over keeps all).
-pub fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, inward_steps: &[f64]) -> (PointCloud, Vec<usize>) {
+pub(crate) fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, inward_steps: &[f64]) -> (PointCloud, Vec<usize>) {
     let mut rng = seed::rng(seed_value);
     let areas: Vec<f64> = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).collect();
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -111,7 +111,7 @@ fn steps_inside(mesh: &TriMesh, points: &[Vec3], faces: &[usize], inward: &dyn F
 }
 
 /// Greedy farthest point sampling starting from the first point; ties go to the lower index.
-pub fn farthest_points(points: &[Vec3], count: usize) -> Vec<usize> {
+pub(crate) fn farthest_points(points: &[Vec3], count: usize) -> Vec<usize> {
     let count = count.min(points.len());
     let mut chosen = Vec::with_capacity(count);
     let mut nearest = vec![f64::INFINITY; points.len()];

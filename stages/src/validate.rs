@@ -25,11 +25,11 @@ pub enum InvalidMesh {
 pub struct Findings {
     /// Zero-area faces. They are kept: they can be part of an otherwise closed surface, and the
     /// remesh collapses them.
-    pub degenerate_faces: usize,
+    pub(crate) degenerate_faces: usize,
 }
 
 /// Below this ratio of thinnest to widest principal extent a mesh encloses no usable volume.
-pub const FLATNESS_LIMIT: f64 = 1e-3;
+pub(crate) const FLATNESS_LIMIT: f64 = 1e-3;
 
 pub fn validate(mesh: TriMesh, max_faces: usize) -> Result<(TriMesh, Findings), InvalidMesh> {
     if mesh.vertices.is_empty() || mesh.faces.is_empty() {
@@ -72,7 +72,7 @@ pub fn validate(mesh: TriMesh, max_faces: usize) -> Result<(TriMesh, Findings), 
 
 /// Ratio of the thinnest to the widest extent along the principal axes of the used vertices.
 /// Principal axes catch flat meshes in any orientation, not only axis-aligned ones.
-pub fn flatness(mesh: &TriMesh) -> f64 {
+pub(crate) fn flatness(mesh: &TriMesh) -> f64 {
     let used: Vec<usize> = {
         let mut seen = vec![false; mesh.vertices.len()];
         mesh.faces.iter().flatten().for_each(|&i| seen[i as usize] = true);

@@ -476,7 +476,7 @@ fn a_wanted_contact_distribution_is_honoured_exactly() {
     // Bad tables are refused with the reason.
     for (table, why) in [("0 = 1", "at least 1"), ("two = 1", "whole number"), ("2 = -1", ">= 0"), ("2 = 0", "positive weight")] {
         let err = ContactCounts::try_from(toml::from_str::<std::collections::BTreeMap<String, f64>>(table).unwrap()).unwrap_err();
-        assert!(err.contains(why), "{table}: {err}");
+        assert!(err.to_string().contains(why), "{table}: {err}");
     }
 }
 

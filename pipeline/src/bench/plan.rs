@@ -11,14 +11,8 @@ use crate::kinds::coacd_worker as worker;
 use crate::kinds::objects::prepare;
 use crate::measure::cpu_seconds;
 use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams};
-use contactforge_stages::mpm::{self, labels::MpmParams};
-use contactforge_stages::object::{self, ObjectSeeds};
+use contactforge_stages::object::{self, Cloud, ObjectSeeds, Prepared};
 use contactforge_stages::{procedural, seed};
-
-/// A one-thread pool, so CPU time measured around it is one core's work.
-fn pool1() -> anyhow::Result<rayon::ThreadPool> {
-    Ok(rayon::ThreadPoolBuilder::new().num_threads(1).build()?)
-}
 use std::path::Path;
 
 /// Median CoACD CPU-seconds per object at its default settings on ../shared/assets/meshes
@@ -29,7 +23,6 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     let recipe = Recipe::load(recipe_path)?;
     let specs = sources::expand(&recipe)?;
     let objects = assume_objects.unwrap_or(specs.len());
-    let scales = recipe.scales.values.as_ref().map_or(recipe.scales.count, Vec::len);
     println!("recipe {} ({})", recipe.name, recipe_path.display());
     match assume_objects {
         Some(n) => println!("  objects: {n} assumed (the sources match {} now)", specs.len()),
@@ -42,43 +35,15 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
         None => Vec::new(),
     };
-    let per_object_examples = recipe.labels.as_ref().map_or(0, |l| l.params.examples) * scales * hands.len();
-    let records = objects * scales + objects * per_object_examples;
-    println!("  object records: {} ({objects} objects x {scales} scales)", objects * scales);
-    if let Some(l) = &recipe.labels {
-        println!(
-            "  rigid examples: at most {} ({} per object, scale and hand; hands: {})",
-            objects * per_object_examples,
-            l.params.examples,
-            hands.iter().map(|h| h.model.name.as_str()).collect::<Vec<_>>().join(", ")
-        );
-    }
     let simulated = crate::kinds::simulated(&recipe, &specs)?;
     let planned: Vec<(&'static str, usize, usize)> =
         simulated.iter().map(|k| (k.part(), k.planned_len(objects), k.records_per_item())).collect();
-    let items_of = |part: &str| planned.iter().find(|p| p.0 == part).map_or(0, |p| p.1);
-    let bodies = items_of("deformables");
-    let mpm_examples = recipe.deformables.as_ref().map_or(0, |d| bodies * d.params.examples);
-    if let Some(d) = &recipe.deformables {
-        println!(
-            "  deformable examples: at most {mpm_examples} ({} bodies: {} objects and {} ropes, {} pushes each, {} particles, {}^3 grid)",
-            bodies,
-            d.objects.min(objects),
-            d.ropes,
-            d.params.examples,
-            d.params.particles,
-            d.params.grid
-        );
+    let mut records = rigid_counts(&recipe, &hands, objects);
+    for (kind, &(_, items, _)) in simulated.iter().zip(&planned) {
+        let (examples, line) = kind.plan_examples(items, objects);
+        println!("  {line}");
+        records += examples;
     }
-    let garments = items_of("cloth");
-    let cloth_examples = recipe.cloth.as_ref().map_or(0, |c| garments * c.params.examples);
-    if let Some(c) = &recipe.cloth {
-        println!(
-            "  cloth examples: at most {cloth_examples} ({garments} garments found now: files and {} procedural, {} drags and folds each, {} fabrics)",
-            c.outlines.len() * c.per_outline, c.params.examples, c.params.materials
-        );
-    }
-    let records = records + mpm_examples + cloth_examples;
     println!("  records: at most {records}");
     let layout = crate::rundir::layout::Layout::new(&recipe, objects, &planned);
     println!(
@@ -89,11 +54,51 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
 
     // Time every stage once on a procedural proxy object with the recipe's settings.
     println!("\ntiming each stage once on a procedural proxy (a mug: concave, with a handle), this machine, one thread:");
+    let (per_object, prepared) = time_object_stages(&recipe, &hands)?;
+    let mut total = per_object * objects as f64;
+    for (kind, &(_, items, _)) in simulated.iter().zip(&planned) {
+        let (per_item, line) = kind.plan_cost(&prepared)?;
+        println!("  {line}");
+        total += per_item * items as f64;
+    }
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
+    println!(
+        "\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all; about {} wall on this machine's {cores} cores",
+        human(total),
+        human(total / cores as f64)
+    );
+    Ok(())
+}
+
+fn scale_count(recipe: &Recipe) -> usize {
+    recipe.scales.values.as_ref().map_or(recipe.scales.count, Vec::len)
+}
+
+/// Prints the object and rigid example counts; returns how many records they make at most.
+fn rigid_counts(recipe: &Recipe, hands: &[LoadedHand], objects: usize) -> usize {
+    let scales = scale_count(recipe);
+    let per_object_examples = recipe.labels.as_ref().map_or(0, |l| l.params.examples) * scales * hands.len();
+    println!("  object records: {} ({objects} objects x {scales} scales)", objects * scales);
+    if let Some(l) = &recipe.labels {
+        println!(
+            "  rigid examples: at most {} ({} per object, scale and hand; hands: {})",
+            objects * per_object_examples,
+            l.params.examples,
+            hands.iter().map(|h| h.model.name.as_str()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    objects * scales + objects * per_object_examples
+}
+
+/// Times prepare, CoACD, the cloud and the rigid labels once on the proxy object; returns the
+/// CPU-seconds per rigid object and the proxy's prepared mesh (the simulated kinds time on it).
+fn time_object_stages(recipe: &Recipe, hands: &[LoadedHand]) -> anyhow::Result<(f64, Prepared)> {
     let mut rng = seed::rng(3);
     let (name, shape) = procedural::family_member(7, &mut rng);
     let spec = ObjectSpec { id: name.clone(), source: format!("procedural:{name}"), origin: Origin::Procedural(shape) };
     let t = cpu_seconds(libc::RUSAGE_THREAD);
-    let prepared = prepare(&spec, &recipe)?;
+    let prepared = prepare(&spec, recipe)?;
     let prepare_s = cpu_seconds(libc::RUSAGE_THREAD) - t;
     let decompose_s = if recipe.decompose.enabled {
         let lib = python::coacd_library()?;
@@ -109,101 +114,57 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     let cloud = object::cloud(&prepared, &recipe.cloud, &seeds, &seeds.sizes(&recipe.scales));
     let cloud_s = cpu_seconds(libc::RUSAGE_THREAD) - t;
     println!("  prepare (load, remesh, mass): {prepare_s:.2} CPU-s per object");
-    // CoACD's cost depends on the shape far more than the other stages; with its default
-    // settings, use the median measured on the shared real meshes instead of the proxy.
+    let decompose_est = coacd_estimate(recipe, decompose_s)?;
+    println!("  cloud and regions:            {cloud_s:.2} CPU-s per object");
+    let label_s = time_labels(recipe, hands, &prepared, &cloud)?;
+    Ok((prepare_s + decompose_est + cloud_s + label_s, prepared))
+}
+
+/// CoACD's cost depends on the shape far more than the other stages' does; with its default
+/// settings, the estimate is at least the median measured on the shared real meshes.
+fn coacd_estimate(recipe: &Recipe, decompose_s: f64) -> anyhow::Result<f64> {
     let defaults =
         serde_json::to_string(&recipe.decompose.coacd)? == serde_json::to_string(&contactforge_stages::decompose::CoacdParams::default())?;
-    let decompose_est = if recipe.decompose.enabled && defaults { decompose_s.max(COACD_DEFAULTS_MEDIAN_S) } else { decompose_s };
+    let estimate = if recipe.decompose.enabled && defaults { decompose_s.max(COACD_DEFAULTS_MEDIAN_S) } else { decompose_s };
     if !recipe.decompose.enabled {
         println!("  decompose (CoACD):            disabled");
     } else if defaults {
-        println!("  decompose (CoACD):            {decompose_s:.2} CPU-s on the proxy; estimating {decompose_est:.1} (at least the {COACD_DEFAULTS_MEDIAN_S} CPU-s median on real meshes at CoACD defaults; range 11-61)");
+        println!("  decompose (CoACD):            {decompose_s:.2} CPU-s on the proxy; estimating {estimate:.1} (at least the {COACD_DEFAULTS_MEDIAN_S} CPU-s median on real meshes at CoACD defaults; range 11-61)");
     } else {
         println!(
             "  decompose (CoACD):            {decompose_s:.2} CPU-s per object on the proxy (CoACD's cost varies a lot with the shape)"
         );
     }
-    println!("  cloud and regions:            {cloud_s:.2} CPU-s per object");
+    Ok(estimate)
+}
+
+/// Rigid labels of every hand on the proxy at the middle size; CPU-seconds per object (all sizes).
+fn time_labels(recipe: &Recipe, hands: &[LoadedHand], prepared: &Prepared, cloud: &Cloud) -> anyhow::Result<f64> {
+    let Some(l) = &recipe.labels else { return Ok(0.0) };
     let mut label_s = 0.0;
-    if let Some(l) = &recipe.labels {
-        let params = LabelParams { examples: l.params.examples.clamp(1, 8), ..l.params.clone() };
-        for hand in &hands {
-            let ctx = HandContext::new(&hand.model, &params);
-            let s = 0.5 * (recipe.scales.min + recipe.scales.max);
-            let t = cpu_seconds(libc::RUSAGE_THREAD);
-            let scene = object::label_scene(&prepared, &cloud, recipe.objects.density, s, grid_cell(&hand.model, &params))?;
-            let (grasps, _) = generate(&scene, &ctx, &params, &mut seed::rng(4));
-            let view = scene.view();
-            for g in &grasps {
-                std::hint::black_box(dense(g, &view, &hand.model));
-            }
-            let dt = cpu_seconds(libc::RUSAGE_THREAD) - t;
-            // Per (object, scale): a hand that finds few grasps spends its whole attempt budget.
-            let per_scale = dt * l.params.examples as f64 / params.examples as f64;
-            println!(
-                "  labels {:<14}          {:.3} CPU-s per object and scale ({} of {} wanted found on the proxy at {:.2} m)",
-                hand.model.name,
-                per_scale,
-                grasps.len(),
-                params.examples,
-                s
-            );
-            label_s += per_scale * scales as f64;
+    let params = LabelParams { examples: l.params.examples.clamp(1, 8), ..l.params.clone() };
+    for hand in hands {
+        let ctx = HandContext::new(&hand.model, &params);
+        let s = 0.5 * (recipe.scales.min + recipe.scales.max);
+        let t = cpu_seconds(libc::RUSAGE_THREAD);
+        let scene = object::label_scene(prepared, cloud, recipe.objects.density, s, grid_cell(&hand.model, &params))?;
+        let (grasps, _) = generate(&scene, &ctx, &params, &mut seed::rng(4));
+        let view = scene.view();
+        for g in &grasps {
+            std::hint::black_box(dense(g, &view, &hand.model));
         }
-    }
-    let per_object = prepare_s + decompose_est + cloud_s + label_s;
-    let mut total = per_object * objects as f64;
-    if let Some(d) = &recipe.deformables {
-        // One material settled and one push on the proxy, scaled to the recipe's counts.
-        let probe = MpmParams { examples: 1, materials: 1, ..d.params.clone() };
-        let t = cpu_seconds(libc::RUSAGE_SELF);
-        let body = mpm::labels::body(&prepared.mesh, &probe, 5).map_err(|e| anyhow::anyhow!("deformable proxy: {e}"))?;
-        let out = pool1()?.install(|| mpm::labels::generate(&body, &probe, 6));
-        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
-        let work = (out.settle_particle_steps + out.push_particle_steps).max(1) as f64;
-        let per_body = dt
-            * (out.settle_particle_steps as f64 * d.params.materials as f64 + out.push_particle_steps as f64 * d.params.examples as f64)
-            / work;
+        let dt = cpu_seconds(libc::RUSAGE_THREAD) - t;
+        // Per (object, scale): a hand that finds few grasps spends its whole attempt budget.
+        let per_scale = dt * l.params.examples as f64 / params.examples as f64;
         println!(
-            "  deformables (MLS-MPM):        {:.1} CPU-s per push example, {:.0} CPU-s per body ({} materials settled, {} pushes)",
-            per_body / d.params.examples.max(1) as f64,
-            per_body,
-            d.params.materials,
-            d.params.examples
+            "  labels {:<14}          {:.3} CPU-s per object and scale ({} of {} wanted found on the proxy at {:.2} m)",
+            hand.model.name,
+            per_scale,
+            grasps.len(),
+            params.examples,
+            s
         );
-        total += per_body * bodies as f64;
+        label_s += per_scale * scale_count(recipe) as f64;
     }
-    if let Some(c) = &recipe.cloth {
-        // One fabric settled and two examples on a procedural T-shirt at the recipe's spacing.
-        let probe = contactforge_stages::cloth::labels::ClothParams { examples: 2, materials: 1, ..c.params.clone() };
-        let (v, f) = contactforge_stages::cloth::garment::outline_mesh(
-            contactforge_stages::cloth::garment::Outline::Tshirt,
-            c.garment.size,
-            c.spacing,
-        );
-        let mesh = contactforge_stages::cloth::garment::prepare(&v, &f, &c.garment).map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
-        let vertices = mesh.vertex_count();
-        let t = cpu_seconds(libc::RUSAGE_SELF);
-        let garment = contactforge_stages::cloth::labels::Garment::new("proxy", mesh, probe.points, 7);
-        let out = pool1()?.install(|| contactforge_stages::cloth::labels::generate(&garment, &probe, 8));
-        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
-        let work = (out.settle_vertex_steps + out.example_vertex_steps).max(1) as f64;
-        let per_garment = dt
-            * (out.settle_vertex_steps as f64 * c.params.materials as f64
-                + out.example_vertex_steps as f64 * c.params.examples as f64 / probe.examples as f64)
-            / work;
-        println!(
-            "  cloth:                        {:.1} CPU-s per example, {:.0} CPU-s per garment (a flat procedural T-shirt of {vertices} vertices; layered 3D garments cost several times more, see bench-cloth)",
-            per_garment / c.params.examples.max(1) as f64, per_garment
-        );
-        total += per_garment * garments as f64;
-    }
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
-    println!(
-        "\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all; about {} wall on this machine's {cores} cores",
-        human(total),
-        human(total / cores as f64)
-    );
-    Ok(())
+    Ok(label_s)
 }

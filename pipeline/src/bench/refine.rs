@@ -12,9 +12,10 @@
 use crate::input::hands::{self, LoadedHand};
 use crate::measure::median;
 use contactforge_stages::grasp::forces::Motion;
-use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, HandContext, LabelParams};
+use contactforge_stages::grasp::scene::Scene;
+use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, Grasp, HandContext, LabelParams};
 use contactforge_stages::object::label_scene;
-use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams};
+use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
 use contactforge_stages::refine::physics::{self, SUCCESS_STEPS as PHYSICS_STEPS, SUCCESS_TOLERANCE as PHYSICS_TOLERANCE};
 use contactforge_stages::refine::wrench::Aim;
 use contactforge_stages::seed;
@@ -83,64 +84,22 @@ pub fn bench_refine(
                         &refine_params,
                     );
                     ms.push(t0.elapsed().as_secs_f64() * 1e3);
-                    // `r.penetration` is the deepest of all the hand's collision samples.
-                    let penetrates = r.penetration > refine_params.penetration_tolerance;
-                    let crossed = hand.model.self_collides(&hand.model.poses(&r.q));
-                    let on_surface = !r.retreated && r.contact_error < refine_params.contact_distance;
-                    // The paper's rigid success: a penetration-free grasp whose forces move the
-                    // object onto the target. Task-oriented refinement aims at the unit wrench,
-                    // so its forces are scaled by the label's wrench norm for the push. Force
-                    // closure has no motion to reach: there it must converge.
-                    let reached = match aim {
-                        Aim::Wrench(_) if on_surface => {
-                            let scale = Vector6::from_row_slice(&g.wrench).norm();
-                            let forces: Vec<Vector3<f64>> = r.forces.iter().map(|f| f * scale).collect();
-                            let check = physics::check(
-                                &scene.points,
-                                &targets,
-                                scene.mass,
-                                &scene.inertia,
-                                &r.contact_points,
-                                &forces,
-                                g.dt,
-                                PHYSICS_STEPS,
-                                PHYSICS_TOLERANCE,
-                            );
-                            check.success
-                        }
-                        _ => r.converged,
-                    };
-                    let success = on_surface && reached && !penetrates && !crossed;
+                    let verdict = judge(scene, &hand, g, &targets, &aim, &r, &refine_params);
                     // Converged implies on the surface, no penetration and no finger collision.
                     if mode == "task" && r.converged {
                         converged_task += 1;
                     }
-                    if success {
-                        if mode == "task" {
-                            ok_task += 1
-                        } else {
-                            ok_fc += 1
-                        }
-                    } else {
-                        let why = if r.retreated {
-                            "no penetration-free grasp reached"
-                        } else if !on_surface {
-                            "fingertips off the surface"
-                        } else if penetrates {
-                            "penetration"
-                        } else if crossed {
-                            "finger-finger collision"
-                        } else if mode == "task" {
-                            "physics misses the target"
-                        } else {
-                            "wrench residual"
-                        };
-                        *reasons.entry(why).or_default() += 1;
-                        if list_failures {
-                            let off: Vec<String> =
-                                r.contact_points.iter().zip(&goals).map(|(a, b)| format!("{:.1}", (a - b).norm() * 1e3)).collect();
-                            println!("  failed {mode}: {why}; {} contacts, wrench residual {:.1e}, fingertips within {:.1} mm of the surface, {} iterations, penetration {:.2} mm, contacts [{}] mm from their goals",
+                    match verdict {
+                        Ok(()) if mode == "task" => ok_task += 1,
+                        Ok(()) => ok_fc += 1,
+                        Err(why) => {
+                            *reasons.entry(why).or_default() += 1;
+                            if list_failures {
+                                let off: Vec<String> =
+                                    r.contact_points.iter().zip(&goals).map(|(a, b)| format!("{:.1}", (a - b).norm() * 1e3)).collect();
+                                println!("  failed {mode}: {why}; {} contacts, wrench residual {:.1e}, fingertips within {:.1} mm of the surface, {} iterations, penetration {:.2} mm, contacts [{}] mm from their goals",
                                 tips.len(), r.residual, r.contact_error * 1e3, r.iterations, r.penetration * 1e3, off.join(", "));
+                            }
                         }
                     }
                 }
@@ -160,6 +119,59 @@ pub fn bench_refine(
         println!("  failures: {}", reasons.iter().map(|(r, c)| format!("{r} {c}")).collect::<Vec<_>>().join(", "));
     }
     Ok(())
+}
+
+/// The paper's rigid success for one refinement, or why it failed: a penetration-free grasp on
+/// the surface whose forces move the object onto the target (task-oriented; its forces aim at
+/// the unit wrench, so they are scaled by the label's wrench norm for the push), or that
+/// converges (force closure, which has no motion to reach).
+fn judge(
+    scene: &Scene,
+    hand: &LoadedHand,
+    g: &Grasp,
+    targets: &[Point3<f64>],
+    aim: &Aim,
+    r: &Refined,
+    params: &RefineParams,
+) -> Result<(), &'static str> {
+    // `r.penetration` is the deepest of all the hand's collision samples.
+    let penetrates = r.penetration > params.penetration_tolerance;
+    let crossed = hand.model.self_collides(&hand.model.poses(&r.q));
+    let on_surface = !r.retreated && r.contact_error < params.contact_distance;
+    let reached = match aim {
+        Aim::Wrench(_) if on_surface => {
+            let scale = Vector6::from_row_slice(&g.wrench).norm();
+            let forces: Vec<Vector3<f64>> = r.forces.iter().map(|f| f * scale).collect();
+            let check = physics::check(
+                &scene.points,
+                targets,
+                scene.mass,
+                &scene.inertia,
+                &r.contact_points,
+                &forces,
+                g.dt,
+                PHYSICS_STEPS,
+                PHYSICS_TOLERANCE,
+            );
+            check.success
+        }
+        _ => r.converged,
+    };
+    if r.retreated {
+        Err("no penetration-free grasp reached")
+    } else if !on_surface {
+        Err("fingertips off the surface")
+    } else if penetrates {
+        Err("penetration")
+    } else if crossed {
+        Err("finger-finger collision")
+    } else if !reached && matches!(aim, Aim::Wrench(_)) {
+        Err("physics misses the target")
+    } else if !reached {
+        Err("wrench residual")
+    } else {
+        Ok(())
+    }
 }
 
 fn perturb(truth: &Isometry3<f64>, hand: &LoadedHand, rng: &mut impl Rng) -> Isometry3<f64> {

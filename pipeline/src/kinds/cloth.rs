@@ -3,12 +3,14 @@
 
 use crate::input::recipe::{Cloth, Recipe};
 use crate::kinds::{JobDone, Simulated};
+use crate::measure::{cpu_seconds, one_thread_pool};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
 use contactforge_shards::{ClothExampleRecord, Record};
 use contactforge_stages::cloth::garment::{outline_mesh, prepare, Outline};
 use contactforge_stages::cloth::labels::{generate, ClothLabels, ClothParams, Garment};
 use contactforge_stages::cloth::V3;
+use contactforge_stages::object::Prepared;
 use contactforge_stages::seed;
 use rand::Rng;
 use sha2::{Digest, Sha256};
@@ -50,6 +52,39 @@ impl Simulated for Garments<'_> {
         let garment = &self.garments[j];
         let labels = load(cache, &done.key).with_context(|| format!("garment {}", garment.id))?;
         Ok(records(garment, self.recipe, self.section, &labels).iter().map(|r| r.to_record()).collect())
+    }
+    fn plan_examples(&self, items: usize, _objects: usize) -> (usize, String) {
+        let c = self.section;
+        let examples = items * c.params.examples;
+        let line = format!(
+            "cloth examples: at most {examples} ({items} garments found now: files and {} procedural, {} drags and folds each, {} fabrics)",
+            c.outlines.len() * c.per_outline,
+            c.params.examples,
+            c.params.materials
+        );
+        (examples, line)
+    }
+    fn plan_cost(&self, _proxy: &Prepared) -> anyhow::Result<(f64, String)> {
+        // One fabric settled and two examples on a procedural T-shirt at the recipe's spacing.
+        let c = self.section;
+        let probe = ClothParams { examples: 2, materials: 1, ..c.params.clone() };
+        let (v, f) = outline_mesh(Outline::Tshirt, c.garment.size, c.spacing);
+        let mesh = prepare(&v, &f, &c.garment).map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
+        let vertices = mesh.vertex_count();
+        let t = cpu_seconds(libc::RUSAGE_SELF);
+        let garment = Garment::new("proxy", mesh, probe.points, 7);
+        let out = one_thread_pool()?.install(|| generate(&garment, &probe, 8));
+        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
+        let work = (out.settle_vertex_steps + out.example_vertex_steps).max(1) as f64;
+        let per_garment = dt
+            * (out.settle_vertex_steps as f64 * c.params.materials as f64
+                + out.example_vertex_steps as f64 * c.params.examples as f64 / probe.examples as f64)
+            / work;
+        let line = format!(
+            "cloth:                        {:.1} CPU-s per example, {per_garment:.0} CPU-s per garment (a flat procedural T-shirt of {vertices} vertices; layered 3D garments cost several times more, see bench-cloth)",
+            per_garment / c.params.examples.max(1) as f64
+        );
+        Ok((per_garment, line))
     }
 }
 

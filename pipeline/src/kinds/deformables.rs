@@ -5,11 +5,13 @@ use crate::input::recipe::{Deformables, Recipe};
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::objects::prepared_cached;
 use crate::kinds::{JobDone, Simulated};
+use crate::measure::{cpu_seconds, one_thread_pool};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
 use contactforge_shards::{MpmExampleRecord, Record};
 use contactforge_stages::mesh::TriMesh;
 use contactforge_stages::mpm::labels::{self, body, rope_mesh, MpmLabels, MpmParams};
+use contactforge_stages::object::Prepared;
 use contactforge_stages::seed;
 use rand::Rng;
 
@@ -52,6 +54,38 @@ impl Simulated for Bodies<'_> {
         let body = &self.bodies[j];
         let labels = load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
         Ok(records(body, &self.section.params, &labels).iter().map(|r| r.to_record()).collect())
+    }
+    fn plan_examples(&self, items: usize, objects: usize) -> (usize, String) {
+        let d = self.section;
+        let examples = items * d.params.examples;
+        let line = format!(
+            "deformable examples: at most {examples} ({items} bodies: {} objects and {} ropes, {} pushes each, {} particles, {}^3 grid)",
+            d.objects.min(objects),
+            d.ropes,
+            d.params.examples,
+            d.params.particles,
+            d.params.grid
+        );
+        (examples, line)
+    }
+    fn plan_cost(&self, proxy: &Prepared) -> anyhow::Result<(f64, String)> {
+        // One material settled and one push on the proxy, scaled to the recipe's counts.
+        let d = &self.section.params;
+        let probe = MpmParams { examples: 1, materials: 1, ..d.clone() };
+        let t = cpu_seconds(libc::RUSAGE_SELF);
+        let body = body(&proxy.mesh, &probe, 5).map_err(|e| anyhow::anyhow!("deformable proxy: {e}"))?;
+        let out = one_thread_pool()?.install(|| labels::generate(&body, &probe, 6));
+        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
+        let work = (out.settle_particle_steps + out.push_particle_steps).max(1) as f64;
+        let per_body =
+            dt * (out.settle_particle_steps as f64 * d.materials as f64 + out.push_particle_steps as f64 * d.examples as f64) / work;
+        let line = format!(
+            "deformables (MLS-MPM):        {:.1} CPU-s per push example, {per_body:.0} CPU-s per body ({} materials settled, {} pushes)",
+            per_body / d.examples.max(1) as f64,
+            d.materials,
+            d.examples
+        );
+        Ok((per_body, line))
     }
 }
 

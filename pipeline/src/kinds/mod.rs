@@ -17,6 +17,7 @@ use crate::input::recipe::Recipe;
 use crate::input::sources::ObjectSpec;
 use crate::rundir::cache::Cache;
 use contactforge_shards::Record;
+use contactforge_stages::object::Prepared;
 
 /// A simulated kind of item: its items come from one recipe section and are fixed before any
 /// work runs; each item is one cached job; a finished job becomes shard records.
@@ -38,6 +39,11 @@ pub trait Simulated: Sync {
     fn run(&self, j: usize, cache: &Cache) -> anyhow::Result<JobDone>;
     /// The shard records of a finished item, from the cache.
     fn records(&self, j: usize, done: &JobDone, cache: &Cache) -> anyhow::Result<Vec<Record>>;
+    /// `plan`: the most examples `items` items make, and a line saying what they are.
+    fn plan_examples(&self, items: usize, objects: usize) -> (usize, String);
+    /// `plan`: the CPU-seconds one item costs, timed once on the plan's proxy object (its
+    /// prepared mesh), and a line saying what was timed.
+    fn plan_cost(&self, proxy: &Prepared) -> anyhow::Result<(f64, String)>;
 }
 
 /// What a finished simulated item leaves for the shard writer: its cache key and example count.

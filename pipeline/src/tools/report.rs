@@ -215,6 +215,20 @@ fn counted(map: &BTreeMap<String, usize>) -> Vec<(String, f64)> {
 }
 
 fn page(m: &RunManifest, run_dir: &Path, shards: &[PathBuf], st: &Stats, gallery: &str) -> String {
+    let mut h = head(m, run_dir, shards);
+    h += &contents(st);
+    h += &run_status(m);
+    h += &rigid_labels(st);
+    h += &validation(st);
+    h += &simulated(st);
+    h += "<h2>Gallery</h2><p>Front, side and top views: the object cloud coloured by the contact heatmap (grey 0, yellow to red 1), forces as arrows, the hand (or the deformable's target cloud) in light blue.</p><div class=\"gallery\">";
+    h += gallery;
+    h += "</div></body></html>\n";
+    h
+}
+
+/// The page's head, style and the line naming the run.
+fn head(m: &RunManifest, run_dir: &Path, shards: &[PathBuf]) -> String {
     let mut h = String::new();
     let _ = write!(
         h,
@@ -235,7 +249,12 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         n = shards.len(),
         state = if m.complete { "complete" } else { "incomplete (the run is in progress or was stopped)" }
     );
+    h
+}
 
+/// Records per kind, per hand and per object, and the object sizes.
+fn contents(st: &Stats) -> String {
+    let mut h = String::new();
     h += "<h2>Contents</h2><div class=\"charts\">";
     let kinds: Vec<(String, f64)> = st.kinds.iter().map(|(k, n)| (k.to_string(), *n as f64)).collect();
     h += &bars("records per kind", &kinds);
@@ -248,6 +267,12 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
     h += &histogram("object sizes (longest edge)", "m", &st.scales, 16, false);
     h += "</div>";
 
+    h
+}
+
+/// Items per part by status, and the reasons of the failed ones.
+fn run_status(m: &RunManifest) -> String {
+    let mut h = String::new();
     h += "<h2>Run status</h2><table><tr><th>part</th><th>total</th><th>done</th><th>failed</th><th>pending</th></tr>";
     let row = |name: &str, statuses: Vec<&str>| {
         let c = |s: &str| statuses.iter().filter(|x| **x == s).count();
@@ -277,6 +302,12 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         h += &format!("<p>Failures:</p><ul>{}</ul>", failures.join(""));
     }
 
+    h
+}
+
+/// The rigid labels' force, friction, wrench and motion histograms.
+fn rigid_labels(st: &Stats) -> String {
+    let mut h = String::new();
     if !st.normal_force.is_empty() {
         h += "<h2>Rigid labels</h2><div class=\"charts\">";
         h += &histogram("contact normal force", "N", &st.normal_force, 20, false);
@@ -291,6 +322,12 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         let _ = write!(h, "<p>{} of {} contact forces lie inside their friction cone.</p>", st.cone_use.len() - outside, st.cone_use.len());
     }
 
+    h
+}
+
+/// Validated and recovered shares per hand, and the failure reasons.
+fn validation(st: &Stats) -> String {
+    let mut h = String::new();
     h += "<h2>Validation (rigid labels re-derived: force step for the stored wrench, then rapier)</h2>";
     if st.validation.is_empty() {
         h += "<p>No rigid examples to validate.</p>";
@@ -337,6 +374,12 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         h += "</ul>";
     }
 
+    h
+}
+
+/// The deformable and cloth examples' histograms.
+fn simulated(st: &Stats) -> String {
+    let mut h = String::new();
     if !st.mpm_force.is_empty() {
         h += "<h2>3D deformables (MLS-MPM)</h2><div class=\"charts\">";
         h += &histogram("push force |F|", "N", &st.mpm_force, 16, true);
@@ -352,8 +395,5 @@ body{{font-family:system-ui,sans-serif;margin:24px;max-width:1400px;color:#222}}
         let _ = write!(h, "<p>{} of {} drags and folds ended at rest.</p>", st.cloth_at_rest.0, st.cloth_at_rest.1);
     }
 
-    h += "<h2>Gallery</h2><p>Front, side and top views: the object cloud coloured by the contact heatmap (grey 0, yellow to red 1), forces as arrows, the hand (or the deformable's target cloud) in light blue.</p><div class=\"gallery\">";
-    h += gallery;
-    h += "</div></body></html>\n";
     h
 }

@@ -22,7 +22,7 @@ impl Plane {
         Plane { normal: [0.0, 1.0, 0.0], offset: height }
     }
 
-    pub fn unit_normal(&self) -> V3 {
+    pub(crate) fn unit_normal(&self) -> V3 {
         V3::from(self.normal).normalize()
     }
 }

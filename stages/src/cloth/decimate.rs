@@ -146,7 +146,7 @@ impl State {
 /// `min_edge` × the mean edge length (slivers make tiny, stiff, light elements that contacts
 /// throw around). Returns the new vertices and triangles; the input must be a manifold,
 /// consistently oriented mesh.
-pub fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, min_edge: f64) -> (Vec<V3>, Vec<[u32; 3]>) {
+pub(crate) fn decimate(vertices: &[V3], triangles: &[[u32; 3]], max_vertices: usize, min_edge: f64) -> (Vec<V3>, Vec<[u32; 3]>) {
     let n = vertices.len();
     let mut state = State {
         x: vertices.to_vec(),

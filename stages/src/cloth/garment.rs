@@ -27,7 +27,7 @@ impl Outline {
     }
 
     /// The outline as a counter-clockwise polygon in a unit-height frame (x across, z along).
-    pub fn polygon(&self) -> Vec<[f64; 2]> {
+    pub(crate) fn polygon(&self) -> Vec<[f64; 2]> {
         match self {
             Outline::Rectangle => vec![[-0.6, -0.4], [0.6, -0.4], [0.6, 0.4], [-0.6, 0.4]],
             // Hem at z = -0.5, shoulders at z = 0.3, sleeves out to |x| = 0.75, a neck opening.

@@ -154,7 +154,7 @@ impl Garment {
         Garment { name: name.to_string(), size: (hi.x - lo.x).max(hi.z - lo.z), mesh, cloud, keypoints }
     }
 
-    pub fn cloud_at(&self, x: &[V3]) -> Vec<V3> {
+    pub(crate) fn cloud_at(&self, x: &[V3]) -> Vec<V3> {
         self.cloud
             .iter()
             .map(|p| {
@@ -277,7 +277,7 @@ fn rms_speed(sim: &ClothSim) -> f64 {
 /// Why a cloth example could not be made: the simulation stopped early, in this phase.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{phase}: {source}")]
-pub struct ClothError {
+pub(crate) struct ClothError {
     /// `settling`, `<motion> example <i>` or `<motion> example <i> after release`.
     pub phase: String,
     pub source: Unstable,

@@ -70,7 +70,7 @@ impl ClothMesh {
         self.rest.len()
     }
 
-    pub fn rest_area(&self, t: usize) -> f64 {
+    pub(crate) fn rest_area(&self, t: usize) -> f64 {
         let [a, b, c] = self.triangles[t].map(|v| self.rest[v as usize]);
         0.5 * (b - a).cross(&(c - a)).norm()
     }
@@ -80,7 +80,7 @@ impl ClothMesh {
     }
 
     /// Lumped vertex areas: a third of each incident triangle.
-    pub fn vertex_areas(&self) -> Vec<f64> {
+    pub(crate) fn vertex_areas(&self) -> Vec<f64> {
         let mut areas = vec![0.0; self.rest.len()];
         for (t, tri) in self.triangles.iter().enumerate() {
             let a = self.rest_area(t) / 3.0;
@@ -92,7 +92,7 @@ impl ClothMesh {
     }
 
     /// Interior edges as bending stencils `[edge a, edge b, opposite in face 0, opposite in face 1]`.
-    pub fn bending_stencils(&self) -> Vec<[u32; 4]> {
+    pub(crate) fn bending_stencils(&self) -> Vec<[u32; 4]> {
         self.edges
             .iter()
             .filter(|e| !e.is_boundary())
@@ -103,7 +103,7 @@ impl ClothMesh {
             .collect()
     }
 
-    pub fn boundary_vertices(&self) -> Vec<bool> {
+    pub(crate) fn boundary_vertices(&self) -> Vec<bool> {
         let mut on = vec![false; self.rest.len()];
         for e in self.edges.iter().filter(|e| e.is_boundary()) {
             on[e.v[0] as usize] = true;
@@ -112,7 +112,7 @@ impl ClothMesh {
         on
     }
 
-    pub fn mean_edge_length(&self) -> f64 {
+    pub(crate) fn mean_edge_length(&self) -> f64 {
         let sum: f64 = self.edges.iter().map(|e| (self.rest[e.v[1] as usize] - self.rest[e.v[0] as usize]).norm()).sum();
         sum / self.edges.len().max(1) as f64
     }
@@ -120,7 +120,7 @@ impl ClothMesh {
 
 /// The largest connected piece (by triangle count; ties to the piece holding the lowest
 /// triangle index), as vertices and triangles re-indexed from zero.
-pub fn largest_component(vertices: &[V3], triangles: &[[u32; 3]]) -> (Vec<V3>, Vec<[u32; 3]>) {
+pub(crate) fn largest_component(vertices: &[V3], triangles: &[[u32; 3]]) -> (Vec<V3>, Vec<[u32; 3]>) {
     let mut parent: Vec<usize> = (0..vertices.len()).collect();
     fn find(p: &mut [usize], mut x: usize) -> usize {
         while p[x] != x {
@@ -153,7 +153,7 @@ pub fn largest_component(vertices: &[V3], triangles: &[[u32; 3]]) -> (Vec<V3>, V
 
 /// Gives each extra fan at a pinched vertex (fans of triangles touching only at that vertex) its
 /// own copy of the vertex. Geometry is unchanged; returns how many copies were made.
-pub fn split_pinched_vertices(vertices: &mut Vec<V3>, triangles: &mut [[u32; 3]]) -> usize {
+pub(crate) fn split_pinched_vertices(vertices: &mut Vec<V3>, triangles: &mut [[u32; 3]]) -> usize {
     let mut incident: Vec<Vec<usize>> = vec![Vec::new(); vertices.len()];
     for (t, tri) in triangles.iter().enumerate() {
         for &v in tri {

@@ -12,7 +12,7 @@
 //! parallel one level up), so a seed gives the same bytes on any number of threads.
 
 pub mod collision;
-pub mod decimate;
+pub(crate) mod decimate;
 pub mod garment;
 pub mod labels;
 pub mod mesh;
@@ -23,5 +23,5 @@ pub type V3 = nalgebra::Vector3<f64>;
 
 pub use collision::Plane;
 pub use mesh::{ClothMesh, ClothMeshError};
-pub use sim::{ClothSim, Settings, StepStats, Unstable};
+pub use sim::{ClothSim, Settings, Unstable};
 pub use solver::Fabric;

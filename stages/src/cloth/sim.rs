@@ -66,7 +66,7 @@ pub enum Unstable {
 pub struct StepStats {
     pub iterations: usize,
     pub converged: bool,
-    pub ground_contacts: usize,
+    pub(crate) ground_contacts: usize,
     pub self_contacts: usize,
 }
 
@@ -119,10 +119,6 @@ impl ClothSim {
         &self.mass
     }
 
-    pub fn factor_nonzeros(&self) -> usize {
-        self.system.factor_nonzeros()
-    }
-
     /// Attaches vertices to targets (replacing any earlier attachments); an empty list releases
     /// the cloth. The factorization is redone only when the set of vertices changes.
     pub fn attach(&mut self, attachments: &[(usize, V3)]) {
@@ -151,10 +147,6 @@ impl ClothSim {
 
     pub fn max_speed(&self) -> f64 {
         self.v.iter().map(|v| v.norm()).fold(0.0, f64::max)
-    }
-
-    pub fn elastic_energy(&self) -> f64 {
-        self.system.elastic_energy(&self.x)
     }
 
     pub fn step(&mut self) -> Result<StepStats, Unstable> {

@@ -91,7 +91,7 @@ fn cotangent(p: V3, q: V3, r: V3) -> f64 {
 
 /// The matrix of one step length and one fabric over one mesh, its factorization for the current
 /// set of attached vertices, and the local step.
-pub struct PdSystem {
+pub(crate) struct PdSystem {
     n: usize,
     stretch: Vec<StretchElement>,
     bend: Vec<BendElement>,
@@ -161,21 +161,12 @@ impl PdSystem {
         system
     }
 
-    pub fn vertex_count(&self) -> usize {
-        self.n
-    }
-
     pub fn pinned(&self) -> &[bool] {
         &self.pinned
     }
 
-    /// Number of stored nonzeros of the Cholesky factor (a cost figure for benches).
-    pub fn factor_nonzeros(&self) -> usize {
-        self.symbolic.len_val()
-    }
-
     /// Changes which vertices are attached; refactors only when the set changes.
-    pub fn set_pinned(&mut self, pinned: &[bool]) {
+    pub(crate) fn set_pinned(&mut self, pinned: &[bool]) {
         assert_eq!(pinned.len(), self.n);
         if pinned != self.pinned.as_slice() {
             self.pinned = pinned.to_vec();
@@ -211,7 +202,7 @@ impl PdSystem {
 
     /// Right-hand side terms that do not change within a step: inertia `M/dt² · y` and, for free
     /// vertices, minus the coupling to the attached vertices at their targets `x`.
-    pub fn constant_rhs(&self, predicted: &[V3], x: &[V3]) -> Vec<V3> {
+    pub(crate) fn constant_rhs(&self, predicted: &[V3], x: &[V3]) -> Vec<V3> {
         let mut rhs: Vec<V3> = predicted.iter().zip(&self.inertia).map(|(y, m)| y * *m).collect();
         for j in 0..self.n {
             for k in self.col_ptr[j]..self.col_ptr[j + 1] {
@@ -232,7 +223,7 @@ impl PdSystem {
     }
 
     /// One local-global iteration from `x` in place.
-    pub fn iterate(&mut self, constant: &[V3], x: &mut [V3]) {
+    pub(crate) fn iterate(&mut self, constant: &[V3], x: &mut [V3]) {
         let mut rhs = Mat::<f64>::zeros(self.n, 3);
         let mut add = |i: u32, p: V3| {
             let i = i as usize;
@@ -282,24 +273,6 @@ impl PdSystem {
         for (i, xi) in x.iter_mut().enumerate() {
             *xi = V3::new(rhs[(i, 0)], rhs[(i, 1)], rhs[(i, 2)]);
         }
-    }
-
-    /// Elastic energy (stretch + bend) of a configuration, for tests and convergence figures.
-    pub fn elastic_energy(&self, x: &[V3]) -> f64 {
-        let mut e = 0.0;
-        for s in &self.stretch {
-            let xs = s.v.map(|i| x[i as usize]);
-            let col = |j: usize| xs[0] * s.coeff[j][0] + xs[1] * s.coeff[j][1] + xs[2] * s.coeff[j][2];
-            let (c0, c1) = (col(0), col(1));
-            let (r0, r1) = nearest_rotation(c0, c1);
-            e += 0.5 * s.weight * ((c0 - r0).norm_squared() + (c1 - r1).norm_squared());
-        }
-        for b in &self.bend {
-            let sum: V3 = (0..4).map(|k| x[b.v[k] as usize] * b.w[k]).sum();
-            let proj = if b.rest_norm > 1e-12 && sum.norm() > 1e-12 { sum * (b.rest_norm / sum.norm()) } else { V3::zeros() };
-            e += 0.5 * b.weight * (sum - proj).norm_squared();
-        }
-        e
     }
 }
 

@@ -66,7 +66,7 @@ pub fn penetrates(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], lin
 
 /// [`object_depth`] when it is at most `stop`; otherwise some depth above `stop` (the first
 /// found): a judge against a tolerance gets the exact value of what it accepts, cheaply.
-pub fn depth_up_to(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize], stop: f64) -> f64 {
+pub(crate) fn depth_up_to(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize], stop: f64) -> f64 {
     let mut deepest: f64 = 0.0;
     for &l in links {
         for solid in hand.exact.solids_of(l) {

@@ -6,7 +6,7 @@ use rand::Rng;
 
 /// A force with normal component `f_n` ~ U[lo, hi] along `normal` (into the object) and a
 /// tangential part uniform over the friction disk |f_t| <= mu f_n.
-pub fn sample_in_cone(normal: &Vector3<f64>, mu: f64, range: [f64; 2], rng: &mut impl Rng) -> Vector3<f64> {
+pub(crate) fn sample_in_cone(normal: &Vector3<f64>, mu: f64, range: [f64; 2], rng: &mut impl Rng) -> Vector3<f64> {
     let n = normal.normalize();
     let f_n = rng.random_range(range[0]..=range[1]);
     let (t1, t2) = tangent_basis(&n);
@@ -16,7 +16,7 @@ pub fn sample_in_cone(normal: &Vector3<f64>, mu: f64, range: [f64; 2], rng: &mut
 }
 
 /// Two unit vectors completing `n` to an orthonormal basis.
-pub fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+pub(crate) fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     let helper = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
     let t1 = n.cross(&helper).normalize();
     (t1, n.cross(&t1))
@@ -31,7 +31,7 @@ pub fn in_cone(f: &Vector3<f64>, normal: &Vector3<f64>, mu: f64) -> bool {
 }
 
 /// Grasp map of one contact: the wrench [f; (p - c) x f] about the centre of mass `c`.
-pub fn contact_wrench(p: &Point3<f64>, f: &Vector3<f64>, com: &Point3<f64>) -> Vector6<f64> {
+pub(crate) fn contact_wrench(p: &Point3<f64>, f: &Vector3<f64>, com: &Point3<f64>) -> Vector6<f64> {
     let tau = (p - com).cross(f);
     Vector6::new(f.x, f.y, f.z, tau.x, tau.y, tau.z)
 }

@@ -21,7 +21,7 @@ impl Ord for Entry {
 }
 
 /// Geodesic distances from `source` to every point (infinite where the graph is disconnected).
-pub fn geodesic(graph: &[Vec<(u32, f64)>], source: usize) -> Vec<f64> {
+pub(crate) fn geodesic(graph: &[Vec<(u32, f64)>], source: usize) -> Vec<f64> {
     let mut dist = vec![f64::INFINITY; graph.len()];
     let mut heap = BinaryHeap::new();
     dist[source] = 0.0;
@@ -42,7 +42,7 @@ pub fn geodesic(graph: &[Vec<(u32, f64)>], source: usize) -> Vec<f64> {
 }
 
 /// Per-contact Gaussian weights exp(-g^2 / 2 sigma^2), one row per contact.
-pub fn contact_weights(graph: &[Vec<(u32, f64)>], contacts: &[usize], sigma: f64) -> Vec<Vec<f32>> {
+pub(crate) fn contact_weights(graph: &[Vec<(u32, f64)>], contacts: &[usize], sigma: f64) -> Vec<Vec<f32>> {
     contacts.iter().map(|&c| geodesic(graph, c).iter().map(|g| (-(g * g) / (2.0 * sigma * sigma)).exp() as f32).collect()).collect()
 }
 

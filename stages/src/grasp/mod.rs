@@ -138,7 +138,7 @@ pub struct Grasp {
     pub translation: [f64; 3],
     pub rotation: [f64; 3],
     /// The region mask is all ones (else only the regions holding contacts).
-    pub all_regions: bool,
+    pub(crate) all_regions: bool,
     /// Articulated objects: the wrench projected on the joint, and what it does there. Then
     /// `translation`/`rotation` are the moving part's motion (p' = R p + t), not the object's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -220,24 +220,37 @@ pub struct ContactCounts {
     weights: Vec<(usize, f64)>,
 }
 
+/// A contact-count table that cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ContactCountsError {
+    #[error("contact count `{0}` is not a whole number")]
+    NotACount(String),
+    #[error("a contact count must be at least 1")]
+    Zero,
+    #[error("weight of {count} contacts must be a finite number >= 0 (got {weight})")]
+    BadWeight { count: usize, weight: f64 },
+    #[error("give at least one contact count a positive weight")]
+    NoWeight,
+}
+
 impl TryFrom<BTreeMap<String, f64>> for ContactCounts {
-    type Error = String;
-    fn try_from(table: BTreeMap<String, f64>) -> Result<Self, String> {
+    type Error = ContactCountsError;
+    fn try_from(table: BTreeMap<String, f64>) -> Result<Self, ContactCountsError> {
         let mut weights = Vec::new();
         for (key, w) in table {
-            let count: usize = key.trim().parse().map_err(|_| format!("contact count `{key}` is not a whole number"))?;
+            let count: usize = key.trim().parse().map_err(|_| ContactCountsError::NotACount(key.clone()))?;
             if count == 0 {
-                return Err("a contact count must be at least 1".into());
+                return Err(ContactCountsError::Zero);
             }
             if !(w.is_finite() && w >= 0.0) {
-                return Err(format!("weight of {count} contacts must be a finite number >= 0 (got {w})"));
+                return Err(ContactCountsError::BadWeight { count, weight: w });
             }
             if w > 0.0 {
                 weights.push((count, w));
             }
         }
         if weights.is_empty() {
-            return Err("give at least one contact count a positive weight".into());
+            return Err(ContactCountsError::NoWeight);
         }
         weights.sort_by_key(|w| w.0);
         Ok(ContactCounts { weights })
@@ -257,7 +270,7 @@ impl ContactCounts {
     }
 
     /// `(count, weight share)` per count, ascending.
-    pub fn shares(&self) -> Vec<(usize, f64)> {
+    pub(crate) fn shares(&self) -> Vec<(usize, f64)> {
         let total: f64 = self.weights.iter().map(|w| w.1).sum();
         self.weights.iter().map(|&(k, w)| (k, w / total)).collect()
     }
@@ -290,11 +303,11 @@ pub struct Stats {
     /// Accepted examples whose contacts are force closure.
     #[serde(default)]
     pub force_closure: u64,
-    pub palm_collision: u64,
-    pub finger_penetration: u64,
-    pub idle_finger_penetration: u64,
+    pub(crate) palm_collision: u64,
+    pub(crate) finger_penetration: u64,
+    pub(crate) idle_finger_penetration: u64,
     pub self_collision: u64,
-    pub too_few_contacts: u64,
+    pub(crate) too_few_contacts: u64,
     /// Accepted examples per contact count: `contacts[k]` have `k` contacts. (A list, not a
     /// map: run logs flatten these stats, and serde cannot read integer map keys back there.)
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -323,7 +336,7 @@ impl Stats {
     }
 
     /// Counts `n` more accepted examples with `k` contacts.
-    pub fn count_contacts(&mut self, k: usize, n: u64) {
+    pub(crate) fn count_contacts(&mut self, k: usize, n: u64) {
         if self.contacts.len() <= k {
             self.contacts.resize(k + 1, 0);
         }

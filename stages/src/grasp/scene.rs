@@ -37,7 +37,7 @@ pub struct Scene {
     /// For each cloud point, its neighbours and the distances to them.
     pub graph: Vec<Vec<(u32, f64)>>,
     /// Articulated objects: the cloud points fingers may touch (those on the moving part).
-    pub contactable: Option<Vec<usize>>,
+    pub(crate) contactable: Option<Vec<usize>>,
     /// Articulated objects: the joint and the inertia it sees.
     pub joint: Option<(Joint, f64)>,
 }
@@ -83,7 +83,7 @@ impl Scene {
 
     /// Make this an articulated scene: only points with `part_ids[i] == 1` can be touched, and
     /// labels are projected on `joint` (which sees `inertia`).
-    pub fn with_joint(mut self, part_ids: &[u8], joint: Joint, inertia: f64) -> Result<Scene, SceneError> {
+    pub(crate) fn with_joint(mut self, part_ids: &[u8], joint: Joint, inertia: f64) -> Result<Scene, SceneError> {
         let ids: Vec<usize> = (0..part_ids.len()).filter(|&i| part_ids[i] == 1).collect();
         if ids.is_empty() {
             return Err(SceneError::NoPartPoints);
@@ -98,12 +98,12 @@ impl Scene {
         super::CloudView { points: &self.points, regions: &self.regions, graph: &self.graph, extent: self.extent, moving: None }
     }
 
-    pub fn can_touch(&self, i: usize) -> bool {
+    pub(crate) fn can_touch(&self, i: usize) -> bool {
         self.contactable.as_ref().is_none_or(|ids| ids.binary_search(&i).is_ok())
     }
 
     /// The surface's bounding box (object frame).
-    pub fn aabb(&self) -> parry3d::bounding_volume::Aabb {
+    pub(crate) fn aabb(&self) -> parry3d::bounding_volume::Aabb {
         self.surface.local_aabb()
     }
 
@@ -121,12 +121,15 @@ impl Scene {
 
     /// The object's triangles whose bounding boxes meet `aabb` (object frame), as parry
     /// triangles with outward winding.
-    pub fn triangles_in<'a>(&'a self, aabb: &'a parry3d::bounding_volume::Aabb) -> impl Iterator<Item = parry3d::shape::Triangle> + 'a {
+    pub(crate) fn triangles_in<'a>(
+        &'a self,
+        aabb: &'a parry3d::bounding_volume::Aabb,
+    ) -> impl Iterator<Item = parry3d::shape::Triangle> + 'a {
         self.surface.bvh().intersect_aabb(aabb).map(|i| self.surface.triangle(i))
     }
 
     /// Where a ray from surface point `p` going into the object along `inward` leaves it.
-    pub fn exit_point(&self, p: &Point3<f64>, inward: &Vector3<f64>) -> Option<Point3<f64>> {
+    pub(crate) fn exit_point(&self, p: &Point3<f64>, inward: &Vector3<f64>) -> Option<Point3<f64>> {
         let d = inward.normalize();
         let start = p + d * 1e-6;
         let ray = Ray::new(PVec::new(start.x as f32, start.y as f32, start.z as f32), PVec::new(d.x as f32, d.y as f32, d.z as f32));
@@ -135,7 +138,7 @@ impl Scene {
     }
 
     /// Signed distance and the nearest surface point.
-    pub fn closest(&self, p: &Point3<f64>) -> (f64, Point3<f64>) {
+    pub(crate) fn closest(&self, p: &Point3<f64>) -> (f64, Point3<f64>) {
         let q = PVec::new(p.x as f32, p.y as f32, p.z as f32);
         let proj = self.surface.project_local_point(q, false);
         let c = Point3::new(proj.point.x as f64, proj.point.y as f64, proj.point.z as f64);
@@ -158,7 +161,7 @@ impl Scene {
     }
 
     /// The cloud point nearest to `p` within the grid cell size, if any.
-    pub fn nearest_point(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
+    pub(crate) fn nearest_point(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
         self.grid.nearest(&self.points, p)
     }
 }

@@ -88,7 +88,7 @@ const NEVER_GAP: f64 = 0.005;
 /// query, or a hull's face planes (inside a convex polyhedron the distance to its boundary is
 /// the smallest distance to a face plane; parry's GJK on large hulls misjudges it).
 #[derive(Clone)]
-pub enum Inside {
+pub(crate) enum Inside {
     Planes(Vec<(Vector3<f64>, f64)>),
     Shape(SharedShape),
 }
@@ -101,7 +101,7 @@ impl Inside {
 
     /// [`depth`](Self::depth), trying the face plane `hint` first and leaving in it the plane a
     /// point was found outside of: neighbouring points of a run are mostly outside the same one.
-    pub fn depth_from(&self, q: &nalgebra::Point3<f64>, hint: &mut usize) -> (f64, nalgebra::Point3<f64>) {
+    pub(crate) fn depth_from(&self, q: &nalgebra::Point3<f64>, hint: &mut usize) -> (f64, nalgebra::Point3<f64>) {
         match self {
             Inside::Planes(planes) => {
                 if let Some((n, off)) = planes.get(*hint) {
@@ -138,7 +138,7 @@ impl Inside {
 }
 
 /// One element as the hand-object judge sees it.
-pub struct Solid3<'a> {
+pub(crate) struct Solid3<'a> {
     /// Shape frame in the link frame.
     pub local: Isometry3<f64>,
     /// The convex shape (primitive or hull): bounds and support points.
@@ -155,7 +155,7 @@ pub struct Solid3<'a> {
 
 /// A run of probes (`start..end` in the probe list) inside a sphere (shape frame).
 #[derive(Clone, Debug)]
-pub struct ProbeCell {
+pub(crate) struct ProbeCell {
     pub centre: PVec,
     pub radius: f32,
     pub start: usize,
@@ -351,7 +351,7 @@ impl Clone for LinkCollision {
     }
 }
 
-pub fn to_pose(iso: &Isometry3<f64>) -> Pose {
+pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.quaternion();
     Pose::from_parts(
@@ -360,11 +360,20 @@ pub fn to_pose(iso: &Isometry3<f64>) -> Pose {
     )
 }
 
-/// The parry shape of a solid, its frame relative to the element frame, and a bounding radius.
-fn shape_of(solid: &Solid) -> Result<(SharedShape, Isometry3<f64>, f64), String> {
+/// A collision element that cannot be an exact shape.
+#[derive(Debug, thiserror::Error)]
+pub enum CollisionError {
+    /// A mesh element whose points span no volume.
+    #[error("collision element {element} of link `{link}`: its mesh has no 3D convex hull (flat or degenerate)")]
+    NoHull { element: usize, link: String },
+}
+
+/// The parry shape of a solid, the frame it sits in (the solid's frame to the shape's) and the
+/// radius of a sphere about the solid's origin holding it; `None` for a mesh without a hull.
+fn shape_of(solid: &Solid) -> Option<(SharedShape, Isometry3<f64>, f64)> {
     let y_to_z =
         Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2));
-    Ok(match solid {
+    Some(match solid {
         Solid::Box(s) => (
             SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
             Isometry3::identity(),
@@ -379,7 +388,7 @@ fn shape_of(solid: &Solid) -> Result<(SharedShape, Isometry3<f64>, f64), String>
         }
         Solid::Mesh { vertices: v, .. } => {
             let pts: Vec<PVec> = v.iter().map(|p| PVec::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
-            let shape = SharedShape::convex_hull(&pts).ok_or_else(|| "mesh has no 3D convex hull (flat or degenerate)".to_string())?;
+            let shape = SharedShape::convex_hull(&pts)?;
             let bound = v.iter().map(|p| Vector3::from(*p).norm()).fold(0.0, f64::max);
             (shape, Isometry3::identity(), bound)
         }
@@ -411,12 +420,12 @@ fn solid_mesh(solid: &Solid) -> Option<SharedShape> {
 impl LinkCollision {
     /// Builds the exact shapes and the allowed-collision matrix. `rest` is the rest pose;
     /// `seed_value` draws the random configurations of the matrix.
-    pub fn new(kin: &Kinematics, elements: Vec<Element>, rest: &[f64], seed_value: u64) -> Result<LinkCollision, String> {
+    pub fn new(kin: &Kinematics, elements: Vec<Element>, rest: &[f64], seed_value: u64) -> Result<LinkCollision, CollisionError> {
         let mut placed = Vec::new();
         let mut by_link = vec![Vec::new(); kin.links.len()];
         for (i, e) in elements.iter().enumerate() {
             let (shape, frame, bound) =
-                shape_of(&e.solid).map_err(|why| format!("collision element {i} of link `{}`: {why}", kin.links[e.link].name))?;
+                shape_of(&e.solid).ok_or_else(|| CollisionError::NoHull { element: i, link: kin.links[e.link].name.clone() })?;
             by_link[e.link].push(placed.len());
             let to_shape = frame.inverse();
             let mut probes: Vec<PVec> = e
@@ -524,14 +533,8 @@ impl LinkCollision {
         self.allowed.sort_by_key(|&(a, b, _)| (a, b));
     }
 
-    /// The exact shapes of `link`, each with its frame in the link frame (convex: the
-    /// primitive or a mesh's hull).
-    pub fn shapes_of(&self, link: usize) -> impl Iterator<Item = (Isometry3<f64>, &SharedShape)> + '_ {
-        self.by_link[link].iter().map(|&i| (self.placed[i].local, &self.placed[i].shape))
-    }
-
     /// What the object is judged against, per element of `link`: see [`Solid3`].
-    pub fn solids_of(&self, link: usize) -> impl Iterator<Item = Solid3<'_>> + '_ {
+    pub(crate) fn solids_of(&self, link: usize) -> impl Iterator<Item = Solid3<'_>> + '_ {
         self.by_link[link].iter().map(|&i| {
             let p = &self.placed[i];
             Solid3 { local: p.local, hull: &p.shape, inside: &p.inside, surface: &p.surface, probes: &p.probes, cells: &p.cells }
@@ -633,14 +636,14 @@ impl LinkCollision {
     }
 
     /// Does a checked pair (with a link in `moving`, if given) overlap by more than `tol`?
-    pub fn collides(&self, poses: &[Isometry3<f64>], moving: Option<&[bool]>, tol: f64) -> bool {
+    pub(crate) fn collides(&self, poses: &[Isometry3<f64>], moving: Option<&[bool]>, tol: f64) -> bool {
         let boxes = self.boxes();
         self.checked.iter().any(|&(a, b)| moving.is_none_or(|m| m[a] || m[b]) && self.pair_depth_above(poses, &boxes, a, b, tol) > tol)
     }
 
     /// Link pairs that overlap at `poses` by more than `tol`, allowed ones included except the
     /// adjacent: what `contactforge hand` warns about at rest.
-    pub fn overlapping_non_adjacent(&self, poses: &[Isometry3<f64>], tol: f64) -> Vec<(usize, usize, f64)> {
+    pub(crate) fn overlapping_non_adjacent(&self, poses: &[Isometry3<f64>], tol: f64) -> Vec<(usize, usize, f64)> {
         let mut out = Vec::new();
         let pairs = self.checked.iter().copied().chain(self.allowed.iter().filter(|p| p.2 != Allowed::Adjacent).map(|p| (p.0, p.1)));
         for (a, b) in pairs {

@@ -8,7 +8,7 @@ use crate::mesh::TriMesh;
 use nalgebra::Point3;
 
 /// Loads a mesh file the URDF names (the caller owns file access); the error is one line.
-pub type MeshLoader<'a> = dyn FnMut(&str) -> Result<TriMesh, String> + 'a;
+pub(crate) type MeshLoader<'a> = dyn FnMut(&str) -> Result<TriMesh, String> + 'a;
 
 /// Why a link's geometry cannot be built.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]

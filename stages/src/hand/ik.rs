@@ -65,7 +65,7 @@ pub fn solve(
 
 /// Like [`solve`], but the palm may also translate by up to `shift_limit` (m): low-DOF hands
 /// (a parallel gripper moves its tips along a line) then reach points their fingers alone miss.
-pub fn solve_with_shift(
+pub(crate) fn solve_with_shift(
     hand: &HandModel,
     vars: &[usize],
     targets: &[Target],

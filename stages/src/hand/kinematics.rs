@@ -33,7 +33,14 @@ impl Kinematics {
     }
 
     /// Add d(point)/dq into rows `row..row+3` of `jac`.
-    pub fn add_point_jacobian(&self, poses: &[Isometry3<f64>], link: usize, point: &Point3<f64>, jac: &mut DMatrix<f64>, row: usize) {
+    pub(crate) fn add_point_jacobian(
+        &self,
+        poses: &[Isometry3<f64>],
+        link: usize,
+        point: &Point3<f64>,
+        jac: &mut DMatrix<f64>,
+        row: usize,
+    ) {
         let mut l = link;
         while let Some(j) = self.links[l].parent_joint {
             let joint = &self.joints[j];

@@ -11,10 +11,11 @@ pub mod shapes;
 pub mod spec;
 
 use crate::mesh::{TriMesh, Vec3};
+use crate::params::ParamError;
 use crate::regions::kmeans;
 use crate::seed;
 use crate::surface::{self, CloudParams, PointCloud};
-use model::Kinematics;
+use model::{Kinematics, ModelError};
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use rand::Rng;
 use spec::HandSpec;
@@ -28,7 +29,7 @@ pub struct LinkMesh {
 
 /// One URDF collision element as an exact solid, with its `<origin>` in the link frame.
 #[derive(Clone, Debug)]
-pub struct LinkSolid {
+pub(crate) struct LinkSolid {
     pub link: String,
     pub origin: Isometry3<f64>,
     pub solid: collision::Solid,
@@ -39,7 +40,7 @@ pub struct HandGeometry {
     pub visual: Vec<LinkMesh>,
     pub collision: Vec<LinkMesh>,
     /// The collision elements again, exactly: what penetration and self-collision are judged on.
-    pub solids: Vec<LinkSolid>,
+    pub(crate) solids: Vec<LinkSolid>,
 }
 
 #[derive(Clone, Debug)]
@@ -53,7 +54,7 @@ pub struct Tip {
 
 /// Collision samples of one link inside a small sphere (link frame).
 #[derive(Clone, Debug)]
-pub struct SampleCell {
+pub(crate) struct SampleCell {
     pub centre: Point3<f64>,
     pub radius: f64,
     pub points: Vec<Point3<f64>>,
@@ -108,20 +109,20 @@ pub struct HandModel {
     pub approach: Unit<Vector3<f64>>,
     pub tips: Vec<Tip>,
     pub backoff: [f64; 2],
-    pub palm_sampling: spec::PalmSampling,
+    pub(crate) palm_sampling: spec::PalmSampling,
     pub rest: Vec<f64>,
     /// Collision samples per link, link frame.
     pub link_points: Vec<Vec<Point3<f64>>>,
     /// A sphere around each link's samples (centre in the link frame, radius), so whole links
     /// far from the object skip their point checks.
-    pub link_bounds: Vec<Option<(Point3<f64>, f64)>>,
+    pub(crate) link_bounds: Vec<Option<(Point3<f64>, f64)>>,
     /// The same samples grouped into small cells per link, so a cell clear of the object is
     /// passed over with one distance query.
-    pub link_cells: Vec<Vec<SampleCell>>,
+    pub(crate) link_cells: Vec<Vec<SampleCell>>,
     pub spheres: Vec<Sphere>,
     /// Sphere pairs checked for self-collision: links of different finger groups that do not
     /// already overlap at rest.
-    pub sphere_pairs: Vec<(usize, usize)>,
+    pub(crate) sphere_pairs: Vec<(usize, usize)>,
     pub groups: Vec<Group>,
     /// Exact link geometry and the allowed-collision matrix: the judge of self-collision.
     pub exact: collision::LinkCollision,
@@ -136,117 +137,55 @@ pub struct HandModel {
 /// (m): the same 1 mm the hand-object penetration check allows.
 pub const SELF_COLLISION_TOLERANCE: f64 = 1e-3;
 
+/// A hand config and URDF that cannot make a hand model; each case says what and where.
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct HandError(pub String);
+pub enum HandError {
+    /// A config value that does not fit the URDF or cannot be used: its key and why.
+    #[error(transparent)]
+    Config(#[from] ParamError),
+    /// The URDF is not a kinematic tree this model supports.
+    #[error(transparent)]
+    Urdf(#[from] ModelError),
+    /// A collision element has no exact shape.
+    #[error(transparent)]
+    Collision(#[from] collision::CollisionError),
+    /// Geometry is attached to a link the kinematic tree does not have.
+    #[error("geometry for unknown link `{0}`")]
+    UnknownLink(String),
+    /// Neither visual nor collision geometry: nothing to sample a cloud or collisions from.
+    #[error("the hand has no visual or collision geometry")]
+    NoGeometry,
+}
+
+/// The per-link collision samples and what is derived from them (bounds, cells, spheres).
+struct LinkSamples {
+    points: Vec<Vec<Point3<f64>>>,
+    bounds: Vec<Option<(Point3<f64>, f64)>>,
+    cells: Vec<Vec<SampleCell>>,
+    spheres: Vec<Sphere>,
+}
 
 impl HandModel {
-    pub fn build(spec: &HandSpec, mut robot: urdf_rs::Robot, geometry: &HandGeometry, seed_value: u64) -> Result<HandModel, HandError> {
-        spec.check().map_err(|e| HandError(e.to_string()))?;
-        for c in &spec.couplings {
-            let joint = robot
-                .joints
-                .iter_mut()
-                .find(|j| j.name == c.joint)
-                .ok_or_else(|| HandError(format!("at `couplings`: joint `{}` is not in the URDF", c.joint)))?;
-            joint.mimic = Some(urdf_rs::Mimic { joint: c.follows.clone(), multiplier: Some(c.multiplier), offset: Some(c.offset) });
-        }
-        let kin = Kinematics::from_urdf(&robot).map_err(|e| HandError(e.0))?;
-        let link = |name: &str, key: &str| kin.link(name).ok_or_else(|| HandError(format!("at `{key}`: link `{name}` is not in the URDF")));
-        let palm = link(&spec.palm_link, "palm_link")?;
+    /// The hand model of a checked config on its URDF and loaded geometry. Everything random
+    /// about the hand (probes, collision samples, spheres, the allowed-collision matrix, the
+    /// rest cloud) derives from `seed_value`.
+    pub fn build(spec: &HandSpec, robot: urdf_rs::Robot, geometry: &HandGeometry, seed_value: u64) -> Result<HandModel, HandError> {
+        spec.check()?;
+        let kin = Kinematics::from_urdf(&with_couplings(spec, robot)?)?;
+        let palm = find_link(&kin, &spec.palm_link, "palm_link")?;
         if !kin.variables_of(palm).is_empty() {
-            return Err(HandError(format!(
-                "at `palm_link`: link `{}` moves with the joints; the palm must be fixed to the URDF root",
-                spec.palm_link
-            )));
+            return Err(ParamError::new(
+                "palm_link",
+                format!("link `{}` moves with the joints; the palm must be fixed to the URDF root", spec.palm_link),
+            )
+            .into());
         }
-        let tips = spec
-            .fingertips
-            .iter()
-            .enumerate()
-            .map(|(i, t)| {
-                let pad = match t.normal {
-                    Some(n) => Some((
-                        Unit::try_new(Vector3::from(n), 1e-9)
-                            .ok_or_else(|| HandError(format!("at `fingertips[{i}].normal`: must be a non-zero direction")))?,
-                        t.normal_cone_deg.to_radians().cos(),
-                    )),
-                    None => None,
-                };
-                Ok(Tip { link: link(&t.link, &format!("fingertips[{i}].link"))?, offset: Point3::from(t.offset), radius: t.radius, pad })
-            })
-            .collect::<Result<Vec<_>, HandError>>()?;
-        for (i, t) in tips.iter().enumerate() {
-            if kin.variables_of(t.link).is_empty() {
-                return Err(HandError(format!("at `fingertips[{i}]`: link `{}` does not move with any joint", kin.links[t.link].name)));
-            }
-        }
+        let tips = fingertips(spec, &kin)?;
         let mut warnings = Vec::new();
-        let mut rest = kin.mid_pose();
-        for (name, value) in &spec.rest {
-            let v = kin
-                .variables
-                .iter()
-                .position(|v| &v.name == name)
-                .ok_or_else(|| HandError(format!("at `rest.{name}`: not an actuated joint of the URDF")))?;
-            let var = &kin.variables[v];
-            if !value.is_finite() {
-                return Err(HandError(format!("at `rest.{name}`: must be finite (got {value})")));
-            }
-            if *value < var.lower || *value > var.upper {
-                warnings.push(format!(
-                    "at `rest.{name}`: {value} is outside the joint's limits [{}, {}]; clamped to {}",
-                    var.lower,
-                    var.upper,
-                    value.clamp(var.lower, var.upper)
-                ));
-            }
-            rest[v] = *value;
-        }
-        for (v, var) in kin.variables.iter().enumerate() {
-            if !spec.rest.contains_key(&var.name) {
-                warnings.push(format!("at `rest`: joint `{}` has no rest value; it rests mid-range at {:.3}", var.name, rest[v]));
-            }
-        }
-        kin.clamp(&mut rest);
+        let rest = rest_pose(spec, &kin, &mut warnings)?;
         let palm_from_root = kin.link_poses(&rest)[palm].inverse();
-        // `solids` and `collision` come from the same URDF elements, in the same order.
-        let elements = geometry
-            .solids
-            .iter()
-            .zip(&geometry.collision)
-            .enumerate()
-            .map(|(i, (s, m))| {
-                let link = kin.link(&s.link).ok_or_else(|| HandError(format!("collision geometry for unknown link `{}`", s.link)))?;
-                let probes = element_probes(&m.mesh, &s.origin, seed::derive(seed_value, &["hand", &spec.name, "probes", &i.to_string()]));
-                Ok(collision::Element { link, origin: s.origin, solid: s.solid.clone(), probes })
-            })
-            .collect::<Result<Vec<_>, HandError>>()?;
-        let exact = collision::LinkCollision::new(&kin, elements, &rest, seed::derive(seed_value, &["hand", &spec.name, "matrix"]))
-            .map_err(HandError)?;
-
-        let mut rng = seed::rng(seed::derive(seed_value, &["hand", &spec.name, "collision"]));
-        let areas: Vec<f64> = geometry.collision.iter().map(|m| m.mesh.surface_area()).collect();
-        let total_area: f64 = areas.iter().sum();
-        let mut link_points = vec![Vec::new(); kin.links.len()];
-        for (m, area) in geometry.collision.iter().zip(&areas) {
-            let count = ((spec.collision_points as f64 * area / total_area.max(1e-300)).round() as usize).max(8);
-            let cloud =
-                surface::sample(&m.mesh, &CloudParams { points: count, oversampling: 4, regions: 1, inward_step_m: 0.0 }, rng.random());
-            link_points[link_index(&kin, m)?].extend(cloud.points.iter().map(|p| Point3::from(*p)));
-        }
-        let spheres = fit_spheres(&link_points, spec.spheres_per_link, rng.random());
-        let link_bounds = link_points
-            .iter()
-            .map(|pts: &Vec<Point3<f64>>| {
-                if pts.is_empty() {
-                    return None;
-                }
-                let c = Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
-                Some((c, pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)))
-            })
-            .collect();
-        let link_cells = link_points.iter().map(|pts| sample_cells(pts)).collect();
+        let exact = exact_geometry(spec, &kin, geometry, &rest, seed_value)?;
+        let samples = link_samples(spec, &kin, geometry, seed_value)?;
         let mut hand = HandModel {
             name: spec.name.clone(),
             seed: seed_value,
@@ -257,10 +196,10 @@ impl HandModel {
             backoff: spec.backoff,
             palm_sampling: spec.palm_sampling,
             rest,
-            link_points,
-            link_bounds,
-            link_cells,
-            spheres,
+            link_points: samples.points,
+            link_bounds: samples.bounds,
+            link_cells: samples.cells,
+            spheres: samples.spheres,
             sphere_pairs: Vec::new(),
             groups: Vec::new(),
             exact,
@@ -272,13 +211,18 @@ impl HandModel {
         warnings.extend(hand.geometry_warnings(geometry));
         hand.warnings = warnings;
         hand.sphere_pairs = hand.movable_sphere_pairs();
+        hand.cloud = hand.rest_cloud(geometry)?;
+        Ok(hand)
+    }
 
-        // The rest-pose cloud comes from the visual meshes (collision ones where a hand has none).
+    /// The rest-pose cloud, from the visual meshes (collision ones where a hand has none), with
+    /// normals pointing out of the hand.
+    fn rest_cloud(&self, geometry: &HandGeometry) -> Result<PointCloud, HandError> {
         let source = if geometry.visual.is_empty() { &geometry.collision } else { &geometry.visual };
-        let poses = hand.poses(&hand.rest);
+        let poses = self.poses(&self.rest);
         let mut merged = TriMesh::default();
         for m in source {
-            let pose = poses[link_index(&hand.kin, m)?];
+            let pose = poses[link_index(&self.kin, m)?];
             let base = merged.vertices.len() as u32;
             merged.vertices.extend(m.mesh.vertices.iter().map(|v| {
                 let p = pose * Point3::from(*v);
@@ -287,14 +231,13 @@ impl HandModel {
             merged.faces.extend(m.mesh.faces.iter().map(|f| f.map(|i| i + base)));
         }
         if merged.faces.is_empty() {
-            return Err(HandError("the hand has no visual or collision geometry".into()));
+            return Err(HandError::NoGeometry);
         }
-        let mut cloud = surface::sample(&merged, &CloudParams::default(), seed::derive(seed_value, &["hand", &spec.name, "cloud"]));
+        let mut cloud = surface::sample(&merged, &CloudParams::default(), seed::derive(self.seed, &["hand", &self.name, "cloud"]));
         for n in &mut cloud.normals {
             *n = n.map(|c| -c);
         }
-        hand.cloud = cloud;
-        Ok(hand)
+        Ok(cloud)
     }
 
     /// Link poses in the palm frame.
@@ -314,11 +257,6 @@ impl HandModel {
     /// [`SELF_COLLISION_TOLERANCE`] at `poses`? Judged on the exact URDF collision geometry.
     pub fn self_collides(&self, poses: &[Isometry3<f64>]) -> bool {
         self.exact.collides(poses, None, SELF_COLLISION_TOLERANCE)
-    }
-
-    pub fn spheres_overlap(&self, poses: &[Isometry3<f64>], a: usize, b: usize) -> bool {
-        let (sa, sb) = (&self.spheres[a], &self.spheres[b]);
-        (poses[sa.link] * sa.center - poses[sb.link] * sb.center).norm() < sa.radius + sb.radius
     }
 
     fn movable_sphere_pairs(&self) -> Vec<(usize, usize)> {
@@ -439,8 +377,126 @@ fn element_probes(mesh: &TriMesh, origin: &Isometry3<f64>, seed_value: u64) -> V
         .collect()
 }
 
+/// The URDF with the config's couplings written in as mimic joints.
+fn with_couplings(spec: &HandSpec, mut robot: urdf_rs::Robot) -> Result<urdf_rs::Robot, HandError> {
+    for c in &spec.couplings {
+        let joint = robot
+            .joints
+            .iter_mut()
+            .find(|j| j.name == c.joint)
+            .ok_or_else(|| ParamError::new("couplings", format!("joint `{}` is not in the URDF", c.joint)))?;
+        joint.mimic = Some(urdf_rs::Mimic { joint: c.follows.clone(), multiplier: Some(c.multiplier), offset: Some(c.offset) });
+    }
+    Ok(robot)
+}
+
+fn find_link(kin: &Kinematics, name: &str, key: &str) -> Result<usize, HandError> {
+    Ok(kin.link(name).ok_or_else(|| ParamError::new(key, format!("link `{name}` is not in the URDF")))?)
+}
+
+/// The config's fingertips on their links; each must move with some joint.
+fn fingertips(spec: &HandSpec, kin: &Kinematics) -> Result<Vec<Tip>, HandError> {
+    let mut tips = Vec::new();
+    for (i, t) in spec.fingertips.iter().enumerate() {
+        let pad = match t.normal {
+            Some(n) => Some((
+                Unit::try_new(Vector3::from(n), 1e-9)
+                    .ok_or_else(|| ParamError::new(&format!("fingertips[{i}].normal"), "must be a non-zero direction"))?,
+                t.normal_cone_deg.to_radians().cos(),
+            )),
+            None => None,
+        };
+        let link = find_link(kin, &t.link, &format!("fingertips[{i}].link"))?;
+        tips.push(Tip { link, offset: Point3::from(t.offset), radius: t.radius, pad });
+    }
+    for (i, t) in tips.iter().enumerate() {
+        if kin.variables_of(t.link).is_empty() {
+            let why = format!("link `{}` does not move with any joint", kin.links[t.link].name);
+            return Err(ParamError::new(&format!("fingertips[{i}]"), why).into());
+        }
+    }
+    Ok(tips)
+}
+
+/// The config's rest pose, clamped to the joint limits; a joint it leaves out rests mid-range.
+/// Clamped and missing values are warnings, unknown joints and non-finite values errors.
+fn rest_pose(spec: &HandSpec, kin: &Kinematics, warnings: &mut Vec<String>) -> Result<Vec<f64>, HandError> {
+    let mut rest = kin.mid_pose();
+    for (name, value) in &spec.rest {
+        let key = format!("rest.{name}");
+        let v =
+            kin.variables.iter().position(|v| &v.name == name).ok_or_else(|| ParamError::new(&key, "not an actuated joint of the URDF"))?;
+        let var = &kin.variables[v];
+        if !value.is_finite() {
+            return Err(ParamError::new(&key, format!("must be finite (got {value})")).into());
+        }
+        if *value < var.lower || *value > var.upper {
+            warnings.push(format!(
+                "at `{key}`: {value} is outside the joint's limits [{}, {}]; clamped to {}",
+                var.lower,
+                var.upper,
+                value.clamp(var.lower, var.upper)
+            ));
+        }
+        rest[v] = *value;
+    }
+    for (v, var) in kin.variables.iter().enumerate() {
+        if !spec.rest.contains_key(&var.name) {
+            warnings.push(format!("at `rest`: joint `{}` has no rest value; it rests mid-range at {:.3}", var.name, rest[v]));
+        }
+    }
+    kin.clamp(&mut rest);
+    Ok(rest)
+}
+
+/// The exact collision shapes of every URDF collision element and the allowed-collision matrix.
+fn exact_geometry(
+    spec: &HandSpec,
+    kin: &Kinematics,
+    geometry: &HandGeometry,
+    rest: &[f64],
+    seed_value: u64,
+) -> Result<collision::LinkCollision, HandError> {
+    // `solids` and `collision` come from the same URDF elements, in the same order.
+    let mut elements = Vec::new();
+    for (i, (s, m)) in geometry.solids.iter().zip(&geometry.collision).enumerate() {
+        let link = kin.link(&s.link).ok_or_else(|| HandError::UnknownLink(s.link.clone()))?;
+        let probes = element_probes(&m.mesh, &s.origin, seed::derive(seed_value, &["hand", &spec.name, "probes", &i.to_string()]));
+        elements.push(collision::Element { link, origin: s.origin, solid: s.solid.clone(), probes });
+    }
+    Ok(collision::LinkCollision::new(kin, elements, rest, seed::derive(seed_value, &["hand", &spec.name, "matrix"]))?)
+}
+
+/// Collision samples on every link (about `collision_points` in all, by area, at least 8 per
+/// element), their bounding spheres and cells, and the self-collision spheres fitted to them.
+fn link_samples(spec: &HandSpec, kin: &Kinematics, geometry: &HandGeometry, seed_value: u64) -> Result<LinkSamples, HandError> {
+    let mut rng = seed::rng(seed::derive(seed_value, &["hand", &spec.name, "collision"]));
+    let areas: Vec<f64> = geometry.collision.iter().map(|m| m.mesh.surface_area()).collect();
+    let total_area: f64 = areas.iter().sum();
+    let mut points = vec![Vec::new(); kin.links.len()];
+    for (m, area) in geometry.collision.iter().zip(&areas) {
+        let count = ((spec.collision_points as f64 * area / total_area.max(1e-300)).round() as usize).max(8);
+        let params = CloudParams { points: count, oversampling: 4, regions: 1, inward_step_m: 0.0 };
+        let cloud = surface::sample(&m.mesh, &params, rng.random());
+        points[link_index(kin, m)?].extend(cloud.points.iter().map(|p| Point3::from(*p)));
+    }
+    let spheres = fit_spheres(&points, spec.spheres_per_link, rng.random());
+    let bounds = points
+        .iter()
+        .map(|pts: &Vec<Point3<f64>>| {
+            if pts.is_empty() {
+                return None;
+            }
+            let c = Point3::from(pts.iter().map(|p| p.coords).sum::<Vector3<f64>>() / pts.len() as f64);
+            Some((c, pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)))
+        })
+        .collect();
+    let cells = points.iter().map(|pts| sample_cells(pts)).collect();
+    Ok(LinkSamples { points, bounds, cells, spheres })
+}
+
 fn link_index(kin: &Kinematics, m: &LinkMesh) -> Result<usize, HandError> {
-    kin.link(&m.link).ok_or_else(|| HandError(format!("geometry for unknown link `{}`", m.link)))
+    kin.link(&m.link).ok_or_else(|| HandError::UnknownLink(m.link.clone()))
 }
 
 /// `per_link` spheres per link from its collision samples: k-means centres, radius the mean

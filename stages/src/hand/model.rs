@@ -44,7 +44,7 @@ pub struct Variable {
 pub struct Link {
     pub name: String,
     /// Index of the joint whose child this link is; `None` for the root.
-    pub parent_joint: Option<usize>,
+    pub(crate) parent_joint: Option<usize>,
 }
 
 #[derive(Clone, Debug)]
@@ -56,19 +56,46 @@ pub struct Kinematics {
     pub variables: Vec<Variable>,
 }
 
-/// A URDF that cannot become a kinematic tree; the message names the link or joint.
+/// A URDF that cannot become a kinematic tree; each case names the link or joint at fault.
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct ModelError(pub String);
-
-fn err<T>(msg: String) -> Result<T, ModelError> {
-    Err(ModelError(msg))
+pub enum ModelError {
+    #[error("the URDF has no links")]
+    NoLinks,
+    #[error("link `{0}` is defined twice")]
+    DuplicateLink(String),
+    #[error("joint `{joint}` names {role} link `{link}`, which does not exist")]
+    MissingLink { joint: String, role: &'static str, link: String },
+    #[error("joint `{joint}` connects link `{link}` to itself")]
+    SelfLoop { joint: String, link: String },
+    #[error("link `{link}` has two parent joints (`{first}` and `{second}`); the links must form a tree")]
+    TwoParents { link: String, first: String, second: String },
+    #[error("joint `{joint}` has a non-finite {what}")]
+    NonFinite { joint: String, what: &'static str },
+    #[error("joint `{joint}` has type {kind}, which is not supported (use fixed, revolute, continuous or prismatic)")]
+    UnsupportedType { joint: String, kind: String },
+    #[error("the joints form a cycle ({0}): the links must form a tree")]
+    Cycle(String),
+    #[error("the links do not form one tree: {count} roots ({names})")]
+    ManyRoots { count: usize, names: String },
+    #[error("joint `{joint}` closes a cycle: link `{link}` cannot be reached from the root `{root}`")]
+    Unreachable { joint: String, link: String, root: String },
+    #[error("joint `{joint}` needs finite limits with lower <= upper (got {lower} .. {upper})")]
+    Limits { joint: String, lower: f64, upper: f64 },
+    #[error("joint `{0}` has a zero axis")]
+    ZeroAxis(String),
+    #[error("joint `{joint}` mimics `{leader}`, which does not exist")]
+    MissingLeader { joint: String, leader: String },
+    #[error("joint `{joint}` mimics fixed joint `{leader}`")]
+    FixedLeader { joint: String, leader: String },
+    #[error("joint `{0}` is part of a mimic cycle")]
+    MimicCycle(String),
 }
 
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// The transform of a URDF origin (`xyz`, then fixed-axis roll, pitch, yaw).
 pub fn pose(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]))
 }
@@ -76,94 +103,107 @@ pub fn pose(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
 /// Limits used for continuous joints, which have none: one full turn.
 const CONTINUOUS_RANGE: f64 = std::f64::consts::PI;
 
-impl Kinematics {
-    pub fn from_urdf(robot: &urdf_rs::Robot) -> Result<Kinematics, ModelError> {
+/// A URDF's links by name and the joint above each link, checked joint by joint.
+struct Topology<'a> {
+    robot: &'a urdf_rs::Robot,
+    link_index: HashMap<String, usize>,
+    /// The joint whose child each link is (`None` for roots).
+    parent_of: Vec<Option<usize>>,
+}
+
+impl<'a> Topology<'a> {
+    fn of(robot: &'a urdf_rs::Robot) -> Result<Topology<'a>, ModelError> {
         let mut link_index = HashMap::new();
         for (i, l) in robot.links.iter().enumerate() {
             if link_index.insert(l.name.clone(), i).is_some() {
-                return err(format!("link `{}` is defined twice", l.name));
+                return Err(ModelError::DuplicateLink(l.name.clone()));
             }
         }
         if robot.links.is_empty() {
-            return err("the URDF has no links".into());
+            return Err(ModelError::NoLinks);
         }
         let mut parent_of: Vec<Option<usize>> = vec![None; robot.links.len()];
         for (j, joint) in robot.joints.iter().enumerate() {
-            let find = |name: &str, role: &str| {
-                link_index
-                    .get(name)
-                    .copied()
-                    .ok_or_else(|| ModelError(format!("joint `{}` names {role} link `{name}`, which does not exist", joint.name)))
+            let find = |name: &str, role: &'static str| {
+                link_index.get(name).copied().ok_or_else(|| ModelError::MissingLink {
+                    joint: joint.name.clone(),
+                    role,
+                    link: name.to_string(),
+                })
             };
             let parent = find(&joint.parent.link, "parent")?;
             let child = find(&joint.child.link, "child")?;
             if parent == child {
-                return err(format!("joint `{}` connects link `{}` to itself", joint.name, joint.child.link));
+                return Err(ModelError::SelfLoop { joint: joint.name.clone(), link: joint.child.link.clone() });
             }
             if let Some(other) = parent_of[child] {
-                return err(format!(
-                    "link `{}` has two parent joints (`{}` and `{}`); a hand must be a tree",
-                    joint.child.link, robot.joints[other].name, joint.name
-                ));
+                return Err(ModelError::TwoParents {
+                    link: joint.child.link.clone(),
+                    first: robot.joints[other].name.clone(),
+                    second: joint.name.clone(),
+                });
             }
             parent_of[child] = Some(j);
-            if !finite(&joint.origin.xyz.0) || !finite(&joint.origin.rpy.0) {
-                return err(format!("joint `{}` has a non-finite origin", joint.name));
-            }
-            if !finite(&joint.axis.xyz.0) {
-                return err(format!("joint `{}` has a non-finite axis", joint.name));
-            }
-            use urdf_rs::JointType as T;
-            match joint.joint_type {
-                T::Fixed | T::Revolute | T::Continuous | T::Prismatic => {}
-                ref other => {
-                    return err(format!(
-                        "joint `{}` has type {other:?}, which a hand model does not support (use fixed, revolute, continuous or prismatic)",
-                        joint.name
-                    ))
-                }
+            check_joint(joint)?;
+        }
+        Ok(Topology { robot, link_index, parent_of })
+    }
+
+    fn parent_link(&self, joint: usize) -> usize {
+        self.link_index[&self.robot.joints[joint].parent.link]
+    }
+
+    fn child_link(&self, joint: usize) -> usize {
+        self.link_index[&self.robot.joints[joint].child.link]
+    }
+
+    /// The one link without a parent joint.
+    fn root(&self) -> Result<usize, ModelError> {
+        let roots: Vec<usize> = (0..self.parent_of.len()).filter(|&i| self.parent_of[i].is_none()).collect();
+        match roots.as_slice() {
+            [r] => Ok(*r),
+            [] => Err(ModelError::Cycle(self.some_cycle())),
+            many => {
+                let names: Vec<&str> = many.iter().map(|&i| self.robot.links[i].name.as_str()).collect();
+                Err(ModelError::ManyRoots { count: names.len(), names: names.join(", ") })
             }
         }
-        let roots: Vec<usize> = (0..robot.links.len()).filter(|&i| parent_of[i].is_none()).collect();
-        let root = match roots.as_slice() {
-            [r] => *r,
-            [] => {
-                // Walk up from any link until a link repeats: those joints close the cycle.
-                let mut seen = vec![false; robot.links.len()];
-                let mut l = 0;
-                while !seen[l] {
-                    seen[l] = true;
-                    l = link_index[&robot.joints[parent_of[l].unwrap()].parent.link];
-                }
-                let mut names = Vec::new();
-                let start = l;
-                loop {
-                    let j = parent_of[l].unwrap();
-                    names.push(robot.joints[j].name.as_str());
-                    l = link_index[&robot.joints[j].parent.link];
-                    if l == start {
-                        break;
-                    }
-                }
-                return err(format!("the joints form a cycle ({}): a hand must be a tree", names.join(" <- ")));
-            }
-            many => {
-                let names: Vec<&str> = many.iter().map(|&i| robot.links[i].name.as_str()).collect();
-                return err(format!("the links do not form one tree: {} roots ({})", names.len(), names.join(", ")));
-            }
-        };
+    }
 
-        // Breadth-first from the root gives the topological joint order; links never reached
-        // sit on a cycle.
+    /// The joints of a cycle, when every link has a parent: walking up from any link repeats a
+    /// link, and the joints from there back to it close the cycle.
+    fn some_cycle(&self) -> String {
+        let mut seen = vec![false; self.parent_of.len()];
+        let mut l = 0;
+        while !seen[l] {
+            seen[l] = true;
+            l = self.parent_link(self.parent_of[l].unwrap());
+        }
+        let mut names = Vec::new();
+        let start = l;
+        loop {
+            let j = self.parent_of[l].unwrap();
+            names.push(self.robot.joints[j].name.as_str());
+            l = self.parent_link(j);
+            if l == start {
+                break;
+            }
+        }
+        names.join(" <- ")
+    }
+
+    /// Joints breadth-first from the root (the topological order); a link never reached sits on
+    /// a cycle.
+    fn joint_order(&self, root: usize) -> Result<Vec<usize>, ModelError> {
+        let joints = &self.robot.joints;
         let mut order = Vec::new();
         let mut frontier = vec![root];
-        let mut seen = vec![false; robot.links.len()];
+        let mut seen = vec![false; self.parent_of.len()];
         seen[root] = true;
         while let Some(l) = frontier.pop() {
-            let mut children: Vec<usize> = (0..robot.joints.len()).filter(|&j| link_index[&robot.joints[j].parent.link] == l).collect();
-            children.sort();
-            for j in children.into_iter().rev() {
-                let c = link_index[&robot.joints[j].child.link];
+            let children = (0..joints.len()).filter(|&j| self.parent_link(j) == l);
+            for j in children.rev() {
+                let c = self.child_link(j);
                 if !seen[c] {
                     seen[c] = true;
                     order.push(j);
@@ -171,36 +211,65 @@ impl Kinematics {
                 }
             }
         }
-        if let Some(lost) = (0..robot.links.len()).find(|&i| !seen[i]) {
-            let j = parent_of[lost].unwrap();
-            return err(format!(
-                "joint `{}` closes a cycle: link `{}` cannot be reached from the root `{}`",
-                robot.joints[j].name, robot.links[lost].name, robot.links[root].name
-            ));
+        if let Some(lost) = (0..self.parent_of.len()).find(|&i| !seen[i]) {
+            let j = self.parent_of[lost].unwrap();
+            return Err(ModelError::Unreachable {
+                joint: joints[j].name.clone(),
+                link: self.robot.links[lost].name.clone(),
+                root: self.robot.links[root].name.clone(),
+            });
         }
+        Ok(order)
+    }
+}
 
-        // Variables: one per moving joint that does not mimic another.
+/// What a single joint must satisfy on its own: finite numbers, a supported type.
+fn check_joint(joint: &urdf_rs::Joint) -> Result<(), ModelError> {
+    let non_finite = |what| Err(ModelError::NonFinite { joint: joint.name.clone(), what });
+    if !finite(&joint.origin.xyz.0) || !finite(&joint.origin.rpy.0) {
+        return non_finite("origin");
+    }
+    if !finite(&joint.axis.xyz.0) {
+        return non_finite("axis");
+    }
+    use urdf_rs::JointType as T;
+    match joint.joint_type {
+        T::Fixed | T::Revolute | T::Continuous | T::Prismatic => Ok(()),
+        ref other => Err(ModelError::UnsupportedType { joint: joint.name.clone(), kind: format!("{other:?}") }),
+    }
+}
+
+/// One variable per moving joint that does not mimic another, in the URDF's declaration order
+/// (as other tools number them), and the variable of each such joint.
+fn actuated_variables(robot: &urdf_rs::Robot) -> Result<(Vec<Variable>, HashMap<usize, usize>), ModelError> {
+    let mut variables = Vec::new();
+    let mut var_of_joint = HashMap::new();
+    for (j, joint) in robot.joints.iter().enumerate() {
+        if joint.joint_type == urdf_rs::JointType::Fixed || joint.mimic.is_some() {
+            continue;
+        }
+        let (lower, upper) = match joint.joint_type {
+            urdf_rs::JointType::Continuous => (-CONTINUOUS_RANGE, CONTINUOUS_RANGE),
+            _ => (joint.limit.lower, joint.limit.upper),
+        };
+        if !(lower.is_finite() && upper.is_finite() && lower <= upper) {
+            return Err(ModelError::Limits { joint: joint.name.clone(), lower, upper });
+        }
+        var_of_joint.insert(j, variables.len());
+        variables.push(Variable { name: joint.name.clone(), lower, upper });
+    }
+    Ok((variables, var_of_joint))
+}
+
+impl Kinematics {
+    /// The kinematic tree of a parsed URDF: one root, no cycles, supported joint types, and
+    /// mimic joints resolved onto the variable they follow.
+    pub fn from_urdf(robot: &urdf_rs::Robot) -> Result<Kinematics, ModelError> {
+        let topology = Topology::of(robot)?;
+        let order = topology.joint_order(topology.root()?)?;
+        let (variables, var_of_joint) = actuated_variables(robot)?;
         let joint_by_name: HashMap<&str, usize> = robot.joints.iter().enumerate().map(|(i, j)| (j.name.as_str(), i)).collect();
-        let mut variables = Vec::new();
-        let mut var_of_joint: HashMap<usize, usize> = HashMap::new();
-        // Declaration order, as the URDF lists them (and as other tools number them).
-        for (j, joint) in robot.joints.iter().enumerate() {
-            if joint.joint_type == urdf_rs::JointType::Fixed || joint.mimic.is_some() {
-                continue;
-            }
-            let (lower, upper) = match joint.joint_type {
-                urdf_rs::JointType::Continuous => (-CONTINUOUS_RANGE, CONTINUOUS_RANGE),
-                _ => (joint.limit.lower, joint.limit.upper),
-            };
-            if !(lower.is_finite() && upper.is_finite() && lower <= upper) {
-                return err(format!("joint `{}` needs finite limits with lower <= upper (got {lower} .. {upper})", joint.name));
-            }
-            var_of_joint.insert(j, variables.len());
-            variables.push(Variable { name: joint.name.clone(), lower, upper });
-        }
-
         let mut joints = Vec::with_capacity(order.len());
-        let link_slot = |name: &str| link_index[name];
         for &j in &order {
             let joint = &robot.joints[j];
             let kind = match joint.joint_type {
@@ -209,13 +278,12 @@ impl Kinematics {
                 _ => JointKind::Revolute,
             };
             let drive = if kind == JointKind::Fixed { None } else { Some(resolve_drive(robot, j, &joint_by_name, &var_of_joint)?) };
-            let axis = Vector3::from(joint.axis.xyz.0);
-            let axis = Unit::try_new(axis, 1e-12).ok_or_else(|| ModelError(format!("joint `{}` has a zero axis", joint.name)))?;
+            let axis = Unit::try_new(Vector3::from(joint.axis.xyz.0), 1e-12).ok_or_else(|| ModelError::ZeroAxis(joint.name.clone()))?;
             joints.push(Joint {
                 name: joint.name.clone(),
                 kind,
-                parent: link_slot(&joint.parent.link),
-                child: link_slot(&joint.child.link),
+                parent: topology.parent_link(j),
+                child: topology.child_link(j),
                 origin: pose(joint.origin.xyz.0, joint.origin.rpy.0),
                 axis,
                 drive,
@@ -286,17 +354,17 @@ fn resolve_drive(
         let m = mimic.multiplier.unwrap_or(1.0);
         let o = mimic.offset.unwrap_or(0.0);
         if !(m.is_finite() && o.is_finite()) {
-            return err(format!("joint `{}` has a non-finite mimic multiplier or offset", joint.name));
+            return Err(ModelError::NonFinite { joint: joint.name.clone(), what: "mimic multiplier or offset" });
         }
         // So far angle = multiplier * leader + offset, and leader = m * next + o.
         offset += multiplier * o;
         multiplier *= m;
         current = *joint_by_name
             .get(mimic.joint.as_str())
-            .ok_or_else(|| ModelError(format!("joint `{}` mimics `{}`, which does not exist", joint.name, mimic.joint)))?;
+            .ok_or_else(|| ModelError::MissingLeader { joint: joint.name.clone(), leader: mimic.joint.clone() })?;
         if robot.joints[current].joint_type == urdf_rs::JointType::Fixed {
-            return err(format!("joint `{}` mimics fixed joint `{}`", joint.name, mimic.joint));
+            return Err(ModelError::FixedLeader { joint: joint.name.clone(), leader: mimic.joint.clone() });
         }
     }
-    err(format!("joint `{}` is part of a mimic cycle", robot.joints[j].name))
+    Err(ModelError::MimicCycle(robot.joints[j].name.clone()))
 }

@@ -5,7 +5,7 @@ use crate::mesh::{TriMesh, Vec3};
 use crate::procedural::box_mesh;
 use std::f64::consts::PI;
 
-pub fn cuboid(size: Vec3) -> TriMesh {
+pub(crate) fn cuboid(size: Vec3) -> TriMesh {
     box_mesh(size)
 }
 
@@ -64,7 +64,7 @@ pub fn cylinder(radius: f64, length: f64) -> TriMesh {
     revolve(&[(-h, 0.0), (-h, radius), (h, radius), (h, 0.0)], 24)
 }
 
-pub fn capsule(radius: f64, length: f64) -> TriMesh {
+pub(crate) fn capsule(radius: f64, length: f64) -> TriMesh {
     let h = length / 2.0;
     let n = 6;
     let mut rings = vec![(-h - radius, 0.0)];

@@ -19,7 +19,7 @@ pub struct HandSpec {
     /// How palm poses are drawn: `approach` backs the palm off along a surface normal (hands
     /// with fingertips), `pad` puts a fingertip pad on the surface point (parallel grippers).
     #[serde(default)]
-    pub palm_sampling: PalmSampling,
+    pub(crate) palm_sampling: PalmSampling,
     /// Distance range (m) the palm backs off from the chosen surface point along its normal.
     pub backoff: [f64; 2],
     /// Joint values at rest, by joint name; joints not named rest mid-range.
@@ -27,18 +27,18 @@ pub struct HandSpec {
     pub rest: BTreeMap<String, f64>,
     /// Extra couplings the URDF does not declare: `joint` follows `follows` like a URDF mimic.
     #[serde(default)]
-    pub couplings: Vec<Coupling>,
+    pub(crate) couplings: Vec<Coupling>,
     /// Points sampled over the collision geometry for penetration checks.
     #[serde(default = "default_collision_points")]
-    pub collision_points: usize,
+    pub(crate) collision_points: usize,
     /// Spheres per link (generated from the collision geometry) for self-collision checks.
     #[serde(default = "default_spheres_per_link")]
-    pub spheres_per_link: usize,
+    pub(crate) spheres_per_link: usize,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum PalmSampling {
+pub(crate) enum PalmSampling {
     #[default]
     Approach,
     Pad,
@@ -59,7 +59,7 @@ pub struct Fingertip {
     #[serde(default)]
     pub normal: Option<[f64; 3]>,
     #[serde(default = "default_normal_cone")]
-    pub normal_cone_deg: f64,
+    pub(crate) normal_cone_deg: f64,
 }
 
 fn default_normal_cone() -> f64 {
@@ -68,9 +68,9 @@ fn default_normal_cone() -> f64 {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct Coupling {
+pub(crate) struct Coupling {
     pub joint: String,
-    pub follows: String,
+    pub(crate) follows: String,
     #[serde(default = "one")]
     pub multiplier: f64,
     #[serde(default)]

@@ -9,23 +9,23 @@
 
 use super::Real;
 
-pub const BLOCK: usize = 4;
+pub(crate) const BLOCK: usize = 4;
 const BLOCK_NODES: usize = BLOCK * BLOCK * BLOCK;
 
 /// Momentum (x, y, z) and mass during transfer; velocity (x, y, z) and mass after the update.
-pub type Node = [Real; 4];
+pub(crate) type Node = [Real; 4];
 
 #[derive(Clone)]
 pub struct Grid {
     /// Nodes per axis (a multiple of BLOCK).
     pub n: usize,
     pub dx: Real,
-    pub inv_dx: Real,
+    pub(crate) inv_dx: Real,
     /// Blocks per axis.
     pub nb: usize,
     pub nodes: Vec<Node>,
     /// Blocks holding data this step, ascending.
-    pub active: Vec<u32>,
+    pub(crate) active: Vec<u32>,
     marks: Vec<bool>,
 }
 
@@ -54,7 +54,7 @@ impl Grid {
     /// stencil starting at `base` covers on each axis. Stencil loops add three numbers per node
     /// instead of recomputing block and local coordinates.
     #[inline(always)]
-    pub fn stencil_offsets(&self, base: [usize; 3]) -> [[usize; 3]; 3] {
+    pub(crate) fn stencil_offsets(&self, base: [usize; 3]) -> [[usize; 3]; 3] {
         let strides = [self.nb * self.nb * BLOCK_NODES, self.nb * BLOCK_NODES, BLOCK_NODES];
         let local = [BLOCK * BLOCK, BLOCK, 1];
         let mut out = [[0; 3]; 3];
@@ -67,11 +67,11 @@ impl Grid {
         out
     }
 
-    pub fn block_of(&self, base: [usize; 3]) -> usize {
+    pub(crate) fn block_of(&self, base: [usize; 3]) -> usize {
         ((base[0] / BLOCK) * self.nb + base[1] / BLOCK) * self.nb + base[2] / BLOCK
     }
 
-    pub fn block_coords(&self, b: usize) -> [usize; 3] {
+    pub(crate) fn block_coords(&self, b: usize) -> [usize; 3] {
         [b / (self.nb * self.nb), (b / self.nb) % self.nb, b % self.nb]
     }
 
@@ -82,7 +82,7 @@ impl Grid {
     }
 
     /// Marks the blocks a stencil starting in block `b` can touch.
-    pub fn mark_stencil(&mut self, b: usize) {
+    pub(crate) fn mark_stencil(&mut self, b: usize) {
         let [i, j, k] = self.block_coords(b);
         for di in 0..2 {
             for dj in 0..2 {
@@ -97,7 +97,7 @@ impl Grid {
     }
 
     /// Turns the marks into the sorted active list and zeroes those blocks.
-    pub fn activate_marked(&mut self) {
+    pub(crate) fn activate_marked(&mut self) {
         self.active.clear();
         for (b, m) in self.marks.iter_mut().enumerate() {
             if *m {
@@ -112,24 +112,19 @@ impl Grid {
     }
 
     /// The world position of node (i, j, k) of block `b`'s local node `l`.
-    pub fn node_coords(&self, b: usize, l: usize) -> [usize; 3] {
+    pub(crate) fn node_coords(&self, b: usize, l: usize) -> [usize; 3] {
         let [bi, bj, bk] = self.block_coords(b);
         [bi * BLOCK + l / (BLOCK * BLOCK), bj * BLOCK + (l / BLOCK) % BLOCK, bk * BLOCK + l % BLOCK]
     }
 
-    pub fn block_nodes_mut(&mut self, b: usize) -> &mut [Node] {
-        let s = b * BLOCK_NODES;
-        &mut self.nodes[s..s + BLOCK_NODES]
-    }
-
-    pub const BLOCK_NODES: usize = BLOCK_NODES;
+    pub(crate) const BLOCK_NODES: usize = BLOCK_NODES;
 }
 
 /// Quadratic B-spline weights and the stencil's first node for one coordinate (in cells).
 /// Coordinates are positive (particles stay inside the walls), so truncation is the floor; it
 /// avoids a libm call on CPUs without SSE4.1 rounding.
 #[inline(always)]
-pub fn stencil(x_cells: Real) -> (usize, Real, [Real; 3]) {
+pub(crate) fn stencil(x_cells: Real) -> (usize, Real, [Real; 3]) {
     debug_assert!(x_cells >= 0.5);
     let base = (x_cells - 0.5) as usize;
     let fx = x_cells - base as Real;

@@ -143,10 +143,10 @@ pub struct Body {
     pub normals: Vec<[f32; 3]>,
     pub clusters: Vec<u16>,
     /// Surface area each cluster stands for (domain units).
-    pub cluster_area: Vec<f64>,
+    pub(crate) cluster_area: Vec<f64>,
     /// For each particle, the nearest cloud point and the distance to it.
-    pub nearest_point: Vec<u32>,
-    pub nearest_distance: Vec<f32>,
+    pub(crate) nearest_point: Vec<u32>,
+    pub(crate) nearest_distance: Vec<f32>,
     /// Mean particle spacing.
     pub spacing: f64,
 }

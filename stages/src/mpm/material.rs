@@ -35,13 +35,13 @@ impl Material {
     }
 
     /// Lame parameters (mu, lambda).
-    pub fn lame(&self) -> (f64, f64) {
+    pub(crate) fn lame(&self) -> (f64, f64) {
         let (e, nu) = (self.youngs, self.poisson);
         (e / (2.0 * (1.0 + nu)), e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)))
     }
 
     /// Speed of the fastest (pressure) wave, which bounds the explicit time step.
-    pub fn wave_speed(&self) -> f64 {
+    pub(crate) fn wave_speed(&self) -> f64 {
         let (mu, lambda) = self.lame();
         ((lambda + 2.0 * mu) / self.density).sqrt()
     }
@@ -71,7 +71,7 @@ impl Constitutive {
     /// volume: only the deviatoric part of the log strain shrinks). Returns the new F and its
     /// decomposition, or `None` inside the yield surface.
     #[inline(always)]
-    pub fn plastic_projection(&self, svd: &Svd) -> Option<(Mat3, Svd)> {
+    pub(crate) fn plastic_projection(&self, svd: &Svd) -> Option<(Mat3, Svd)> {
         let radius = self.yield_strain?;
         // Inverted or crushed particles have no log strain; clamp them before taking logs.
         let sigma = svd.sigma.map(|s| s.max(1e-4));
@@ -89,7 +89,7 @@ impl Constitutive {
 
     /// Kirchhoff stress tau = P F^T = 2 mu (F - R) F^T + lambda (J - 1) J I.
     #[inline(always)]
-    pub fn kirchhoff(&self, f: &Mat3, svd: &Svd) -> Mat3 {
+    pub(crate) fn kirchhoff(&self, f: &Mat3, svd: &Svd) -> Mat3 {
         let r = svd.u * svd.v.transpose();
         let j = svd.sigma.product();
         (f - r) * f.transpose() * (2.0 * self.mu) + Mat3::identity() * (self.lambda * (j - 1.0) * j)

@@ -9,7 +9,7 @@ pub mod grid;
 pub mod labels;
 pub mod material;
 pub mod sim;
-pub mod svd;
+pub(crate) mod svd;
 
 #[cfg(not(feature = "mpm-f64"))]
 pub type Real = f32;
@@ -17,7 +17,7 @@ pub type Real = f32;
 pub type Real = f64;
 
 pub type Vec3 = nalgebra::Vector3<Real>;
-pub type Mat3 = nalgebra::Matrix3<Real>;
+pub(crate) type Mat3 = nalgebra::Matrix3<Real>;
 
 pub use material::Material;
 
@@ -39,4 +39,5 @@ pub enum MpmError {
     #[error("{0}")]
     Push(String),
 }
-pub use sim::{Fixed, Particle, Push, PushProfile, Settings, Simulation, StepStats, Unstable};
+pub(crate) use sim::PushProfile;
+pub use sim::{Fixed, Push, Settings, Simulation, Unstable};

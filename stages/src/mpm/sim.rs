@@ -80,14 +80,14 @@ impl Particle {
 /// A force spread evenly over the pushed particles between two times.
 #[derive(Clone, Copy, Debug)]
 pub struct Push {
-    pub total_force: Vec3,
+    pub(crate) total_force: Vec3,
     pub start: f64,
     pub until: f64,
-    pub profile: PushProfile,
+    pub(crate) profile: PushProfile,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum PushProfile {
+pub(crate) enum PushProfile {
     /// Full force from start to end.
     Constant,
     /// F sin(pi t / T): rises and falls smoothly, so the push launches no shock wave.
@@ -145,7 +145,7 @@ pub struct Simulation {
     /// Massless points carried by the grid velocity (the label's surface cloud).
     pub tracers: Vec<Vec3>,
     pub particle_volume: Real,
-    pub particle_mass: Real,
+    pub(crate) particle_mass: Real,
     pub dt: Real,
     pub time: f64,
     pub steps: u64,

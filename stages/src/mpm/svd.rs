@@ -12,9 +12,9 @@ use super::{Mat3, Real, Vec3};
 
 /// F = U diag(sigma) V^T with U, V rotations and sigma[0] >= sigma[1] >= |sigma[2]|.
 #[derive(Clone, Copy, Debug)]
-pub struct Svd {
+pub(crate) struct Svd {
     pub u: Mat3,
-    pub sigma: Vec3,
+    pub(crate) sigma: Vec3,
     pub v: Mat3,
 }
 
@@ -22,7 +22,8 @@ pub struct Svd {
 /// two sweeps already converge to float precision; four cover strongly sheared particles.
 const SWEEPS: usize = 4;
 
-pub fn svd3(f: &Mat3) -> Svd {
+#[cfg(test)]
+pub(crate) fn svd3(f: &Mat3) -> Svd {
     let mut v = Mat3::identity();
     decompose(f, &mut v, SWEEPS)
 }
@@ -33,7 +34,7 @@ pub fn svd3(f: &Mat3) -> Svd {
 /// so cold or nearly degenerate cases still get up to the full count. `v` is updated in place;
 /// pass `renormalize` now and then (every few steps) to undo its rounding drift.
 #[inline(always)]
-pub fn svd3_warm(f: &Mat3, v: &mut Mat3, renormalize: bool) -> Svd {
+pub(crate) fn svd3_warm(f: &Mat3, v: &mut Mat3, renormalize: bool) -> Svd {
     if renormalize {
         *v = orthonormalized(v);
     }

@@ -14,7 +14,7 @@ pub struct Init {
 }
 
 /// Best rigid transform taking `from[i]` onto `to[i]` (weights `w`), Kabsch.
-pub fn kabsch(from: &[Point3<f64>], to: &[Point3<f64>], w: &[f64]) -> Isometry3<f64> {
+pub(crate) fn kabsch(from: &[Point3<f64>], to: &[Point3<f64>], w: &[f64]) -> Isometry3<f64> {
     let total: f64 = w.iter().sum();
     let ca = from.iter().zip(w).map(|(p, wi)| p.coords * *wi).sum::<Vector3<f64>>() / total;
     let cb = to.iter().zip(w).map(|(p, wi)| p.coords * *wi).sum::<Vector3<f64>>() / total;
@@ -34,7 +34,7 @@ pub fn kabsch(from: &[Point3<f64>], to: &[Point3<f64>], w: &[f64]) -> Isometry3<
 }
 
 /// Soft IoU of two heatmaps: sum of minima over sum of maxima.
-pub fn soft_iou(a: &[f32], b: &[f32]) -> f64 {
+pub(crate) fn soft_iou(a: &[f32], b: &[f32]) -> f64 {
     let (mut lo, mut hi) = (0.0f64, 0.0f64);
     for (x, y) in a.iter().zip(b) {
         lo += x.min(*y) as f64;

@@ -101,7 +101,6 @@ pub fn refine(
     aim: &Aim,
     params: &RefineParams,
 ) -> Refined {
-    let dof = hand.kin.dof();
     let k = tips.len();
     let (aim_rows, aim_values) = aim.residual_rows();
     let mut best: Option<Refined> = None;
@@ -114,14 +113,7 @@ pub fn refine(
         let world: Vec<Isometry3<f64>> = hand.poses(&q).into_iter().map(|p| palm_pose * p).collect();
         let origin = Point3::from(palm_pose.translation.vector);
         let tip_contacts = TipContacts::at(scene, hand, &world, &origin, tips);
-        // Where each tip centre should go: its radius out from the goal contact point.
-        let aims: Vec<Vector3<f64>> = (0..k)
-            .map(|kk| {
-                let goal = goals[kk];
-                let n_goal = scene.nearest_point(&goal).map_or(Vector3::zeros(), |(i, _)| scene.normals[i]);
-                (goal - n_goal * hand.tips[tips[kk]].radius) - tip_contacts.centres[kk]
-            })
-            .collect();
+        let aims = tip_aims(scene, hand, tips, goals, &tip_contacts);
         let samples = SampleRows::at(scene, hand, &world, &origin, &mut known, params);
         if samples.depth <= params.penetration_tolerance {
             safe = Some((palm_pose, q.clone(), samples.depth));
@@ -132,37 +124,21 @@ pub fn refine(
         let deepest_tip = tip_contacts.phis.iter().copied().fold(0.0, f64::min);
         // The aimed-at rows of the net wrench as a linear map of the forces.
         let g_map = &aim_rows * grasp_map(&tip_contacts.points, &Point3::origin());
-        let Some((dx, forces)) = subproblem(
-            hand,
-            &world,
-            &origin,
-            &q,
-            tips,
-            &tip_contacts,
-            &aims,
-            &samples,
-            &g_map,
-            mu,
-            &aim_values,
-            aim.is_force_closure(),
-            params,
-        ) else {
+        let at = Linearization {
+            world: &world,
+            origin: &origin,
+            q: &q,
+            contacts: &tip_contacts,
+            aims: &aims,
+            samples: &samples,
+            g_map: &g_map,
+            w: &aim_values,
+        };
+        let Some((dx, forces)) = subproblem(hand, &at, mu, aim.is_force_closure(), params) else {
             break;
         };
         let fvec = nalgebra::DVector::from_iterator(3 * k, forces.iter().flat_map(|f| [f.x, f.y, f.z]));
-        let mut residual = (&g_map * fvec - &aim_values).norm();
-        let mut forces = forces;
-        // Near convergence, the configuration's residual is the force step's alone: in the
-        // joint subproblem the wrench term shares the solver's relative accuracy with the
-        // contact terms, which leaves it a few 1e-6 short when fingertips still hover.
-        if residual >= params.residual && residual < POLISH_BELOW {
-            if let Some(step) = super::wrench::solve(&tip_contacts.points, &tip_contacts.normals, mu, &Point3::origin(), aim) {
-                if step.residual < residual {
-                    residual = step.residual;
-                    forces = step.forces;
-                }
-            }
-        }
+        let (residual, forces) = polish((&g_map * fvec - &aim_values).norm(), forces, &tip_contacts, mu, aim, params);
         let candidate = contact_error < params.contact_distance
             && deepest_tip > -params.tip_penetration
             && samples.depth <= params.penetration_tolerance
@@ -194,14 +170,7 @@ pub fn refine(
         if it == params.max_iterations {
             break;
         }
-        // Apply the step: palm twist about the palm origin, then the joints.
-        let dp = Vector3::new(dx[0], dx[1], dx[2]);
-        let rot = UnitQuaternion::from_scaled_axis(Vector3::new(dx[3], dx[4], dx[5]));
-        palm_pose = Isometry3::from_parts(Translation3::from(palm_pose.translation.vector + dp), rot * palm_pose.rotation);
-        for v in 0..dof {
-            q[v] += dx[6 + v];
-        }
-        hand.kin.clamp(&mut q);
+        palm_pose = apply_step(hand, &palm_pose, &mut q, &dx);
     }
     let iterations = last.as_ref().map_or(0, |l| l.iterations);
     if let Some(b) = best {
@@ -211,23 +180,71 @@ pub fn refine(
         return l;
     }
     // Never hand back a penetrating pose: return the last one that kept out, without a grasp.
-    let (pose, qs, depth, retreated) = match safe {
-        Some((pose, qs, depth)) => (pose, qs, depth, true),
-        None => (palm_pose, q, f64::INFINITY, false),
-    };
-    Refined {
-        palm_pose: pose,
-        q: qs,
-        forces: Vec::new(),
-        contact_points: Vec::new(),
-        contact_normals: Vec::new(),
-        residual: f64::INFINITY,
-        contact_error: f64::INFINITY,
-        iterations,
-        converged: false,
-        penetration: depth,
-        retreated,
+    match safe {
+        Some((pose, qs, depth)) => Refined::without_grasp(pose, qs, depth, iterations, true),
+        None => Refined::without_grasp(palm_pose, q, f64::INFINITY, iterations, false),
     }
+}
+
+impl Refined {
+    fn without_grasp(palm_pose: Isometry3<f64>, q: Vec<f64>, penetration: f64, iterations: usize, retreated: bool) -> Refined {
+        Refined {
+            palm_pose,
+            q,
+            forces: Vec::new(),
+            contact_points: Vec::new(),
+            contact_normals: Vec::new(),
+            residual: f64::INFINITY,
+            contact_error: f64::INFINITY,
+            iterations,
+            converged: false,
+            penetration,
+            retreated,
+        }
+    }
+}
+
+/// Where each tip centre should move: to its radius out from its goal contact point.
+fn tip_aims(scene: &Scene, hand: &HandModel, tips: &[usize], goals: &[Point3<f64>], contacts: &TipContacts) -> Vec<Vector3<f64>> {
+    (0..tips.len())
+        .map(|kk| {
+            let goal = goals[kk];
+            let n_goal = scene.nearest_point(&goal).map_or(Vector3::zeros(), |(i, _)| scene.normals[i]);
+            (goal - n_goal * hand.tips[tips[kk]].radius) - contacts.centres[kk]
+        })
+        .collect()
+}
+
+/// Near convergence, the configuration's residual is the force step's alone: in the joint
+/// subproblem the wrench term shares the solver's relative accuracy with the contact terms,
+/// which leaves it a few 1e-6 short when fingertips still hover.
+fn polish(
+    residual: f64,
+    forces: Vec<Vector3<f64>>,
+    contacts: &TipContacts,
+    mu: f64,
+    aim: &Aim,
+    params: &RefineParams,
+) -> (f64, Vec<Vector3<f64>>) {
+    if residual >= params.residual && residual < POLISH_BELOW {
+        if let Some(step) = super::wrench::solve(&contacts.points, &contacts.normals, mu, &Point3::origin(), aim) {
+            if step.residual < residual {
+                return (step.residual, step.forces);
+            }
+        }
+    }
+    (residual, forces)
+}
+
+/// The pose after a step: the palm twisted about its origin, then the joints moved and clamped.
+fn apply_step(hand: &HandModel, palm_pose: &Isometry3<f64>, q: &mut [f64], dx: &[f64]) -> Isometry3<f64> {
+    let dp = Vector3::new(dx[0], dx[1], dx[2]);
+    let rot = UnitQuaternion::from_scaled_axis(Vector3::new(dx[3], dx[4], dx[5]));
+    for v in 0..hand.kin.dof() {
+        q[v] += dx[6 + v];
+    }
+    hand.kin.clamp(q);
+    Isometry3::from_parts(Translation3::from(palm_pose.translation.vector + dp), rot * palm_pose.rotation)
 }
 
 /// The contacting fingertips at one configuration: sphere centres, where they touch (object
@@ -371,7 +388,7 @@ pub fn refine_with_restart(
 
 impl Refined {
     /// Fingertips on the surface, with forces, at a pose that keeps out of the object.
-    pub fn has_grasp(&self, params: &RefineParams) -> bool {
+    pub(crate) fn has_grasp(&self, params: &RefineParams) -> bool {
         !self.retreated
             && !self.forces.is_empty()
             && self.contact_error < params.contact_distance
@@ -394,37 +411,79 @@ fn point_jacobian(hand: &HandModel, world: &[Isometry3<f64>], link: usize, p: &P
     j
 }
 
-#[allow(clippy::too_many_arguments)]
+/// One step's linear model of the grasp at the current configuration: what the subproblem is
+/// built from.
+struct Linearization<'a> {
+    world: &'a [Isometry3<f64>],
+    origin: &'a Point3<f64>,
+    q: &'a [f64],
+    contacts: &'a TipContacts,
+    /// Where each tip centre should move (its goal minus its position).
+    aims: &'a [Vector3<f64>],
+    samples: &'a SampleRows,
+    /// The aimed-at rows of the net wrench as a linear map of the forces.
+    g_map: &'a DMatrix<f64>,
+    /// The aimed-at wrench values.
+    w: &'a nalgebra::DVector<f64>,
+}
+
+/// The step of one iteration: `[palm twist, joints]` and the contact forces, from one SOCP.
 fn subproblem(
     hand: &HandModel,
-    world: &[Isometry3<f64>],
-    origin: &Point3<f64>,
-    q: &[f64],
-    tips: &[usize],
-    contacts: &TipContacts,
-    aims: &[Vector3<f64>],
-    samples: &SampleRows,
-    g_map: &DMatrix<f64>,
+    at: &Linearization,
     mu: f64,
-    w: &nalgebra::DVector<f64>,
     closure: bool,
     params: &RefineParams,
 ) -> Option<(Vec<f64>, Vec<Vector3<f64>>)> {
-    let dof = hand.kin.dof();
-    let nx = 6 + dof;
-    let k = tips.len();
+    let nx = 6 + hand.kin.dof();
+    let k = at.contacts.phis.len();
     let n = nx + 3 * k;
-    let (phis, grads, jacs, normals) = (&contacts.phis, &contacts.grads, &contacts.jacobians, &contacts.normals);
-    // Objective 1/2 x'Px + q'x: ||S G f - t||^2 + rho sum (phi_k + g_k' J_k dx)^2 + eps |dx|^2.
+    let (p, lin) = objective(at, nx, n, params);
+    let mut c = Constraints::new(n);
+    if closure {
+        // Force closure: the normal components of the forces add up to one (sets the scale).
+        let coeffs: Vec<(usize, f64)> = (0..k).flat_map(|kk| (0..3).map(move |i| (nx + 3 * kk + i, at.contacts.normals[kk][i]))).collect();
+        c.push(&coeffs, 1.0);
+        c.close(SupportedConeT::ZeroConeT(1));
+    }
+    step_bounds(hand, at, &mut c, params);
+    c.close(SupportedConeT::NonnegativeConeT(c.open));
+    for kk in 0..k {
+        let nn = at.contacts.normals[kk];
+        let (t1, t2) = tangent_basis(&nn);
+        for (dir, scale) in [(nn, mu), (t1, 1.0), (t2, 1.0)] {
+            let coeffs: Vec<(usize, f64)> = (0..3).map(|i| (nx + 3 * kk + i, -scale * dir[i])).collect();
+            c.push(&coeffs, 0.0);
+        }
+        c.close(SupportedConeT::SecondOrderConeT(3));
+    }
+    let upper: Vec<Vec<f64>> = (0..n).map(|r| (0..n).map(|col| if col >= r { p[(r, col)] } else { 0.0 }).collect()).collect();
+    let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
+    let mut solver =
+        DefaultSolver::new(&CscMatrix::from(&upper), lin.as_slice(), &CscMatrix::from(&c.rows), &c.b, &c.cones, settings).ok()?;
+    solver.solve();
+    if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+        return None;
+    }
+    let x = &solver.solution.x;
+    let forces = (0..k).map(|kk| Vector3::new(x[nx + 3 * kk], x[nx + 3 * kk + 1], x[nx + 3 * kk + 2])).collect();
+    Some((x[..nx].to_vec(), forces))
+}
+
+/// The quadratic objective `1/2 x'Px + lin'x` over `x = [dx, forces]`:
+/// `||S G f - t||^2 + rho sum (phi_k + g_k' J_k dx)^2 + target |J_k dx - aim_k|^2 + eps |dx|^2`.
+fn objective(at: &Linearization, nx: usize, n: usize, params: &RefineParams) -> (DMatrix<f64>, nalgebra::DVector<f64>) {
+    let (phis, grads, jacs) = (&at.contacts.phis, &at.contacts.grads, &at.contacts.jacobians);
+    let k = phis.len();
     let mut p = DMatrix::zeros(n, n);
     let mut lin = nalgebra::DVector::zeros(n);
     // The wrench residual at the current contacts: linear in the forces. (Linearizing it in
     // the pose as well, through the torque arms, was tried: it pulled tips off their goals
     // and lowered the Table II success rates, so the pose follows the contact terms alone.)
-    let mut a_wrench = DMatrix::zeros(g_map.nrows(), n);
-    a_wrench.view_mut((0, nx), (g_map.nrows(), 3 * k)).copy_from(g_map);
+    let mut a_wrench = DMatrix::zeros(at.g_map.nrows(), n);
+    a_wrench.view_mut((0, nx), (at.g_map.nrows(), 3 * k)).copy_from(at.g_map);
     p += a_wrench.transpose() * &a_wrench * 2.0;
-    lin += a_wrench.transpose() * w * -2.0;
+    lin += a_wrench.transpose() * at.w * -2.0;
     for kk in 0..k {
         let a = jacs[kk].transpose() * grads[kk]; // nx
         let outer = &a * a.transpose() * (2.0 * params.contact_weight);
@@ -438,35 +497,50 @@ fn subproblem(
         let mut block = p.view_mut((0, 0), (nx, nx));
         block += outer;
         let mut head = lin.rows_mut(0, nx);
-        head -= &jt * aims[kk] * (2.0 * params.target_weight);
+        head -= &jt * at.aims[kk] * (2.0 * params.target_weight);
     }
     for i in 0..nx {
         p[(i, i)] += 1e-6;
     }
-    let mut rows: Vec<Vec<f64>> = Vec::new();
-    let mut b: Vec<f64> = Vec::new();
-    let mut cones = Vec::new();
-    if closure {
-        let mut row = vec![0.0; n];
-        for kk in 0..k {
-            for c in 0..3 {
-                row[nx + 3 * kk + c] = normals[kk][c];
-            }
-        }
-        rows.push(row);
-        b.push(1.0);
-        cones.push(SupportedConeT::ZeroConeT(1));
+    (p, lin)
+}
+
+/// The constraint rows `A x <= b` (Clarabel's `b - A x` in a cone), grouped into cones.
+struct Constraints {
+    n: usize,
+    rows: Vec<Vec<f64>>,
+    b: Vec<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+    /// Rows pushed since the last cone was closed.
+    open: usize,
+}
+
+impl Constraints {
+    fn new(n: usize) -> Constraints {
+        Constraints { n, rows: Vec::new(), b: Vec::new(), cones: Vec::new(), open: 0 }
     }
-    // Nonnegative rows: trust region, joint limits, sphere clearance.
-    let mut nonneg = 0;
-    let push = |rows: &mut Vec<Vec<f64>>, b: &mut Vec<f64>, coeffs: &[(usize, f64)], rhs: f64| {
-        let mut row = vec![0.0; n];
+
+    fn push(&mut self, coeffs: &[(usize, f64)], rhs: f64) {
+        let mut row = vec![0.0; self.n];
         for &(i, v) in coeffs {
             row[i] += v;
         }
-        rows.push(row);
-        b.push(rhs);
-    };
+        self.rows.push(row);
+        self.b.push(rhs);
+        self.open += 1;
+    }
+
+    fn close(&mut self, cone: SupportedConeT<f64>) {
+        self.cones.push(cone);
+        self.open = 0;
+    }
+}
+
+/// The nonnegative rows on the step: trust region, joint limits, sample clearance from the
+/// object, and finger-finger sphere clearance.
+fn step_bounds(hand: &HandModel, at: &Linearization, c: &mut Constraints, params: &RefineParams) {
+    let dof = hand.kin.dof();
+    let nx = 6 + dof;
     for i in 0..nx {
         let s = if i < 3 {
             params.step_translation
@@ -475,57 +549,33 @@ fn subproblem(
         } else {
             params.step_joint
         };
-        push(&mut rows, &mut b, &[(i, 1.0)], s);
-        push(&mut rows, &mut b, &[(i, -1.0)], s);
-        nonneg += 2;
+        c.push(&[(i, 1.0)], s);
+        c.push(&[(i, -1.0)], s);
     }
     for v in 0..dof {
         let var = &hand.kin.variables[v];
-        push(&mut rows, &mut b, &[(6 + v, 1.0)], var.upper - q[v]);
-        push(&mut rows, &mut b, &[(6 + v, -1.0)], q[v] - var.lower);
-        nonneg += 2;
+        c.push(&[(6 + v, 1.0)], var.upper - at.q[v]);
+        c.push(&[(6 + v, -1.0)], at.q[v] - var.lower);
     }
-    for (a, bound) in &samples.rows {
+    for (a, bound) in &at.samples.rows {
         let coeffs: Vec<(usize, f64)> = (0..nx).map(|i| (i, a[i])).collect();
-        push(&mut rows, &mut b, &coeffs, *bound);
-        nonneg += 1;
+        c.push(&coeffs, *bound);
     }
     // Finger against finger: keep self-collision sphere pairs apart, linearized along the line
     // between their centres. Pairs already overlapping must not get worse (always feasible).
     for &(ia, ib) in &hand.sphere_pairs {
         let (sa, sb) = (&hand.spheres[ia], &hand.spheres[ib]);
-        let (ca, cb) = (world[sa.link] * sa.center, world[sb.link] * sb.center);
+        let (ca, cb) = (at.world[sa.link] * sa.center, at.world[sb.link] * sb.center);
         let d = (ca - cb).norm();
         let gap = d - sa.radius - sb.radius;
         if gap > 0.01 || d < 1e-9 {
             continue;
         }
         let u = (ca - cb) / d;
-        let ja = point_jacobian(hand, world, sa.link, &ca, origin);
-        let jb = point_jacobian(hand, world, sb.link, &cb, origin);
+        let ja = point_jacobian(hand, at.world, sa.link, &ca, at.origin);
+        let jb = point_jacobian(hand, at.world, sb.link, &cb, at.origin);
         let a = (ja - jb).transpose() * u;
         let coeffs: Vec<(usize, f64)> = (0..nx).map(|i| (i, -a[i])).collect();
-        push(&mut rows, &mut b, &coeffs, gap.max(0.0));
-        nonneg += 1;
+        c.push(&coeffs, gap.max(0.0));
     }
-    cones.push(SupportedConeT::NonnegativeConeT(nonneg));
-    for kk in 0..k {
-        let nn = normals[kk];
-        let (t1, t2) = tangent_basis(&nn);
-        for (dir, scale) in [(nn, mu), (t1, 1.0), (t2, 1.0)] {
-            let coeffs: Vec<(usize, f64)> = (0..3).map(|c| (nx + 3 * kk + c, -scale * dir[c])).collect();
-            push(&mut rows, &mut b, &coeffs, 0.0);
-        }
-        cones.push(SupportedConeT::SecondOrderConeT(3));
-    }
-    let upper: Vec<Vec<f64>> = (0..n).map(|r| (0..n).map(|c| if c >= r { p[(r, c)] } else { 0.0 }).collect()).collect();
-    let settings = DefaultSettings { verbose: false, ..DefaultSettings::default() };
-    let mut solver = DefaultSolver::new(&CscMatrix::from(&upper), lin.as_slice(), &CscMatrix::from(&rows), &b, &cones, settings).ok()?;
-    solver.solve();
-    if !matches!(solver.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
-        return None;
-    }
-    let x = &solver.solution.x;
-    let forces = (0..k).map(|kk| Vector3::new(x[nx + 3 * kk], x[nx + 3 * kk + 1], x[nx + 3 * kk + 2])).collect();
-    Some((x[..nx].to_vec(), forces))
 }

@@ -55,7 +55,7 @@ pub enum Aim {
 
 impl Aim {
     /// The residual is `S w - t` for the net wrench `w`: rows `S` and values `t`.
-    pub fn residual_rows(&self) -> (DMatrix<f64>, DVector<f64>) {
+    pub(crate) fn residual_rows(&self) -> (DMatrix<f64>, DVector<f64>) {
         match self {
             Aim::Wrench(w) => (DMatrix::identity(6, 6), DVector::from_column_slice(w.as_slice())),
             Aim::ForceClosure => (DMatrix::identity(6, 6), DVector::zeros(6)),
@@ -63,7 +63,7 @@ impl Aim {
         }
     }
 
-    pub fn is_force_closure(&self) -> bool {
+    pub(crate) fn is_force_closure(&self) -> bool {
         matches!(self, Aim::ForceClosure)
     }
 }

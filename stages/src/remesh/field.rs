@@ -7,10 +7,10 @@ use std::collections::VecDeque;
 
 /// Values at the points `origin + h * (i, j, k)`; negative inside, positive outside.
 #[derive(Clone, Debug)]
-pub struct Grid {
+pub(crate) struct Grid {
     pub origin: Vec3,
     pub h: f64,
-    pub dims: [usize; 3],
+    pub(crate) dims: [usize; 3],
     pub values: Vec<f32>,
 }
 
@@ -25,13 +25,13 @@ impl Grid {
         coords(self.dims, idx)
     }
     /// Position of the sample with flat index `idx`.
-    pub fn point_at(&self, idx: usize) -> Vec3 {
+    pub(crate) fn point_at(&self, idx: usize) -> Vec3 {
         let (i, j, k) = self.coords(idx);
         self.point(i, j, k)
     }
 
     /// A grid covering `[lo, hi]` plus `pad` cells on every side.
-    pub fn covering(lo: Vec3, hi: Vec3, h: f64, pad: usize) -> Grid {
+    pub(crate) fn covering(lo: Vec3, hi: Vec3, h: f64, pad: usize) -> Grid {
         let dims = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / h).ceil() as usize + 1 + 2 * pad);
         let origin = [0, 1, 2].map(|k| lo[k] - pad as f64 * h);
         Grid { origin, h, dims, values: vec![0.0; dims[0] * dims[1] * dims[2]] }
@@ -108,13 +108,13 @@ pub fn point_triangle_distance(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> f64 {
 ///    than about `2 * offset` close up.
 /// 3. Field = distance - offset where reached (positive), negative elsewhere, so its zero set is
 ///    the outer `offset`-surface of the input: closed and oriented by construction.
-pub fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
+pub(crate) fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
     solid_field_counting(mesh, h, offset).0
 }
 
 /// [`solid_field`], also returning how many grid points lie deeper inside than the offset: zero
 /// means the input enclosed nothing (a sheet, a soup, or an open mesh the fill leaked into).
-pub fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
+pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
     let (lo, hi) = mesh.bounds().expect("validated meshes have vertices");
     let band = offset + 2.0 * h;
     let pad = (band / h).ceil() as usize + 1;

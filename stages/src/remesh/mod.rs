@@ -9,7 +9,7 @@
 //!   union / budget steps.
 
 pub mod field;
-pub mod tetra;
+pub(crate) mod tetra;
 
 use crate::mesh::TriMesh;
 use crate::py;
@@ -82,11 +82,11 @@ pub struct Remeshed {
     pub mesh: TriMesh,
     pub route: Route,
     /// Connected pieces after overlapping ones were united.
-    pub pieces_in: usize,
+    pub(crate) pieces_in: usize,
     /// Pieces kept (the others held less than `min_piece_volume_fraction` of the volume).
-    pub pieces_out: usize,
+    pub(crate) pieces_out: usize,
     /// Simplification tolerance that met the face budget (0 when none was needed).
-    pub simplify_tolerance: f64,
+    pub(crate) simplify_tolerance: f64,
 }
 
 type Finished = (Vec<u8>, Vec<u8>, usize, usize, f64);
@@ -139,7 +139,7 @@ const MAX_OVERSHOOT: f64 = 4.0;
 /// [`rebuild_surface`] at the recipe's resolution, or at a coarser one when that would make far
 /// more faces than the budget (large-area inputs such as triangle soups): triangle count grows
 /// with the square of the resolution, so one re-extraction lands near the target.
-pub fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
+pub(crate) fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
     let surface = rebuild_surface(mesh, params);
     let target = MAX_OVERSHOOT * params.face_budget as f64;
     if (surface.faces.len() as f64) <= target {
@@ -151,7 +151,7 @@ pub fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
 }
 
 /// The rebuilt route without the Python finishing steps: a closed surface from a field.
-pub fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
+pub(crate) fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
     let h = 1.0 / params.resolution as f64;
     let (grid, interior) = field::solid_field_counting(mesh, h, params.offset_cells * h);
     if interior > 0 {
@@ -162,7 +162,12 @@ pub fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
 
 /// Mesh an analytic signed distance (negative inside) over `[lo, hi]`, then finish it like a
 /// rebuilt mesh. Used for procedural objects.
-pub fn mesh_sdf(lo: [f64; 3], hi: [f64; 3], sdf: impl Fn([f64; 3]) -> f64 + Sync, params: &RemeshParams) -> Result<TriMesh, RemeshError> {
+pub(crate) fn mesh_sdf(
+    lo: [f64; 3],
+    hi: [f64; 3],
+    sdf: impl Fn([f64; 3]) -> f64 + Sync,
+    params: &RemeshParams,
+) -> Result<TriMesh, RemeshError> {
     let h = 1.0 / params.resolution as f64;
     let surface = tetra::extract(&field::Grid::sample(lo, hi, h, sdf));
     let (vb, fb, ..) = finish_rebuilt(&surface, params)?;
