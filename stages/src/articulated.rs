@@ -12,12 +12,16 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+/// How a joint moves its part.
 pub enum JointKind {
+    /// About the axis (angle in radians).
     Revolute,
+    /// Along the axis (displacement in length units).
     Prismatic,
 }
 
 impl JointKind {
+    /// The kind as recipes and shard metadata write it.
     pub fn as_str(self) -> &'static str {
         match self {
             JointKind::Revolute => "revolute",
@@ -29,8 +33,11 @@ impl JointKind {
 /// One joint: the part moves about (revolute) or along (prismatic) `axis` through `origin`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Joint {
+    /// Revolute or prismatic.
     pub kind: JointKind,
+    /// Unit direction of the joint axis.
     pub axis: [f64; 3],
+    /// A point on the axis.
     pub origin: [f64; 3],
     /// Joint range (rad, or length units of the frame for prismatic joints).
     pub range: [f64; 2],
@@ -39,8 +46,11 @@ pub struct Joint {
 /// A procedural articulated object, in the same frame as [`Shape`] (inside [-0.5, 0.5]^3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ArticulatedShape {
+    /// The fixed body.
     pub base: Shape,
+    /// The moving part.
     pub part: Shape,
+    /// The joint between them.
     pub joint: Joint,
 }
 
@@ -108,7 +118,9 @@ pub fn family_member(i: usize, rng: &mut impl Rng) -> (String, ArticulatedShape)
 /// the moving part's mass properties there.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Articulation {
+    /// The joint, in this frame.
     pub joint: Joint,
+    /// Mass properties of the moving part alone, in this frame.
     pub part: MassProperties,
     /// Faces of the object mesh that belong to the moving part (sorted).
     pub(crate) part_faces: Vec<u32>,
@@ -181,17 +193,23 @@ pub struct MeshParts {
 }
 
 /// Why an articulated object cannot be split into its base and moving part.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum ArticulationError {
     #[error("{what} mesh unusable: {why}")]
+    /// The base or part mesh cannot be a parry mesh (`what` says which, `why` the reason).
     Mesh { what: &'static str, why: String },
     #[error("the moving part of the articulated object has no volume (is the gap between it and the base too small to mesh?)")]
+    /// Splitting left the moving part without volume.
     NoPartVolume,
     #[error("the articulated object has no base: every face is on the moving part")]
+    /// Splitting put every face on the moving part.
     NoBase,
 }
 
 impl MeshParts {
+    /// The parry meshes of the base and the moving part (for inside tests).
     pub fn new(base: &crate::TriMesh, part: &crate::TriMesh) -> Result<MeshParts, ArticulationError> {
         let convert = |m: &crate::TriMesh, what: &'static str| {
             let v = m.vertices.iter().map(|p| parry3d::math::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32)).collect();
@@ -200,6 +218,7 @@ impl MeshParts {
         Ok(MeshParts { base: convert(base, "base")?, part: convert(part, "part")? })
     }
 
+    /// Whether `p` lies inside the moving part (and not the base).
     pub fn on_part(&self, p: [f64; 3]) -> bool {
         use parry3d::query::PointQuery;
         let q = parry3d::math::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32);

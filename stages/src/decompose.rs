@@ -10,20 +10,31 @@ use std::path::Path;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// CoACD's parameters (its own names and defaults).
 pub struct CoacdParams {
+    /// Concavity threshold of a piece (CoACD's main accuracy knob).
     pub threshold: f64,
     /// -1: no limit.
     pub max_convex_hull: i32,
     /// "auto", "on" or "off".
     pub preprocess_mode: String,
+    /// Voxel resolution of CoACD's manifold preprocessing.
     pub preprocess_resolution: i32,
+    /// Sampling resolution of the Hausdorff distance.
     pub resolution: i32,
+    /// Nodes of the Monte Carlo tree search.
     pub mcts_nodes: i32,
+    /// Iterations of the Monte Carlo tree search.
     pub mcts_iterations: i32,
+    /// Depth of the Monte Carlo tree search.
     pub mcts_max_depth: i32,
+    /// Whether to align the cuts with the principal axes.
     pub pca: bool,
+    /// Whether to merge pieces afterwards.
     pub merge: bool,
+    /// Most vertices of a piece's hull.
     pub max_ch_vertex: i32,
+    /// CoACD's random seed.
     pub seed: u32,
 }
 
@@ -93,13 +104,18 @@ type FreeFn = unsafe extern "C" fn(CoacdMeshArray);
 type LogFn = unsafe extern "C" fn(*const c_char);
 
 /// Why CoACD could not run.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Debug, thiserror::Error)]
 pub enum DecomposeError {
     #[error(transparent)]
+    /// A parameter CoACD cannot run with.
     Param(#[from] crate::params::ParamError),
     #[error("cannot load CoACD from {path}: {source}")]
+    /// The CoACD library cannot be loaded.
     Library { path: std::path::PathBuf, source: libloading::Error },
     #[error("CoACD library lacks {symbol}: {source}")]
+    /// The library lacks a symbol this code calls.
     Symbol { symbol: &'static str, source: libloading::Error },
 }
 

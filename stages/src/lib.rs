@@ -4,6 +4,8 @@
 //! draws random numbers. Stages never decide where data lives: reading source files, caching and
 //! scheduling belong to the `contactforge` pipeline crate.
 
+#![warn(missing_docs)]
+
 pub mod articulated;
 pub mod cloth;
 pub mod decompose;

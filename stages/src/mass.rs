@@ -5,9 +5,11 @@ use crate::mesh::{cross, dot, TriMesh, Vec3};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// Volume, centre of mass and inertia of a closed mesh (uniform density).
 pub struct MassProperties {
     /// Enclosed volume (positive for outward-facing triangles).
     pub volume: f64,
+    /// Centre of mass.
     pub center_of_mass: Vec3,
     /// Inertia tensor about the centre of mass, for unit density, row-major.
     pub inertia_unit_density: [[f64; 3]; 3],
@@ -26,6 +28,7 @@ impl MassProperties {
     }
 }
 
+/// Mass properties of a closed, outward-oriented mesh (divergence theorem over its triangles).
 pub fn mass_properties(mesh: &TriMesh) -> MassProperties {
     let mut volume = 0.0;
     let mut first = [0.0; 3];

@@ -3,41 +3,51 @@
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+/// A point or vector in f64.
 pub type Vec3 = [f64; 3];
 
 /// An indexed triangle mesh in f64. Faces are counter-clockwise seen from outside once a mesh
 /// has been through the remesh stage.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TriMesh {
+    /// Vertex positions.
     pub vertices: Vec<Vec3>,
+    /// Triangles as vertex indices.
     pub faces: Vec<[u32; 3]>,
 }
 
 #[inline]
+/// `a - b`.
 pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 #[inline]
+/// `a + b`.
 pub fn add(a: Vec3, b: Vec3) -> Vec3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 #[inline]
+/// `a * s`.
 pub fn scale(a: Vec3, s: f64) -> Vec3 {
     [a[0] * s, a[1] * s, a[2] * s]
 }
 #[inline]
+/// The dot product.
 pub fn dot(a: Vec3, b: Vec3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 #[inline]
+/// The cross product.
 pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
 #[inline]
+/// The Euclidean length.
 pub fn norm(a: Vec3) -> f64 {
     dot(a, a).sqrt()
 }
 #[inline]
+/// `a / |a|` (a zero vector stays zero).
 pub fn normalized(a: Vec3) -> Vec3 {
     let n = norm(a);
     if n > 0.0 {
@@ -48,10 +58,12 @@ pub fn normalized(a: Vec3) -> Vec3 {
 }
 
 impl TriMesh {
+    /// A mesh of these vertices and faces.
     pub fn new(vertices: Vec<Vec3>, faces: Vec<[u32; 3]>) -> Self {
         Self { vertices, faces }
     }
 
+    /// The corners of face `f`.
     pub fn triangle(&self, f: usize) -> [Vec3; 3] {
         let [a, b, c] = self.faces[f];
         [self.vertices[a as usize], self.vertices[b as usize], self.vertices[c as usize]]
@@ -108,6 +120,7 @@ impl TriMesh {
     pub(crate) fn face_bytes(&self) -> Vec<u8> {
         self.faces.iter().flatten().flat_map(|i| i.to_le_bytes()).collect()
     }
+    /// A mesh from little-endian f64 vertex and u32 face bytes (the cache's layout).
     pub fn from_bytes(vertex_bytes: &[u8], face_bytes: &[u8]) -> TriMesh {
         let flat: Vec<f64> = vertex_bytes.chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect();
         let idx: Vec<u32> = face_bytes.chunks_exact(4).map(|b| u32::from_le_bytes(b.try_into().unwrap())).collect();

@@ -6,11 +6,14 @@ use serde::{Deserialize, Serialize};
 /// `p_normalized = (p_source - center) * factor`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Similarity {
+    /// Centre of the source bounding box.
     pub center: Vec3,
+    /// Scale to the unit box.
     pub factor: f64,
 }
 
 impl Similarity {
+    /// `p` in the normalized frame.
     pub fn apply(&self, p: Vec3) -> Vec3 {
         scale(sub(p, self.center), self.factor)
     }

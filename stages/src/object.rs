@@ -50,9 +50,13 @@ impl Default for ObjectParams {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scales {
+    /// Exact sizes to use instead of drawing (`count` is ignored then).
     pub values: Option<Vec<f64>>,
+    /// Sizes per object.
     pub count: usize,
+    /// Smallest longest-edge (m).
     pub min: f64,
+    /// Largest longest-edge (m).
     pub max: f64,
 }
 
@@ -73,23 +77,28 @@ impl Default for Scales {
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ObjectSeeds {
+    /// The object's own seed, from the recipe seed and its id.
     pub object: u64,
     scales: u64,
 }
 
 impl ObjectSeeds {
+    /// The seeds of object `id` under `recipe_seed`.
     pub fn new(recipe_seed: u64, id: &str) -> ObjectSeeds {
         ObjectSeeds { object: seed::derive(recipe_seed, &[id]), scales: seed::derive(recipe_seed, &[id, "scales"]) }
     }
 
+    /// Seed of the surface cloud.
     pub fn cloud(&self) -> u64 {
         seed::derive(self.object, &["cloud"])
     }
 
+    /// Seed of the k-means regions.
     pub fn regions(&self) -> u64 {
         seed::derive(self.object, &["regions"])
     }
 
+    /// Seed of hand `hand`'s labels at size number `scale_index`.
     pub fn labels(&self, hand: &str, scale_index: usize) -> u64 {
         seed::derive(self.object, &["labels", hand, &scale_index.to_string()])
     }
@@ -109,13 +118,20 @@ impl ObjectSeeds {
 /// The remeshed object in its unit frame: bounding box normalized, then centre of mass at 0.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Prepared {
+    /// The watertight mesh in the unit frame.
     pub mesh: TriMesh,
+    /// Hash of the mesh (cache key of what depends on it).
     pub mesh_hash: String,
+    /// The source frame to the normalized frame.
     pub similarity: Similarity,
+    /// Centre of mass in the normalized (pre-recentring) frame.
     pub com_unit: [f64; 3],
+    /// Mass properties at unit density in this frame.
     pub mass_unit: MassProperties,
+    /// Whether the input was kept or rebuilt.
     pub route: Route,
     pub(crate) input_faces: usize,
+    /// What the remesh and checks changed or noticed.
     pub notes: Vec<String>,
     /// For articulated objects: the joint and the moving part's mass properties, this frame.
     #[serde(default)]
@@ -125,7 +141,9 @@ pub struct Prepared {
 /// The cloud stage's output.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Cloud {
+    /// The oriented surface cloud.
     pub cloud: PointCloud,
+    /// k-means region of each point.
     pub regions: Vec<u16>,
     /// For articulated objects: 1 where a point lies on the moving part, else 0.
     #[serde(default)]
@@ -135,11 +153,15 @@ pub struct Cloud {
 /// How an articulated object's source describes its moving part: the joint, and which points
 /// (in the source frame) lie on the part.
 pub struct PartSource<'a> {
+    /// The joint, in the source frame.
     pub joint: &'a Joint,
+    /// Whether a source-frame point lies on the moving part.
     pub on_part: &'a dyn Fn([f64; 3]) -> bool,
 }
 
 /// Why an object cannot become training data; the text is what the run manifest records.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ObjectError {
     #[error(transparent)]

@@ -6,11 +6,14 @@
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("at `{key}`: {reason}")]
 pub struct ParamError {
+    /// The key at fault, relative to the parameter set.
     pub key: String,
+    /// Why its value cannot be used.
     pub reason: String,
 }
 
 impl ParamError {
+    /// An error at `key`.
     pub fn new(key: &str, reason: impl Into<String>) -> ParamError {
         ParamError { key: key.into(), reason: reason.into() }
     }

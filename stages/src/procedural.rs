@@ -8,41 +8,67 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
+/// A procedural solid, in the unit frame (inside [-0.5, 0.5]^3).
 pub enum Shape {
+    /// A box with rounded edges.
     Box {
+        /// Half extents.
         half: Vec3,
+        /// Edge rounding radius.
         rounding: f64,
     },
+    /// A sphere about the origin.
     Sphere {
+        /// Radius.
         radius: f64,
     },
+    /// A cylinder along z.
     Cylinder {
+        /// Radius.
         radius: f64,
+        /// Half its height.
         half_height: f64,
     },
+    /// A capsule along z.
     Capsule {
+        /// Radius.
         radius: f64,
+        /// Half the distance between the cap centres.
         half_length: f64,
     },
+    /// A torus about z.
     Torus {
+        /// Distance from the centre to the tube's centre line.
         major: f64,
+        /// Tube radius.
         minor: f64,
     },
     /// Inside-outside function with semi-axes `radii` and shape exponents `e1` (z), `e2` (xy).
     Superquadric {
+        /// Semi-axes.
         radii: Vec3,
+        /// Exponent along z.
         e1: f64,
+        /// Exponent in the xy plane.
         e2: f64,
     },
+    /// Another shape moved by `offset`.
     Translated {
+        /// The displacement.
         offset: Vec3,
+        /// The shape moved.
         shape: Box<Shape>,
     },
+    /// The union of shapes.
     Union {
+        /// The shapes.
         shapes: Vec<Shape>,
     },
+    /// `base` with `cut` removed.
     Difference {
+        /// The shape cut from.
         base: Box<Shape>,
+        /// The shape removed.
         cut: Box<Shape>,
     },
 }
@@ -123,6 +149,7 @@ pub fn family_member(i: usize, rng: &mut impl Rng) -> (String, Shape) {
     (format!("{kind}-{i:03}"), shape)
 }
 
+/// The watertight mesh of `shape`, through the remesh stage's field and marching tetrahedra.
 pub fn mesh(shape: &Shape, params: &RemeshParams) -> Result<TriMesh, crate::remesh::RemeshError> {
     mesh_sdf([-0.55; 3], [0.55; 3], |p| shape.sdf(p), params)
 }

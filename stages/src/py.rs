@@ -52,7 +52,9 @@ pub fn module<'py>(py: Python<'py>, slot: &OnceLock<Py<PyModule>>, source: &str,
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{kind}: {text}{hint}")]
 pub struct PythonError {
+    /// The exception's type name.
     pub kind: String,
+    /// Its message.
     pub text: String,
     hint: &'static str,
 }
@@ -66,6 +68,7 @@ pub fn describe(py: Python<'_>, err: PyErr) -> PythonError {
     PythonError { kind, text, hint }
 }
 
+/// Python bytes of `data`.
 pub fn bytes<'py>(py: Python<'py>, data: &[u8]) -> Bound<'py, PyBytes> {
     PyBytes::new(py, data)
 }

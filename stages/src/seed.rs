@@ -16,6 +16,7 @@ pub fn derive(parent: u64, labels: &[&str]) -> u64 {
     u64::from_le_bytes(h.finalize()[..8].try_into().unwrap())
 }
 
+/// The random generator of a seed (ChaCha8: the same stream on every platform).
 pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
 }

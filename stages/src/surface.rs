@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The surface cloud's settings (`[cloud]` in a recipe).
 pub struct CloudParams {
+    /// Points per cloud.
     pub points: usize,
     /// Dense samples per output point before farthest point sampling.
     pub oversampling: usize,
@@ -35,7 +37,9 @@ impl Default for CloudParams {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// An oriented point cloud.
 pub struct PointCloud {
+    /// Points.
     pub points: Vec<Vec3>,
     /// Unit normals pointing into the object.
     pub normals: Vec<Vec3>,

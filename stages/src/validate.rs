@@ -4,6 +4,8 @@ use crate::mesh::{dot, sub, TriMesh};
 use nalgebra::{Matrix3, SymmetricEigen};
 
 /// Why a mesh was refused. The text is what users read in the console and the run manifest.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum InvalidMesh {
     #[error("mesh has no vertices or no faces")]
@@ -31,6 +33,8 @@ pub struct Findings {
 /// Below this ratio of thinnest to widest principal extent a mesh encloses no usable volume.
 pub(crate) const FLATNESS_LIMIT: f64 = 1e-3;
 
+/// Checks a loaded mesh: not empty, at most `max_faces` faces, finite vertices, indices in
+/// range, not every face degenerate, not flat. The findings count the degenerate faces kept.
 pub fn validate(mesh: TriMesh, max_faces: usize) -> Result<(TriMesh, Findings), InvalidMesh> {
     if mesh.vertices.is_empty() || mesh.faces.is_empty() {
         return Err(InvalidMesh::Empty);

@@ -13,11 +13,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Plane {
+    /// Unit normal pointing to the free side.
     pub normal: [f64; 3],
+    /// The plane holds the points `x` with `normal . x = offset`.
     pub offset: f64,
 }
 
 impl Plane {
+    /// The plane `z = height`, facing up.
     pub fn horizontal(height: f64) -> Plane {
         Plane { normal: [0.0, 1.0, 0.0], offset: height }
     }

@@ -9,15 +9,21 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+/// The built-in garment outlines (flat, two layers where a garment has a front and a back).
 pub enum Outline {
+    /// A single-layer rectangle.
     Rectangle,
+    /// A T-shirt: front and back panels joined along the sides and shoulders.
     Tshirt,
+    /// Trousers: two legs of front and back panels.
     Trousers,
 }
 
 impl Outline {
+    /// Every outline, in the order recipes number them.
     pub const ALL: [Outline; 3] = [Outline::Rectangle, Outline::Tshirt, Outline::Trousers];
 
+    /// The outline's name in recipes and garment ids.
     pub fn name(&self) -> &'static str {
         match self {
             Outline::Rectangle => "rectangle",
@@ -183,6 +189,7 @@ fn drop_bowties(vertex_count: usize, mut triangles: Vec<[u32; 3]>) -> Vec<[u32; 
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// How a garment mesh is prepared: normalization to `size` and decimation to a vertex budget.
 pub struct GarmentParams {
     /// Vertex budget; larger garments are decimated (DiffCloth keeps garments under 3500).
     pub max_vertices: usize,
@@ -198,11 +205,16 @@ impl Default for GarmentParams {
     }
 }
 
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
+/// Why a garment mesh cannot be simulated.
 pub enum GarmentError {
     #[error("not a usable cloth mesh: {0}")]
+    /// The mesh is not a usable cloth mesh.
     Mesh(#[from] ClothMeshError),
     #[error("decimation to {budget} vertices left {left}")]
+    /// Decimation stopped above the vertex budget (`left` vertices for a `budget`).
     Decimation { budget: usize, left: usize },
 }
 

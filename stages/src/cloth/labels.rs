@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The cloth labels' settings (`[cloth.params]` in a recipe).
 pub struct ClothParams {
     /// Examples per garment.
     pub examples: usize,
@@ -27,8 +28,11 @@ pub struct ClothParams {
     /// 120: drawn uniformly over [0, 120], nearly every garment would be cardboard that slides
     /// instead of folding.
     pub density: [f64; 2],
+    /// Stretch stiffness range.
     pub stretch: [f64; 2],
+    /// Bending stiffness range.
     pub bend: [f64; 2],
+    /// Friction coefficient range (cloth against the ground).
     pub friction: [f64; 2],
     /// Share of examples that are folds (the rest are drags).
     pub fold_fraction: f64,
@@ -36,6 +40,7 @@ pub struct ClothParams {
     pub grasps: [usize; 2],
     /// Drag distance and lift as fractions of the garment size.
     pub drag_distance: [f64; 2],
+    /// Lift of a fold's grasped points, a fraction of the garment size.
     pub lift: [f64; 2],
     /// Mean speed of the grasped points along their path (du/s); sets how long a motion takes.
     pub grasp_speed: [f64; 2],
@@ -43,6 +48,7 @@ pub struct ClothParams {
     pub drop_height: f64,
     /// Longest fall before the examples (s), and longest time after the release (s).
     pub settle_time: f64,
+    /// Longest time after the release (s).
     pub release_time: f64,
     /// The cloth counts as at rest once its RMS speed is below this (du/s).
     pub rest_speed: f64,
@@ -50,6 +56,7 @@ pub struct ClothParams {
     pub points: usize,
     /// Width of the contact heatmap around a grasp point, as a fraction of the garment size.
     pub heat_radius: f64,
+    /// The simulator's settings.
     pub settings: Settings,
 }
 
@@ -113,12 +120,16 @@ impl ClothParams {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+/// What an example does to the garment.
 pub enum Motion {
+    /// Grasped points pulled along the ground.
     Drag,
+    /// Grasped points lifted and laid over the rest of the garment.
     Fold,
 }
 
 impl Motion {
+    /// The motion's name in shard records.
     pub fn name(&self) -> &'static str {
         match self {
             Motion::Drag => "drag",
@@ -130,15 +141,20 @@ impl Motion {
 /// A point fixed in the cloth: a triangle and barycentric weights.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SurfacePoint {
+    /// The triangle holding the point.
     pub triangle: u32,
+    /// Barycentric weights of the point in that triangle.
     pub weights: [f64; 3],
 }
 
 /// The garment as the labels see it: its mesh and the tracked surface points.
 #[derive(Clone, Debug)]
 pub struct Garment {
+    /// The garment's id.
     pub name: String,
+    /// Its simulation mesh (du).
     pub mesh: ClothMesh,
+    /// The tracked surface points (the label cloud).
     pub cloud: Vec<SurfacePoint>,
     /// Boundary vertices extreme in one of 16 directions of the laid-flat outline.
     pub keypoints: Vec<u32>,
@@ -147,6 +163,7 @@ pub struct Garment {
 }
 
 impl Garment {
+    /// A garment of `mesh` with `points` tracked surface points drawn with `seed_value`.
     pub fn new(name: &str, mesh: ClothMesh, points: usize, seed_value: u64) -> Garment {
         let cloud = sample_surface(&mesh, points, seed_value);
         let keypoints = outline_keypoints(&mesh);
@@ -219,36 +236,50 @@ fn outline_keypoints(mesh: &ClothMesh) -> Vec<u32> {
 /// One labeled example.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClothExample {
+    /// Example number within the garment.
     pub index: u32,
+    /// Drag or fold.
     pub motion: Motion,
+    /// The fabric it was simulated with.
     pub fabric: Fabric,
     /// Cloud on the settled garment and at the end (du), point for point.
     pub initial: Vec<[f32; 3]>,
+    /// The same points at the end of the example.
     pub target: Vec<[f32; 3]>,
     /// Grasped vertices, the cloud points nearest to them, and each grasp's total motion.
     pub grasp_vertices: Vec<u32>,
+    /// For each grasped vertex, the nearest cloud point.
     pub grasp_points: Vec<u32>,
+    /// Each grasped vertex's total motion (du).
     pub grasp_motion: Vec<[f32; 3]>,
     /// Contact heatmap over the cloud (1 at a grasp point, Gaussian falloff).
     pub heatmap: Vec<f32>,
     /// Per point: the motion of its nearest grasp, scaled by the heatmap.
     pub motion_map: Vec<[f32; 3]>,
+    /// Simulation steps the example took.
     pub steps: u32,
+    /// Simulated time of the example (s).
     pub duration: f64,
     /// Whether the cloth came to rest before the release horizon.
     pub at_rest: bool,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// Every example of one garment, with the garment's size and the cost figures.
 pub struct ClothLabels {
+    /// Vertices of the simulation mesh.
     pub vertices: u32,
+    /// Triangles of the simulation mesh.
     pub triangles: u32,
+    /// Longest horizontal side of the garment laid flat (du).
     pub size: f64,
+    /// The examples that finished.
     pub examples: Vec<ClothExample>,
     /// Examples that ended early, with the reason.
     pub failures: Vec<(u32, String)>,
     /// Vertex-steps simulated (cost figures).
     pub settle_vertex_steps: u64,
+    /// Vertex-steps of the examples.
     pub example_vertex_steps: u64,
 }
 

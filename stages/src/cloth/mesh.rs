@@ -5,34 +5,45 @@ use super::V3;
 use std::collections::BTreeMap;
 
 /// Why a mesh cannot be simulated as cloth.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ClothMeshError {
     #[error("the mesh has no triangles")]
+    /// The mesh has no triangles.
     Empty,
     #[error("triangle {0} refers to vertex {1}, past the {2} vertices")]
+    /// Triangle `.0` names vertex `.1`, beyond the `.2` vertices.
     BadIndex(usize, u32, usize),
     #[error("edge {0}-{1} is shared by {2} triangles (cloth needs at most 2): non-manifold")]
+    /// Edge (`.0`, `.1`) is shared by `.2` triangles (at most 2 make a surface).
     NonManifoldEdge(u32, u32, usize),
     #[error("vertex {0} joins {1} separate fans of triangles: non-manifold")]
+    /// The triangles around vertex `.0` form `.1` separate fans.
     NonManifoldVertex(u32, usize),
     #[error("the triangles cannot be oriented consistently (a Möbius-like strip)")]
+    /// The triangles cannot be wound consistently.
     NonOrientable,
 }
 
 /// An edge with its one or two triangles; `faces[1] == u32::MAX` on the boundary.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Edge {
+    /// Its two vertices, lower index first.
     pub v: [u32; 2],
+    /// The triangles on either side (the same index twice on a boundary edge).
     pub faces: [u32; 2],
 }
 
 impl Edge {
+    /// Whether only one triangle has this edge.
     pub fn is_boundary(&self) -> bool {
         self.faces[1] == u32::MAX
     }
 }
 
 #[derive(Clone, Debug, PartialEq)]
+/// A cloth mesh checked for simulation: a manifold, consistently wound triangle surface with its edges and rest shape.
 pub struct ClothMesh {
     /// Rest positions (m).
     pub rest: Vec<V3>,
@@ -66,6 +77,7 @@ impl ClothMesh {
         Ok(ClothMesh { rest: vertices, triangles, edges })
     }
 
+    /// How many vertices the mesh has.
     pub fn vertex_count(&self) -> usize {
         self.rest.len()
     }
@@ -75,6 +87,7 @@ impl ClothMesh {
         0.5 * (b - a).cross(&(c - a)).norm()
     }
 
+    /// Sum of the triangles' rest areas.
     pub fn total_rest_area(&self) -> f64 {
         (0..self.triangles.len()).map(|t| self.rest_area(t)).sum()
     }

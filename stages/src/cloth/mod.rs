@@ -19,6 +19,7 @@ pub mod mesh;
 pub mod sim;
 pub mod solver;
 
+/// The simulator's vector type (f64).
 pub type V3 = nalgebra::Vector3<f64>;
 
 pub use collision::Plane;

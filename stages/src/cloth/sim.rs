@@ -18,10 +18,13 @@ pub struct Settings {
     pub iterations: usize,
     /// A step has converged once no vertex moves more than this in one iteration (du).
     pub tolerance: f64,
+    /// Gravity (du/s^2).
     pub gravity: [f64; 3],
+    /// The ground plane, if any.
     pub ground: Option<Plane>,
     /// Cloth thickness (du): the gap kept between layers, and twice the gap to the ground.
     pub thickness: f64,
+    /// Whether the cloth collides with itself.
     pub self_collision: bool,
     /// Gauss-Seidel sweeps over the self-collision contacts per step (each followed by the ground).
     pub collision_passes: usize,
@@ -52,30 +55,46 @@ impl Default for Settings {
 }
 
 /// Why a simulation cannot go on.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error, Serialize, Deserialize)]
 pub enum Unstable {
     #[error("non-finite vertex state at step {step}")]
+    /// A position or velocity stopped being finite.
     NotFinite { step: usize },
     #[error("vertex speed {speed:.2} du/s exceeds {limit:.2} du/s at step {step}: the step blew up")]
+    /// A vertex moved faster than the step allows.
     TooFast { step: usize, speed: f64, limit: f64 },
     #[error("projective dynamics did not converge at step {step}: a vertex still moved {moved:.4} du in the last iteration")]
+    /// The solver's iterations did not converge.
     NotConverged { step: usize, moved: f64 },
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// What one step did.
 pub struct StepStats {
+    /// Solver iterations used.
     pub iterations: usize,
+    /// Whether the solver converged within its iterations.
     pub converged: bool,
     pub(crate) ground_contacts: usize,
+    /// Vertex-triangle contacts resolved this step.
     pub self_contacts: usize,
 }
 
+/// A cloth simulation (projective dynamics, optional self-collision, a ground plane).
 pub struct ClothSim {
+    /// The mesh.
     pub mesh: ClothMesh,
+    /// The fabric's material.
     pub fabric: Fabric,
+    /// The simulator's settings.
     pub settings: Settings,
+    /// Vertex positions.
     pub x: Vec<V3>,
+    /// Vertex velocities.
     pub v: Vec<V3>,
+    /// Steps taken so far.
     pub steps: usize,
     /// Seconds spent in the projective-dynamics solve and in self-collision (for benches).
     pub phase_seconds: [f64; 2],
@@ -115,6 +134,7 @@ impl ClothSim {
         }
     }
 
+    /// Lumped vertex masses.
     pub fn mass(&self) -> &[f64] {
         &self.mass
     }
@@ -141,14 +161,17 @@ impl ClothSim {
         }
     }
 
+    /// Total kinetic energy.
     pub fn kinetic_energy(&self) -> f64 {
         self.v.iter().zip(&self.mass).map(|(v, m)| 0.5 * m * v.norm_squared()).sum()
     }
 
+    /// Fastest vertex speed.
     pub fn max_speed(&self) -> f64 {
         self.v.iter().map(|v| v.norm()).fold(0.0, f64::max)
     }
 
+    /// Advances one time step.
     pub fn step(&mut self) -> Result<StepStats, Unstable> {
         let dt = self.settings.dt;
         let n = self.x.len();

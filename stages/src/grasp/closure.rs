@@ -8,6 +8,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, Point3, Vector3};
 
+/// A force-closure certificate: forces inside the cones with zero net wrench.
 pub struct Closure {
     /// Forces (normal parts summing to 1) with zero net wrench, strictly inside the cones.
     pub forces: Vec<Vector3<f64>>,

@@ -39,10 +39,13 @@ pub(crate) fn contact_wrench(p: &Point3<f64>, f: &Vector3<f64>, com: &Point3<f64
 /// Rigid displacement of the object at rest under a constant wrench for `dt` seconds:
 /// dx = F dt^2 / (2 m), dtheta = I^-1 tau dt^2 / 2 (the inverse of eq. 4).
 pub struct Motion {
+    /// Translation of the centre of mass.
     pub translation: Vector3<f64>,
+    /// Rotation vector (axis times angle) about the centre of mass.
     pub rotation: Vector3<f64>,
 }
 
+/// The rigid motion a wrench gives a body of `mass` and `inertia` at rest over `dt`.
 pub fn motion_from_wrench(w: &Vector6<f64>, mass: f64, inertia: &Matrix3<f64>, dt: f64) -> Motion {
     let f = Vector3::new(w[0], w[1], w[2]);
     let tau = Vector3::new(w[3], w[4], w[5]);

@@ -28,6 +28,7 @@ use workspace::Workspace;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The rigid labels' settings (`[labels.params]` in a recipe).
 pub struct LabelParams {
     /// Examples per (object, scale, hand).
     pub examples: usize,
@@ -64,6 +65,7 @@ pub struct LabelParams {
     pub dt: f64,
     /// Shorten the horizon so that no cloud point moves farther than this (m).
     pub max_motion: f64,
+    /// The finger IK's settings.
     pub ik: IkParams,
     /// Benchmarks only (never read from a recipe): judge hand-object penetration on the
     /// collision samples alone, as the first wave did, to measure what the exact judge costs
@@ -118,24 +120,31 @@ impl Default for LabelParams {
 pub struct Grasp {
     /// Palm frame in the object frame: x, y, z, qx, qy, qz, qw.
     pub palm_pose: [f64; 7],
+    /// Joint positions of the hand's actuated variables.
     pub joint_pos: Vec<f64>,
     /// Per contact: cloud index of the contact point and the fingertip touching it.
     pub contact_ids: Vec<u32>,
+    /// Per contact: the fingertip touching it.
     pub fingertip_ids: Vec<u32>,
+    /// Per contact: the contact point on the object surface.
     pub contact_points: Vec<[f64; 3]>,
     /// Inward unit normals at the contacts.
     pub contact_normals: Vec<[f64; 3]>,
     /// Point of each fingertip's contact sphere nearest its contact point.
     pub fingertip_points: Vec<[f64; 3]>,
+    /// Per contact: the force applied to the object.
     pub forces: Vec<[f64; 3]>,
+    /// Friction coefficient of the example.
     pub friction: f64,
     /// Sum over contacts of [f; p x f] about the centre of mass.
     pub wrench: [f64; 6],
     /// `wrench / |wrench|`.
     pub target_wrench: [f64; 6],
+    /// Horizon of the target motion (s).
     pub dt: f64,
     /// Rigid motion over `dt`: translation and rotation vector (axis * angle).
     pub translation: [f64; 3],
+    /// Rotation vector of the motion over `dt`.
     pub rotation: [f64; 3],
     /// The region mask is all ones (else only the regions holding contacts).
     pub(crate) all_regions: bool,
@@ -152,9 +161,11 @@ pub struct Grasp {
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+/// An articulated object's label in joint space.
 pub struct JointLabel {
     /// P^J: generalized force = P^J . wrench.
     pub projection: [f64; 6],
+    /// Generalized force about the joint.
     pub effort: f64,
     /// Joint displacement over dt (rad or m).
     pub displacement: f64,
@@ -165,8 +176,11 @@ pub struct JointLabel {
 pub struct Dense {
     /// Where the motion takes each cloud point, minus where it is.
     pub target_motion: Vec<[f32; 3]>,
+    /// Per cloud point: contact heatmap (1 at a contact, falling off along the surface).
     pub heatmap: Vec<f32>,
+    /// Per cloud point: force map (the nearest contact's force, scaled by the heatmap).
     pub force_map: Vec<[f32; 3]>,
+    /// Per cloud point: 1 where its region holds a contact (or all ones).
     pub region_mask: Vec<u8>,
     /// The hand's collision samples at the grasp, object frame.
     pub hand_points: Vec<[f32; 3]>,
@@ -174,8 +188,11 @@ pub struct Dense {
 
 /// The object cloud as the dense fields need it.
 pub struct CloudView<'a> {
+    /// Cloud points (object frame).
     pub points: &'a [Point3<f64>],
+    /// Region of each point.
     pub regions: &'a [u16],
+    /// k-NN graph over the points (neighbour, distance).
     pub graph: &'a [Vec<(u32, f64)>],
     /// Longest bounding-box edge of the cloud; heatmap sigma = extent / 25.
     pub extent: f64,
@@ -183,6 +200,7 @@ pub struct CloudView<'a> {
     pub moving: Option<&'a [u8]>,
 }
 
+/// The per-point fields of a grasp on the cloud: heatmap, force map, region mask, hand points.
 pub fn dense(g: &Grasp, cloud: &CloudView, hand: &HandModel) -> Dense {
     let ids: Vec<usize> = g.contact_ids.iter().map(|&i| i as usize).collect();
     let weights = heatmap::contact_weights(cloud.graph, &ids, cloud.extent / 25.0);
@@ -207,6 +225,7 @@ pub fn dense(g: &Grasp, cloud: &CloudView, hand: &HandModel) -> Dense {
     }
 }
 
+/// The palm pose as an isometry (x, y, z, qx, qy, qz, qw).
 pub fn palm_isometry(p: &[f64; 7]) -> Isometry3<f64> {
     let q = nalgebra::Quaternion::new(p[6], p[3], p[4], p[5]);
     Isometry3::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), nalgebra::UnitQuaternion::from_quaternion(q))
@@ -221,15 +240,21 @@ pub struct ContactCounts {
 }
 
 /// A contact-count table that cannot be used.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ContactCountsError {
     #[error("contact count `{0}` is not a whole number")]
+    /// A table key is not a whole number.
     NotACount(String),
     #[error("a contact count must be at least 1")]
+    /// A contact count of 0.
     Zero,
     #[error("weight of {count} contacts must be a finite number >= 0 (got {weight})")]
+    /// A weight that is negative or not finite.
     BadWeight { count: usize, weight: f64 },
     #[error("give at least one contact count a positive weight")]
+    /// No count has a positive weight.
     NoWeight,
 }
 
@@ -298,7 +323,9 @@ impl ContactCounts {
 /// Why palm poses were rejected, and how IK fared.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Stats {
+    /// Palm poses tried.
     pub attempts: u64,
+    /// Examples accepted.
     pub accepted: u64,
     /// Accepted examples whose contacts are force closure.
     #[serde(default)]
@@ -306,18 +333,23 @@ pub struct Stats {
     pub(crate) palm_collision: u64,
     pub(crate) finger_penetration: u64,
     pub(crate) idle_finger_penetration: u64,
+    /// Candidates rejected for self-collision.
     pub self_collision: u64,
     pub(crate) too_few_contacts: u64,
     /// Accepted examples per contact count: `contacts[k]` have `k` contacts. (A list, not a
     /// map: run logs flatten these stats, and serde cannot read integer map keys back there.)
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub contacts: Vec<u64>,
+    /// Finger IK solves.
     pub ik_calls: u64,
+    /// Finger IK solves that reached their point.
     pub ik_reached: u64,
+    /// Finger IK iterations in all.
     pub ik_iterations: u64,
 }
 
 impl Stats {
+    /// Adds another tally to this one.
     pub fn add(&mut self, o: &Stats) {
         self.attempts += o.attempts;
         self.accepted += o.accepted;
@@ -343,6 +375,7 @@ impl Stats {
         self.contacts[k] += n;
     }
 
+    /// Rejections by reason, for reports.
     pub fn rejections(&self) -> [(&'static str, u64); 5] {
         [
             ("palm_collision", self.palm_collision),
@@ -363,7 +396,9 @@ pub fn grid_cell(hand: &HandModel, params: &LabelParams) -> f64 {
 /// The hand data label generation needs besides the model: reachable configurations and which
 /// links each finger group moves.
 pub struct HandContext<'a> {
+    /// The hand.
     pub hand: &'a HandModel,
+    /// Its reachable configurations, sampled once.
     pub workspace: Workspace,
     group_links: Vec<Vec<usize>>,
     group_spheres: Vec<Vec<usize>>,

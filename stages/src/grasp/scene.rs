@@ -10,6 +10,8 @@ use parry3d::query::{PointQuery, Ray, RayCast};
 use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
 
 /// Why an object cannot be labelled.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum SceneError {
     #[error("object mesh unusable for distance queries: {0}")]
@@ -20,11 +22,15 @@ pub enum SceneError {
     NoPartPoints,
 }
 
+/// An object at one size as the label and refinement stages see it: its cloud, exact surface, mass properties and k-NN graph (object frame: centre of mass at the origin, metres).
 pub struct Scene {
+    /// Cloud points.
     pub points: Vec<Point3<f64>>,
     /// Unit normals pointing into the object.
     pub normals: Vec<Vector3<f64>>,
+    /// Region of each cloud point.
     pub regions: Vec<u16>,
+    /// Mass (kg).
     pub mass: f64,
     /// About the centre of mass, which is the origin of the object frame.
     pub inertia: Matrix3<f64>,
@@ -42,9 +48,11 @@ pub struct Scene {
     pub joint: Option<(Joint, f64)>,
 }
 
+/// Neighbours per point in the cloud's k-NN graph.
 pub const GRAPH_NEIGHBOURS: usize = 8;
 
 impl Scene {
+    /// The scene of a mesh and its cloud at this size, with its density's mass properties.
     pub fn new(
         mesh: &TriMesh,
         points: &[Vec3],

@@ -8,7 +8,9 @@ use crate::seed;
 use nalgebra::{Point3, Vector3};
 use rand::Rng;
 
+/// One reachable configuration of a finger group.
 pub struct Sample {
+    /// The group's variables' values.
     pub q: Vec<f64>,
     /// Centre of each of the group's tips (same order as `Group::tips`), palm frame.
     pub tips: Vec<Point3<f64>>,
@@ -16,12 +18,14 @@ pub struct Sample {
     pub pads: Vec<Option<Vector3<f64>>>,
 }
 
+/// Sampled reachable configurations of every finger group, palm frame: where IK starts.
 pub struct Workspace {
     /// Per finger group.
     pub groups: Vec<Vec<Sample>>,
 }
 
 impl Workspace {
+    /// `samples` random configurations per finger group, drawn with `seed_value`.
     pub fn new(hand: &HandModel, samples: usize, seed_value: u64) -> Workspace {
         let groups = hand
             .groups

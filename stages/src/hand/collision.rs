@@ -22,22 +22,29 @@ use std::cell::OnceCell;
 pub enum Solid {
     /// Full edge lengths along x, y, z.
     Box([f64; 3]),
+    /// Radius.
     Sphere(f64),
     /// Along z, centred at the origin.
     Cylinder {
+        /// Radius.
         radius: f64,
+        /// Length along z.
         length: f64,
     },
     /// Along z, `length` between the cap centres.
     Capsule {
+        /// Radius.
         radius: f64,
+        /// Distance between the cap centres.
         length: f64,
     },
     /// A mesh element (URDF scale applied). Link against link it is checked as its convex
     /// hull; against the object, points inside it are judged on the mesh itself when it is a
     /// closed, consistently oriented surface, else on the hull (which contains it).
     Mesh {
+        /// Vertices in the element frame.
         vertices: Vec<[f64; 3]>,
+        /// Triangles.
         faces: Vec<[u32; 3]>,
     },
 }
@@ -45,9 +52,11 @@ pub enum Solid {
 /// A collision element placed on its link.
 #[derive(Clone, Debug)]
 pub struct Element {
+    /// The link it belongs to.
     pub link: usize,
     /// Element frame in the link frame (the URDF `<origin>`).
     pub origin: Isometry3<f64>,
+    /// Its exact shape.
     pub solid: Solid,
     /// Points on the element's surface (its mesh or tessellation's vertices and dense samples),
     /// in the element frame: what one element is probed with against another.
@@ -57,13 +66,18 @@ pub struct Element {
 /// Why a link pair is not checked.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Allowed {
+    /// The links are joined by a joint.
     Adjacent,
+    /// The links overlap at the rest pose.
     AtRest,
+    /// The links overlap in nearly every sampled configuration.
     Always,
+    /// The links never come near each other in any sampled configuration.
     Never,
 }
 
 impl Allowed {
+    /// The reason's name in shard attachments and reports.
     pub fn as_str(self) -> &'static str {
         match self {
             Allowed::Adjacent => "adjacent",
@@ -308,6 +322,7 @@ impl Axes {
 
 /// Exact link geometry plus the allowed-collision matrix.
 pub struct LinkCollision {
+    /// Every collision element, as built.
     pub elements: Vec<Element>,
     placed: Vec<Placed>,
     /// Per link, indices into `placed`.
@@ -361,6 +376,8 @@ pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
 }
 
 /// A collision element that cannot be an exact shape.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Debug, thiserror::Error)]
 pub enum CollisionError {
     /// A mesh element whose points span no volume.

@@ -11,6 +11,8 @@ use nalgebra::Point3;
 pub(crate) type MeshLoader<'a> = dyn FnMut(&str) -> Result<TriMesh, String> + 'a;
 
 /// Why a link's geometry cannot be built.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum GeometryError {
     #[error("{kind} geometry of link `{link}`: {why}")]

@@ -7,11 +7,13 @@ use rand::Rng;
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The damped least-squares fingertip IK's settings.
 pub struct IkParams {
     /// Stop when every tip is this close to its target (m).
     pub tolerance: f64,
     /// A solve counts as reaching its targets within this distance (m).
     pub accept: f64,
+    /// Most iterations of one solve.
     pub max_iterations: usize,
     /// Extra attempts from random configurations after the first one fails.
     pub restarts: usize,
@@ -31,13 +33,17 @@ impl Default for IkParams {
 }
 
 #[derive(Clone, Debug)]
+/// The result of one IK solve.
 pub struct IkSolution {
+    /// The solved joint values.
     pub q: Vec<f64>,
     /// Palm translation (palm frame) found along with `q`, zero unless allowed.
     pub shift: Vector3<f64>,
     /// Largest distance of a tip to its target (m).
     pub error: f64,
+    /// Iterations used.
     pub iterations: usize,
+    /// Whether every tip came within `accept` of its target.
     pub reached: bool,
 }
 
@@ -45,8 +51,11 @@ pub struct IkSolution {
 /// (palm frame) when the normal error is weighted.
 #[derive(Clone, Debug)]
 pub struct Target {
+    /// The fingertip.
     pub tip: usize,
+    /// Where its centre should go (palm frame).
     pub point: Point3<f64>,
+    /// The surface's normal there (palm frame), when the normal error is weighted.
     pub normal: Option<Vector3<f64>>,
 }
 

@@ -23,7 +23,9 @@ use spec::HandSpec;
 /// One geometry element of a link, already placed in the link frame (URDF origin applied).
 #[derive(Clone, Debug)]
 pub struct LinkMesh {
+    /// The link's name.
     pub link: String,
+    /// The mesh in the link frame.
     pub mesh: TriMesh,
 }
 
@@ -36,17 +38,24 @@ pub(crate) struct LinkSolid {
 }
 
 #[derive(Clone, Debug, Default)]
+/// A hand's geometry from its URDF: visual and collision meshes per link and the exact collision solids.
 pub struct HandGeometry {
+    /// Visual meshes (the rest cloud is sampled from them).
     pub visual: Vec<LinkMesh>,
+    /// Collision meshes (collision samples and probes are drawn on them).
     pub collision: Vec<LinkMesh>,
     /// The collision elements again, exactly: what penetration and self-collision are judged on.
     pub(crate) solids: Vec<LinkSolid>,
 }
 
 #[derive(Clone, Debug)]
+/// A fingertip's contact sphere on its link.
 pub struct Tip {
+    /// The link carrying it.
     pub link: usize,
+    /// Sphere centre in the link frame.
     pub offset: Point3<f64>,
+    /// Sphere radius (0: a point contact).
     pub radius: f64,
     /// Pad pushing direction (link frame) and the cosine of the allowed cone around it.
     pub pad: Option<(Unit<Vector3<f64>>, f64)>,
@@ -81,9 +90,13 @@ fn sample_cells(points: &[Point3<f64>]) -> Vec<SampleCell> {
 }
 
 #[derive(Clone, Debug)]
+/// A self-collision sphere on a link (refinement keeps finger spheres apart).
 pub struct Sphere {
+    /// The link it moves with.
     pub link: usize,
+    /// Centre in the link frame.
     pub center: Point3<f64>,
+    /// Radius.
     pub radius: f64,
 }
 
@@ -91,25 +104,34 @@ pub struct Sphere {
 /// and are solved together.
 #[derive(Clone, Debug)]
 pub struct Group {
+    /// The fingertips of the group.
     pub tips: Vec<usize>,
+    /// The actuated variables that move them.
     pub vars: Vec<usize>,
 }
 
 #[derive(Clone, Debug)]
+/// A robot hand ready for labelling: kinematics, fingertips, rest pose, collision geometry and its rest-pose cloud.
 pub struct HandModel {
+    /// The hand's name (from its config).
     pub name: String,
     /// Seed of everything random about this hand (the caller derives it from the hand's
     /// content); label generation draws the hand's reachable configurations from it too.
     pub seed: u64,
+    /// The kinematic tree.
     pub kin: Kinematics,
+    /// Index of the palm link.
     pub palm: usize,
     /// Maps the URDF root frame to the palm frame.
     palm_from_root: Isometry3<f64>,
     /// Direction the palm faces, palm frame.
     pub approach: Unit<Vector3<f64>>,
+    /// The fingertips, in config order.
     pub tips: Vec<Tip>,
+    /// Range the palm backs off from the surface along its normal (m).
     pub backoff: [f64; 2],
     pub(crate) palm_sampling: spec::PalmSampling,
+    /// Rest pose: one value per actuated variable.
     pub rest: Vec<f64>,
     /// Collision samples per link, link frame.
     pub link_points: Vec<Vec<Point3<f64>>>,
@@ -119,10 +141,12 @@ pub struct HandModel {
     /// The same samples grouped into small cells per link, so a cell clear of the object is
     /// passed over with one distance query.
     pub(crate) link_cells: Vec<Vec<SampleCell>>,
+    /// Self-collision spheres.
     pub spheres: Vec<Sphere>,
     /// Sphere pairs checked for self-collision: links of different finger groups that do not
     /// already overlap at rest.
     pub(crate) sphere_pairs: Vec<(usize, usize)>,
+    /// Fingertip groups that share actuated variables (solved together).
     pub groups: Vec<Group>,
     /// Exact link geometry and the allowed-collision matrix: the judge of self-collision.
     pub exact: collision::LinkCollision,
@@ -138,6 +162,8 @@ pub struct HandModel {
 pub const SELF_COLLISION_TOLERANCE: f64 = 1e-3;
 
 /// A hand config and URDF that cannot make a hand model; each case says what and where.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Debug, thiserror::Error)]
 pub enum HandError {
     /// A config value that does not fit the URDF or cannot be used: its key and why.
@@ -249,6 +275,7 @@ impl HandModel {
         p
     }
 
+    /// Centre of fingertip `tip`'s contact sphere at link poses `poses`.
     pub fn tip_position(&self, poses: &[Isometry3<f64>], tip: usize) -> Point3<f64> {
         poses[self.tips[tip].link] * self.tips[tip].offset
     }

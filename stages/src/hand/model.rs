@@ -5,58 +5,82 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use std::collections::HashMap;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How a joint moves its child link.
 pub enum JointKind {
+    /// Does not move.
     Fixed,
+    /// Turns about its axis.
     Revolute,
+    /// Slides along its axis.
     Prismatic,
 }
 
 /// How a joint follows an actuated variable: `angle = multiplier * q[var] + offset`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Drive {
+    /// The actuated variable it follows.
     pub var: usize,
+    /// Factor on the variable.
     pub multiplier: f64,
+    /// Offset added after the factor.
     pub offset: f64,
 }
 
 #[derive(Clone, Debug)]
+/// One joint of the tree, placed in its parent link.
 pub struct Joint {
+    /// The URDF joint name.
     pub name: String,
+    /// Fixed, revolute or prismatic.
     pub kind: JointKind,
+    /// Parent link index.
     pub parent: usize,
+    /// Child link index.
     pub child: usize,
     /// Child joint frame in the parent link frame at zero displacement.
     pub origin: Isometry3<f64>,
     /// Motion axis in the joint frame (unit).
     pub axis: Unit<Vector3<f64>>,
+    /// The variable that drives it (`None` for fixed joints).
     pub drive: Option<Drive>,
 }
 
 #[derive(Clone, Debug)]
+/// One actuated variable (a URDF joint that moves and mimics no other).
 pub struct Variable {
     /// Name of the URDF joint that owns the variable.
     pub name: String,
+    /// Lower limit (rad or m).
     pub lower: f64,
+    /// Upper limit (rad or m).
     pub upper: f64,
 }
 
 #[derive(Clone, Debug)]
+/// One link of the tree.
 pub struct Link {
+    /// The URDF link name.
     pub name: String,
     /// Index of the joint whose child this link is; `None` for the root.
     pub(crate) parent_joint: Option<usize>,
 }
 
 #[derive(Clone, Debug)]
+/// A kinematic tree: links, joints in parent-before-child order and actuated variables.
 pub struct Kinematics {
+    /// The URDF robot name.
     pub name: String,
+    /// Every link, in URDF order.
     pub links: Vec<Link>,
     /// Topological order: a joint's parent link is placed by an earlier joint (or is the root).
     pub joints: Vec<Joint>,
+    /// The actuated variables, in URDF declaration order.
     pub variables: Vec<Variable>,
 }
 
 /// A URDF that cannot become a kinematic tree; each case names the link or joint at fault.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     #[error("the URDF has no links")]
@@ -296,10 +320,12 @@ impl Kinematics {
         Ok(Kinematics { name: robot.name.clone(), links, joints, variables })
     }
 
+    /// Index of the link called `name`.
     pub fn link(&self, name: &str) -> Option<usize> {
         self.links.iter().position(|l| l.name == name)
     }
 
+    /// Number of actuated variables.
     pub fn dof(&self) -> usize {
         self.variables.len()
     }
@@ -309,6 +335,7 @@ impl Kinematics {
         self.variables.iter().map(|v| 0.5 * (v.lower + v.upper)).collect()
     }
 
+    /// Clamps `q` to the variables' limits.
     pub fn clamp(&self, q: &mut [f64]) {
         for (x, v) in q.iter_mut().zip(&self.variables) {
             *x = x.clamp(v.lower, v.upper);

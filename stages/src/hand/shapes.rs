@@ -47,6 +47,7 @@ fn revolve(rings: &[(f64, f64)], segments: usize) -> TriMesh {
     TriMesh::new(vertices, faces)
 }
 
+/// A UV sphere of `radius` about the origin.
 pub fn sphere(radius: f64) -> TriMesh {
     let n = 12;
     let rings: Vec<(f64, f64)> = (0..=n)
@@ -59,6 +60,7 @@ pub fn sphere(radius: f64) -> TriMesh {
     revolve(&rings, 24)
 }
 
+/// A closed cylinder of `radius` and `length` along z, centred at the origin.
 pub fn cylinder(radius: f64, length: f64) -> TriMesh {
     let h = length / 2.0;
     revolve(&[(-h, 0.0), (-h, radius), (h, radius), (h, 0.0)], 24)

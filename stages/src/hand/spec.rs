@@ -7,7 +7,9 @@ use std::collections::BTreeMap;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+/// A hand config (`manifests/hands/*.toml`): what the URDF does not say about grasping.
 pub struct HandSpec {
+    /// The hand's name in shards and reports.
     pub name: String,
     /// URDF file, relative to the config file's folder.
     pub urdf: String,
@@ -15,6 +17,7 @@ pub struct HandSpec {
     pub palm_link: String,
     /// Direction the palm faces, in the palm frame: it is turned to point into the object.
     pub approach: [f64; 3],
+    /// The fingertips that make contacts.
     pub fingertips: Vec<Fingertip>,
     /// How palm poses are drawn: `approach` backs the palm off along a surface normal (hands
     /// with fingertips), `pad` puts a fingertip pad on the surface point (parallel grippers).
@@ -46,7 +49,9 @@ pub(crate) enum PalmSampling {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+/// One fingertip of a hand config.
 pub struct Fingertip {
+    /// The URDF link carrying it.
     pub link: String,
     /// Centre of the fingertip's contact sphere in the link frame.
     #[serde(default)]

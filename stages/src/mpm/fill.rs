@@ -9,7 +9,9 @@ use parry3d::query::PointQuery;
 use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
 use rand::Rng;
 
+/// Particles filling a closed mesh.
 pub struct Filled {
+    /// Particle positions.
     pub positions: Vec<Vec3>,
     /// Rest volume each particle stands for: the mesh volume over the particle count.
     pub particle_volume: f64,

@@ -16,13 +16,16 @@ const BLOCK_NODES: usize = BLOCK * BLOCK * BLOCK;
 pub(crate) type Node = [Real; 4];
 
 #[derive(Clone)]
+/// The background grid of the MLS-MPM simulation, stored in blocks.
 pub struct Grid {
     /// Nodes per axis (a multiple of BLOCK).
     pub n: usize,
+    /// Cell size.
     pub dx: Real,
     pub(crate) inv_dx: Real,
     /// Blocks per axis.
     pub nb: usize,
+    /// Nodes, block by block.
     pub nodes: Vec<Node>,
     /// Blocks holding data this step, ascending.
     pub(crate) active: Vec<u32>,
@@ -30,6 +33,7 @@ pub struct Grid {
 }
 
 impl Grid {
+    /// An `n`^3 grid over the unit cube (`n` a multiple of the block size).
     pub fn new(n: usize) -> Grid {
         assert!(n.is_multiple_of(BLOCK) && n >= 2 * BLOCK, "grid resolution must be a multiple of {BLOCK}");
         let nb = n / BLOCK;
@@ -45,6 +49,7 @@ impl Grid {
     }
 
     #[inline(always)]
+    /// Index of node (`i`, `j`, `k`).
     pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
         let b = ((i / BLOCK) * self.nb + j / BLOCK) * self.nb + k / BLOCK;
         b * BLOCK_NODES + ((i % BLOCK) * BLOCK + j % BLOCK) * BLOCK + k % BLOCK

@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The deformable labels' settings (`[deformables.params]` in a recipe).
 pub struct MpmParams {
     /// Particles filling each body.
     pub particles: usize,
@@ -30,7 +31,9 @@ pub struct MpmParams {
     pub materials: usize,
     /// Young's modulus range, drawn log-uniformly (simulation units: density 1 per unit cube).
     pub youngs: [f64; 2],
+    /// Poisson's ratio range, drawn uniformly.
     pub poisson: [f64; 2],
+    /// Density (simulation units).
     pub density: f64,
     /// Share of materials that are plastic (plasticine-like, von Mises).
     pub plastic_fraction: f64,
@@ -62,6 +65,7 @@ pub struct MpmParams {
     pub damping: f64,
     /// Fraction of the CFL step used, and the longest step (s).
     pub cfl: f64,
+    /// The longest time step (s).
     pub max_dt: f64,
 }
 
@@ -133,14 +137,19 @@ pub const GRAVITY: [f64; 3] = [0.0, -9.8, 0.0];
 /// A body ready to simulate: particles, the tracked surface cloud and its clusters.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Body {
+    /// Particle positions (domain units).
     pub positions: Vec<[f32; 3]>,
+    /// Volume of one particle.
     pub particle_volume: f64,
     /// Body frame -> domain: x_domain = scale * x_body + offset.
     pub scale: f64,
+    /// The offset of the body frame in the domain.
     pub offset: [f64; 3],
+    /// The tracked surface cloud (domain units).
     pub points: Vec<[f32; 3]>,
     /// Inward unit normals of the cloud at rest (before settling).
     pub normals: Vec<[f32; 3]>,
+    /// Cluster of each cloud point (what a push acts on).
     pub clusters: Vec<u16>,
     /// Surface area each cluster stands for (domain units).
     pub(crate) cluster_area: Vec<f64>,
@@ -213,27 +222,38 @@ pub fn rope_mesh(length: f64, radius: f64) -> TriMesh {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// One labelled push of a deformable body.
 pub struct MpmExample {
+    /// Example number within the body.
     pub example_index: u32,
+    /// The example's seed.
     pub seed: u64,
+    /// The material it was simulated with.
     pub material: Material,
+    /// Ground friction coefficient.
     pub friction: f64,
+    /// Time step (s).
     pub dt: f64,
     /// Steps spent settling under gravity, then pushing and relaxing.
     pub settle_steps: u64,
+    /// Steps spent pushing and relaxing.
     pub steps: u64,
     /// Simulated time from the start of the push to the target (s).
     pub duration: f64,
     /// Whether the body came to rest before the horizon.
     pub at_rest: bool,
+    /// The pushed cluster.
     pub cluster: u16,
     /// Peak total force on the pushed particles (domain units; half-sine profile) and how long
     /// it acted.
     pub force: [f64; 3],
+    /// How long the push acted (s).
     pub push_duration: f64,
+    /// Particles of the pushed cluster.
     pub pushed_particles: u32,
     /// The tracked cloud after settling (the input) and at the end (the target).
     pub initial: Vec<[f32; 3]>,
+    /// The tracked cloud at the end (the target).
     pub target: Vec<[f32; 3]>,
     /// 1 on the pushed cluster's points, 0 elsewhere.
     pub heatmap: Vec<f32>,
@@ -244,22 +264,32 @@ pub struct MpmExample {
 /// What records need to know about the body the examples came from.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct BodySummary {
+    /// Particles of the body.
     pub particles: u32,
+    /// Volume of one particle.
     pub particle_volume: f64,
+    /// Body frame to domain scale.
     pub scale: f64,
+    /// Body frame to domain offset.
     pub offset: [f64; 3],
+    /// Inward unit normals of the cloud at rest.
     pub normals: Vec<[f32; 3]>,
+    /// Cluster of each cloud point.
     pub clusters: Vec<u16>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// Every example of one body, with the body and the cost figures.
 pub struct MpmLabels {
+    /// The body the examples came from.
     pub body: BodySummary,
+    /// The examples that finished.
     pub examples: Vec<MpmExample>,
     /// Examples that ended early, with the reason (blow-up, non-finite state).
     pub failures: Vec<(u32, String)>,
     /// Work done: particle-steps spent settling the materials, and pushing.
     pub settle_particle_steps: u64,
+    /// Particle-steps spent pushing.
     pub push_particle_steps: u64,
 }
 

@@ -8,9 +8,11 @@ use crate::params::{require, ParamError};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// A deformable material: elastic, or plastic (von Mises) when it has a yield stress.
 pub struct Material {
     /// Young's modulus (Pa in the simulation's units).
     pub youngs: f64,
+    /// Poisson's ratio.
     pub poisson: f64,
     /// Mass per unit volume.
     pub density: f64,

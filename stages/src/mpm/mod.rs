@@ -12,16 +12,20 @@ pub mod sim;
 pub(crate) mod svd;
 
 #[cfg(not(feature = "mpm-f64"))]
+/// The simulator's float (f32, or f64 with the `mpm-f64` feature).
 pub type Real = f32;
 #[cfg(feature = "mpm-f64")]
 pub type Real = f64;
 
+/// The simulator's vector type.
 pub type Vec3 = nalgebra::Vector3<Real>;
 pub(crate) type Mat3 = nalgebra::Matrix3<Real>;
 
 pub use material::Material;
 
 /// Why a deformable body, its simulation or one of its pushes could not be made.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum MpmError {
     #[error(transparent)]

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The simulator's settings.
 pub struct Settings {
     /// Grid cells per axis over the unit-cube domain.
     pub grid: usize,
@@ -19,6 +20,7 @@ pub struct Settings {
     pub cfl: f64,
     /// Upper bound on the step (s), so soft materials still resolve contact.
     pub max_dt: f64,
+    /// Gravity (domain units/s^2).
     pub gravity: [f64; 3],
     /// Ground plane height (y) in the domain; `None` leaves only the domain walls.
     pub ground: Option<f64>,
@@ -38,8 +40,11 @@ impl Default for Settings {
 pub(crate) const WALL_CELLS: usize = 3;
 
 #[derive(Clone, Copy, Debug)]
+/// One material point.
 pub struct Particle {
+    /// Position.
     pub x: Vec3,
+    /// Velocity.
     pub v: Vec3,
     /// APIC affine velocity field.
     pub c: Mat3,
@@ -58,6 +63,7 @@ pub struct Particle {
 }
 
 impl Particle {
+    /// A particle at `x`, at rest and undeformed; `id` is its index in the input positions.
     pub fn at_rest(x: Vec3, id: u32) -> Particle {
         Particle {
             id,
@@ -81,7 +87,9 @@ impl Particle {
 #[derive(Clone, Copy, Debug)]
 pub struct Push {
     pub(crate) total_force: Vec3,
+    /// When the push starts (s).
     pub start: f64,
+    /// When it ends (s).
     pub until: f64,
     pub(crate) profile: PushProfile,
 }
@@ -95,6 +103,7 @@ pub(crate) enum PushProfile {
 }
 
 impl Push {
+    /// A constant `total_force` from `start` to `until`.
     pub fn constant(total_force: Vec3, start: f64, until: f64) -> Push {
         Push { total_force, start, until, profile: PushProfile::Constant }
     }
@@ -114,11 +123,15 @@ impl Push {
 /// An axis-aligned region whose grid nodes are held still (a clamp).
 #[derive(Clone, Copy, Debug)]
 pub struct Fixed {
+    /// Lowest corner.
     pub lo: [f64; 3],
+    /// Highest corner.
     pub hi: [f64; 3],
 }
 
 /// Why a simulation stopped early.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum Unstable {
     #[error("non-finite particle state at step {step}")]
@@ -130,26 +143,40 @@ pub enum Unstable {
 }
 
 #[derive(Clone, Copy, Debug, Default)]
+/// Figures of one step.
 pub struct StepStats {
+    /// Total kinetic energy of the particles.
     pub kinetic_energy: f64,
+    /// Fastest particle speed.
     pub max_speed: f64,
 }
 
 #[derive(Clone)]
+/// An MLS-MPM simulation: particles of one material on a block grid, with a ground, walls, an optional push and clamps.
 pub struct Simulation {
+    /// The simulator's settings.
     pub settings: Settings,
+    /// The material of every particle.
     pub material: Material,
     constitutive: Constitutive,
+    /// The background grid.
     pub grid: Grid,
+    /// The particles (reordered by block for locality; `Particle::id` keeps their input index).
     pub particles: Vec<Particle>,
     /// Massless points carried by the grid velocity (the label's surface cloud).
     pub tracers: Vec<Vec3>,
+    /// Volume of one particle.
     pub particle_volume: Real,
     pub(crate) particle_mass: Real,
+    /// Time step (s).
     pub dt: Real,
+    /// Simulated time (s).
     pub time: f64,
+    /// Steps taken.
     pub steps: u64,
+    /// The push acting, if any.
     pub push: Option<Push>,
+    /// Regions held still.
     pub fixed: Vec<Fixed>,
     /// Wall seconds spent per phase: sort, activate, scatter, grid update, gather, tracers.
     pub phase_seconds: [f64; 6],
@@ -238,6 +265,7 @@ impl Simulation {
         Ok(())
     }
 
+    /// Total particle mass.
     pub fn total_mass(&self) -> f64 {
         self.particles.len() as f64 * self.particle_mass as f64
     }

@@ -6,10 +6,13 @@
 use crate::hand::HandModel;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
+/// An initial palm pose for refinement and the fingertip assigned to each contact.
 pub struct Init {
+    /// The palm pose (object frame).
     pub palm_pose: Isometry3<f64>,
     /// Fingertip index for each contact.
     pub assignment: Vec<usize>,
+    /// Soft intersection over union of the heatmap this pose predicts with the given one.
     pub iou: f64,
 }
 

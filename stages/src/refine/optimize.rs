@@ -18,7 +18,9 @@ const POLISH_BELOW: f64 = 1e-3;
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The refinement's settings.
 pub struct RefineParams {
+    /// Most iterations.
     pub max_iterations: usize,
     /// Converged: wrench residual below this ...
     pub residual: f64,
@@ -31,7 +33,9 @@ pub struct RefineParams {
     pub target_weight: f64,
     /// Trust region: largest palm translation (m), palm rotation (rad) and joint step per iteration.
     pub step_translation: f64,
+    /// Trust region of the palm rotation per iteration (rad).
     pub step_rotation: f64,
+    /// Trust region of a joint per iteration (rad or m).
     pub step_joint: f64,
     /// Hand collision samples closer to the surface than this (m) are constrained ...
     pub sample_margin: f64,
@@ -63,17 +67,25 @@ impl Default for RefineParams {
 }
 
 #[derive(Clone, Debug)]
+/// The result of a refinement.
 pub struct Refined {
+    /// Palm pose (object frame).
     pub palm_pose: Isometry3<f64>,
+    /// Joint values.
     pub q: Vec<f64>,
+    /// Contact forces (object frame), one per contacting fingertip.
     pub forces: Vec<Vector3<f64>>,
     /// Where each contacting fingertip touches (object frame) and the inward normal there.
     pub contact_points: Vec<Point3<f64>>,
+    /// Inward normals at the contacts.
     pub contact_normals: Vec<Vector3<f64>>,
+    /// Distance of the net wrench from the aim.
     pub residual: f64,
     /// Largest |distance| of a contacting fingertip's sphere to the surface (m).
     pub contact_error: f64,
+    /// Iterations used.
     pub iterations: usize,
+    /// Whether it reached a grasp with a residual below the tolerance.
     pub converged: bool,
     /// Deepest hand sample inside the object at the returned pose (m, at most the tolerance).
     pub penetration: f64,

@@ -12,8 +12,11 @@ pub const SUCCESS_TOLERANCE: f64 = 1e-3;
 pub const SUCCESS_STEPS: usize = 200;
 
 #[derive(Clone, Debug)]
+/// The outcome of pushing the object with the forces in rapier.
 pub struct PhysicsCheck {
+    /// Mean distance of the cloud from the target at the end (m).
     pub mean_error: f64,
+    /// Largest distance of a cloud point from the target at the end (m).
     pub max_error: f64,
     /// Mean point distance within the tolerance.
     pub success: bool,
@@ -96,11 +99,17 @@ fn compare(points: &[Point3<f64>], target: &[Point3<f64>], moves: impl Fn(usize)
 /// A one-joint object as the physics check needs it, all in the object frame: the joint, and
 /// the moving part's mass, centre of mass and inertia about that centre.
 pub struct JointBody {
+    /// Whether the joint turns (else it slides).
     pub revolute: bool,
+    /// Unit joint axis.
     pub axis: Vector3<f64>,
+    /// A point on the axis.
     pub origin: Point3<f64>,
+    /// Mass of the moving part.
     pub part_mass: f64,
+    /// Centre of mass of the moving part.
     pub part_com: Point3<f64>,
+    /// Inertia of the moving part about its centre of mass.
     pub part_inertia: Matrix3<f64>,
 }
 

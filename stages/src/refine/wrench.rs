@@ -9,7 +9,9 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector, Point3, Vector3, Vector6};
 
+/// The forces of the exact-cone force step and what the solver saw.
 pub struct ForceStep {
+    /// One force per contact (object frame).
     pub forces: Vec<Vector3<f64>>,
     /// ||S sum G_i f_i - t||: the net wrench's distance from the aim.
     pub residual: f64,
@@ -18,15 +20,23 @@ pub struct ForceStep {
     pub problem: Problem,
 }
 
+/// A solved Clarabel problem, kept so tests can check its optimality conditions.
 pub struct Problem {
+    /// Quadratic cost.
     pub p: DMatrix<f64>,
+    /// Linear cost.
     pub q: DVector<f64>,
+    /// Constraint matrix.
     pub a: DMatrix<f64>,
+    /// Constraint right-hand side.
     pub b: DVector<f64>,
     /// Rows of A per cone, in order: (zero rows, then one SOC of 3 rows per contact).
     pub zero_rows: usize,
+    /// Primal solution.
     pub x: DVector<f64>,
+    /// Slacks.
     pub s: DVector<f64>,
+    /// Duals.
     pub z: DVector<f64>,
 }
 
@@ -50,7 +60,12 @@ pub enum Aim {
     ForceClosure,
     /// Articulated objects: the generalized force `projection . w` of the net wrench about the
     /// joint equals `effort`; the fixed base takes the rest.
-    Joint { projection: Vector6<f64>, effort: f64 },
+    Joint {
+        /// `P^J`: the generalized force is `projection . wrench`.
+        projection: Vector6<f64>,
+        /// The generalized force to reach.
+        effort: f64,
+    },
 }
 
 impl Aim {

@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+/// The remesh stage's settings (`[remesh]` in a recipe).
 pub struct RemeshParams {
     /// Grid cells across the unit box for rebuilt meshes.
     pub resolution: usize,
@@ -60,6 +61,7 @@ impl Default for RemeshParams {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+/// How a remeshed object came out of the remesh stage.
 pub enum Route {
     /// The input was already a closed oriented manifold; its geometry is kept.
     Kept,
@@ -78,8 +80,11 @@ impl Route {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The remesh stage's output.
 pub struct Remeshed {
+    /// The watertight mesh.
     pub mesh: TriMesh,
+    /// Kept or rebuilt.
     pub route: Route,
     /// Connected pieces after overlapping ones were united.
     pub(crate) pieces_in: usize,
@@ -92,6 +97,8 @@ pub struct Remeshed {
 type Finished = (Vec<u8>, Vec<u8>, usize, usize, f64);
 
 /// Why a remesh failed.
+// The `#[error]` text of each case documents it and names its fields.
+#[allow(missing_docs)]
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum RemeshError {
     /// A manifold3d finishing helper raised.
@@ -123,6 +130,7 @@ fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> Result<Finished, 
     finish("finish_level_set", surface, params)?.ok_or(RemeshError::Unfinished)
 }
 
+/// A closed, oriented, manifold mesh of `mesh`: the input itself when it already is one, else a rebuild from its distance field.
 pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> Result<Remeshed, RemeshError> {
     let (route, finished) = match finish("repair_if_manifold", mesh, params)? {
         Some(done) => (Route::Kept, done),
