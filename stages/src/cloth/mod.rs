@@ -11,18 +11,18 @@
 //! State is f64 throughout and every loop runs in a fixed order on one thread (examples run in
 //! parallel one level up), so a seed gives the same bytes on any number of threads.
 
-pub mod collision;
-pub(crate) mod decimate;
+mod collision;
+mod decimate;
 pub mod garment;
 pub mod labels;
-pub mod mesh;
-pub mod sim;
-pub mod solver;
+mod mesh;
+mod sim;
+mod solver;
 
 /// The simulator's vector type (f64).
 pub type V3 = nalgebra::Vector3<f64>;
 
 pub use collision::Plane;
-pub use mesh::{ClothMesh, ClothMeshError};
-pub use sim::{ClothSim, Settings, Unstable};
+pub use mesh::{ClothMesh, ClothMeshError, Edge};
+pub use sim::{ClothSim, Settings, StepStats, Unstable};
 pub use solver::Fabric;

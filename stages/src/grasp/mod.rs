@@ -3,13 +3,16 @@
 //! penetrating and self-colliding hands, friction-cone forces, the wrench they sum to, the
 //! motion that wrench produces, and the heatmaps a network learns from.
 
-pub mod closure;
+mod closure;
 pub mod exact;
 pub mod forces;
-pub mod heatmap;
-pub mod palm;
+mod heatmap;
+mod palm;
 pub mod scene;
-pub mod workspace;
+mod workspace;
+
+pub use closure::{force_closure, Closure};
+pub use workspace::{Sample, Workspace};
 
 use crate::articulated;
 use crate::hand::ik::{self, IkParams};
@@ -24,7 +27,6 @@ use rand::Rng;
 use scene::Scene;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use workspace::Workspace;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

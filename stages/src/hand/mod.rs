@@ -1,11 +1,11 @@
 //! Robot hands: the kinematic tree from a URDF ([`model`]), forward kinematics and Jacobians
-//! ([`kinematics`]), and the sampled geometry the label stage needs: collision points for
+//! (`kinematics`), and the sampled geometry the label stage needs: collision points for
 //! penetration, spheres for self-collision, and the rest-pose point cloud stored with the data.
 
 pub mod collision;
 pub mod geometry;
 pub mod ik;
-pub mod kinematics;
+mod kinematics;
 pub mod model;
 pub mod shapes;
 pub mod spec;

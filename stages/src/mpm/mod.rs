@@ -5,11 +5,11 @@
 //! data or adds in a fixed order, so a seed gives the same bytes on any number of threads.
 
 pub mod fill;
-pub mod grid;
+mod grid;
 pub mod labels;
-pub mod material;
-pub mod sim;
-pub(crate) mod svd;
+mod material;
+mod sim;
+mod svd;
 
 #[cfg(not(feature = "mpm-f64"))]
 /// The simulator's float (f32, or f64 with the `mpm-f64` feature).
@@ -43,5 +43,6 @@ pub enum MpmError {
     #[error("{0}")]
     Push(String),
 }
+pub use grid::Grid;
 pub(crate) use sim::PushProfile;
-pub use sim::{Fixed, Push, Settings, Simulation, Unstable};
+pub use sim::{Fixed, Particle, Push, Settings, Simulation, StepStats, Unstable};

@@ -5,7 +5,7 @@
 //! - the input already is an oriented closed manifold (manifold3d accepts it): keep its exact
 //!   geometry, union overlapping pieces, drop negligible ones, simplify to the budget;
 //! - anything else (open, soup, non-manifold): rebuild it as the outer offset surface of a
-//!   flood-filled distance field ([`field`]) with marching tetrahedra ([`tetra`]), then the same
+//!   flood-filled distance field ([`field`]) with marching tetrahedra (`tetra`), then the same
 //!   union / budget steps.
 
 pub mod field;
