@@ -100,14 +100,14 @@ threshold = 0.1
 preprocess_resolution = 30
 mcts_iterations = 60
 mcts_nodes = 10
-[labels]
+[rigid]
 hands = ["{}"]
-[labels.params]
+[rigid.params]
 examples = 3
-[deformables]
+[mpm]
 objects = 1
 ropes = 1
-[deformables.params]
+[mpm.params]
 particles = 1500
 examples = 2
 materials = 1
@@ -257,7 +257,7 @@ fn four_hands_label_every_shared_mesh_at_four_sizes_and_pass_the_independent_che
     // sizes in 0.05-0.4 m.
     let recipe = format!(
         "name = \"hands\"\nseed = 5\nshard_size = 64\n[[sources]]\nglob = \"{0}/*.obj\"\n[[sources]]\nglob = \"{0}/*.[sS][tT][lL]\"\n\
-         [scales]\ncount = 4\n[decompose]\nenabled = false\n[labels]\nhands = [{1}]\n[labels.params]\nexamples = 1\n",
+         [scales]\ncount = 4\n[decompose]\nenabled = false\n[rigid]\nhands = [{1}]\n[rigid.params]\nexamples = 1\n",
         m.display(),
         hands.join(", ")
     );
@@ -326,7 +326,7 @@ fn broken_hand_files_are_named() {
 
     for (config, expect) in [("hand.toml", vec!["tip.stl", "finger_a_tip", "not found"]), ("typo.toml", vec!["typo.toml", "palm_lnk"])] {
         let recipe = format!(
-            "name = \"x\"\n[[sources]]\nprocedural = {{ count = 1 }}\n[decompose]\nenabled = false\n[labels]\nhands = [\"{}\"]\n",
+            "name = \"x\"\n[[sources]]\nprocedural = {{ count = 1 }}\n[decompose]\nenabled = false\n[rigid]\nhands = [\"{}\"]\n",
             dir.join(config).display()
         );
         std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
@@ -461,7 +461,7 @@ fn urdf_articulated_objects_get_joint_space_labels() {
     std::fs::write(dir.join("two_joints.urdf"), twice).unwrap();
     let recipe = format!(
         "name = \"urdf\"\nseed = 2\n[[sources]]\nurdf = [\"{0}/door.urdf\", \"{0}/drawer.urdf\", \"{1}/two_joints.urdf\"]\n[scales]\nvalues = [0.15, 0.3]\n\
-         [decompose]\nenabled = false\n[labels]\nhands = [\"{2}\"]\n[labels.params]\nexamples = 4\n",
+         [decompose]\nenabled = false\n[rigid]\nhands = [\"{2}\"]\n[rigid.params]\nexamples = 4\n",
         data.display(),
         dir.display(),
         repo().join("manifests/hands/forge_hand.toml").display()
@@ -522,13 +522,13 @@ procedural = {{ count = 2 }}
 count = 2
 [decompose]
 enabled = false
-[labels]
+[rigid]
 hands = ["{}"]
-[labels.params]
+[rigid.params]
 examples = 2
-[deformables]
+[mpm]
 ropes = 1
-[deformables.params]
+[mpm.params]
 particles = 800
 examples = 3
 materials = 1
@@ -670,13 +670,13 @@ procedural = {{ count = 6 }}
 count = 1
 [decompose]
 enabled = false
-[labels]
+[rigid]
 hands = ["{}"]
-[labels.params]
+[rigid.params]
 examples = 3
-[deformables]
+[mpm]
 ropes = 1
-[deformables.params]
+[mpm.params]
 particles = 800
 examples = 2
 materials = 1
@@ -833,7 +833,7 @@ fn validate_works_from_the_shard_alone_and_refuses_another_hand() {
     }
     let recipe =
         "name = \"alone\"\nseed = 4\n[[sources]]\nprocedural = { count = 2 }\n[scales]\nvalues = [0.12]\n[decompose]\nenabled = false\n\
-                  [labels]\nhands = [\"myhands/forge_hand.toml\"]\n[labels.params]\nexamples = 3\n";
+                  [rigid]\nhands = [\"myhands/forge_hand.toml\"]\n[rigid.params]\nexamples = 3\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
     let out = dir.join("run");
     let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);

@@ -18,7 +18,7 @@ use std::process::ExitCode;
     long_about = "Generate contact-synthesis training data (ManiFoundation-style) as MCAP shards.\n\n\
         A recipe (TOML, see manifests/demo.toml) names the objects and the stage parameters. \
         `run` processes every object (load, remesh watertight, mass properties, convex \
-        decomposition, oriented point cloud, and with a [labels] section rigid grasp labels for \
+        decomposition, oriented point cloud, and with a [rigid] section rigid grasp labels for \
         every hand in manifests/hands/), caches each stage's output under <out>/cache, records \
         per-object status in <out>/run.json and writes <out>/shards/shard-*.mcap.\n\n\
         Runs are resumable: kill one at any moment and run the same command again; finished \

@@ -4,8 +4,8 @@
 use crate::input::hands::{self, LoadedHand};
 use crate::input::recipe::Recipe;
 use crate::input::sources::{self, ObjectSpec};
-use crate::kinds::labels::{example_records, hand_record, Labeler};
 use crate::kinds::objects::{load_finished, object_records, run_object, ObjectSeeds, StageKeys, Status};
+use crate::kinds::rigid::{example_records, hand_record, Labeler};
 use crate::kinds::{self, JobDone, Simulated};
 use crate::rundir::atomic::RunLock;
 use crate::rundir::cache::{Cache, CODE_VERSION};
@@ -83,7 +83,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
 
     // Hands are loaded once; a broken hand config stops the run before any object work.
     let hands = load_hands(&recipe)?;
-    let labeler = recipe.labels.as_ref().map(|l| Labeler::new(&hands, l));
+    let labeler = recipe.rigid.as_ref().map(|l| Labeler::new(&hands, l));
 
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let objects = run_objects(&pool, items(Part::Objects), &specs, &recipe, &cache, labeler.as_ref(), &events);
@@ -148,15 +148,15 @@ fn finished_shards(run_dir: &Path, layout: &Layout, slice: Slice, recipe_hash: &
 
 /// The recipe's hands, checked against its contact counts, with their config warnings printed.
 fn load_hands(recipe: &Recipe) -> anyhow::Result<Vec<LoadedHand>> {
-    let hands: Vec<LoadedHand> = match &recipe.labels {
+    let hands: Vec<LoadedHand> = match &recipe.rigid {
         Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
         None => Vec::new(),
     };
-    if let Some(counts) = recipe.labels.as_ref().and_then(|l| l.params.contacts.as_ref()) {
+    if let Some(counts) = recipe.rigid.as_ref().and_then(|l| l.params.contacts.as_ref()) {
         for h in &hands {
             anyhow::ensure!(
                 counts.most() <= h.model.tips.len(),
-                "labels.params.contacts: asks for examples with {} contacts, but hand {} ({}) has only {} fingertips",
+                "rigid.params.contacts: asks for examples with {} contacts, but hand {} ({}) has only {} fingertips",
                 counts.most(),
                 h.model.name,
                 h.urdf.display(),

@@ -4,8 +4,8 @@
 //!
 //! `cargo run --release -p contactforge-stages --example label_box`
 
-use contactforge_stages::grasp::{generate, grid_cell, scene::Scene, HandContext, LabelParams};
 use contactforge_stages::hand::{geometry, spec::HandSpec, HandModel};
+use contactforge_stages::rigid::{generate, grid_cell, scene::Scene, HandContext, LabelParams};
 use contactforge_stages::{mass, procedural, regions, seed, surface};
 
 fn main() -> anyhow::Result<()> {

@@ -13,7 +13,7 @@
 //! | oriented cloud and regions | [`object::cloud`] | [`Cloud`] |
 //! | the label scene at one size | [`object::label_scene`] | [`Scene`] |
 //! | a hand from its config and URDF | [`HandModel::build`] | [`HandModel`] |
-//! | rigid and articulated labels | [`grasp::generate`], then [`grasp::dense`] | [`Grasp`] |
+//! | rigid and articulated labels | [`rigid::generate`], then [`rigid::dense`] | [`Grasp`] |
 //! | refinement from a heatmap | [`refine::nms::nms`], [`refine::init::initialize`], [`refine::optimize::refine_with_restart`], [`refine::physics::check`] | [`Refined`] |
 //! | 3D deformables (MLS-MPM) | [`mpm::labels::body`], then [`mpm::labels::generate`] | [`MpmLabels`] |
 //! | cloth | [`cloth::garment::prepare`], [`cloth::labels::Garment::new`], then [`cloth::labels::generate`] | [`ClothLabels`] |
@@ -27,7 +27,6 @@
 pub mod articulated;
 pub mod cloth;
 pub mod decompose;
-pub mod grasp;
 pub mod hand;
 pub mod mass;
 pub mod mesh;
@@ -40,16 +39,17 @@ pub mod py;
 pub mod refine;
 pub mod regions;
 pub mod remesh;
+pub mod rigid;
 pub mod seed;
 pub mod surface;
 pub mod validate;
 
 pub use cloth::labels::ClothLabels;
-pub use grasp::scene::Scene;
-pub use grasp::{Grasp, LabelParams};
 pub use hand::spec::HandSpec;
 pub use hand::HandModel;
 pub use mesh::TriMesh;
 pub use mpm::labels::MpmLabels;
 pub use object::{Cloud, ObjectSeeds, Prepared};
 pub use refine::optimize::{RefineParams, Refined};
+pub use rigid::scene::Scene;
+pub use rigid::{Grasp, LabelParams};

@@ -6,11 +6,11 @@
 //! rebuilds the chain by hand. Loading files and caching stay in the pipeline.
 
 use crate::articulated::{self, Articulation, ArticulationError, Joint, JointKind};
-use crate::grasp::scene::{Scene, SceneError};
 use crate::mass::{mass_properties, MassProperties};
 use crate::normalize::{unit_box, Similarity};
 use crate::params::{require, ParamError};
 use crate::remesh::{remesh, RemeshError, RemeshParams, Route};
+use crate::rigid::scene::{Scene, SceneError};
 use crate::surface::{self, CloudParams, PointCloud};
 use crate::validate::InvalidMesh;
 use crate::{regions, seed, validate, TriMesh};

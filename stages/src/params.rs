@@ -1,5 +1,5 @@
 //! Parameter checks. Every `*Params` of a stage validates itself and names the key at fault, so
-//! a recipe error reads `at `labels.params.friction`: ...` whichever stage owns the key.
+//! a recipe error reads `at `rigid.params.friction`: ...` whichever stage owns the key.
 
 /// A parameter value a stage cannot run with: its key (relative to the parameter set; see
 /// [`ParamError::within`]) and why.

@@ -1,10 +1,10 @@
 //! Hand kinematics and rigid labels on the built-in hand (primitives only, no external files).
 
-use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::grasp::{dense, forces, generate, HandContext, LabelParams};
 use contactforge_stages::hand::spec::HandSpec;
 use contactforge_stages::hand::{geometry, ik, HandModel};
 use contactforge_stages::procedural::box_mesh;
+use contactforge_stages::rigid::scene::Scene;
+use contactforge_stages::rigid::{dense, forces, generate, HandContext, LabelParams};
 use contactforge_stages::surface::{self, CloudParams};
 use contactforge_stages::{mass, regions, seed};
 use nalgebra::{DMatrix, Point3, Vector3};
@@ -203,9 +203,9 @@ fn ik_reaches_fk_reachable_leap_hand_targets() {
 fn refinement_from_ground_truth_converges_where_it_starts() {
     // Two aims per label: its wrench, and (articulated mode) one generalized force about a
     // hinge beside the box, `projection . wrench`, the fixed base taking the rest.
-    use contactforge_stages::grasp::palm_isometry;
     use contactforge_stages::refine::optimize::{refine, RefineParams};
     use contactforge_stages::refine::wrench::{grasp_map, Aim};
+    use contactforge_stages::rigid::palm_isometry;
     use nalgebra::{Vector3, Vector6};
     let hand = forge_hand();
     let params = LabelParams { examples: 6, ..Default::default() };
@@ -250,9 +250,9 @@ fn refinement_from_ground_truth_converges_where_it_starts() {
 
 #[test]
 fn refinement_never_returns_a_penetrating_pose() {
-    use contactforge_stages::grasp::palm_isometry;
     use contactforge_stages::refine::optimize::{refine, RefineParams};
     use contactforge_stages::refine::wrench::Aim;
+    use contactforge_stages::rigid::palm_isometry;
     use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
     let hand = forge_hand();
     let params = LabelParams { examples: 8, ..Default::default() };
@@ -323,7 +323,7 @@ fn sampled_depth(scene: &Scene, hand: &HandModel, world: &[nalgebra::Isometry3<f
 
 #[test]
 fn a_corner_between_two_samples_is_judged_on_the_exact_geometry() {
-    use contactforge_stages::grasp::exact::object_depth;
+    use contactforge_stages::rigid::exact::object_depth;
     let hand = forge_hand();
     let world = hand.poses(&hand.rest);
     let palm = hand.palm;
@@ -363,7 +363,7 @@ fn a_corner_between_two_samples_is_judged_on_the_exact_geometry() {
 
 #[test]
 fn a_fingertip_pressed_into_a_face_is_measured_exactly() {
-    use contactforge_stages::grasp::exact::object_depth;
+    use contactforge_stages::rigid::exact::object_depth;
     let hand = forge_hand();
     let world = hand.poses(&hand.rest);
     let all: Vec<usize> = (0..hand.kin.links.len()).collect();
@@ -459,7 +459,7 @@ fn a_fingertip_inside_a_neighbouring_finger_hull_is_measured() {
 
 #[test]
 fn a_wanted_contact_distribution_is_honoured_exactly() {
-    use contactforge_stages::grasp::ContactCounts;
+    use contactforge_stages::rigid::ContactCounts;
     let counts: ContactCounts = toml::from_str::<std::collections::BTreeMap<String, f64>>("2 = 1\n3 = 2\n").unwrap().try_into().unwrap();
     // 7 examples at weights 1:2 are 2.33 and 4.67: floors 2 and 4, the larger remainder (3
     // contacts, 0.67) gets the seventh.
@@ -542,7 +542,7 @@ fn exact_depth_matches_a_dense_brute_force_on_thin_plates() {
     // distal cylinder. The true deepest penetration, both ways, comes from 0.1 mm samples of the
     // analytic surfaces and closed-form distances (no parry, no probes): the exact judge must
     // agree within 0.1 mm.
-    use contactforge_stages::grasp::exact::object_depth;
+    use contactforge_stages::rigid::exact::object_depth;
     let hand = forge_hand();
     let world = hand.poses(&hand.rest);
     let all: Vec<usize> = (0..hand.kin.links.len()).collect();

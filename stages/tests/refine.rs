@@ -1,8 +1,8 @@
 //! Refinement pieces: the friction-cone force step checked against its optimality conditions,
 //! force-closure recognition, and the rapier physics check against the closed-form motion.
 
-use contactforge_stages::grasp::forces::{motion_from_wrench, Motion};
 use contactforge_stages::refine::{physics, wrench};
+use contactforge_stages::rigid::forces::{motion_from_wrench, Motion};
 use contactforge_stages::seed;
 use nalgebra::{DVector, Matrix3, Point3, Vector3, Vector6};
 use rand::Rng;

@@ -8,9 +8,9 @@ use crate::input::sources;
 use crate::kinds::objects::prepare;
 use crate::measure::cpu_seconds;
 use anyhow::Context;
-use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams, Stats};
 use contactforge_stages::hand::ik::{self, IkParams};
 use contactforge_stages::object::{self, Cloud, ObjectSeeds, Prepared};
+use contactforge_stages::rigid::{dense, generate, grid_cell, HandContext, LabelParams, Stats};
 use contactforge_stages::seed;
 use nalgebra::Point3;
 use rand::Rng;
@@ -169,9 +169,9 @@ fn label_all(
             out.cpu += cpu_seconds(libc::RUSAGE_THREAD) - t0;
             // Not timed: the exact depth of every label.
             for g in &grasps {
-                let pose = contactforge_stages::grasp::palm_isometry(&g.palm_pose);
+                let pose = contactforge_stages::rigid::palm_isometry(&g.palm_pose);
                 let world: Vec<_> = hand.model.poses(&g.joint_pos).into_iter().map(|p| pose * p).collect();
-                let d = contactforge_stages::grasp::exact::object_depth(&scene, &hand.model, &world, &all);
+                let d = contactforge_stages::rigid::exact::object_depth(&scene, &hand.model, &world, &all);
                 out.deepest = out.deepest.max(d);
                 out.too_deep += usize::from(d > 1e-3);
             }

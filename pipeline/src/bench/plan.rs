@@ -10,8 +10,8 @@ use crate::input::sources::{self, ObjectSpec, Origin};
 use crate::kinds::coacd_worker as worker;
 use crate::kinds::objects::prepare;
 use crate::measure::cpu_seconds;
-use contactforge_stages::grasp::{dense, generate, grid_cell, HandContext, LabelParams};
 use contactforge_stages::object::{self, Cloud, ObjectSeeds, Prepared};
+use contactforge_stages::rigid::{dense, generate, grid_cell, HandContext, LabelParams};
 use contactforge_stages::{procedural, seed};
 use std::path::Path;
 
@@ -31,7 +31,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     if objects == 0 {
         println!("  the sources match no files yet; pass --objects N to plan for N objects");
     }
-    let hands: Vec<LoadedHand> = match &recipe.labels {
+    let hands: Vec<LoadedHand> = match &recipe.rigid {
         Some(l) => l.hands.iter().map(|h| hands::load(&recipe.base_dir.join(h))).collect::<anyhow::Result<_>>()?,
         None => Vec::new(),
     };
@@ -78,9 +78,9 @@ fn scale_count(recipe: &Recipe) -> usize {
 /// Prints the object and rigid example counts; returns how many records they make at most.
 fn rigid_counts(recipe: &Recipe, hands: &[LoadedHand], objects: usize) -> usize {
     let scales = scale_count(recipe);
-    let per_object_examples = recipe.labels.as_ref().map_or(0, |l| l.params.examples) * scales * hands.len();
+    let per_object_examples = recipe.rigid.as_ref().map_or(0, |l| l.params.examples) * scales * hands.len();
     println!("  object records: {} ({objects} objects x {scales} scales)", objects * scales);
-    if let Some(l) = &recipe.labels {
+    if let Some(l) = &recipe.rigid {
         println!(
             "  rigid examples: at most {} ({} per object, scale and hand; hands: {})",
             objects * per_object_examples,
@@ -140,7 +140,7 @@ fn coacd_estimate(recipe: &Recipe, decompose_s: f64) -> anyhow::Result<f64> {
 
 /// Rigid labels of every hand on the proxy at the middle size; CPU-seconds per object (all sizes).
 fn time_labels(recipe: &Recipe, hands: &[LoadedHand], prepared: &Prepared, cloud: &Cloud) -> anyhow::Result<f64> {
-    let Some(l) = &recipe.labels else { return Ok(0.0) };
+    let Some(l) = &recipe.rigid else { return Ok(0.0) };
     let mut label_s = 0.0;
     let params = LabelParams { examples: l.params.examples.clamp(1, 8), ..l.params.clone() };
     for hand in hands {

@@ -11,13 +11,13 @@
 
 use crate::input::hands::{self, LoadedHand};
 use crate::measure::median;
-use contactforge_stages::grasp::forces::Motion;
-use contactforge_stages::grasp::scene::Scene;
-use contactforge_stages::grasp::{generate, grid_cell, palm_isometry, Grasp, HandContext, LabelParams};
 use contactforge_stages::object::label_scene;
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
 use contactforge_stages::refine::physics::{self, SUCCESS_STEPS as PHYSICS_STEPS, SUCCESS_TOLERANCE as PHYSICS_TOLERANCE};
 use contactforge_stages::refine::wrench::Aim;
+use contactforge_stages::rigid::forces::Motion;
+use contactforge_stages::rigid::scene::Scene;
+use contactforge_stages::rigid::{generate, grid_cell, palm_isometry, Grasp, HandContext, LabelParams};
 use contactforge_stages::seed;
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 use rand::Rng;

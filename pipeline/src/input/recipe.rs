@@ -3,10 +3,10 @@
 
 use anyhow::{bail, Context};
 use contactforge_stages::decompose::CoacdParams;
-use contactforge_stages::grasp::LabelParams;
 use contactforge_stages::mpm::labels::MpmParams;
 pub use contactforge_stages::object::{ObjectParams, Scales};
 use contactforge_stages::remesh::RemeshParams;
+use contactforge_stages::rigid::LabelParams;
 use contactforge_stages::surface::CloudParams;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -41,12 +41,15 @@ pub struct Recipe {
     pub decompose: DecomposeParams,
     #[serde(default)]
     pub cloud: CloudParams,
-    /// Rigid contact labels; without this section only object records are written.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub labels: Option<RigidLabels>,
-    /// 3D deformable labels (MLS-MPM pushes); without this section none are made.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub deformables: Option<Deformables>,
+    /// Rigid contact labels (`[rigid]`); without this section only object records are written.
+    /// The section's first name, `[labels]`, is still read; the recipe hash is taken over the
+    /// first names of this and `[mpm]`, so runs begun before the rename keep their shards.
+    #[serde(default, skip_serializing_if = "Option::is_none", alias = "labels", rename(serialize = "labels"))]
+    pub rigid: Option<Rigid>,
+    /// 3D deformable labels (`[mpm]`, MLS-MPM pushes; first named `[deformables]`, still read);
+    /// without this section none are made.
+    #[serde(default, skip_serializing_if = "Option::is_none", alias = "deformables", rename(serialize = "deformables"))]
+    pub mpm: Option<Mpm>,
     /// Cloth labels (garments dropped flat, then dragged and folded); without this section none
     /// are made.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -103,7 +106,7 @@ impl Default for DecomposeParams {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RigidLabels {
+pub struct Rigid {
     /// Hand configs (manifests/hands/*.toml), relative to the recipe's folder.
     pub hands: Vec<String>,
     #[serde(default)]
@@ -114,7 +117,7 @@ pub struct RigidLabels {
 /// procedural ropes, each labelled with `params.examples` pushes.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct Deformables {
+pub struct Mpm {
     /// How many of the recipe's objects, in id order among those that prepare cleanly, also
     /// become deformable bodies.
     #[serde(default)]
@@ -222,21 +225,21 @@ impl Recipe {
         self.remesh.validate().map_err(|e| e.within("remesh"))?;
         self.decompose.coacd.validate().map_err(|e| e.within("decompose.coacd"))?;
         self.cloud.validate().map_err(|e| e.within("cloud"))?;
-        if let Some(l) = &self.labels {
+        if let Some(l) = &self.rigid {
             if l.hands.is_empty() {
                 fail("labels.hands", "name at least one hand config".into())?;
             }
-            l.params.validate().map_err(|e| e.within("labels.params"))?;
+            l.params.validate().map_err(|e| e.within("rigid.params"))?;
         }
-        if let Some(d) = &self.deformables {
+        if let Some(d) = &self.mpm {
             if d.objects + d.ropes == 0 {
-                fail("deformables", "ask for at least one body (objects or ropes)".into())?;
+                fail("mpm", "ask for at least one body (objects or ropes)".into())?;
             }
-            d.params.validate().map_err(|e| e.within("deformables.params"))?;
+            d.params.validate().map_err(|e| e.within("mpm.params"))?;
             let [lo, hi] = d.rope_radius;
             if !(lo > 0.0 && hi >= lo && 4.0 * hi < d.rope_length && d.rope_length < 0.8) {
                 fail(
-                    "deformables",
+                    "mpm",
                     format!(
                         "need 0 < rope_radius[0] <= rope_radius[1] < rope_length / 4 and rope_length < 0.8 (got {:?}, {})",
                         d.rope_radius, d.rope_length
@@ -277,6 +280,18 @@ mod tests {
     use super::*;
 
     #[test]
+    fn first_section_names_read_the_same_and_hash_the_same() {
+        let now = "name='x'\n[[sources]]\nprocedural={count=2}\n[rigid]\nhands=['h.toml']\n[mpm]\nropes=1\n";
+        let first = "name='x'\n[[sources]]\nprocedural={count=2}\n[labels]\nhands=['h.toml']\n[deformables]\nropes=1\n";
+        let (now, first) = (Recipe::parse(now).unwrap(), Recipe::parse(first).unwrap());
+        assert!(now.rigid.is_some() && now.mpm.is_some());
+        assert_eq!(now.hash(), first.hash());
+        // The canonical form keeps the first names, which the recipe hashes of v1 shards cover.
+        let json = serde_json::to_value(&now).unwrap();
+        assert!(json.get("labels").is_some() && json.get("deformables").is_some(), "{json}");
+    }
+
+    #[test]
     fn unknown_keys_name_their_path() {
         let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[remesh]\nresolutin=3\n").unwrap_err();
         let text = format!("{err:#}");
@@ -290,13 +305,12 @@ mod tests {
         let err = Recipe::parse("name='x'\n[[sources]]\nglob='*.obj'\nfiles=['a.obj']\n").unwrap_err();
         assert!(format!("{err:#}").contains("sources[0]"), "{err:#}");
         // Stage parameters check themselves; the recipe puts their section in front of the key.
-        let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[deformables]\nropes=1\n[deformables.params]\ngrid=8\n")
-            .unwrap_err();
-        assert!(format!("{err:#}").contains("at `deformables.params.grid`: must be a multiple of"), "{err:#}");
+        let err = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n[mpm]\nropes=1\n[mpm.params]\ngrid=8\n").unwrap_err();
+        assert!(format!("{err:#}").contains("at `mpm.params.grid`: must be a multiple of"), "{err:#}");
         let err = Recipe::parse(
             "name='x'\n[[sources]]\nprocedural={count=2}\n[labels]\nhands=['h.toml']\n[labels.params]\nfriction=[0.9, 0.2]\n",
         )
         .unwrap_err();
-        assert!(format!("{err:#}").contains("at `labels.params.friction`: must be an increasing range"), "{err:#}");
+        assert!(format!("{err:#}").contains("at `rigid.params.friction`: must be an increasing range"), "{err:#}");
     }
 }

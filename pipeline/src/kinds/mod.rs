@@ -9,9 +9,9 @@
 
 pub mod cloth;
 pub mod coacd_worker;
-pub mod deformables;
-pub mod labels;
+pub mod mpm;
 pub mod objects;
+pub mod rigid;
 
 use crate::input::recipe::Recipe;
 use crate::input::sources::ObjectSpec;
@@ -58,8 +58,8 @@ pub struct JobDone {
 /// The simulated kinds a recipe asks for, in layout order (after the objects).
 pub fn simulated<'r>(recipe: &'r Recipe, objects: &[ObjectSpec]) -> anyhow::Result<Vec<Box<dyn Simulated + 'r>>> {
     let mut out: Vec<Box<dyn Simulated + 'r>> = Vec::new();
-    if let Some(d) = &recipe.deformables {
-        out.push(Box::new(deformables::Bodies::new(recipe, d, objects)));
+    if let Some(d) = &recipe.mpm {
+        out.push(Box::new(mpm::Bodies::new(recipe, d, objects)));
     }
     if let Some(c) = &recipe.cloth {
         out.push(Box::new(cloth::Garments::new(recipe, c)?));

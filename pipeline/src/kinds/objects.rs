@@ -7,7 +7,7 @@ use crate::input::python;
 use crate::input::recipe::Recipe;
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::coacd_worker as worker;
-use crate::kinds::labels::{label_object, HandLabelKey, Labeler};
+use crate::kinds::rigid::{label_object, HandLabelKey, Labeler};
 use crate::rundir::cache::{key, Cache};
 use contactforge_shards::{ArticulationRecord, ObjectRecord};
 use contactforge_stages::articulated::{self, MeshParts};
@@ -226,7 +226,7 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
                 )?
             }
             None => {
-                rec.skip("labels", "no [labels] section in the recipe");
+                rec.skip("labels", "no [rigid] section in the recipe");
                 Vec::new()
             }
         };

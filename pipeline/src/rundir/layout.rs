@@ -41,8 +41,8 @@ impl Layout {
     /// `shard_size` when every label succeeds (one item at least), so a shard's contents never
     /// wait on how another shard turned out.
     pub fn new(recipe: &Recipe, objects: usize, simulated: &[(&'static str, usize, usize)]) -> Layout {
-        let hands = recipe.labels.as_ref().map_or(0, |l| l.hands.len());
-        let examples = recipe.labels.as_ref().map_or(0, |l| l.params.examples);
+        let hands = recipe.rigid.as_ref().map_or(0, |l| l.hands.len());
+        let examples = recipe.rigid.as_ref().map_or(0, |l| l.params.examples);
         let scales = recipe.scales.values.as_ref().map_or(recipe.scales.count, Vec::len);
         let per_object = scales * (1 + hands * examples);
         let parts = std::iter::once((Part::Objects, objects, per_object))

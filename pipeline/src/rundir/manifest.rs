@@ -10,7 +10,7 @@
 use crate::kinds::objects::StageReport;
 use crate::rundir::atomic::write_atomic;
 use crate::rundir::layout::Slice;
-use contactforge_stages::grasp::Stats;
+use contactforge_stages::rigid::Stats;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -29,7 +29,7 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
         let parts: Vec<String> = counts.iter().map(|(s, n)| format!("{n} {}", s.as_str())).collect();
         println!("  {stage:<10} {}", parts.join(", "));
     }
-    let mut per_hand: BTreeMap<&str, contactforge_stages::grasp::Stats> = BTreeMap::new();
+    let mut per_hand: BTreeMap<&str, contactforge_stages::rigid::Stats> = BTreeMap::new();
     for o in m.objects.values() {
         for (h, st) in &o.labels {
             per_hand.entry(h).or_default().add(st);

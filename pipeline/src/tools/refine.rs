@@ -7,8 +7,8 @@
 //! surface's exact distance.
 
 use crate::input::hands;
-use contactforge_stages::grasp::scene::Scene;
 use contactforge_stages::refine::{init, nms, optimize, wrench};
+use contactforge_stages::rigid::scene::Scene;
 use nalgebra::{Point3, Vector3, Vector6};
 use serde::Deserialize;
 use std::path::Path;
@@ -89,7 +89,7 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
         Some(m) => {
             let mesh = contactforge_stages::mesh::TriMesh { vertices: m.vertices.clone(), faces: m.faces.clone() };
             // Mass and inertia do not enter the refinement; the scene needs some.
-            let cell = contactforge_stages::grasp::grid_cell(&hand.model, &contactforge_stages::grasp::LabelParams::default());
+            let cell = contactforge_stages::rigid::grid_cell(&hand.model, &contactforge_stages::rigid::LabelParams::default());
             let scene = Scene::new(
                 &mesh,
                 &inp.points,

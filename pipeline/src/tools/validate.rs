@@ -12,9 +12,9 @@ use crate::input::hands::{self, HandSources, LoadedHand};
 use anyhow::Context;
 use contactforge_shards::{HandRecord, Kind, ObjectRecord, RigidExampleRecord, ShardReader};
 use contactforge_stages::articulated::{self, Joint, JointKind};
-use contactforge_stages::grasp::scene::{Scene, SceneError};
 use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
 use contactforge_stages::refine::{init, nms, physics, wrench};
+use contactforge_stages::rigid::scene::{Scene, SceneError};
 use nalgebra::{Matrix3, Point3, Vector3, Vector6};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -285,7 +285,7 @@ fn scene_of(obj: &ObjectRecord, hand: &LoadedHand) -> Result<Scene, SceneError> 
     let points: Vec<[f64; 3]> = obj.points.iter().map(|p| p.map(f64::from)).collect();
     let normals: Vec<[f64; 3]> = obj.normals.iter().map(|n| n.map(f64::from)).collect();
     let inertia = std::array::from_fn(|r| std::array::from_fn(|c| obj.inertia[3 * r + c]));
-    let cell = contactforge_stages::grasp::grid_cell(&hand.model, &contactforge_stages::grasp::LabelParams::default());
+    let cell = contactforge_stages::rigid::grid_cell(&hand.model, &contactforge_stages::rigid::LabelParams::default());
     Scene::new(&mesh, &points, &normals, &obj.region_ids, obj.mass_kg, inertia, cell)
 }
 
@@ -555,10 +555,10 @@ fn hand_geometry_fault(e: &RigidExampleRecord, hand: Option<&LoadedHand>, scene:
     if e.joint_pos.len() != m.kin.dof() {
         return Some(format!("{} joint values for a hand with {}", e.joint_pos.len(), m.kin.dof()));
     }
-    let pose = contactforge_stages::grasp::palm_isometry(&e.palm_pose);
+    let pose = contactforge_stages::rigid::palm_isometry(&e.palm_pose);
     let world: Vec<_> = m.poses(&e.joint_pos).into_iter().map(|p| pose * p).collect();
     let all: Vec<usize> = (0..m.kin.links.len()).collect();
-    let depth = contactforge_stages::grasp::exact::object_depth(scene, m, &world, &all);
+    let depth = contactforge_stages::rigid::exact::object_depth(scene, m, &world, &all);
     if depth > JUDGE_PENETRATION {
         return Some(format!("hand penetrates the object by {:.1} mm (exact geometry)", depth * 1e3));
     }

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// The deformable labels' settings (`[deformables.params]` in a recipe).
+/// The deformable labels' settings (`[mpm.params]` in a recipe).
 pub struct MpmParams {
     /// Particles filling each body.
     pub particles: usize,

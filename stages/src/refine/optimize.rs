@@ -6,9 +6,9 @@
 //! around them until the residual and the fingertip distances are small.
 
 use super::wrench::{grasp_map, Aim};
-use crate::grasp::forces::tangent_basis;
-use crate::grasp::scene::Scene;
 use crate::hand::HandModel;
+use crate::rigid::forces::tangent_basis;
+use crate::rigid::scene::Scene;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -157,7 +157,7 @@ pub fn refine(
             && !hand.self_collides(&world);
         // The samples only pre-filter: a grasp is judged on the exact geometry, as labels are.
         let depth =
-            if candidate { samples.depth.max(crate::grasp::exact::object_depth(scene, hand, &world, &all_links)) } else { samples.depth };
+            if candidate { samples.depth.max(crate::rigid::exact::object_depth(scene, hand, &world, &all_links)) } else { samples.depth };
         let grasp = candidate && depth <= params.penetration_tolerance;
         let current = Refined {
             palm_pose,

@@ -4,7 +4,7 @@
 //! would do); articulated mode reaches a generalized force about the object's joint, S the
 //! joint's projection row, the fixed base taking the rest of the wrench.
 
-use crate::grasp::forces::{contact_wrench, tangent_basis};
+use crate::rigid::forces::{contact_wrench, tangent_basis};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector, Point3, Vector3, Vector6};

@@ -30,7 +30,7 @@ use std::collections::BTreeMap;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-/// The rigid labels' settings (`[labels.params]` in a recipe).
+/// The rigid labels' settings (`[rigid.params]` in a recipe).
 pub struct LabelParams {
     /// Examples per (object, scale, hand).
     pub examples: usize,

@@ -1,7 +1,7 @@
 //! The MLS-MPM kind of a run: which bodies get deformable labels, computing them (cached per
 //! body), and turning them into shard records.
 
-use crate::input::recipe::{Deformables, Recipe};
+use crate::input::recipe::{Mpm, Recipe};
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::objects::prepared_cached;
 use crate::kinds::{JobDone, Simulated};
@@ -15,21 +15,23 @@ use contactforge_stages::object::Prepared;
 use contactforge_stages::seed;
 use rand::Rng;
 
-/// The deformable bodies of a run (`[deformables]`).
+/// The deformable bodies of a run (`[mpm]`).
 pub struct Bodies<'r> {
     recipe: &'r Recipe,
-    section: &'r Deformables,
+    section: &'r Mpm,
     bodies: Vec<BodySpec>,
 }
 
 impl<'r> Bodies<'r> {
-    pub fn new(recipe: &'r Recipe, section: &'r Deformables, objects: &[ObjectSpec]) -> Bodies<'r> {
+    pub fn new(recipe: &'r Recipe, section: &'r Mpm, objects: &[ObjectSpec]) -> Bodies<'r> {
         Bodies { recipe, section, bodies: bodies(recipe, section, objects) }
     }
 }
 
 impl Simulated for Bodies<'_> {
     fn part(&self) -> &'static str {
+        // The shard metadata's `part` value, part of the v1 format (the recipe section was
+        // first named `[deformables]`).
         "deformables"
     }
     fn noun(&self) -> &'static str {
@@ -107,7 +109,7 @@ enum BodyKind {
 /// The bodies a recipe asks for: the first `objects` mesh objects of the run (in id order,
 /// whether or not their rigid stages succeed), then the ropes. The list depends on the recipe
 /// alone, so the layout of shards is known before any work runs.
-fn bodies(recipe: &Recipe, d: &Deformables, objects: &[ObjectSpec]) -> Vec<BodySpec> {
+fn bodies(recipe: &Recipe, d: &Mpm, objects: &[ObjectSpec]) -> Vec<BodySpec> {
     let mut out: Vec<BodySpec> = objects
         .iter()
         // Articulated objects are two rigid parts and a joint, not one deformable body.
@@ -134,7 +136,7 @@ fn bodies(recipe: &Recipe, d: &Deformables, objects: &[ObjectSpec]) -> Vec<BodyS
 }
 
 /// Mesh and parameters for one body: ropes get a bounding radius of half their length.
-fn body_input(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) -> anyhow::Result<(TriMesh, MpmParams, String)> {
+fn body_input(spec: &BodySpec, recipe: &Recipe, d: &Mpm, cache: &Cache) -> anyhow::Result<(TriMesh, MpmParams, String)> {
     match &spec.kind {
         BodyKind::Object(object) => {
             let p = prepared_cached(object, recipe, cache)?;
@@ -150,7 +152,7 @@ fn body_input(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) 
 }
 
 /// Computes (or finds in the cache) one body's labels.
-fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Deformables, cache: &Cache) -> anyhow::Result<JobDone> {
+fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Mpm, cache: &Cache) -> anyhow::Result<JobDone> {
     let (mesh, params, content) = body_input(spec, recipe, d, cache)?;
     let body_seed = seed::derive(recipe.seed, &[&spec.id]);
     let k = key("mpm", &[&content, &serde_json::to_string(&params)?, &body_seed.to_string()]);

@@ -1,14 +1,14 @@
 //! The label stage of one object: for every scale and every hand, generate rigid grasp labels
-//! (stages::grasp) and cache them per hand, so adding a hand or changing its config redoes only
+//! (stages::rigid) and cache them per hand, so adding a hand or changing its config redoes only
 //! that hand. Also turns cached grasps into shard records.
 
 use crate::input::hands::LoadedHand;
-use crate::input::recipe::{Recipe, RigidLabels};
+use crate::input::recipe::{Recipe, Rigid};
 use crate::rundir::cache::{key, Cache};
 use contactforge_shards::{HandRecord, RigidExampleRecord};
-use contactforge_stages::grasp::scene::knn_graph;
-use contactforge_stages::grasp::{dense, generate, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
 use contactforge_stages::object::{label_scene, Cloud, ObjectSeeds, Prepared};
+use contactforge_stages::rigid::scene::knn_graph;
+use contactforge_stages::rigid::{dense, generate, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
 use contactforge_stages::seed;
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -22,7 +22,7 @@ pub struct Labeler<'h> {
 }
 
 impl<'h> Labeler<'h> {
-    pub fn new(hands: &'h [LoadedHand], labels: &RigidLabels) -> Labeler<'h> {
+    pub fn new(hands: &'h [LoadedHand], labels: &Rigid) -> Labeler<'h> {
         let contexts = hands.iter().map(|h| HandContext::new(&h.model, &labels.params)).collect();
         Labeler { hands, contexts, params: labels.params.clone() }
     }
@@ -110,7 +110,7 @@ pub fn example_records(
     scale: f64,
 ) -> anyhow::Result<Vec<RigidExampleRecord>> {
     let points: Vec<Point3<f64>> = cloud_points.iter().map(|p| Point3::new(p[0] * scale, p[1] * scale, p[2] * scale)).collect();
-    let graph = knn_graph(&points, contactforge_stages::grasp::scene::GRAPH_NEIGHBOURS);
+    let graph = knn_graph(&points, contactforge_stages::rigid::scene::GRAPH_NEIGHBOURS);
     let (lo, hi) = points.iter().fold(([f64::MAX; 3], [f64::MIN; 3]), |(lo, hi), p| {
         ([lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)], [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)])
     });
