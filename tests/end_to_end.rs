@@ -383,6 +383,16 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     std::fs::write(inp.join("zero_area.obj"), "v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nf 1 2 3\nf 2 3 4\n").unwrap();
     std::fs::write(inp.join("flat.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n").unwrap();
     std::fs::write(inp.join("points.xyz"), "0 0 0\n").unwrap();
+    // Hostile files whose parser errors are internal exceptions: each gets a sentence instead.
+    let mut short_stl = vec![0u8; 80];
+    short_stl.extend(100u32.to_le_bytes());
+    short_stl.extend(vec![0u8; 50 * 10]);
+    std::fs::write(inp.join("short.stl"), short_stl).unwrap();
+    std::fs::write(inp.join("header.ply"), "ply\nformat ascii 1.0\nelement vertex many\nproperty float x\nend_header\n0 0 0\n").unwrap();
+    std::fs::write(inp.join("noformat.ply"), "ply\nelement vertex 3\nproperty float x\nend_header\n0\n1\n2\n").unwrap();
+    std::fs::write(inp.join("index.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 9\n").unwrap();
+    std::fs::write(inp.join("counts.off"), "OFF\n8 12 0\n0 0 0\n1 0 0\n").unwrap();
+    std::fs::write(inp.join("noise.glb"), b"not a binary gltf at all".repeat(10)).unwrap();
     write_big_sphere_stl(&inp.join("million.stl"), 500); // 2 * 500 * 1000 - 2 * 1000 = 998 k faces
                                                          // Garments: a non-manifold one (three triangles on one edge) fails with its reason, the
                                                          // procedural one is labelled.
@@ -398,7 +408,13 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     let objects = m["objects"].as_object().unwrap();
     let expect = [
         ("empty_obj", "file is empty"),
-        ("garbage_stl", "cannot parse"),
+        ("garbage_stl", "not an STL file"),
+        ("short_stl", "truncated binary STL"),
+        ("header_ply", "bad PLY header at line 3"),
+        ("noformat_ply", "bad PLY header"),
+        ("index_obj", "refers to vertex"),
+        ("counts_off", "truncated OFF"),
+        ("noise_glb", "not a GLB file"),
         ("nan_obj", "non-finite"),
         ("zero_area_obj", "zero area"),
         ("flat_obj", "flat"),
@@ -414,6 +430,9 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
         let file = o["source"].as_str().unwrap();
         let lines: Vec<_> = console.lines().filter(|l| l.starts_with("FAILED") && l.contains(file)).collect();
         assert_eq!(lines.len(), 1, "{id}: expected one console line naming {file}:\n{console}");
+        // A reason, not a parser's exception: no class name on the console line.
+        let class = lines[0].split(|c: char| !c.is_alphanumeric()).find(|w| w.ends_with("Error") || w.ends_with("Exception"));
+        assert!(class.is_none(), "{id}: exception name {class:?} on the console line {:?}", lines[0]);
     }
     let big = &objects["million_stl"];
     assert_eq!(big["status"], "done", "{big}");

@@ -72,12 +72,38 @@ fn load_with(path: &Path, weld: bool) -> anyhow::Result<TriMesh> {
     anyhow::ensure!(SUPPORTED.contains(&ext.as_str()), "unsupported file extension {ext:?} (supported: {})", SUPPORTED.join(", "));
     let meta = std::fs::metadata(path).with_context(|| "file not found or unreadable".to_string())?;
     anyhow::ensure!(meta.len() > 0, "file is empty");
-    py::with_helpers(|py, _| {
+    let loaded = py::with_helpers(|py, _| {
         static LOADER: OnceLock<Py<PyModule>> = OnceLock::new();
         let loader = py::module(py, &LOADER, include_str!("load.py"), c"contactforge_load")?;
-        let (v, f): (Bound<PyBytes>, Bound<PyBytes>) =
-            loader.getattr("load")?.call1((path.to_string_lossy().into_owned(), ext, weld))?.extract()?;
-        Ok(TriMesh::from_bytes(v.as_bytes(), f.as_bytes()))
-    })
-    .map_err(anyhow::Error::from)
+        match loader.getattr("load")?.call1((path.to_string_lossy().into_owned(), ext, weld)) {
+            Ok(out) => {
+                let (v, f): (Bound<PyBytes>, Bound<PyBytes>) = out.extract()?;
+                Ok(Ok(TriMesh::from_bytes(v.as_bytes(), f.as_bytes())))
+            }
+            // The loader's own refusal: a sentence, and the parser's message as its detail.
+            Err(e) if e.is_instance(py, &loader.getattr("LoadFailure")?) => {
+                let value = e.value(py);
+                Ok(Err(LoadError { reason: value.getattr("reason")?.extract()?, detail: value.getattr("detail")?.extract()? }))
+            }
+            Err(e) => Err(e),
+        }
+    })?;
+    Ok(loaded?)
 }
+
+/// A file that is not a usable mesh: the reason people read (console, `reason` in run.json),
+/// and what the parser itself said (`detail` in run.json only, empty when the loader found the
+/// fault on its own).
+#[derive(Debug)]
+pub struct LoadError {
+    pub reason: String,
+    pub detail: String,
+}
+
+impl std::fmt::Display for LoadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.reason)
+    }
+}
+
+impl std::error::Error for LoadError {}

@@ -3,7 +3,7 @@
 //! (points, normals, regions). Each stage's output is cached under a key of its inputs. Also
 //! turns a finished object into its object records.
 
-use crate::input::python;
+use crate::input::python::{self, LoadError};
 use crate::input::recipe::Recipe;
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::coacd_worker as worker;
@@ -23,6 +23,11 @@ use std::time::Instant;
 pub enum Outcome<T> {
     Ok(T),
     Failed(String),
+    /// A failure with the underlying library's own message (see [`LoadError`]).
+    Rejected {
+        reason: String,
+        detail: String,
+    },
 }
 
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, PartialOrd, Ord)]
@@ -50,6 +55,10 @@ pub struct StageReport {
     pub status: Status,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// What a library said about the failure (a mesh parser's exception): run.json only, the
+    /// console prints the reason.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detail: Option<String>,
     pub seconds: f64,
 }
 
@@ -111,15 +120,16 @@ impl Recorder {
         match outcome {
             Ok((value, cached)) => {
                 let status = if cached { Status::Cached } else { Status::Done };
-                self.stages.push((name, StageReport { status, reason: None, seconds }));
+                self.stages.push((name, StageReport { status, reason: None, detail: None, seconds }));
                 Ok(value)
             }
             Err(e) => {
                 let reason = format!("{e:#}");
-                self.stages.push((name, StageReport { status: Status::Failed, reason: Some(reason.clone()), seconds }));
+                let detail = e.chain().find_map(|c| c.downcast_ref::<LoadError>()).map(|l| l.detail.clone()).filter(|d| !d.is_empty());
+                self.stages.push((name, StageReport { status: Status::Failed, reason: Some(reason.clone()), detail, seconds }));
                 let after = STAGE_ORDER.iter().position(|s| *s == name).map_or(STAGE_ORDER.len(), |i| i + 1);
                 for later in &STAGE_ORDER[after..] {
-                    self.stages.push((later, StageReport { status: Status::Skipped, reason: None, seconds: 0.0 }));
+                    self.stages.push((later, StageReport { status: Status::Skipped, reason: None, detail: None, seconds: 0.0 }));
                 }
                 Err(reason)
             }
@@ -127,7 +137,7 @@ impl Recorder {
     }
 
     fn skip(&mut self, name: &'static str, why: &str) {
-        self.stages.push((name, StageReport { status: Status::Skipped, reason: Some(why.into()), seconds: 0.0 }));
+        self.stages.push((name, StageReport { status: Status::Skipped, reason: Some(why.into()), detail: None, seconds: 0.0 }));
     }
 }
 
@@ -157,12 +167,16 @@ fn get_or_remember_failure<T: Serialize + serde::de::DeserializeOwned>(
     let (outcome, cached) = cache.get_or(stage, key, || {
         Ok(match compute() {
             Ok(v) => Outcome::Ok(v),
-            Err(e) => Outcome::Failed(format!("{e:#}")),
+            Err(e) => match e.chain().find_map(|c| c.downcast_ref::<LoadError>()) {
+                Some(l) => Outcome::Rejected { reason: format!("{e:#}"), detail: l.detail.clone() },
+                None => Outcome::Failed(format!("{e:#}")),
+            },
         })
     })?;
     match outcome {
         Outcome::Ok(v) => Ok((v, cached)),
         Outcome::Failed(reason) => Err(anyhow::anyhow!(reason)),
+        Outcome::Rejected { reason, detail } => Err(LoadError { reason, detail }.into()),
     }
 }
 
