@@ -393,6 +393,17 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     std::fs::write(inp.join("index.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 9\n").unwrap();
     std::fs::write(inp.join("counts.off"), "OFF\n8 12 0\n0 0 0\n1 0 0\n").unwrap();
     std::fs::write(inp.join("noise.glb"), b"not a binary gltf at all".repeat(10)).unwrap();
+    // A closed cube whose only fault is that every other face is wound the wrong way.
+    let mut cube = String::new();
+    for i in 0..8 {
+        cube += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1);
+    }
+    let faces = [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4], [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]];
+    for (k, f) in faces.iter().enumerate() {
+        let f = if k % 2 == 1 { [f[0], f[2], f[1]] } else { *f };
+        cube += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+    }
+    std::fs::write(inp.join("flipped.obj"), cube).unwrap();
     write_big_sphere_stl(&inp.join("million.stl"), 500); // 2 * 500 * 1000 - 2 * 1000 = 998 k faces
                                                          // Garments: a non-manifold one (three triangles on one edge) fails with its reason, the
                                                          // procedural one is labelled.
@@ -434,6 +445,10 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
         let class = lines[0].split(|c: char| !c.is_alphanumeric()).find(|w| w.ends_with("Error") || w.ends_with("Exception"));
         assert!(class.is_none(), "{id}: exception name {class:?} on the console line {:?}", lines[0]);
     }
+    // Re-oriented and kept exactly (a rebuild would inflate it by its offset).
+    let flipped = &objects["flipped_obj"];
+    assert_eq!(flipped["status"], "done", "{flipped}");
+    assert!(flipped["notes"].to_string().contains("6 faces wound the wrong way"), "{flipped}");
     let big = &objects["million_stl"];
     assert_eq!(big["status"], "done", "{big}");
     assert!(big["notes"].to_string().contains("simplified"), "{big}");

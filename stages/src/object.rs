@@ -198,6 +198,9 @@ pub fn prepare(
     if remeshed.route == Route::Rebuilt {
         notes.push("not a closed manifold: rebuilt from a distance field".into());
     }
+    if remeshed.reoriented_faces > 0 {
+        notes.push(format!("{} faces wound the wrong way: turned, geometry kept", remeshed.reoriented_faces));
+    }
     if remeshed.simplify_tolerance > 0.0 {
         notes.push(format!("simplified with tolerance {:.1e}", remeshed.simplify_tolerance));
     }

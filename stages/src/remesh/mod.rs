@@ -9,6 +9,7 @@
 //!   union / budget steps.
 
 pub mod field;
+mod orient;
 pub(crate) mod tetra;
 
 use crate::mesh::TriMesh;
@@ -92,6 +93,8 @@ pub struct Remeshed {
     pub(crate) pieces_out: usize,
     /// Simplification tolerance that met the face budget (0 when none was needed).
     pub(crate) simplify_tolerance: f64,
+    /// Faces whose winding was turned to make the input consistently oriented (kept route).
+    pub(crate) reoriented_faces: usize,
 }
 
 type Finished = (Vec<u8>, Vec<u8>, usize, usize, f64);
@@ -132,12 +135,25 @@ fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> Result<Finished, 
 
 /// A closed, oriented, manifold mesh of `mesh`: the input itself when it already is one, else a rebuild from its distance field.
 pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> Result<Remeshed, RemeshError> {
-    let (route, finished) = match finish("repair_if_manifold", mesh, params)? {
+    let mut reoriented_faces = 0;
+    let kept = match finish("repair_if_manifold", mesh, params)? {
+        Some(done) => Some(done),
+        // A closed mesh whose only fault is the winding of some faces is kept exactly too.
+        None => match orient::orient_consistently(mesh) {
+            Some((oriented, flipped)) if flipped > 0 => {
+                let done = finish("repair_if_manifold", &oriented, params)?;
+                reoriented_faces = if done.is_some() { flipped } else { 0 };
+                done
+            }
+            _ => None,
+        },
+    };
+    let (route, finished) = match kept {
         Some(done) => (Route::Kept, done),
         None => (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(mesh, params), params)?),
     };
     let (vb, fb, pieces_in, pieces_out, simplify_tolerance) = finished;
-    Ok(Remeshed { mesh: TriMesh::from_bytes(&vb, &fb), route, pieces_in, pieces_out, simplify_tolerance })
+    Ok(Remeshed { mesh: TriMesh::from_bytes(&vb, &fb), route, pieces_in, pieces_out, simplify_tolerance, reoriented_faces })
 }
 
 /// Extraction makes about this many times more faces than simplification can remove cheaply
