@@ -398,7 +398,20 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     for i in 0..8 {
         cube += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1);
     }
-    let faces = [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4], [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]];
+    let faces = [
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
     for (k, f) in faces.iter().enumerate() {
         let f = if k % 2 == 1 { [f[0], f[2], f[1]] } else { *f };
         cube += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
@@ -922,4 +935,31 @@ fn bench_refine_skips_an_object_the_stages_refuse_and_measures_the_rest() {
     assert!(o.status.success(), "{t}");
     assert!(t.contains("skipped") && t.contains("a_plate.obj") && t.contains("1 measured, 1 skipped"), "{t}");
     assert!(t.contains("forge_hand: success task-oriented"), "the box must still be measured:\n{t}");
+}
+
+#[test]
+fn an_open_box_still_gets_convex_pieces() {
+    // An open cube (its top missing) is rebuilt watertight; CoACD has aborted on such a box,
+    // and then the run retries with preprocessing forced on, then takes the piece's hull.
+    let dir = scratch("open-box");
+    let mut obj = String::new();
+    for i in 0..8 {
+        obj += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1);
+    }
+    // Bottom, four sides, no top.
+    for f in [[1, 3, 2], [2, 3, 4], [1, 2, 5], [2, 6, 5], [3, 7, 4], [4, 7, 8], [1, 5, 3], [3, 5, 7], [2, 4, 6], [4, 8, 6]] {
+        obj += &format!("f {} {} {}\n", f[0], f[1], f[2]);
+    }
+    std::fs::write(dir.join("open_box.obj"), obj).unwrap();
+    let recipe = "name = \"open\"\n[[sources]]\nfiles = [\"open_box.obj\"]\n[scales]\ncount = 1\n\
+                  [decompose.coacd]\nthreshold = 0.1\npreprocess_resolution = 30\nmcts_iterations = 60\nmcts_nodes = 10\n";
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let m = manifest(&out);
+    let object = &m["objects"]["open_box_obj"];
+    assert_eq!(object["status"], "done", "{object}");
+    assert_eq!(object["stages"]["decompose"]["status"], "done", "{object}");
+    check_shards(&out, &["--pieces"]);
 }

@@ -119,6 +119,40 @@ pub enum DecomposeError {
     Symbol { symbol: &'static str, source: libloading::Error },
 }
 
+/// What a run falls back on when CoACD fails: the convex hull of each connected piece of the
+/// mesh (faces joined through shared vertices). Coarser than a decomposition where a piece is
+/// concave, but convex and always defined for a mesh with volume.
+pub fn hull_pieces(mesh: &TriMesh) -> Vec<TriMesh> {
+    // Union-find over the vertices, joined by the faces.
+    let mut parent: Vec<usize> = (0..mesh.vertices.len()).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for f in &mesh.faces {
+        let a = root(&mut parent, f[0] as usize);
+        for &v in &f[1..] {
+            let b = root(&mut parent, v as usize);
+            parent[b] = a;
+        }
+    }
+    let mut pieces: std::collections::BTreeMap<usize, Vec<parry3d::math::Vector>> = Default::default();
+    let used: std::collections::BTreeSet<usize> = mesh.faces.iter().flatten().map(|&v| v as usize).collect();
+    for v in used {
+        let p = mesh.vertices[v];
+        pieces.entry(root(&mut parent, v)).or_default().push(parry3d::math::Vector::new(p[0] as f32, p[1] as f32, p[2] as f32));
+    }
+    pieces
+        .into_values()
+        .filter_map(|points| parry3d::transformation::try_convex_hull(&points).ok())
+        .filter(|(_, faces)| !faces.is_empty())
+        .map(|(vertices, faces)| TriMesh::new(vertices.iter().map(|p| [p.x as f64, p.y as f64, p.z as f64]).collect(), faces))
+        .collect()
+}
+
 /// Decompose a closed mesh into convex pieces. `library` is the wheel's `lib_coacd.so`.
 pub fn decompose(mesh: &TriMesh, params: &CoacdParams, library: &Path) -> Result<Vec<TriMesh>, DecomposeError> {
     params.validate()?;
@@ -174,5 +208,26 @@ pub fn decompose(mesh: &TriMesh, params: &CoacdParams, library: &Path) -> Result
         }
         free(out);
         Ok(pieces)
+    }
+}
+
+#[cfg(test)]
+mod hull_tests {
+    use super::*;
+
+    #[test]
+    fn each_connected_piece_gets_its_own_convex_hull() {
+        // Two unit cubes apart, each as 12 triangles.
+        let cube = crate::procedural::box_mesh([1.0, 1.0, 1.0]);
+        let mut mesh = cube.clone();
+        let base = mesh.vertices.len() as u32;
+        mesh.vertices.extend(cube.vertices.iter().map(|v| [v[0] + 3.0, v[1], v[2]]));
+        mesh.faces.extend(cube.faces.iter().map(|f| f.map(|i| i + base)));
+        let hulls = hull_pieces(&mesh);
+        assert_eq!(hulls.len(), 2);
+        for h in &hulls {
+            let m = crate::mass::mass_properties(h);
+            assert!((m.volume - 1.0).abs() < 1e-5, "hull volume {}", m.volume);
+        }
     }
 }

@@ -10,7 +10,75 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-pub fn decompose_with_timeout(mesh: &TriMesh, params: &CoacdParams, library: &Path, timeout_s: f64) -> anyhow::Result<Vec<TriMesh>> {
+/// Why a decomposition in the worker did not finish.
+#[derive(Debug)]
+pub enum WorkerError {
+    /// It ran past the per-object limit and was killed.
+    TimedOut(f64),
+    /// The worker failed or could not run (the reason).
+    Failed(anyhow::Error),
+}
+
+impl std::fmt::Display for WorkerError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WorkerError::TimedOut(s) => write!(f, "timed out after {s:.0} s (objects.timeout_s)"),
+            WorkerError::Failed(e) => write!(f, "{e:#}"),
+        }
+    }
+}
+
+impl std::error::Error for WorkerError {}
+
+impl From<anyhow::Error> for WorkerError {
+    fn from(e: anyhow::Error) -> WorkerError {
+        WorkerError::Failed(e)
+    }
+}
+
+impl From<std::io::Error> for WorkerError {
+    fn from(e: std::io::Error) -> WorkerError {
+        WorkerError::Failed(e.into())
+    }
+}
+
+impl From<serde_json::Error> for WorkerError {
+    fn from(e: serde_json::Error) -> WorkerError {
+        WorkerError::Failed(e.into())
+    }
+}
+
+/// Convex pieces of `mesh`, however CoACD fares: the recipe's settings first; after a failure
+/// (a crash, an abort), once more with CoACD's manifold preprocessing forced on; after that,
+/// or after a timeout (a second try would double the wait), the convex hull of each connected
+/// piece. The note says which fallback was used.
+pub fn decompose_robustly(mesh: &TriMesh, params: &CoacdParams, library: &Path, timeout_s: f64) -> (Vec<TriMesh>, Option<String>) {
+    let first = match decompose_with_timeout(mesh, params, library, timeout_s) {
+        Ok(pieces) => return (pieces, None),
+        Err(e) => e,
+    };
+    let second = match &first {
+        WorkerError::TimedOut(_) => None,
+        WorkerError::Failed(_) => {
+            let safer = CoacdParams { preprocess_mode: "on".into(), ..params.clone() };
+            match decompose_with_timeout(mesh, &safer, library, timeout_s) {
+                Ok(pieces) => {
+                    return (pieces, Some(format!("CoACD failed ({first}); decomposed with its manifold preprocessing forced on")))
+                }
+                Err(e) => Some(e),
+            }
+        }
+    };
+    let pieces = contactforge_stages::decompose::hull_pieces(mesh);
+    let why = match second {
+        Some(again) => format!("CoACD failed ({first}), and again with preprocessing forced on ({again})"),
+        None => format!("CoACD {first}"),
+    };
+    let note = format!("{why}; convex hull of each of its {} connected pieces instead", pieces.len());
+    (pieces, Some(note))
+}
+
+pub fn decompose_with_timeout(mesh: &TriMesh, params: &CoacdParams, library: &Path, timeout_s: f64) -> Result<Vec<TriMesh>, WorkerError> {
     let exe = std::env::current_exe().context("cannot find the contactforge executable")?;
     let mut child = Command::new(exe)
         .arg("__decompose")
@@ -40,7 +108,7 @@ pub fn decompose_with_timeout(mesh: &TriMesh, params: &CoacdParams, library: &Pa
         if start.elapsed().as_secs_f64() > timeout_s {
             let _ = child.kill();
             let _ = child.wait();
-            anyhow::bail!("timed out after {timeout_s:.0} s (objects.timeout_s)");
+            return Err(WorkerError::TimedOut(timeout_s));
         }
         std::thread::sleep(Duration::from_millis(20));
     };
@@ -51,9 +119,9 @@ pub fn decompose_with_timeout(mesh: &TriMesh, params: &CoacdParams, library: &Pa
         if let Some(mut e) = child.stderr.take() {
             let _ = e.read_to_string(&mut err);
         }
-        anyhow::bail!("worker failed ({status}): {}", err.lines().last().unwrap_or("no message"));
+        return Err(anyhow::anyhow!("worker failed ({status}): {}", err.lines().last().unwrap_or("no message")).into());
     }
-    serde_json::from_slice(&out).context("worker output is not valid")
+    Ok(serde_json::from_slice(&out).context("worker output is not valid")?)
 }
 
 /// Body of the hidden `__decompose` subcommand.

@@ -192,15 +192,26 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         let prepared = rec.step("prepare", t, get_or_remember_failure(cache, "prepare", &prep_key, || prepare(spec, recipe)))?;
 
         let t = Instant::now();
+        let mut notes = prepared.notes.clone();
         let decompose = if recipe.decompose.enabled {
             let dkey = key("decompose", &[&prepared.mesh_hash, &json(&recipe.decompose.coacd)]);
+            // When CoACD failed and a fallback made the pieces, a note beside them says so.
+            let note_key = format!("{dkey}.fallback");
             // A cached entry is not even parsed: only its presence matters here.
             let computed = if cache.contains("decompose", &dkey) {
+                notes.extend(cache.get::<String>("decompose", &note_key));
                 Ok(((), true))
             } else {
                 python::coacd_library()
-                    .and_then(|lib| worker::decompose_with_timeout(&prepared.mesh, &recipe.decompose.coacd, &lib, recipe.objects.timeout_s))
-                    .and_then(|pieces| cache.put("decompose", &dkey, &pieces))
+                    .and_then(|lib| {
+                        let (pieces, note) =
+                            worker::decompose_robustly(&prepared.mesh, &recipe.decompose.coacd, &lib, recipe.objects.timeout_s);
+                        if let Some(note) = note {
+                            cache.put("decompose", &note_key, &note)?;
+                            notes.push(note);
+                        }
+                        cache.put("decompose", &dkey, &pieces)
+                    })
                     .map(|()| ((), false))
             };
             rec.step("decompose", t, computed.map_err(|e| e.context("convex decomposition")))?;
@@ -245,7 +256,7 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
             }
         };
         let keys = StageKeys { source_hash, prepare: prep_key, decompose, cloud: ckey, labels };
-        Ok((keys, prepared.notes))
+        Ok((keys, notes))
     })();
     ObjectRun { stages: rec.stages, result }
 }
