@@ -306,7 +306,8 @@ def main():
     mpm = [r for r in records if r[3][0]["kind"] == "mpm_example"]
     cloth = [r for r in records if r[3][0]["kind"] == "cloth_example"]
     records = [r for r in records if r[3][0]["kind"] == "object"]
-    if not records:
+    # A recipe may make only deformable bodies or garments: then there are no object records.
+    if not (records or mpm or cloth):
         failures.append("no records found")
     sources = {}
     if args.source_manifest:

@@ -43,15 +43,18 @@ fn rust_dump(run_dir: &Path, into: &Path) {
     let mut lines = String::new();
     for shard in m["shards"].as_array().unwrap() {
         let file = shard["file"].as_str().unwrap();
-        for i in 0..shard["records"].as_u64().unwrap() {
-            let o = run(&["inspect", run_dir.join(file).to_str().unwrap(), "--index", &i.to_string(), "--json"]);
-            assert!(o.status.success(), "{}", text(&o));
-            let mut v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        // One process per shard: every record as a JSON line with its index.
+        let o = run(&["inspect", run_dir.join(file).to_str().unwrap(), "--json", "--all"]);
+        assert!(o.status.success(), "{}", text(&o));
+        let mut count = 0;
+        for line in String::from_utf8(o.stdout).unwrap().lines() {
+            let mut v: serde_json::Value = serde_json::from_str(line).unwrap();
             v["shard"] = Path::new(file).file_name().unwrap().to_str().unwrap().into();
-            v["index"] = i.into();
             lines.push_str(&serde_json::to_string(&v).unwrap());
             lines.push('\n');
+            count += 1;
         }
+        assert_eq!(count, shard["records"].as_u64().unwrap(), "{file}: inspect --all printed another record count");
     }
     std::fs::write(into, lines).unwrap();
 }
@@ -125,31 +128,6 @@ release_time = 0.3
 "#,
         repo().join("manifests/hands/forge_hand.toml").display()
     )
-}
-
-#[test]
-fn shared_meshes_remesh_watertight_and_faithful() {
-    let meshes = repo().join("../shared/assets/meshes");
-    if !meshes.join("manifest.json").exists() {
-        eprintln!("skipped: ../shared/assets/meshes is not present");
-        return;
-    }
-    let dir = scratch("shared");
-    let m = meshes.canonicalize().unwrap();
-    let recipe = format!(
-        "name = \"shared\"\nseed = 3\n[[sources]]\nglob = \"{0}/*.obj\"\n[[sources]]\nglob = \"{0}/*.[sS][tT][lL]\"\n[decompose]\nenabled = false\n",
-        m.display()
-    );
-    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
-    let out = dir.join("run");
-    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
-    assert!(o.status.success(), "{}", text(&o));
-    let man = manifest(&out);
-    assert_eq!(man["objects"].as_object().unwrap().len(), 24);
-    for (id, obj) in man["objects"].as_object().unwrap() {
-        assert_eq!(obj["status"], "done", "{id}: {obj}");
-    }
-    check_shards(&out, &["--source-manifest", m.join("manifest.json").to_str().unwrap(), "--normals"]);
 }
 
 #[test]
@@ -242,8 +220,10 @@ fn kill_nine_resume_and_thread_count_give_identical_shards() {
     assert!(shard_bytes(&a) == sa, "shards differ after recomputing the clouds with the same code");
 }
 
+/// The shared meshes are remeshed once for both checks: every object watertight and faithful
+/// to its source, and the four hands' labels on all of them.
 #[test]
-fn four_hands_label_every_shared_mesh_at_four_sizes_and_pass_the_independent_check() {
+fn shared_meshes_remesh_faithfully_and_four_hands_label_them_at_four_sizes_passing_the_independent_check() {
     let assets = repo().join("../shared/assets");
     if !assets.join("hands").exists() {
         eprintln!("skipped: ../shared/assets is not present");
@@ -273,6 +253,9 @@ fn four_hands_label_every_shared_mesh_at_four_sizes_and_pass_the_independent_che
     let man = manifest(&out);
     let objects = man["objects"].as_object().unwrap();
     assert_eq!(objects.len(), 24);
+    for (id, obj) in objects {
+        assert_eq!(obj["status"], "done", "{id}: {obj}");
+    }
     for h in names {
         let labelled = objects.values().filter(|o| o["labels"][h]["accepted"].as_u64().unwrap_or(0) > 0).count();
         println!("{h}: examples on {labelled} of 24 meshes");
@@ -282,7 +265,10 @@ fn four_hands_label_every_shared_mesh_at_four_sizes_and_pass_the_independent_che
     }
     // The independent check re-derives every label's hand geometry from the shard alone:
     // every label passes.
-    check_shards(&out, &["--examples", "--hands", &names.join(",")]);
+    // The object records are checked against their sources (watertight, Hausdorff, volume,
+    // normals) in the same pass.
+    let sources = m.join("manifest.json");
+    check_shards(&out, &["--examples", "--hands", &names.join(","), "--source-manifest", sources.to_str().unwrap(), "--normals"]);
     // So does validate, with no hand config at hand.
     let shards: Vec<String> =
         std::fs::read_dir(out.join("shards")).unwrap().map(|e| e.unwrap().path().to_string_lossy().into_owned()).collect();
@@ -888,4 +874,81 @@ fn bench_refine_skips_an_object_the_stages_refuse_and_measures_the_rest() {
     assert!(o.status.success(), "{t}");
     assert!(t.contains("skipped") && t.contains("a_plate.obj") && t.contains("1 measured, 1 skipped"), "{t}");
     assert!(t.contains("forge_hand: success task-oriented"), "the box must still be measured:\n{t}");
+}
+
+/// Pids of the processes whose parent is `parent` and whose command line contains `marker`.
+fn children_with(parent: u32, marker: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        // Fields after the parenthesized command name: state, ppid, ...
+        let after = stat.rsplit_once(')').map_or("", |(_, rest)| rest);
+        let ppid: Option<u32> = after.split_whitespace().nth(1).and_then(|p| p.parse().ok());
+        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        if ppid == Some(parent) && String::from_utf8_lossy(&cmdline).contains(marker) {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// Whether `pid` is a live process (not gone and not a zombie).
+fn alive(pid: u32) -> bool {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let state = stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()).unwrap_or("");
+    !stat.is_empty() && state != "Z"
+}
+
+#[test]
+fn decomposition_worker_dies_with_a_killed_run() {
+    let dir = scratch("orphan");
+    // CoACD at its defaults spends seconds on a procedural object: the run is killed meanwhile.
+    let recipe = dir.join("recipe.toml");
+    std::fs::write(&recipe, "name = \"orphan\"\n[[sources]]\nprocedural = { count = 2 }\n[scales]\ncount = 1\n").unwrap();
+    let out = dir.join("run");
+    let mut child = Command::new(exe())
+        .args(["run", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let workers = loop {
+        let found = children_with(child.id(), "__decompose");
+        if !found.is_empty() {
+            break found;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its decomposition worker was seen");
+        assert!(start.elapsed() < Duration::from_secs(120), "no decomposition worker started");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    child.kill().unwrap(); // SIGKILL: no chance to clean up
+    child.wait().unwrap();
+    let gone = (0..300).any(|_| {
+        std::thread::sleep(Duration::from_millis(10));
+        workers.iter().all(|&w| !alive(w))
+    });
+    assert!(gone, "decomposition workers {workers:?} outlived their killed run");
+}
+
+#[test]
+fn a_recipe_of_garments_alone_runs() {
+    let dir = scratch("cloth-only");
+    let recipe = dir.join("recipe.toml");
+    std::fs::write(
+        &recipe,
+        "name = \"cloth-only\"\nshard_size = 8\n[cloth]\noutlines = [\"rectangle\"]\nspacing = 1.0\n\
+         [cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 0.3\nrelease_time = 0.2\n",
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", recipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let man = manifest(&out);
+    assert_eq!(man["complete"], true);
+    assert!(man["objects"].as_object().is_none_or(|o| o.is_empty()), "{man}");
+    let shards = shard_bytes(&out);
+    assert_eq!(shards.len(), 1, "one garment, one shard");
+    check_shards(&out, &["--cloth"]);
 }

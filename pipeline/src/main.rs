@@ -69,6 +69,10 @@ enum Command {
         /// Print the record as JSON (all values) instead of a summary.
         #[arg(long)]
         json: bool,
+        /// With --json: every record of the shard instead, one JSON line each (what the
+        /// independent checker compares against).
+        #[arg(long, requires = "json")]
+        all: bool,
         /// Also draw the record to this PNG: front, side and top views of the cloud coloured
         /// by the contact heatmap, force arrows, the hand's points (or a deformable body's
         /// target cloud) in light blue.
@@ -228,7 +232,8 @@ fn main() -> ExitCode {
         }
         Command::Plan { recipe, objects } => plan::plan(&recipe, objects),
         Command::Status { run_dir } => inspect::status(&run_dir),
-        Command::Inspect { shard, index, json, png } => inspect::inspect(&shard, index, json).and_then(|()| match png {
+        Command::Inspect { shard, all: true, .. } => inspect::json_lines(&shard),
+        Command::Inspect { shard, index, json, png, all: false } => inspect::inspect(&shard, index, json).and_then(|()| match png {
             Some(path) => inspect::picture(&shard, index, &path),
             None => Ok(()),
         }),

@@ -44,8 +44,15 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
     let slice = opts.slice;
     let _lock = if slice.is_whole() { RunLock::acquire(&run_dir)? } else { RunLock::acquire_slice(&run_dir, &slice.to_string())? };
     let specs = sources::expand(&recipe)?;
-    anyhow::ensure!(!specs.is_empty(), "the recipe's sources match no objects");
     let simulated = kinds::simulated(&recipe, &specs)?;
+    // Any non-empty set of parts makes a run: objects, deformable bodies, garments.
+    let simulated_items: usize = simulated.iter().map(|k| k.count()).sum();
+    if specs.is_empty() && simulated_items == 0 {
+        anyhow::bail!("the recipe makes nothing: its sources match no objects and it asks for no ropes or garments");
+    }
+    if specs.is_empty() && !recipe.sources.is_empty() {
+        eprintln!("warning: the recipe's sources match no objects; making only its deformable bodies and garments");
+    }
     let parts: Vec<_> = simulated.iter().map(|k| (k.part(), k.count(), k.records_per_item())).collect();
     let layout = Layout::new(&recipe, specs.len(), &parts);
     let recipe_hash = recipe.hash();
@@ -123,7 +130,7 @@ pub fn run(recipe_path: &Path, opts: &RunOptions) -> anyhow::Result<RunSummary> 
         manifest.complete = true;
         manifest.save(&run_dir)?;
         remove_leftovers(&run_dir, layout.len());
-        if ok == 0 {
+        if ok == 0 && !specs.is_empty() {
             anyhow::bail!("all {} objects failed; see {}", specs.len(), RunManifest::path(&run_dir).display());
         }
     }

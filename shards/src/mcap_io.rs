@@ -120,14 +120,51 @@ fn write_foxglove<W: std::io::Write + std::io::Seek>(writer: &mut mcap::Writer<W
     Ok(())
 }
 
-/// The compressed bytes, compression and decompressed size of a chunk.
-fn chunk_body<'a>(file: &'a [u8], index: &mcap::records::ChunkIndex) -> anyhow::Result<(std::borrow::Cow<'a, [u8]>, String, usize)> {
-    let (start, end) = (index.chunk_start_offset as usize, (index.chunk_start_offset + index.chunk_length) as usize);
-    let body = file.get(start + 9..end).context("chunk index points outside the file")?;
-    let mcap::records::Record::Chunk { header, data } = mcap::parse_record(mcap::records::op::CHUNK, body)? else {
+/// Largest decompressed chunk a reader allocates for (shards write 32 KiB chunks, one record
+/// each): a corrupted size field is refused instead of becoming an allocation that aborts.
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// Runs `read` on untrusted bytes, turning a panic inside it (the mcap parser meeting a
+/// corrupted length) into an error.
+fn guarded<T>(what: &str, read: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).unwrap_or_else(|_| bail!("{what}: malformed data"))
+}
+
+/// The summary section's CRC (the footer's `summary_crc`, when the writer set one) against the
+/// bytes it covers: the summary and summary offset sections and the footer up to the CRC.
+fn check_summary_crc(file: &[u8]) -> anyhow::Result<()> {
+    // The file ends with the footer record (opcode, length, summary start, summary offset
+    // start, CRC: 1 + 8 + 8 + 8 + 4 bytes) and the 8-byte magic.
+    let footer_at = file.len().checked_sub(8 + 29).context("file too short for an MCAP footer")?;
+    let footer = &file[footer_at..file.len() - 8];
+    anyhow::ensure!(footer[0] == mcap::records::op::FOOTER, "no MCAP footer at the end (truncated?)");
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().unwrap());
+    let crc = u32::from_le_bytes(footer[25..29].try_into().unwrap());
+    if summary_start == 0 || crc == 0 {
+        return Ok(());
+    }
+    let start = usize::try_from(summary_start).ok().filter(|&s| s <= footer_at).context("summary start outside the file")?;
+    let covered = &file[start..file.len() - 8 - 4];
+    anyhow::ensure!(crc32fast::hash(covered) == crc, "summary section checksum mismatch (corrupted)");
+    Ok(())
+}
+
+/// The compressed bytes, compression, decompressed size and CRC of a chunk.
+fn chunk_body<'a>(file: &'a [u8], index: &mcap::records::ChunkIndex) -> anyhow::Result<(std::borrow::Cow<'a, [u8]>, String, usize, u32)> {
+    let end = index.chunk_start_offset.checked_add(index.chunk_length).context("chunk index length overflows")?;
+    let (start, end) = (usize::try_from(index.chunk_start_offset)?, usize::try_from(end)?);
+    let body = file.get(start.checked_add(9).context("chunk offset overflows")?..end).context("chunk index points outside the file")?;
+    let parsed = guarded("chunk", || Ok(mcap::parse_record(mcap::records::op::CHUNK, body)?))?;
+    let mcap::records::Record::Chunk { header, data } = parsed else {
         bail!("chunk index does not point at a chunk");
     };
-    Ok((data, header.compression, header.uncompressed_size as usize))
+    anyhow::ensure!(
+        header.uncompressed_size == index.uncompressed_size && header.uncompressed_size <= MAX_CHUNK_BYTES,
+        "chunk size {} disagrees with its index ({}) or is too large",
+        header.uncompressed_size,
+        index.uncompressed_size
+    );
+    Ok((data, header.compression, header.uncompressed_size as usize, header.uncompressed_crc))
 }
 
 /// A chunk decompressed in one call into `out` (its decompressed size), then the byte range of
@@ -139,7 +176,7 @@ fn chunk_message_into(
     entry: &MessageIndexEntry,
     out: &mut [u8],
 ) -> anyhow::Result<std::ops::Range<usize>> {
-    let (data, compression, size) = chunk_body(file, index)?;
+    let (data, compression, size, crc) = chunk_body(file, index)?;
     anyhow::ensure!(out.len() == size, "chunk buffer of {} bytes for a chunk of {size}", out.len());
     match compression.as_str() {
         "" => {
@@ -153,14 +190,18 @@ fn chunk_message_into(
         "lz4" => crate::lz4_frame::decompress_into(&data, out)?,
         other => bail!("unsupported chunk compression {other:?}"),
     }
+    // The writer's CRC of the decompressed chunk: a flipped byte anywhere in it is an error,
+    // never a silently different record.
+    anyhow::ensure!(crc == 0 || crc32fast::hash(out) == crc, "chunk checksum mismatch (corrupted)");
     // A message record: opcode (1), length (8), channel id (2), sequence (4), log and publish
     // times (8 + 8), then the payload.
     let chunk = &*out;
-    let at = entry.offset as usize;
+    let at = usize::try_from(entry.offset).ok().filter(|&a| a < chunk.len()).context("message offset outside its chunk")?;
     let head = chunk.get(at..at + 9).context("message offset outside its chunk")?;
     anyhow::ensure!(head[0] == mcap::records::op::MESSAGE, "message index points at opcode {:#x}", head[0]);
-    let len = u64::from_le_bytes(head[1..9].try_into().unwrap()) as usize;
-    let record = chunk.get(at + 9..at + 9 + len).context("message runs past its chunk")?;
+    let len = usize::try_from(u64::from_le_bytes(head[1..9].try_into().unwrap())).ok().filter(|&l| l <= chunk.len() - at - 9);
+    let len = len.context("message runs past its chunk")?;
+    let record = &chunk[at + 9..at + 9 + len];
     anyhow::ensure!(len >= 22, "message record of {len} bytes is too short");
     anyhow::ensure!(u64::from_le_bytes(record[6..14].try_into().unwrap()) == entry.log_time, "message log time disagrees with its index");
     Ok(at + 9 + 22..at + 9 + len)
@@ -171,6 +212,7 @@ fn chunk_message(
     index: &mcap::records::ChunkIndex,
     entry: &MessageIndexEntry,
 ) -> anyhow::Result<(Vec<u8>, std::ops::Range<usize>)> {
+    anyhow::ensure!(index.uncompressed_size <= MAX_CHUNK_BYTES, "chunk of {} bytes is too large", index.uncompressed_size);
     let mut out = vec![0; index.uncompressed_size as usize];
     let range = chunk_message_into(file, index, entry, &mut out)?;
     Ok((out, range))
@@ -186,6 +228,8 @@ fn temp_path(path: &Path) -> PathBuf {
 /// shards costs address space, not memory; shards are only ever replaced by rename, never
 /// rewritten in place, which is what makes the mapping safe to hold.
 pub struct ShardReader {
+    /// The file, for error messages.
+    path: PathBuf,
     bytes: memmap2::Mmap,
     summary: mcap::Summary,
     /// (chunk index position, message index entry, record kind), in record order.
@@ -197,19 +241,41 @@ impl ShardReader {
         let file = std::fs::File::open(path).with_context(|| format!("cannot read shard {}", path.display()))?;
         // SAFETY: see the type's comment; a shard file is never modified after its rename.
         let bytes = unsafe { memmap2::Mmap::map(&file) }.with_context(|| format!("cannot map shard {}", path.display()))?;
-        let summary = mcap::Summary::read(&bytes)
-            .with_context(|| format!("{} is not a readable MCAP file", path.display()))?
-            .with_context(|| format!("{} has no summary section (was it finished?)", path.display()))?;
+        let (summary, index) = Self::index(&bytes).with_context(|| format!("{} is not a readable shard", path.display()))?;
+        Ok(ShardReader { path: path.to_path_buf(), bytes, summary, index })
+    }
+
+    /// The summary and the record index, checked: the summary's CRC, and record log times that
+    /// are exactly the record indices (a lost or altered index entry is an error, never a
+    /// record served under another one's index).
+    #[allow(clippy::type_complexity)]
+    fn index(bytes: &[u8]) -> anyhow::Result<(mcap::Summary, Vec<(usize, MessageIndexEntry, Kind)>)> {
+        check_summary_crc(bytes)?;
+        let summary = guarded("summary", || Ok(mcap::Summary::read(bytes)?))?.context("no summary section (was it finished?)")?;
         let mut index = Vec::new();
         for (ci, chunk) in summary.chunk_indexes.iter().enumerate() {
-            for (channel, entries) in summary.read_message_indexes(&bytes, chunk)? {
+            anyhow::ensure!(chunk.uncompressed_size <= MAX_CHUNK_BYTES, "chunk {ci} claims {} bytes", chunk.uncompressed_size);
+            for (channel, entries) in guarded("message index", || Ok(summary.read_message_indexes(bytes, chunk)?))? {
                 if let Some(kind) = Kind::from_topic(&channel.topic) {
                     index.extend(entries.into_iter().map(|e| (ci, e, kind)));
                 }
             }
         }
         index.sort_by_key(|(_, e, _)| e.log_time);
-        Ok(ShardReader { bytes, summary, index })
+        if let Some((i, _)) = index.iter().enumerate().find(|(i, (_, e, _))| e.log_time != *i as u64) {
+            bail!("record index is inconsistent at record {i} (corrupted message index)");
+        }
+        Ok((summary, index))
+    }
+
+    /// The shard file this reader reads.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Context for an error about record `i`: the file and the record.
+    fn at(&self, i: usize) -> String {
+        format!("{}: record {i}", self.path.display())
     }
 
     pub fn len(&self) -> usize {
@@ -222,10 +288,9 @@ impl ShardReader {
     /// The raw payload of record `i` (in shard order).
     pub fn payload(&self, i: usize) -> anyhow::Result<Vec<u8>> {
         let Some((ci, entry, _)) = self.index.get(i) else {
-            bail!("record {i} out of range: the shard has {} records", self.len());
+            bail!("{}: record {i} out of range: the shard has {} records", self.path.display(), self.len());
         };
-        let (mut chunk, range) =
-            chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| format!("record {i}"))?;
+        let (mut chunk, range) = chunk_message(&self.bytes, &self.summary.chunk_indexes[*ci], entry).with_context(|| self.at(i))?;
         chunk.truncate(range.end);
         Ok(chunk.split_off(range.start))
     }
@@ -233,7 +298,7 @@ impl ShardReader {
     /// Decompressed size of the chunk holding record `i`: the buffer [`payload_into`](Self::payload_into) needs.
     pub fn chunk_len(&self, i: usize) -> anyhow::Result<usize> {
         let Some((ci, _, _)) = self.index.get(i) else {
-            bail!("record {i} out of range: the shard has {} records", self.len());
+            bail!("{}: record {i} out of range: the shard has {} records", self.path.display(), self.len());
         };
         Ok(self.summary.chunk_indexes[*ci].uncompressed_size as usize)
     }
@@ -243,13 +308,14 @@ impl ShardReader {
     /// `bytes` object) get the record with no copy at all.
     pub fn payload_into(&self, i: usize, out: &mut [u8]) -> anyhow::Result<std::ops::Range<usize>> {
         let Some((ci, entry, _)) = self.index.get(i) else {
-            bail!("record {i} out of range: the shard has {} records", self.len());
+            bail!("{}: record {i} out of range: the shard has {} records", self.path.display(), self.len());
         };
-        chunk_message_into(&self.bytes, &self.summary.chunk_indexes[*ci], entry, out).with_context(|| format!("record {i}"))
+        chunk_message_into(&self.bytes, &self.summary.chunk_indexes[*ci], entry, out).with_context(|| self.at(i))
     }
 
     pub fn record(&self, i: usize) -> anyhow::Result<Record> {
-        Record::decode(&self.payload(i)?).with_context(|| format!("record {i}"))
+        let payload = self.payload(i)?;
+        guarded("record", || Record::decode(&payload)).with_context(|| self.at(i))
     }
 
     /// MCAP log time of record `i`: its index in the shard, as written.
@@ -265,7 +331,7 @@ impl ShardReader {
 
     /// Record `i` decoded into the type of its kind.
     pub fn any_record(&self, i: usize) -> anyhow::Result<crate::AnyRecord> {
-        crate::AnyRecord::decode(&self.record(i)?).with_context(|| format!("record {i}"))
+        crate::AnyRecord::decode(&self.record(i)?).with_context(|| self.at(i))
     }
 
     /// The hand records attached to the shard, by name.
@@ -273,8 +339,10 @@ impl ShardReader {
         let mut out = Vec::new();
         for idx in &self.summary.attachment_indexes {
             if let Some(name) = idx.name.strip_prefix("hands/") {
-                let a = mcap::read::attachment(&self.bytes, idx)?;
-                out.push((name.to_string(), Record::decode(&a.data).with_context(|| format!("hand attachment {name}"))?));
+                let what = || format!("{}: hand attachment {name}", self.path.display());
+                // mcap checks the attachment's CRC.
+                let a = guarded("attachment", || Ok(mcap::read::attachment(&self.bytes, idx)?)).with_context(what)?;
+                out.push((name.to_string(), guarded("attachment", || Record::decode(&a.data)).with_context(what)?));
             }
         }
         Ok(out)
@@ -283,10 +351,11 @@ impl ShardReader {
     pub fn meta(&self) -> anyhow::Result<ShardMeta> {
         for idx in &self.summary.metadata_indexes {
             if idx.name == METADATA_NAME {
-                let m = mcap::read::metadata(&self.bytes, idx)?;
+                let m = guarded("metadata", || Ok(mcap::read::metadata(&self.bytes, idx)?))
+                    .with_context(|| format!("{}: metadata", self.path.display()))?;
                 return Ok(ShardMeta { entries: m.metadata });
             }
         }
-        bail!("shard has no {METADATA_NAME} metadata record")
+        bail!("{}: shard has no {METADATA_NAME} metadata record", self.path.display())
     }
 }

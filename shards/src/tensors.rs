@@ -133,8 +133,9 @@ impl Layout {
         if bytes.len() < 8 {
             bail!("record is {} bytes, shorter than its header length", bytes.len());
         }
-        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-        let body_len = bytes.len().checked_sub(8 + n).context("record header runs past its end")?;
+        let n = usize::try_from(u64::from_le_bytes(bytes[..8].try_into().unwrap())).ok().filter(|&n| n <= bytes.len() - 8);
+        let n = n.context("record header runs past its end")?;
+        let body_len = bytes.len() - 8 - n;
         let header: Header = serde_json::from_slice(&bytes[8..8 + n]).context("record header is not JSON")?;
         let mut layout = Layout { meta: header.meta, tensors: Vec::with_capacity(header.tensors.len()) };
         for (name, t) in header.tensors {
@@ -143,7 +144,8 @@ impl Layout {
             if a > b || b > body_len {
                 bail!("tensor {name}: offsets outside the record");
             }
-            if t.shape.iter().product::<usize>() * dtype_size(dtype).unwrap() != b - a {
+            let bytes = t.shape.iter().try_fold(dtype_size(dtype).unwrap(), |acc, &d| acc.checked_mul(d));
+            if bytes != Some(b - a) {
                 bail!("tensor {name}: shape {:?} does not match {} bytes", t.shape, b - a);
             }
             layout.tensors.push((name, dtype, t.shape, 8 + n + a..8 + n + b));

@@ -34,8 +34,11 @@ pub struct ObjectParams {
 impl ObjectParams {
     /// Checks every key; the error names it.
     pub fn validate(&self) -> Result<(), ParamError> {
-        require(self.density > 0.0, "density", || "must be positive".into())?;
-        require(self.timeout_s > 0.0, "timeout_s", || "must be positive".into())?;
+        require(self.density > 0.0 && self.density.is_finite(), "density", || format!("must be a positive number, got {}", self.density))?;
+        require(self.timeout_s > 0.0 && self.timeout_s.is_finite(), "timeout_s", || {
+            format!("must be a positive number of seconds, got {}", self.timeout_s)
+        })?;
+        require(self.max_input_faces >= 4, "max_input_faces", || format!("must be at least 4, got {}", self.max_input_faces))?;
         require((0.0..1.0).contains(&self.min_volume), "min_volume", || "must be in [0, 1) (a fraction of the unit box)".into())
     }
 }

@@ -26,7 +26,16 @@ pub struct CloudParams {
 impl CloudParams {
     /// Checks every key; the error names it.
     pub fn validate(&self) -> Result<(), crate::params::ParamError> {
-        crate::params::require(self.points > 0 && self.regions > 0, "", || "points and regions must be at least 1".into())
+        use crate::params::require;
+        require((1..=1_000_000).contains(&self.points), "points", || format!("must be in 1..=1000000, got {}", self.points))?;
+        require((1..=64).contains(&self.oversampling), "oversampling", || format!("must be in 1..=64, got {}", self.oversampling))?;
+        require(self.regions >= 1 && self.regions <= self.points, "regions", || {
+            format!("must be in 1..=points ({}), got {}", self.points, self.regions)
+        })?;
+        // A negative or NaN step would turn the inside guarantee off without saying so.
+        require((0.0..=0.05).contains(&self.inward_step_m), "inward_step_m", || {
+            format!("must be in [0, 0.05] m (0: off), got {}", self.inward_step_m)
+        })
     }
 }
 

@@ -30,6 +30,9 @@ pub struct Recipe {
     /// field, `foxglove.SceneUpdate` force arrows), to open a shard in Foxglove or Lichtblick.
     #[serde(default)]
     pub foxglove: bool,
+    /// Where the objects come from (files, globs, procedural or articulated families, URDFs);
+    /// may be empty when the recipe makes only ropes or garments.
+    #[serde(default)]
     pub sources: Vec<Source>,
     #[serde(default)]
     pub scales: Scales,
@@ -195,8 +198,9 @@ impl Recipe {
     /// Value checks that types alone cannot express, each naming its key.
     fn check(&self) -> anyhow::Result<()> {
         let fail = |key: &str, why: String| -> anyhow::Result<()> { bail!("at `{key}`: {why}") };
-        if self.sources.is_empty() {
-            fail("sources", "at least one source is needed".into())?;
+        let ropes = self.mpm.as_ref().map_or(0, |d| d.ropes);
+        if self.sources.is_empty() && ropes == 0 && self.cloth.is_none() {
+            fail("sources", "name at least one source (or ask for ropes under [mpm], or garments under [cloth])".into())?;
         }
         for (i, s) in self.sources.iter().enumerate() {
             let set = [s.glob.is_some(), s.files.is_some(), s.procedural.is_some(), s.articulated.is_some(), s.urdf.is_some()]
@@ -212,12 +216,13 @@ impl Recipe {
         }
         let sc = &self.scales;
         match &sc.values {
-            Some(v) if v.is_empty() || v.iter().any(|x| !(x.is_finite() && *x > 0.0)) => {
-                fail("scales.values", "must be a non-empty list of positive sizes in metres".into())?
+            Some(v) if v.is_empty() || v.len() > 64 || v.iter().any(|x| !(*x > 0.0 && *x <= 10.0)) => {
+                fail("scales.values", format!("must be 1 to 64 sizes in (0, 10] m, got {v:?}"))?
             }
-            None if !(sc.min > 0.0 && sc.max >= sc.min && sc.count > 0) => {
-                fail("scales", format!("need count >= 1 and 0 < min <= max (got count {}, min {}, max {})", sc.count, sc.min, sc.max))?
-            }
+            None if !(sc.min > 0.0 && sc.max >= sc.min && sc.max <= 10.0 && (1..=64).contains(&sc.count)) => fail(
+                "scales",
+                format!("need count in 1..=64 and 0 < min <= max <= 10 m (got count {}, min {}, max {})", sc.count, sc.min, sc.max),
+            )?,
             _ => {}
         }
         // Each stage's parameters check themselves; the key comes back with its section.
@@ -227,7 +232,7 @@ impl Recipe {
         self.cloud.validate().map_err(|e| e.within("cloud"))?;
         if let Some(l) = &self.rigid {
             if l.hands.is_empty() {
-                fail("labels.hands", "name at least one hand config".into())?;
+                fail("rigid.hands", "name at least one hand config".into())?;
             }
             l.params.validate().map_err(|e| e.within("rigid.params"))?;
         }
@@ -252,7 +257,7 @@ impl Recipe {
                 fail("cloth", "name garments: `glob`, `files`, or `outlines` with per_outline >= 1".into())?;
             }
             c.params.validate().map_err(|e| e.within("cloth.params"))?;
-            if !(c.spacing > 0.0 && c.garment.size > 0.0 && c.garment.max_vertices >= 16) {
+            if !(c.spacing > 0.0 && c.spacing.is_finite() && c.garment.size > 0.0 && c.garment.max_vertices >= 16) {
                 fail(
                     "cloth",
                     format!(
@@ -289,6 +294,46 @@ mod tests {
         // The canonical form keeps the first names, which the recipe hashes of v1 shards cover.
         let json = serde_json::to_value(&now).unwrap();
         assert!(json.get("labels").is_some() && json.get("deformables").is_some(), "{json}");
+    }
+
+    #[test]
+    fn every_bad_value_is_refused_with_its_key() {
+        let base = "name='x'\n[[sources]]\nprocedural={count=2}\n";
+        let cases = [
+            ("[remesh]\nsimplify_tolerance=0\n", "remesh.simplify_tolerance"),
+            ("[remesh]\nsimplify_tolerance=-1\n", "remesh.simplify_tolerance"),
+            ("[remesh]\noffset_cells=nan\n", "remesh.offset_cells"),
+            ("[remesh]\nface_budget=10\n", "remesh.face_budget"),
+            ("[cloud]\nregions=5000\n", "cloud.regions"),
+            ("[cloud]\ninward_step_m=-1\n", "cloud.inward_step_m"),
+            ("[cloud]\ninward_step_m=nan\n", "cloud.inward_step_m"),
+            ("[cloud]\npoints=0\n", "cloud.points"),
+            ("[objects]\ntimeout_s=inf\n", "objects.timeout_s"),
+            ("[objects]\ndensity=nan\n", "objects.density"),
+            ("[objects]\nmin_volume=nan\n", "objects.min_volume"),
+            ("[scales]\nmax=inf\n", "scales"),
+            ("[scales]\nvalues=[0.1, nan]\n", "scales.values"),
+            ("[rigid]\nhands=['h.toml']\n[rigid.params]\ndt=0\n", "rigid.params.dt"),
+            ("[rigid]\nhands=['h.toml']\n[rigid.params]\nreach=inf\n", "rigid.params.reach"),
+            ("[rigid]\nhands=['h.toml']\n[rigid.params.ik]\ntolerance=nan\n", "rigid.params.ik.tolerance"),
+            ("[mpm]\nropes=1\n[mpm.params]\nhorizon=inf\n", "mpm.params.horizon"),
+            ("[mpm]\nropes=1\n[mpm.params]\nmax_dt=0\n", "mpm.params.max_dt"),
+            ("[cloth]\noutlines=['tshirt']\n[cloth.params]\nsettle_time=inf\n", "cloth.params.settle_time"),
+            ("[cloth]\noutlines=['tshirt']\nspacing=inf\n", "cloth"),
+        ];
+        for (section, key) in cases {
+            let err = Recipe::parse(&format!("{base}{section}")).expect_err(section);
+            assert!(format!("{err:#}").contains(&format!("at `{key}`")), "{section}: {err:#}");
+        }
+    }
+
+    #[test]
+    fn any_non_empty_set_of_parts_is_a_recipe() {
+        // Garments alone, ropes alone: no object needed.
+        assert!(Recipe::parse("name='x'\n[cloth]\noutlines=['tshirt']\n").is_ok());
+        assert!(Recipe::parse("name='x'\n[mpm]\nropes=2\n").is_ok());
+        let err = Recipe::parse("name='x'\n").unwrap_err();
+        assert!(format!("{err:#}").contains("at `sources`"), "{err:#}");
     }
 
     #[test]

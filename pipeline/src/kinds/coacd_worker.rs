@@ -12,7 +12,9 @@ use std::time::{Duration, Instant};
 
 pub fn decompose_with_timeout(mesh: &TriMesh, params: &CoacdParams, library: &Path, timeout_s: f64) -> anyhow::Result<Vec<TriMesh>> {
     let exe = std::env::current_exe().context("cannot find the contactforge executable")?;
-    let mut child = Command::new(exe)
+    let mut command = Command::new(exe);
+    die_with_parent(&mut command);
+    let mut child = command
         .arg("__decompose")
         .arg(library)
         .arg(serde_json::to_string(params)?)
@@ -54,6 +56,27 @@ pub fn decompose_with_timeout(mesh: &TriMesh, params: &CoacdParams, library: &Pa
         anyhow::bail!("worker failed ({status}): {}", err.lines().last().unwrap_or("no message"));
     }
     serde_json::from_slice(&out).context("worker output is not valid")
+}
+
+/// The worker gets SIGKILL when the run that started it dies (a `kill -9` included), so no
+/// orphaned CoACD keeps a core busy next to the resumed run's own worker.
+fn die_with_parent(command: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: the closure runs in the forked child before exec and calls only prctl, getppid
+    // and _exit, which are async-signal-safe.
+    unsafe {
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent may have died between fork and prctl: then no signal would come.
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
 }
 
 /// Body of the hidden `__decompose` subcommand.

@@ -6,6 +6,7 @@ use crate::tools::render;
 use anyhow::Context;
 use contactforge_shards::{AnyRecord, ClothExampleRecord, Kind, MpmExampleRecord, ObjectRecord, RigidExampleRecord, ShardReader};
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::Path;
 
 pub fn status(run_dir: &Path) -> anyhow::Result<()> {
@@ -80,20 +81,37 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A record as JSON: its log time, metadata, and each tensor's dtype, shape and sha256.
+fn record_json(reader: &ShardReader, index: usize) -> anyhow::Result<serde_json::Value> {
+    let record = reader.record(index)?;
+    Ok(serde_json::json!({
+        "log_time": reader.log_time(index),
+        "meta": record.meta,
+        "tensors": record.tensors.iter().map(|(k, t)| (k.clone(), serde_json::json!({
+            "dtype": t.dtype, "shape": t.shape, "sha256": sha(&t.data),
+        }))).collect::<BTreeMap<_, _>>(),
+    }))
+}
+
+/// `inspect --json --all`: every record of the shard as one JSON line, with its index.
+pub fn json_lines(shard: &Path) -> anyhow::Result<()> {
+    let reader = ShardReader::open(shard)?;
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    for i in 0..reader.len() {
+        let mut v = record_json(&reader, i)?;
+        v["index"] = i.into();
+        writeln!(out, "{}", serde_json::to_string(&v)?)?;
+    }
+    Ok(out.flush()?)
+}
+
 pub fn inspect(shard: &Path, index: usize, json: bool) -> anyhow::Result<()> {
     let reader = ShardReader::open(shard)?;
-    let record = reader.record(index)?;
     if json {
-        let v = serde_json::json!({
-            "log_time": reader.log_time(index),
-            "meta": record.meta,
-            "tensors": record.tensors.iter().map(|(k, t)| (k.clone(), serde_json::json!({
-                "dtype": t.dtype, "shape": t.shape, "sha256": sha(&t.data),
-            }))).collect::<BTreeMap<_, _>>(),
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        println!("{}", serde_json::to_string_pretty(&record_json(&reader, index)?)?);
         return Ok(());
     }
+    let record = reader.record(index)?;
     let meta = reader.meta()?;
     println!("shard {}: {} records", shard.display(), reader.len());
     for (k, v) in &meta.entries {

@@ -109,6 +109,25 @@ impl ClothParams {
         })?;
         require(self.settle_time > 0.0 && self.release_time >= 0.0 && self.rest_speed > 0.0 && self.heat_radius > 0.0, "", || {
             "settle_time, rest_speed and heat_radius must be positive, release_time >= 0".into()
+        })?;
+        // Finite and bounded: an infinite time would simulate forever.
+        let bounded = |key: &str, v: f64, hi: f64| require(v <= hi, key, || format!("must be at most {hi}, got {v}"));
+        bounded("settle_time", self.settle_time, 1000.0)?;
+        bounded("release_time", self.release_time, 1000.0)?;
+        bounded("rest_speed", self.rest_speed, 1e3)?;
+        bounded("heat_radius", self.heat_radius, 1.0)?;
+        bounded("drop_height", self.drop_height.abs(), 100.0)?;
+        require(self.points <= 1_000_000 && self.examples <= 10_000, "", || {
+            format!("need points <= 1e6 and examples <= 10000 (got {}, {})", self.points, self.examples)
+        })?;
+        require(s.iterations <= 10_000 && s.thickness <= 1.0 && s.tolerance <= 1.0, "settings", || {
+            format!("need iterations <= 10000, thickness <= 1 du, tolerance <= 1 (got {}, {}, {})", s.iterations, s.thickness, s.tolerance)
+        })?;
+        require(s.gravity.iter().all(|g| g.is_finite()) && (0.0..=1e3).contains(&s.damping) && s.max_speed > 0.0, "settings", || {
+            format!("need finite gravity, damping in [0, 1000], max_speed > 0 (got {:?}, {}, {})", s.gravity, s.damping, s.max_speed)
+        })?;
+        require(s.max_speed.is_finite() && s.collision_passes <= 100, "settings", || {
+            format!("need a finite max_speed and collision_passes <= 100 (got {}, {})", s.max_speed, s.collision_passes)
         })
     }
 

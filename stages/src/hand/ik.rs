@@ -26,6 +26,25 @@ pub struct IkParams {
     pub normal_weight: f64,
 }
 
+impl IkParams {
+    /// Checks every key; the error names it.
+    pub fn validate(&self) -> Result<(), crate::params::ParamError> {
+        use crate::params::require;
+        let within = |key: &str, v: f64, lo: f64, hi: f64| require(v > lo && v <= hi, key, || format!("must be in ({lo}, {hi}], got {v}"));
+        within("tolerance", self.tolerance, 0.0, 0.1)?;
+        within("accept", self.accept, 0.0, 0.1)?;
+        within("damping", self.damping, 0.0, 10.0)?;
+        within("max_step", self.max_step, 0.0, 10.0)?;
+        require(self.normal_weight >= 0.0 && self.normal_weight <= 1e3, "normal_weight", || {
+            format!("must be in [0, 1000], got {}", self.normal_weight)
+        })?;
+        require((1..=10_000).contains(&self.max_iterations), "max_iterations", || {
+            format!("must be in 1..=10000, got {}", self.max_iterations)
+        })?;
+        require(self.restarts <= 1000, "restarts", || format!("must be at most 1000, got {}", self.restarts))
+    }
+}
+
 impl Default for IkParams {
     fn default() -> Self {
         Self { tolerance: 1e-4, accept: 5e-3, max_iterations: 60, restarts: 3, damping: 5e-3, max_step: 0.35, normal_weight: 1.0 }

@@ -118,7 +118,20 @@ impl MpmParams {
         require(counts, "", || "particles, points, materials and clusters must be positive, clusters <= points".into())?;
         require((0.0..=1.0).contains(&self.plastic_fraction), "plastic_fraction", || {
             format!("must lie in [0, 1], got {}", self.plastic_fraction)
-        })
+        })?;
+        require(self.grid <= 512 && self.particles <= 10_000_000 && self.examples <= 10_000, "", || {
+            format!("need grid <= 512, particles <= 1e7, examples <= 10000 (got {}, {}, {})", self.grid, self.particles, self.examples)
+        })?;
+        // Times and rates: a zero would stall a loop or divide, a NaN or infinity would run forever.
+        let positive = |key: &str, v: f64, hi: f64| require(v > 0.0 && v <= hi, key, || format!("must be in (0, {hi}], got {v}"));
+        positive("density", self.density, 1e6)?;
+        positive("settle_time", self.settle_time, 100.0)?;
+        positive("horizon", self.horizon, 100.0)?;
+        positive("rest_speed", self.rest_speed, 100.0)?;
+        positive("cfl", self.cfl, 1.0)?;
+        positive("max_dt", self.max_dt, 0.1)?;
+        require((0.0..=1e3).contains(&self.damping), "damping", || format!("must be in [0, 1000] 1/s, got {}", self.damping))?;
+        require((0.0..=90.0).contains(&self.push_cone_deg), "push_cone_deg", || format!("must be in [0, 90], got {}", self.push_cone_deg))
     }
 
     fn dx(&self) -> f64 {

@@ -41,8 +41,22 @@ impl RemeshParams {
     pub fn validate(&self) -> Result<(), crate::params::ParamError> {
         use crate::params::require;
         require((8..=512).contains(&self.resolution), "resolution", || format!("must be in 8..=512, got {}", self.resolution))?;
-        require(self.offset_cells >= 0.5, "offset_cells", || "must be >= 0.5 or closed inputs may leak".into())?;
-        require(self.face_budget >= 100, "face_budget", || "must be at least 100".into())
+        require((0.5..=8.0).contains(&self.offset_cells), "offset_cells", || {
+            format!("must be in [0.5, 8] (below 0.5 closed inputs may leak), got {}", self.offset_cells)
+        })?;
+        require((0.5..=16.0).contains(&self.shell_offset_cells), "shell_offset_cells", || {
+            format!("must be in [0.5, 16], got {}", self.shell_offset_cells)
+        })?;
+        require((100..=10_000_000).contains(&self.face_budget), "face_budget", || {
+            format!("must be in 100..=10000000, got {}", self.face_budget)
+        })?;
+        require((0.0..1.0).contains(&self.min_piece_volume_fraction), "min_piece_volume_fraction", || {
+            format!("must be in [0, 1), got {}", self.min_piece_volume_fraction)
+        })?;
+        // Simplification doubles its tolerance until the budget is met: from 0 it never would.
+        require(self.simplify_tolerance > 0.0 && self.simplify_tolerance <= 0.05, "simplify_tolerance", || {
+            format!("must be in (0, 0.05] (unit-box units), got {}", self.simplify_tolerance)
+        })
     }
 }
 

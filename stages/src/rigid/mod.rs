@@ -80,14 +80,29 @@ impl LabelParams {
     /// Checks every key; the error names it.
     pub fn validate(&self) -> Result<(), ParamError> {
         range("friction", self.friction, 0.0)?;
+        require(self.friction[1] <= 10.0, "friction", || format!("must stay within [0, 10], got {:?}", self.friction))?;
         range("normal_force", self.normal_force, 0.0)?;
-        require(self.attempts_per_example > 0 && self.workspace_samples > 0 && self.candidates_per_group > 0, "", || {
-            "attempts_per_example, workspace_samples and candidates_per_group must be at least 1".into()
+        require(self.normal_force[1] <= 1e4, "normal_force", || format!("must stay within [0, 1e4] N, got {:?}", self.normal_force))?;
+        let count =
+            |key: &str, v: usize, lo: usize, hi: usize| require((lo..=hi).contains(&v), key, || format!("must be in {lo}..={hi}, got {v}"));
+        count("examples", self.examples, 0, 10_000)?;
+        count("attempts_per_example", self.attempts_per_example, 1, 100_000)?;
+        count("give_up_after", self.give_up_after, 1, 10_000_000)?;
+        count("min_contacts", self.min_contacts, 1, 64)?;
+        count("workspace_samples", self.workspace_samples, 1, 1_000_000)?;
+        count("candidates_per_group", self.candidates_per_group, 1, 1000)?;
+        // Lengths and times: positive where a zero would divide or stall, finite everywhere.
+        let positive = |key: &str, v: f64, hi: f64| require(v > 0.0 && v <= hi, key, || format!("must be in (0, {hi}], got {v}"));
+        positive("reach", self.reach, 1.0)?;
+        positive("dt", self.dt, 100.0)?;
+        positive("max_motion", self.max_motion, 1.0)?;
+        let at_least_zero = |key: &str, v: f64, hi: f64| require((0.0..=hi).contains(&v), key, || format!("must be in [0, {hi}], got {v}"));
+        at_least_zero("palm_shift", self.palm_shift, 1.0)?;
+        at_least_zero("penetration_tolerance", self.penetration_tolerance, 0.1)?;
+        require((0.0..=90.0).contains(&self.approach_jitter_deg), "approach_jitter_deg", || {
+            format!("must be in [0, 90], got {}", self.approach_jitter_deg)
         })?;
-        require(self.dt > 0.0 && self.reach > 0.0 && self.max_motion > 0.0 && self.penetration_tolerance >= 0.0, "", || {
-            "dt, max_motion and reach must be positive, penetration_tolerance >= 0".into()
-        })?;
-        require((0.0..=90.0).contains(&self.approach_jitter_deg), "approach_jitter_deg", || "must be in [0, 90]".into())
+        self.ik.validate().map_err(|e| e.within("ik"))
     }
 }
 
