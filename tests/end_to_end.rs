@@ -948,6 +948,7 @@ fn an_open_box_still_gets_convex_pieces() {
     assert_eq!(object["status"], "done", "{object}");
     assert_eq!(object["stages"]["decompose"]["status"], "done", "{object}");
     check_shards(&out, &["--pieces"]);
+}
 
 /// Pids of the processes whose parent is `parent` and whose command line contains `marker`.
 fn children_with(parent: u32, marker: &str) -> Vec<u32> {
