@@ -583,30 +583,43 @@ release_time = 0.2
     let out = dir.join("run");
     let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o));
+    check_python_readers(&out);
+    let manifest = manifest(&out);
+    check_manifm_export(&dir, &out, &manifest);
+    check_refine_from_files(&dir, &out);
+    check_report(&out, &manifest);
+    check_pictures(&out);
+}
+
+/// The Python package and its PyTorch wrappers read what the Rust reader reads.
+fn check_python_readers(out: &Path) {
     let dump = out.join("rust-dump.jsonl");
-    rust_dump(&out, &dump);
-    let o = Command::new(python()).arg(repo().join("tests/python_reader.py")).arg(&out).arg(&dump).output().expect("python runs");
+    rust_dump(out, &dump);
+    let o = Command::new(python()).arg(repo().join("tests/python_reader.py")).arg(out).arg(&dump).output().expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "Python package checks failed:\n{}", text(&o));
     // The PyTorch wrappers with real DataLoader worker processes (scripts/test.sh installs torch).
-    let o = Command::new(python()).arg(repo().join("tests/torch_loader.py")).arg(&out).output().expect("python runs");
+    let o = Command::new(python()).arg(repo().join("tests/torch_loader.py")).arg(out).output().expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "PyTorch wrapper checks failed (torch comes from requirements-test.txt):\n{}", text(&o));
+}
 
+fn check_manifm_export(dir: &Path, out: &Path, manifest: &serde_json::Value) {
     // ManiFM's layout, read back by a reader written against their field names.
     let export = dir.join("manifm");
     let mut args: Vec<String> = vec!["export".into(), "--format".into(), "manifm".into()];
-    let manifest = manifest(&out);
     args.extend(
         manifest["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()),
     );
     args.push(export.to_string_lossy().into_owned());
     let o = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(o.status.success(), "{}", text(&o));
-    let o = Command::new(python()).arg(repo().join("tests/manifm_export.py")).arg(&export).arg(&out).output().expect("python runs");
+    let o = Command::new(python()).arg(repo().join("tests/manifm_export.py")).arg(&export).arg(out).output().expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "ManiFM export checks failed:\n{}", text(&o));
+}
 
+fn check_refine_from_files(dir: &Path, out: &Path) {
     // `refine` on one stored label given as files (what a network's output would be): with the
     // mesh it refines; the pose never penetrates and the forces stay in their friction cones.
     let input = dir.join("refine-input.json");
@@ -619,7 +632,7 @@ ex = next(ds[i] for i in range(len(ds)) if ds[i].kind == "rigid_example" and ds[
 json.dump({"points": obj["points"].tolist(), "normals": obj["normals"].tolist(), "heatmap": ex["heatmap"].tolist(), "wrench": ex["wrench"].tolist(),
            "friction": float(ex["friction"]), "mesh": {"vertices": obj["mesh_vertices"].tolist(), "faces": obj["mesh_faces"].tolist()}}, open(sys.argv[2], "w"))
 "#])
-        .arg(&out)
+        .arg(out)
         .arg(&input)
         .output()
         .expect("python runs");
@@ -639,7 +652,9 @@ json.dump({"points": obj["points"].tolist(), "normals": obj["normals"].tolist(),
         assert!(fn_ >= -1e-9 && ft <= mu * fn_ + 1e-6, "a refined force leaves its friction cone: {f:?} at normal {n:?}");
     }
     assert_eq!(r["forces"].as_array().unwrap().len(), refined["contacts"].as_array().unwrap().len());
+}
 
+fn check_report(out: &Path, manifest: &serde_json::Value) {
     // The HTML report: its counts agree with the shards, every chart is there, the gallery's
     // pictures are PNGs, and the sampled rigid labels re-validate.
     let o = run(&["report", out.to_str().unwrap(), "--gallery", "4", "--hands-dir", repo().join("manifests/hands").to_str().unwrap()]);
@@ -671,7 +686,9 @@ json.dump({"points": obj["points"].tolist(), "normals": obj["normals"].tolist(),
     let (inside, all) = html.split(" contact forces lie inside").next().unwrap().rsplit("<p>").next().unwrap().split_once(" of ").unwrap();
     assert_eq!(inside, all, "the report counts contact forces outside their cone");
     assert!(html.contains("sampled examples validate"));
+}
 
+fn check_pictures(out: &Path) {
     // Spot-check pictures of every record kind: valid PNGs of the expected size, not blank.
     let shard = out.join("shards/shard-00000.mcap");
     for index in 0..3 {
