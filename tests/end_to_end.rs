@@ -403,12 +403,21 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
         cube += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
     }
     std::fs::write(inp.join("flipped.obj"), cube).unwrap();
+    // A plate 0.75 mm thick at the smallest size: too thin for the 1 mm inward step.
+    let mut plate = String::new();
+    for i in 0..8 {
+        plate += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, 0.015 * ((i >> 2) & 1) as f64);
+    }
+    for f in faces {
+        plate += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+    }
+    std::fs::write(inp.join("plate.obj"), plate).unwrap();
     write_big_sphere_stl(&inp.join("million.stl"), 500); // 2 * 500 * 1000 - 2 * 1000 = 998 k faces
                                                          // Garments: a non-manifold one (three triangles on one edge) fails with its reason, the
                                                          // procedural one is labelled.
     std::fs::create_dir_all(dir.join("garments")).unwrap();
     std::fs::write(dir.join("garments/book.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nv 0 -1 0\nf 1 2 3\nf 2 1 4\nf 1 2 5\n").unwrap();
-    let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[decompose]\nenabled = false\n[cloth]\nfiles = [\"garments/book.obj\"]\noutlines = [\"rectangle\"]\nspacing = 1.2\n[cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 0.3\nrelease_time = 0.2\n";
+    let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[scales]\nvalues = [0.05, 0.2]\n[decompose]\nenabled = false\n[cloth]\nfiles = [\"garments/book.obj\"]\noutlines = [\"rectangle\"]\nspacing = 1.2\n[cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 0.3\nrelease_time = 0.2\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
     let out = dir.join("run");
     let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
@@ -448,6 +457,12 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     let flipped = &objects["flipped_obj"];
     assert_eq!(flipped["status"], "done", "{flipped}");
     assert!(flipped["notes"].to_string().contains("6 faces wound the wrong way"), "{flipped}");
+    // Kept, and said to be too thin for the inward step, in its notes and by `status`.
+    let plate = &objects["plate_obj"];
+    assert_eq!(plate["status"], "done", "{plate}");
+    assert!(plate["notes"].to_string().contains("too thin for the 1.0 mm inward step"), "{plate}");
+    let st = run(&["status", out.to_str().unwrap()]);
+    assert!(text(&st).contains("too thin for the inward step") && text(&st).contains("plate_obj"), "{}", text(&st));
     let big = &objects["million_stl"];
     assert_eq!(big["status"], "done", "{big}");
     assert!(big["notes"].to_string().contains("simplified"), "{big}");

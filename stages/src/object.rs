@@ -257,13 +257,27 @@ pub fn inward_steps(params: &CloudParams, sizes: &[f64]) -> Vec<f64> {
 /// The cloud stage: surface samples with inward normals (kept only where the inward step holds
 /// at every one of `sizes`), k-means regions and (articulated objects) part ids.
 pub fn cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSeeds, sizes: &[f64]) -> Cloud {
-    let (cloud, faces) = surface::sample_with_faces(&prepared.mesh, params, seeds.cloud(), &inward_steps(params, sizes));
+    checked_cloud(prepared, params, seeds, sizes).0
+}
+
+/// [`cloud`], and a note when the object is too thin for the inward step at its smallest size
+/// (the filter is then not applied: a cloud of the thin object beats no cloud, but its records
+/// must not claim the guarantee silently).
+pub fn checked_cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSeeds, sizes: &[f64]) -> (Cloud, Option<String>) {
+    let (cloud, faces, held) = surface::sample_with_faces(&prepared.mesh, params, seeds.cloud(), &inward_steps(params, sizes));
+    let note = (!held).then(|| {
+        let smallest = sizes.iter().copied().fold(f64::INFINITY, f64::min);
+        format!(
+            "too thin for the {:.1} mm inward step at its smallest size ({smallest:.3} m): the cloud keeps samples on thin features",
+            params.inward_step_m * 1e3
+        )
+    });
     let regions = regions::regions(&cloud.points, &cloud.normals, params.regions, seeds.regions());
     let part_ids = match &prepared.articulation {
         Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
         None => Vec::new(),
     };
-    Cloud { cloud, regions, part_ids }
+    (Cloud { cloud, regions, part_ids }, note)
 }
 
 /// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia

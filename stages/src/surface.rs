@@ -62,7 +62,15 @@ pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointClo
 /// Like [`sample`], also giving the face each point lies on. With `inward_steps` (mesh units),
 /// only samples whose every step that far along their inward normal lands inside the mesh are
 /// kept, unless fewer than `params.points` would remain (an object thin all over keeps all).
-pub(crate) fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value: u64, inward_steps: &[f64]) -> (PointCloud, Vec<usize>) {
+/// The third value says whether the inward-step filter held: `false` when the mesh is too thin
+/// for it (fewer than `params.points` samples pass, or the mesh cannot be queried), and then
+/// every sample is kept.
+pub(crate) fn sample_with_faces(
+    mesh: &TriMesh,
+    params: &CloudParams,
+    seed_value: u64,
+    inward_steps: &[f64],
+) -> (PointCloud, Vec<usize>, bool) {
     let mut rng = seed::rng(seed_value);
     let areas: Vec<f64> = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).collect();
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -87,17 +95,19 @@ pub(crate) fn sample_with_faces(mesh: &TriMesh, params: &CloudParams, seed_value
     }
     let inward = |f: usize| normalized(scale(mesh.face_cross(f), -1.0));
     let steps: Vec<f64> = inward_steps.iter().copied().filter(|s| *s > 0.0).collect();
+    let mut held = steps.is_empty();
     if let Some(inside) = (!steps.is_empty()).then(|| steps_inside(mesh, &points, &faces, &inward, &steps)).flatten() {
         if inside.iter().filter(|&&i| i).count() >= params.points {
             let kept: Vec<usize> = (0..points.len()).filter(|&i| inside[i]).collect();
             points = kept.iter().map(|&i| points[i]).collect();
             faces = kept.iter().map(|&i| faces[i]).collect();
+            held = true;
         }
     }
     let chosen = farthest_points(&points, params.points);
     let cloud =
         PointCloud { points: chosen.iter().map(|&i| points[i]).collect(), normals: chosen.iter().map(|&i| inward(faces[i])).collect() };
-    (cloud, chosen.iter().map(|&i| faces[i]).collect())
+    (cloud, chosen.iter().map(|&i| faces[i]).collect(), held)
 }
 
 /// For each sample: is the point each of `steps` along its face's inward normal inside the
@@ -146,4 +156,23 @@ pub(crate) fn farthest_points(points: &[Vec3], count: usize) -> Vec<usize> {
         current = best.1;
     }
     chosen
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_inward_step_filter_says_when_a_mesh_is_too_thin_for_it() {
+        let params = CloudParams { points: 256, oversampling: 4, regions: 4, inward_step_m: 0.0 };
+        let cube = crate::procedural::box_mesh([1.0, 1.0, 1.0]);
+        let plate = crate::procedural::box_mesh([1.0, 1.0, 0.01]);
+        // A step of 2 % of the box fits the cube everywhere but the plate nowhere.
+        assert!(sample_with_faces(&cube, &params, 1, &[0.02]).2);
+        let (cloud, _, held) = sample_with_faces(&plate, &params, 1, &[0.02]);
+        assert!(!held);
+        assert_eq!(cloud.points.len(), 256, "the thin plate still gets its cloud");
+        // No step asked for: nothing to hold.
+        assert!(sample_with_faces(&plate, &params, 1, &[]).2);
+    }
 }

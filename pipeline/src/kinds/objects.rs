@@ -233,10 +233,18 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
                 &format!("{:?}", object::inward_steps(&recipe.cloud, &sizes)),
             ],
         );
+        // An object too thin for the inward step gets a note, kept beside its cloud.
+        let thin_key = format!("{ckey}.thin");
         let computed = if cache.contains("cloud", &ckey) {
+            notes.extend(cache.get::<String>("cloud", &thin_key));
             Ok(((), true))
         } else {
-            cache.put("cloud", &ckey, &object::cloud(&prepared, &recipe.cloud, &seeds, &sizes)).map(|()| ((), false))
+            let (cloud, thin) = object::checked_cloud(&prepared, &recipe.cloud, &seeds, &sizes);
+            let noted = match thin {
+                Some(note) => cache.put("cloud", &thin_key, &note).map(|()| notes.push(note)),
+                None => Ok(()),
+            };
+            noted.and_then(|()| cache.put("cloud", &ckey, &cloud)).map(|()| ((), false))
         };
         rec.step("cloud", t, computed)?;
 

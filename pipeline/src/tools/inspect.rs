@@ -30,6 +30,17 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
         let parts: Vec<String> = counts.iter().map(|(s, n)| format!("{n} {}", s.as_str())).collect();
         println!("  {stage:<10} {}", parts.join(", "));
     }
+    // Objects made with a fallback, which a user should know about without reading run.json.
+    for (what, marker) in [
+        ("too thin for the inward step (their clouds keep samples on thin features)", "too thin for the"),
+        ("without CoACD's decomposition (convex hull of each piece)", "convex hull of each"),
+    ] {
+        let ids: Vec<&str> =
+            m.objects.iter().filter(|(_, o)| o.notes.iter().any(|n| n.contains(marker))).map(|(id, _)| id.as_str()).collect();
+        if !ids.is_empty() {
+            println!("  {} objects {what}: {}", ids.len(), ids.join(", "));
+        }
+    }
     let mut per_hand: BTreeMap<&str, contactforge_stages::rigid::Stats> = BTreeMap::new();
     for o in m.objects.values() {
         for (h, st) in &o.labels {
