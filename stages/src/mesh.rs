@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+use std::collections::HashMap;
 
 /// A point or vector in f64.
 pub type Vec3 = [f64; 3];
@@ -127,6 +128,118 @@ impl TriMesh {
         TriMesh {
             vertices: flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
             faces: idx.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        }
+    }
+    /// The mesh with a hole: the connected patch of faces grown from the face nearest `at`
+    /// across shared edges (nearest faces first) until it covers `fraction` of the surface area,
+    /// removed from the [welded](Self::welded) mesh. The benchmarks and tests punch scan-like
+    /// holes in closed meshes with it.
+    pub fn with_hole(&self, at: Vec3, fraction: f64) -> TriMesh {
+        let welded = self.welded();
+        let centroid = |f: usize| {
+            let [a, b, c] = welded.triangle(f);
+            scale(add(add(a, b), c), 1.0 / 3.0)
+        };
+        let seed = (0..welded.faces.len()).min_by(|&a, &b| norm(sub(centroid(a), at)).total_cmp(&norm(sub(centroid(b), at))));
+        match seed {
+            Some(seed) => welded.without_patch(seed, fraction),
+            None => welded,
+        }
+    }
+
+    fn without_patch(&self, seed: usize, fraction: f64) -> TriMesh {
+        let mut by_edge: std::collections::HashMap<(u32, u32), Vec<usize>> = std::collections::HashMap::new();
+        for (f, t) in self.faces.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                by_edge.entry((a.min(b), a.max(b))).or_default().push(f);
+            }
+        }
+        let centroid = |f: usize| {
+            let [a, b, c] = self.triangle(f);
+            scale(add(add(a, b), c), 1.0 / 3.0)
+        };
+        let origin = centroid(seed);
+        let target = fraction * self.surface_area();
+        let mut removed = vec![false; self.faces.len()];
+        // Grow by distance from the seed so the hole is round rather than a strip.
+        let mut frontier = vec![(0.0_f64, seed)];
+        let mut area = 0.0;
+        while area < target {
+            let Some(next) = (0..frontier.len()).min_by(|&a, &b| frontier[a].0.total_cmp(&frontier[b].0)) else { break };
+            let (_, f) = frontier.swap_remove(next);
+            if removed[f] {
+                continue;
+            }
+            removed[f] = true;
+            area += self.face_area(f);
+            let t = self.faces[f];
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                for &g in &by_edge[&(a.min(b), a.max(b))] {
+                    if !removed[g] {
+                        frontier.push((norm(sub(centroid(g), origin)), g));
+                    }
+                }
+            }
+        }
+        let faces = self.faces.iter().zip(&removed).filter(|(_, r)| !**r).map(|(t, _)| *t).collect();
+        TriMesh { vertices: self.vertices.clone(), faces }
+    }
+
+    /// The mesh with coincident vertices merged (positions equal to within 1e-9), faces that
+    /// collapse to a point or an edge dropped, and unused vertices removed. Formats that store
+    /// a vertex once per face or per texture seam (STL, textured OBJ) come apart into
+    /// disconnected triangles otherwise, and nothing can be said about how they connect.
+    pub fn welded(&self) -> TriMesh {
+        const QUANTUM: f64 = 1e-9;
+        let mut index: HashMap<[i64; 3], u32> = HashMap::new();
+        let mut vertices = Vec::new();
+        let mut remap = Vec::with_capacity(self.vertices.len());
+        for v in &self.vertices {
+            let key = v.map(|x| (x / QUANTUM).round() as i64);
+            let next = vertices.len() as u32;
+            let i = *index.entry(key).or_insert_with(|| {
+                vertices.push(*v);
+                next
+            });
+            remap.push(i);
+        }
+        let faces =
+            self.faces.iter().map(|t| t.map(|i| remap[i as usize])).filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2]).collect();
+        TriMesh { vertices, faces }
+    }
+
+    /// Every face split into four at its edge midpoints (shared between neighbours, so a closed
+    /// mesh stays closed), repeated until no edge is longer than `max_edge` or the mesh has
+    /// `max_faces` faces. The geometry is unchanged; tests and benchmarks use it to punch holes
+    /// of a chosen size into meshes with few, large faces.
+    pub fn subdivided(&self, max_edge: f64, max_faces: usize) -> TriMesh {
+        let mut mesh = self.clone();
+        loop {
+            let longest = (0..mesh.faces.len())
+                .flat_map(|f| {
+                    let [a, b, c] = mesh.triangle(f);
+                    [norm(sub(a, b)), norm(sub(b, c)), norm(sub(c, a))]
+                })
+                .fold(0.0, f64::max);
+            if longest <= max_edge || 4 * mesh.faces.len() > max_faces {
+                return mesh;
+            }
+            let mut midpoint: HashMap<(u32, u32), u32> = HashMap::new();
+            let mut vertices = mesh.vertices.clone();
+            let mut mid = |a: u32, b: u32| {
+                *midpoint.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                    vertices.push(scale(add(mesh.vertices[a as usize], mesh.vertices[b as usize]), 0.5));
+                    vertices.len() as u32 - 1
+                })
+            };
+            let mut faces = Vec::with_capacity(4 * mesh.faces.len());
+            for &[a, b, c] in &mesh.faces {
+                let (ab, bc, ca) = (mid(a, b), mid(b, c), mid(c, a));
+                faces.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+            }
+            mesh = TriMesh { vertices, faces };
         }
     }
 }

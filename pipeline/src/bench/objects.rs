@@ -6,30 +6,46 @@ use crate::measure::{cpu_seconds, median};
 use crate::input::python;
 use crate::run::{run, RunOptions};
 use contactforge_stages::decompose::CoacdParams;
+use contactforge_stages::mass::mass_properties;
 use contactforge_stages::normalize::unit_box;
-use contactforge_stages::remesh::{field::point_triangle_distance, remesh, RemeshParams};
+use contactforge_stages::remesh::{field::point_triangle_distance, remesh, InsideTest, RemeshParams, Route};
 use contactforge_stages::surface::{sample, CloudParams};
 use contactforge_stages::{validate, TriMesh};
 use std::path::{Path, PathBuf};
 
 /// Symmetric Hausdorff distance estimated from 2000 surface samples of each mesh.
 fn hausdorff(a: &TriMesh, b: &TriMesh) -> f64 {
-    let one_way = |from: &TriMesh, to: &TriMesh| {
-        let cloud = sample(from, &CloudParams { points: 2000, oversampling: 1, regions: 1, inward_step_m: 0.0 }, 1);
-        cloud
-            .points
-            .iter()
-            .map(|&p| {
-                (0..to.faces.len())
-                    .map(|f| {
-                        let [x, y, z] = to.triangle(f);
-                        point_triangle_distance(p, x, y, z)
-                    })
-                    .fold(f64::INFINITY, f64::min)
-            })
-            .fold(0.0, f64::max)
-    };
-    one_way(a, b).max(one_way(b, a))
+    one_way(a, b, None).max(one_way(b, a, None))
+}
+
+/// The largest distance from points sampled on `from` to `to`, leaving out points within
+/// `radius` of `centre` when `skip` is given.
+fn one_way(from: &TriMesh, to: &TriMesh, skip: Option<([f64; 3], f64)>) -> f64 {
+    let cloud = sample(from, &CloudParams { points: 2000, oversampling: 1, regions: 1, inward_step_m: 0.0 }, 1);
+    cloud
+        .points
+        .iter()
+        .filter(|p| skip.is_none_or(|(c, r)| (0..3).map(|k| (p[k] - c[k]).powi(2)).sum::<f64>().sqrt() > r))
+        .map(|&p| {
+            (0..to.faces.len())
+                .map(|f| {
+                    let [x, y, z] = to.triangle(f);
+                    point_triangle_distance(p, x, y, z)
+                })
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max)
+}
+
+fn area(m: &TriMesh) -> f64 {
+    (0..m.faces.len())
+        .map(|f| {
+            let [a, b, c] = m.triangle(f);
+            let (u, v) = ([0, 1, 2].map(|k| b[k] - a[k]), [0, 1, 2].map(|k| c[k] - a[k]));
+            let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
+        })
+        .sum()
 }
 
 pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
@@ -44,7 +60,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     println!("remesh (sequential, process CPU time, defaults: resolution {}, budget {} faces)", params.resolution, params.face_budget);
     println!("{:<32} {:>8} {:>8} {:>8} {:>10} {:>9}", "mesh", "route", "faces in", "out", "cpu s", "hausdorff");
     let (mut cpu, mut hd) = (Vec::new(), Vec::new());
-    let mut units = Vec::new();
+    let (mut units, mut originals, mut routes) = (Vec::new(), Vec::new(), Vec::new());
     for f in &files {
         let raw = python::load_mesh(f)?;
         let (mesh, _) = validate::validate(raw, usize::MAX).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
@@ -64,10 +80,18 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
         );
         cpu.push(dt);
         hd.push(h);
+        // The holes below are punched in the kept output, the watertight union of the input's
+        // pieces (several shared meshes are overlapping convex parts with inner faces).
+        originals.push((f.file_name().unwrap().to_string_lossy().to_string(), out.mesh.clone()));
         units.push(out.mesh);
+        routes.push(out.route);
     }
     println!("remesh: median {:.3} CPU-s/object, mean {:.3} (target <= 1.5; ManifoldPlus ~14.7, ratio {:.1}x); median Hausdorff {:.3}% of the diagonal",
         median(cpu.clone()), cpu.iter().sum::<f64>() / cpu.len() as f64, 14.7 / median(cpu.clone()), 100.0 * median(hd));
+
+    let intact: Vec<(&str, &TriMesh)> =
+        originals.iter().zip(&routes).filter(|(_, r)| **r == Route::Kept).map(|((name, m), _)| (name.as_str(), m)).collect();
+    holes(&intact)?;
 
     let coacd = CoacdParams::default();
     let lib = python::coacd_library()?;
@@ -106,6 +130,119 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
+}
+
+/// Scan-like holes punched in the top of every closed mesh (1 % and 5 % of its area), rebuilt
+/// with the winding-number route and with the flood fill it replaced, against the intact mesh.
+/// Besides the whole Hausdorff distance it prints the distance away from the hole (points
+/// farther than twice the hole's radius from its centre): a closed surface over a hole cannot
+/// know what the scan missed, so where a hole takes a corner or the top of a dome the cap cuts
+/// across it, while the rest of the surface must stay where it was.
+fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
+    let winding = RemeshParams::default();
+    let flood = RemeshParams { inside: InsideTest::FloodFill, offset_cells: 0.6, ..RemeshParams::default() };
+    println!("\nrebuilt inputs: holes punched in the top of the {} closed meshes, against the intact mesh", intact.len());
+    println!("{:>5} {:>35} {:>35}", "hole", "winding number (now)", "flood fill (before)");
+    let head = format!("{:>8} {:>8} {:>8} {:>8}", "haus %", "away %", "vol %", "cpu s");
+    println!("{:>5} {head} {head}", "area");
+    for fraction in [0.01, 0.05] {
+        let mut rows: [Vec<[f64; 4]>; 2] = [Vec::new(), Vec::new()];
+        for &(name, original) in intact {
+            // Faces small enough that the hole can have the asked size (the shared meshes
+            // include boxes of a dozen faces).
+            let fine = original.subdivided(diag(original) / 25.0, 40_000);
+            let top = fine.vertices.iter().copied().max_by(|a, b| a[2].total_cmp(&b[2])).unwrap_or([0.0; 3]);
+            let open = fine.with_hole(top, fraction);
+            let volume = mass_properties(original).volume;
+            let away = Some((top, 2.0 * (fraction * area(original) / std::f64::consts::PI).sqrt()));
+            for (row, params) in rows.iter_mut().zip([&winding, &flood]) {
+                let t0 = cpu_seconds(libc::RUSAGE_SELF);
+                let out = remesh(&open, params)?;
+                let dt = cpu_seconds(libc::RUSAGE_SELF) - t0;
+                let h = hausdorff(original, &out.mesh) / diag(original);
+                let h_away = one_way(original, &out.mesh, away).max(one_way(&out.mesh, original, away)) / diag(original);
+                let dv = (mass_properties(&out.mesh).volume - volume) / volume;
+                row.push([h, h_away, dv, dt]);
+                if let Some(dir) = std::env::var_os("CONTACTFORGE_BENCH_DUMP") {
+                    let tag = format!("{name}-{fraction}-{:?}", params.inside);
+                    write_obj(&Path::new(&dir).join(format!("{tag}-open.obj")), &open)?;
+                    write_obj(&Path::new(&dir).join(format!("{tag}-out.obj")), &out.mesh)?;
+                }
+            }
+            if std::env::var_os("CONTACTFORGE_BENCH_VERBOSE").is_some() {
+                let cells = |r: &[f64; 4]| format!("{:>8.3} {:>8.3} {:>8.2} {:>8.3}", 100.0 * r[0], 100.0 * r[1], 100.0 * r[2], r[3]);
+                let (w, f) = (rows[0].last().unwrap(), rows[1].last().unwrap());
+                println!("      {} {}  {name} ({} faces)", cells(w), cells(f), original.faces.len());
+            }
+        }
+        let single: Vec<bool> = intact.iter().map(|(_, m)| pieces(m) == 1).collect();
+        let summary = |rows: &[[f64; 4]]| {
+            let worst = |k: usize| rows.iter().zip(&single).filter(|(_, one)| k == 2 || **one).map(|(r, _)| r[k].abs()).fold(0.0, f64::max);
+            format!(
+                "{:>8.3} {:>8.3} {:>8.2} {:>8.3}",
+                100.0 * worst(0),
+                100.0 * worst(1),
+                100.0 * worst(2),
+                median(rows.iter().map(|r| r[3]).collect())
+            )
+        };
+        println!(
+            "{:>4.0}% {} {}   (worst of each, Hausdorff over single-piece meshes; median CPU-s)",
+            100.0 * fraction,
+            summary(&rows[0]),
+            summary(&rows[1])
+        );
+        // Meshes made of several touching closed pieces keep their shared inner faces in the
+        // kept route; a rebuilt surface has none, so their Hausdorff distance measures those
+        // inner faces, not the hole. They count for volume only.
+        for (label, k) in [("whole Hausdorff", 0), ("away from the hole", 1)] {
+            let ok = |rows: &[[f64; 4]]| rows.iter().zip(&single).filter(|(r, one)| **one && r[k] <= 0.01 && r[2].abs() <= 0.03).count();
+            let n = single.iter().filter(|s| **s).count();
+            println!("       single-piece meshes within Hausdorff <= 1 % ({label}) and volume within 3 %: winding {} of {n}, flood fill {} of {n}", ok(&rows[0]), ok(&rows[1]));
+        }
+        let volume_ok = |rows: &[[f64; 4]]| rows.iter().filter(|r| r[2].abs() <= 0.03).count();
+        println!(
+            "       volume within 3 %: winding {} of {n}, flood fill {} of {n}",
+            volume_ok(&rows[0]),
+            volume_ok(&rows[1]),
+            n = rows[0].len()
+        );
+    }
+    Ok(())
+}
+
+/// Connected pieces of the welded mesh (faces joined through shared vertices).
+fn pieces(m: &TriMesh) -> usize {
+    let m = m.welded();
+    let mut parent: Vec<usize> = (0..m.vertices.len()).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for t in &m.faces {
+        for k in 1..3 {
+            let (a, b) = (root(&mut parent, t[0] as usize), root(&mut parent, t[k] as usize));
+            parent[a] = b;
+        }
+    }
+    let used: std::collections::BTreeSet<usize> = m.faces.iter().flatten().map(|&i| root(&mut parent, i as usize)).collect();
+    used.len()
+}
+
+/// A mesh as Wavefront OBJ text (for looking at a bench case in a viewer).
+fn write_obj(path: &Path, m: &TriMesh) -> anyhow::Result<()> {
+    use std::fmt::Write;
+    let mut text = String::new();
+    for v in &m.vertices {
+        writeln!(text, "v {} {} {}", v[0], v[1], v[2])?;
+    }
+    for t in &m.faces {
+        writeln!(text, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
+    }
+    Ok(std::fs::write(path, text)?)
 }
 
 fn diag(m: &TriMesh) -> f64 {

@@ -99,26 +99,18 @@ pub fn point_triangle_distance(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> f64 {
     dot(d, d).sqrt()
 }
 
-/// Build the solid field of an arbitrary mesh in the unit box.
-///
-/// 1. Unsigned distance to the triangles, exact within a narrow band of `band` cells.
-/// 2. Flood fill from the grid boundary through points farther than `offset` from the input:
-///    everything reached is outside. A surface crossing between two neighbouring points is at
-///    most h/2 from one of them, so any `offset >= h/2` seals closed inputs, and holes narrower
-///    than about `2 * offset` close up.
-/// 3. Field = distance - offset where reached (positive), negative elsewhere, so its zero set is
-///    the outer `offset`-surface of the input: closed and oriented by construction.
-pub(crate) fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
-    solid_field_counting(mesh, h, offset).0
-}
-
-/// [`solid_field`], also returning how many grid points lie deeper inside than the offset: zero
-/// means the input enclosed nothing (a sheet, a soup, or an open mesh the fill leaked into).
-pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
+/// Unsigned distance to the triangles, exact at samples within `band` of them and `band`
+/// everywhere else, on a grid covering the mesh with room for the band.
+pub(crate) fn unsigned_band(mesh: &TriMesh, h: f64, band: f64) -> Grid {
     let (lo, hi) = mesh.bounds().expect("validated meshes have vertices");
-    let band = offset + 2.0 * h;
     let pad = (band / h).ceil() as usize + 1;
     let mut grid = Grid::covering(lo, hi, h, pad);
+    // Odd sample counts put a sample of the half-resolution grid (even indices) on every face
+    // of the box, which the winding field interpolates from.
+    for n in &mut grid.dims {
+        *n |= 1;
+    }
+    grid.values = vec![0.0; grid.dims.iter().product()];
     let [nx, ny, nz] = grid.dims;
     let far = band as f32;
 
@@ -180,6 +172,27 @@ pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid
             }
         }
     });
+    grid
+}
+
+/// Build the solid field of an arbitrary mesh in the unit box.
+///
+/// 1. Unsigned distance to the triangles, exact within a narrow band of `band` cells.
+/// 2. Flood fill from the grid boundary through points farther than `offset` from the input:
+///    everything reached is outside. A surface crossing between two neighbouring points is at
+///    most h/2 from one of them, so any `offset >= h/2` seals closed inputs, and holes narrower
+///    than about `2 * offset` close up.
+/// 3. Field = distance - offset where reached (positive), negative elsewhere, so its zero set is
+///    the outer `offset`-surface of the input: closed and oriented by construction.
+pub(crate) fn solid_field(mesh: &TriMesh, h: f64, offset: f64) -> Grid {
+    solid_field_counting(mesh, h, offset).0
+}
+
+/// [`solid_field`], also returning how many grid points lie deeper inside than the offset: zero
+/// means the input enclosed nothing (a sheet, a soup, or an open mesh the fill leaked into).
+pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
+    let mut grid = unsigned_band(mesh, h, offset + 2.0 * h);
+    let [nx, ny, nz] = grid.dims;
 
     // Flood fill the outside (6-connected) from the whole boundary of the grid.
     let off = offset as f32;
@@ -229,6 +242,85 @@ pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid
             interior += 1;
             -*v
         };
+    }
+    (grid, interior)
+}
+
+/// Samples within this many cells of the input get an exact winding number; farther ones take it
+/// from the half-resolution grid (see [`winding_field`]).
+const EXACT_WINDING_CELLS: f64 = 4.0;
+
+/// The solid field of an arbitrary mesh from its generalized winding number: a sample is inside
+/// where `|w| > 1/2`, and the field is its distance to the input, negative inside, minus
+/// `offset`. Unlike the flood fill this does not leak through holes, so an open scan is closed
+/// over its holes instead of being inflated or hollowed out, and a closed input comes back on its
+/// own surface.
+///
+/// The winding number is exact (up to the far-field approximation) at samples within
+/// [`EXACT_WINDING_CELLS`] of the input and at every sample of the half-resolution grid (even
+/// indices); the others interpolate it from their half-resolution cell. That cell lies within
+/// `sqrt(3)` cells of them, so it holds no surface, and off the surface the winding number is
+/// harmonic (smooth): interpolation cannot flip a sign there. This costs about a quarter of the
+/// queries of evaluating everywhere.
+///
+/// Returns the field and how many samples lie inside deeper than one cell: zero means the input
+/// encloses nothing (a sheet or a soup of sheets), which needs the shell route.
+pub(crate) fn winding_field(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
+    let band = (EXACT_WINDING_CELLS * h).max(offset + 2.0 * h);
+    let mut grid = unsigned_band(mesh, h, band);
+    let tree = super::winding::WindingTree::new(mesh);
+    let dims = grid.dims;
+    let exact_near = (EXACT_WINDING_CELLS * h) as f32;
+    let on_half_grid = |(i, j, k): (usize, usize, usize)| i.is_multiple_of(2) && j.is_multiple_of(2) && k.is_multiple_of(2);
+    let origin = grid.origin;
+    let point = |(i, j, k): (usize, usize, usize)| add(origin, [i as f64 * h, j as f64 * h, k as f64 * h]);
+    let mut winding: Vec<f32> = grid
+        .values
+        .par_iter()
+        .enumerate()
+        .map(|(idx, &d)| {
+            let c = coords(dims, idx);
+            if d < exact_near || on_half_grid(c) {
+                tree.winding_number(point(c)) as f32
+            } else {
+                f32::NAN
+            }
+        })
+        .collect();
+    // The rest: the mean of the half-resolution corners of their cell (trilinear at the cell's
+    // centre, edge and face midpoints, which is where odd indices sit).
+    let filled: Vec<(usize, f32)> = winding
+        .par_iter()
+        .enumerate()
+        .filter(|(_, w)| w.is_nan())
+        .map(|(idx, _)| {
+            let (i, j, k) = coords(dims, idx);
+            let span = |n: usize| if n.is_multiple_of(2) { vec![n] } else { vec![n - 1, n + 1] };
+            let (si, sj, sk) = (span(i), span(j), span(k));
+            let mut sum = 0.0;
+            let mut count = 0.0;
+            for &kk in &sk {
+                for &jj in &sj {
+                    for &ii in &si {
+                        sum += winding[(kk * dims[1] + jj) * dims[0] + ii];
+                        count += 1.0;
+                    }
+                }
+            }
+            (idx, sum / count)
+        })
+        .collect();
+    for (idx, w) in filled {
+        winding[idx] = w;
+    }
+    let (off, deep) = (offset as f32, h as f32);
+    let mut interior = 0;
+    for (v, w) in grid.values.iter_mut().zip(&winding) {
+        let inside = w.abs() > 0.5;
+        if inside && *v > deep {
+            interior += 1;
+        }
+        *v = if inside { -*v } else { *v } - off;
     }
     (grid, interior)
 }

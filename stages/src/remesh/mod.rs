@@ -4,13 +4,16 @@
 //! Two routes, chosen per mesh:
 //! - the input already is an oriented closed manifold (manifold3d accepts it): keep its exact
 //!   geometry, union overlapping pieces, drop negligible ones, simplify to the budget;
-//! - anything else (open, soup, non-manifold): rebuild it as the outer offset surface of a
-//!   flood-filled distance field ([`field`]) with marching tetrahedra (`tetra`), then the same
-//!   union / budget steps.
+//! - anything else (open, soup, non-manifold, self-intersecting): rebuild it from its distance
+//!   field signed by the generalized winding number (`winding`, [`field`]), which closes holes
+//!   instead of leaking through them, with marching tetrahedra (`tetra`), then the same union /
+//!   budget steps. An input that encloses nothing by that test (a sheet) is thickened into a
+//!   plate from a flood-filled distance field instead.
 
 pub mod field;
 mod orient;
 pub(crate) mod tetra;
+mod winding;
 
 use crate::mesh::TriMesh;
 use crate::py;
@@ -23,7 +26,7 @@ use serde::{Deserialize, Serialize};
 pub struct RemeshParams {
     /// Grid cells across the unit box for rebuilt meshes.
     pub resolution: usize,
-    /// Offset of the rebuilt surface, in grid cells (>= 0.5 seals closed inputs).
+    /// Outward offset of a rebuilt surface, in grid cells (0: on the input's own surface).
     pub offset_cells: f64,
     /// Offset used instead when the input encloses nothing (sheets, soups, leaky open meshes):
     /// the surface is thickened into a solid plate of twice this many cells.
@@ -35,6 +38,20 @@ pub struct RemeshParams {
     pub min_piece_volume_fraction: f64,
     /// First simplification tolerance tried when over budget (unit-box units; doubled as needed).
     pub simplify_tolerance: f64,
+    /// How a rebuilt mesh tells inside from outside.
+    pub inside: InsideTest,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+/// The inside test of the rebuilt route.
+pub enum InsideTest {
+    /// Generalized winding number above 1/2: holes are capped, overlaps and soups are united.
+    #[default]
+    Winding,
+    /// Everything a flood fill from the box boundary cannot reach (the route before the winding
+    /// number, kept for comparison): leaks through holes wider than about two offsets.
+    FloodFill,
 }
 
 impl RemeshParams {
@@ -42,8 +59,9 @@ impl RemeshParams {
     pub fn validate(&self) -> Result<(), crate::params::ParamError> {
         use crate::params::require;
         require((8..=512).contains(&self.resolution), "resolution", || format!("must be in 8..=512, got {}", self.resolution))?;
-        require((0.5..=8.0).contains(&self.offset_cells), "offset_cells", || {
-            format!("must be in [0.5, 8] (below 0.5 closed inputs may leak), got {}", self.offset_cells)
+        require((0.0..=8.0).contains(&self.offset_cells), "offset_cells", || format!("must be in [0, 8], got {}", self.offset_cells))?;
+        require(self.inside != InsideTest::FloodFill || self.offset_cells >= 0.5, "offset_cells", || {
+            format!("must be at least 0.5 with inside = \"flood_fill\" (closed inputs leak below), got {}", self.offset_cells)
         })?;
         require((0.5..=16.0).contains(&self.shell_offset_cells), "shell_offset_cells", || {
             format!("must be in [0.5, 16], got {}", self.shell_offset_cells)
@@ -65,11 +83,12 @@ impl Default for RemeshParams {
     fn default() -> Self {
         Self {
             resolution: 96,
-            offset_cells: 0.6,
+            offset_cells: 0.0,
             shell_offset_cells: 2.0,
             face_budget: 20_000,
             min_piece_volume_fraction: 0.0,
             simplify_tolerance: 2e-4,
+            inside: InsideTest::Winding,
         }
     }
 }
@@ -191,7 +210,10 @@ pub(crate) fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams) -> Tr
 /// The rebuilt route without the Python finishing steps: a closed surface from a field.
 pub(crate) fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
     let h = 1.0 / params.resolution as f64;
-    let (grid, interior) = field::solid_field_counting(mesh, h, params.offset_cells * h);
+    let (grid, interior) = match params.inside {
+        InsideTest::Winding => field::winding_field(&orient::orient_loosely(&mesh.welded()), h, params.offset_cells * h),
+        InsideTest::FloodFill => field::solid_field_counting(mesh, h, params.offset_cells * h),
+    };
     if interior > 0 {
         return tetra::extract(&grid);
     }
@@ -210,4 +232,32 @@ pub(crate) fn mesh_sdf(
     let surface = tetra::extract(&field::Grid::sample(lo, hi, h, sdf));
     let (vb, fb, ..) = finish_rebuilt(&surface, params)?;
     Ok(TriMesh::from_bytes(&vb, &fb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::norm;
+
+    /// A sphere of radius 0.4 in the unit box with a scan-like hole in its top, rebuilt without
+    /// the Python finishing steps: the hole is capped, not leaked through.
+    fn holed_sphere_error(fraction: f64) -> (f64, f64) {
+        let sphere = winding::tests::sphere(0.4, 48).transformed(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 0.5]);
+        let open = sphere.with_hole([0.5, 0.5, 0.9], fraction);
+        assert_eq!(open.faces.len() < sphere.faces.len(), fraction > 0.0);
+        let out = rebuild_surface(&open, &RemeshParams::default());
+        let exact = crate::mass::mass_properties(&sphere).volume;
+        let volume = crate::mass::mass_properties(&out).volume;
+        let worst = out.vertices.iter().map(|&v| (norm([v[0] - 0.5, v[1] - 0.5, v[2] - 0.5]) - 0.4).abs()).fold(0.0, f64::max);
+        ((volume - exact) / exact, worst / 3f64.sqrt() * 1.25)
+    }
+
+    #[test]
+    fn a_sphere_with_a_hole_is_closed_over_it() {
+        for fraction in [0.0, 0.01, 0.05] {
+            let (dv, dh) = holed_sphere_error(fraction);
+            eprintln!("hole {fraction}: volume {:.3} %, worst distance {:.3} % of the diagonal", 100.0 * dv, 100.0 * dh);
+            assert!(dv.abs() < 0.03, "hole {fraction}: volume off by {dv}");
+        }
+    }
 }
