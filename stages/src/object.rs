@@ -23,8 +23,15 @@ use serde::{Deserialize, Serialize};
 pub struct ObjectParams {
     /// Larger inputs are refused before any work.
     pub max_input_faces: usize,
-    /// Objects whose remeshed volume in the unit box is below this are dropped.
+    /// Objects whose remeshed volume in the unit box is below this are dropped (0: off). A
+    /// volume rule drops markers, screwdrivers and plates, so the default leaves it off and
+    /// relies on `min_thickness`.
     pub min_volume: f64,
+    /// Objects whose mean thickness (2 x volume / surface area: a plate's thickness, a rod's
+    /// radius), as a fraction of the longest edge, is below this are dropped: sheets with no
+    /// inside, not thin solids. The default 0.002 is 0.1 mm at the smallest default size
+    /// (5 cm); a marker (radius 4 % of its length) is 0.04, a 2 mm plate of 20 cm 0.01.
+    pub min_thickness: f64,
     /// kg / m^3, for mass and inertia.
     pub density: f64,
     /// Seconds one object may spend in convex decomposition before it is failed.
@@ -39,13 +46,16 @@ impl ObjectParams {
             format!("must be a positive number of seconds, got {}", self.timeout_s)
         })?;
         require(self.max_input_faces >= 4, "max_input_faces", || format!("must be at least 4, got {}", self.max_input_faces))?;
-        require((0.0..1.0).contains(&self.min_volume), "min_volume", || "must be in [0, 1) (a fraction of the unit box)".into())
+        require((0.0..1.0).contains(&self.min_volume), "min_volume", || "must be in [0, 1) (a fraction of the unit box)".into())?;
+        require((0.0..0.5).contains(&self.min_thickness), "min_thickness", || {
+            format!("must be in [0, 0.5) (a fraction of the longest edge), got {}", self.min_thickness)
+        })
     }
 }
 
 impl Default for ObjectParams {
     fn default() -> Self {
-        Self { max_input_faces: 2_000_000, min_volume: 0.01, density: 1000.0, timeout_s: 600.0 }
+        Self { max_input_faces: 2_000_000, min_volume: 0.0, min_thickness: 0.002, density: 1000.0, timeout_s: 600.0 }
     }
 }
 
@@ -173,6 +183,8 @@ pub enum ObjectError {
     Remesh(#[from] RemeshError),
     #[error("volume {volume:.4} of the unit box is below objects.min_volume = {min} (thin or tiny object)")]
     TooSmall { volume: f64, min: f64 },
+    #[error("mean thickness {thickness:.4} of the longest edge (2 x volume / area) is below objects.min_thickness = {min}: a sheet, not a solid")]
+    TooThin { thickness: f64, min: f64 },
     #[error(transparent)]
     Articulation(#[from] ArticulationError),
     #[error(transparent)]
@@ -210,6 +222,10 @@ pub fn prepare(
     let mass = mass_properties(&remeshed.mesh);
     if !(mass.volume >= params.min_volume) {
         return Err(ObjectError::TooSmall { volume: mass.volume, min: params.min_volume });
+    }
+    let thickness = 2.0 * mass.volume / remeshed.mesh.surface_area();
+    if !(thickness >= params.min_thickness) {
+        return Err(ObjectError::TooThin { thickness, min: params.min_thickness });
     }
     let com = mass.center_of_mass;
     let centred = remeshed.mesh.transformed(|p| [p[0] - com[0], p[1] - com[1], p[2] - com[2]]);

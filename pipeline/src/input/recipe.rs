@@ -311,6 +311,7 @@ mod tests {
             ("[objects]\ntimeout_s=inf\n", "objects.timeout_s"),
             ("[objects]\ndensity=nan\n", "objects.density"),
             ("[objects]\nmin_volume=nan\n", "objects.min_volume"),
+            ("[objects]\nmin_thickness=-0.1\n", "objects.min_thickness"),
             ("[scales]\nmax=inf\n", "scales"),
             ("[scales]\nvalues=[0.1, nan]\n", "scales.values"),
             ("[rigid]\nhands=['h.toml']\n[rigid.params]\ndt=0\n", "rigid.params.dt"),

@@ -1,5 +1,6 @@
-//! Open scans through the remesh stage, checked with geometry of its own: parry3d for inside
-//! tests and distances, a divergence-theorem volume written here, points sampled here.
+//! Real-world objects through the object stages: open scans through the remesh, checked with
+//! geometry of its own (parry3d for inside tests and distances, a divergence-theorem volume
+//! written here, points sampled here), and thin solids through the volume filter.
 //!
 //! A hole in a flat face must be capped flat (the intact shape comes back); a hole in a dome
 //! is capped across (what the scan missed cannot be known), but the volume stays within 3 %,
@@ -264,4 +265,24 @@ fn load_obj(path: &Path) -> TriMesh {
         }
     }
     TriMesh { vertices, faces }
+}
+
+/// Markers, screwdrivers and plates are thin but solid: the thickness rule keeps them (the old
+/// volume rule, 1 % of the unit box, dropped both below), and drops a sheet with no inside.
+#[test]
+fn thin_solids_are_kept_and_sheets_dropped() {
+    use contactforge_stages::object::{prepare, ObjectError, ObjectParams};
+    python();
+    let params = ObjectParams::default();
+    let solid = |size: [f64; 3]| contactforge_stages::procedural::box_mesh(size);
+    for (name, size) in [("marker-like rod", [1.0, 0.07, 0.07]), ("plate 8 mm in 1 m", [1.0, 0.6, 0.008])] {
+        let mesh = solid(size);
+        assert!(volume(&mesh) < 0.01, "{name}: the old rule would drop it");
+        let prepared = prepare(mesh, None, &params, &RemeshParams::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!((prepared.mass_unit.volume - volume(&solid(size))).abs() < 1e-9, "{name}: kept exactly");
+    }
+    match prepare(solid([1.0, 1.0, 0.001]), None, &params, &RemeshParams::default()) {
+        Err(e @ ObjectError::TooThin { .. }) => assert!(e.to_string().contains("objects.min_thickness"), "{e}"),
+        other => panic!("a 1 mm sheet in 1 m must be dropped as too thin, got {:?}", other.map(|p| p.mass_unit.volume)),
+    }
 }
