@@ -93,6 +93,10 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
         originals.iter().zip(&routes).filter(|(_, r)| **r == Route::Kept).map(|((name, m), _)| (name.as_str(), m)).collect();
     holes(&intact)?;
 
+    if coacd_objects == 0 {
+        // Remesh figures only: CoACD and the end-to-end run need at least one object.
+        return Ok(());
+    }
     let coacd = CoacdParams::default();
     let lib = python::coacd_library()?;
     println!(
