@@ -102,13 +102,18 @@ pub fn point_triangle_distance(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> f64 {
 /// Unsigned distance to the triangles, exact at samples within `band` of them and `band`
 /// everywhere else, on a grid covering the mesh with room for the band.
 pub(crate) fn unsigned_band(mesh: &TriMesh, h: f64, band: f64) -> Grid {
+    unsigned_band_aligned(mesh, h, band, 2)
+}
+
+/// [`unsigned_band`] on a grid whose sample counts are one more than a multiple of `step`, so
+/// the coarser grids of every `step`-th sample (which the winding field interpolates from)
+/// reach every face of the box.
+fn unsigned_band_aligned(mesh: &TriMesh, h: f64, band: f64, step: usize) -> Grid {
     let (lo, hi) = mesh.bounds().expect("validated meshes have vertices");
     let pad = (band / h).ceil() as usize + 1;
     let mut grid = Grid::covering(lo, hi, h, pad);
-    // Odd sample counts put a sample of the half-resolution grid (even indices) on every face
-    // of the box, which the winding field interpolates from.
     for n in &mut grid.dims {
-        *n |= 1;
+        *n = (*n - 1).div_ceil(step) * step + 1;
     }
     grid.values = vec![0.0; grid.dims.iter().product()];
     let [nx, ny, nz] = grid.dims;
@@ -246,72 +251,69 @@ pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid
     (grid, interior)
 }
 
-/// Samples within this many cells of the input get an exact winding number; farther ones take it
-/// from the half-resolution grid (see [`winding_field`]).
-const EXACT_WINDING_CELLS: f64 = 4.0;
-
 /// The solid field of an arbitrary mesh from its generalized winding number: a sample is inside
 /// where `|w| > 1/2`, and the field is its distance to the input, negative inside, minus
 /// `offset`. Unlike the flood fill this does not leak through holes, so an open scan is closed
 /// over its holes instead of being inflated or hollowed out, and a closed input comes back on its
 /// own surface.
 ///
-/// The winding number is exact (up to the far-field approximation) at samples within
-/// [`EXACT_WINDING_CELLS`] of the input and at every sample of the half-resolution grid (even
-/// indices); the others interpolate it from their half-resolution cell. That cell lies within
-/// `sqrt(3)` cells of them, so it holds no surface, and off the surface the winding number is
-/// harmonic (smooth): interpolation cannot flip a sign there. This costs about a quarter of the
-/// queries of evaluating everywhere.
+/// The winding number is exact (up to the far-field approximation) on the grid of every fourth
+/// sample, then filled in two levels: a sample of the grid of every second sample, then any
+/// other sample, takes the mean of the corners of its cell on the coarser grid when every corner
+/// is farther from the input than half the cell's diagonal. Such a cell holds no surface (each
+/// of its points is within half a diagonal of a corner), and off the surface the winding number
+/// is harmonic (smooth), so interpolation cannot flip a sign there; near the input it is exact.
+/// Far from the input, that is most of the grid, this costs a small fraction of the queries.
 ///
 /// Returns the field and how many samples lie inside deeper than one cell: zero means the input
 /// encloses nothing (a sheet or a soup of sheets), which needs the shell route.
 pub(crate) fn winding_field(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
-    let band = (EXACT_WINDING_CELLS * h).max(offset + 2.0 * h);
-    let mut grid = unsigned_band(mesh, h, band);
+    // Distances are exact up to the coarse cell's half diagonal (2 sqrt 3 cells) and beyond.
+    let band = (3.6 * h).max(offset + 2.0 * h);
+    let mut grid = unsigned_band_aligned(mesh, h, band, 4);
     let tree = super::winding::WindingTree::new(mesh);
     let dims = grid.dims;
-    let exact_near = (EXACT_WINDING_CELLS * h) as f32;
-    let on_half_grid = |(i, j, k): (usize, usize, usize)| i.is_multiple_of(2) && j.is_multiple_of(2) && k.is_multiple_of(2);
     let origin = grid.origin;
     let point = |(i, j, k): (usize, usize, usize)| add(origin, [i as f64 * h, j as f64 * h, k as f64 * h]);
-    let mut winding: Vec<f32> = grid
-        .values
-        .par_iter()
-        .enumerate()
-        .map(|(idx, &d)| {
-            let c = coords(dims, idx);
-            if d < exact_near || on_half_grid(c) {
-                tree.winding_number(point(c)) as f32
-            } else {
-                f32::NAN
-            }
-        })
+    let on = |step: usize, (i, j, k): (usize, usize, usize)| i.is_multiple_of(step) && j.is_multiple_of(step) && k.is_multiple_of(step);
+    let mut winding: Vec<f32> = vec![f32::NAN; grid.values.len()];
+    let exact: Vec<(usize, f32)> = (0..winding.len())
+        .into_par_iter()
+        .filter(|&idx| on(4, coords(dims, idx)))
+        .map(|idx| (idx, tree.winding_number(point(coords(dims, idx))) as f32))
         .collect();
-    // The rest: the mean of the half-resolution corners of their cell (trilinear at the cell's
-    // centre, edge and face midpoints, which is where odd indices sit).
-    let filled: Vec<(usize, f32)> = winding
-        .par_iter()
-        .enumerate()
-        .filter(|(_, w)| w.is_nan())
-        .map(|(idx, _)| {
-            let (i, j, k) = coords(dims, idx);
-            let span = |n: usize| if n.is_multiple_of(2) { vec![n] } else { vec![n - 1, n + 1] };
-            let (si, sj, sk) = (span(i), span(j), span(k));
-            let mut sum = 0.0;
-            let mut count = 0.0;
-            for &kk in &sk {
-                for &jj in &sj {
-                    for &ii in &si {
-                        sum += winding[(kk * dims[1] + jj) * dims[0] + ii];
-                        count += 1.0;
+    for (idx, w) in exact {
+        winding[idx] = w;
+    }
+    for (coarse, fine) in [(4, 2), (2, 1)] {
+        let half_diagonal = (3f64.sqrt() * (coarse as f64) * h / 2.0) as f32;
+        let distances = &grid.values;
+        let known = &winding;
+        let filled: Vec<(usize, f32)> = (0..known.len())
+            .into_par_iter()
+            .filter(|&idx| known[idx].is_nan() && on(fine, coords(dims, idx)))
+            .map(|idx| {
+                let (i, j, k) = coords(dims, idx);
+                let span = |n: usize| if n.is_multiple_of(coarse) { vec![n] } else { vec![n - n % coarse, n - n % coarse + coarse] };
+                let (si, sj, sk) = (span(i), span(j), span(k));
+                let (mut sum, mut count, mut clear) = (0.0, 0.0, true);
+                for &kk in &sk {
+                    for &jj in &sj {
+                        for &ii in &si {
+                            let corner = (kk * dims[1] + jj) * dims[0] + ii;
+                            clear &= distances[corner] > half_diagonal;
+                            sum += known[corner];
+                            count += 1.0;
+                        }
                     }
                 }
-            }
-            (idx, sum / count)
-        })
-        .collect();
-    for (idx, w) in filled {
-        winding[idx] = w;
+                let w = if clear { sum / count } else { tree.winding_number(point((i, j, k))) as f32 };
+                (idx, w)
+            })
+            .collect();
+        for (idx, w) in filled {
+            winding[idx] = w;
+        }
     }
     let (off, deep) = (offset as f32, h as f32);
     let mut interior = 0;
