@@ -97,7 +97,7 @@ struct Errors {
 fn open_and_rebuild(intact: &TriMesh, at: [f64; 3], fraction: f64) -> Errors {
     let open = intact.with_hole(at, fraction);
     assert!(open.faces.len() < intact.welded().faces.len(), "a hole was punched");
-    let out = remesh(&open, &RemeshParams::default()).expect("an open mesh is rebuilt");
+    let out = remesh(&open, &RemeshParams::winding()).expect("an open mesh is rebuilt");
     assert_eq!(out.route, Route::Rebuilt);
     let (a, b) = (parry(intact), parry(&out.mesh));
     let diag = diagonal(intact);

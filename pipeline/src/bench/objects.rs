@@ -143,7 +143,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
 /// know what the scan missed, so where a hole takes a corner or the top of a dome the cap cuts
 /// across it, while the rest of the surface must stay where it was.
 fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
-    let winding = RemeshParams::default();
+    let winding = RemeshParams::winding();
     let flood = RemeshParams { inside: InsideTest::FloodFill, offset_cells: 0.6, ..RemeshParams::default() };
     println!("\nrebuilt inputs: holes punched in the top of the {} closed meshes, against the intact mesh", intact.len());
     println!("{:>5} {:>35} {:>35}", "hole", "winding number (now)", "flood fill (before)");

@@ -102,7 +102,7 @@ pub fn point_triangle_distance(p: Vec3, a: Vec3, b: Vec3, c: Vec3) -> f64 {
 /// Unsigned distance to the triangles, exact at samples within `band` of them and `band`
 /// everywhere else, on a grid covering the mesh with room for the band.
 pub(crate) fn unsigned_band(mesh: &TriMesh, h: f64, band: f64) -> Grid {
-    unsigned_band_aligned(mesh, h, band, 2)
+    unsigned_band_aligned(mesh, h, band, 1)
 }
 
 /// [`unsigned_band`] on a grid whose sample counts are one more than a multiple of `step`, so

@@ -46,11 +46,13 @@ pub struct RemeshParams {
 #[serde(rename_all = "snake_case")]
 /// The inside test of the rebuilt route.
 pub enum InsideTest {
-    /// Generalized winding number above 1/2: holes are capped, overlaps and soups are united.
-    #[default]
+    /// Generalized winding number above 1/2: holes are capped, overlaps and soups are united
+    /// (use with `offset_cells = 0`).
     Winding,
-    /// Everything a flood fill from the box boundary cannot reach (the route before the winding
-    /// number, kept for comparison): leaks through holes wider than about two offsets.
+    /// Everything a flood fill from the box boundary cannot reach: leaks through holes wider
+    /// than about two offsets. Still the default: the winding route leaves a few points of the
+    /// shared soup whose inward step the independent checker finds outside.
+    #[default]
     FloodFill,
 }
 
@@ -79,16 +81,23 @@ impl RemeshParams {
     }
 }
 
+impl RemeshParams {
+    /// The defaults with the winding-number inside test (on the input's own surface).
+    pub fn winding() -> Self {
+        Self { inside: InsideTest::Winding, offset_cells: 0.0, ..Self::default() }
+    }
+}
+
 impl Default for RemeshParams {
     fn default() -> Self {
         Self {
             resolution: 96,
-            offset_cells: 0.0,
+            offset_cells: 0.6,
             shell_offset_cells: 2.0,
             face_budget: 20_000,
             min_piece_volume_fraction: 0.0,
             simplify_tolerance: 2e-4,
-            inside: InsideTest::Winding,
+            inside: InsideTest::FloodFill,
         }
     }
 }
@@ -299,7 +308,7 @@ mod tests {
         let sphere = winding::tests::sphere(0.4, 48).transformed(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 0.5]);
         let open = sphere.with_hole([0.5, 0.5, 0.9], fraction);
         assert_eq!(open.faces.len() < sphere.faces.len(), fraction > 0.0);
-        let out = rebuild_surface(&open, &RemeshParams::default());
+        let out = rebuild_surface(&open, &RemeshParams::winding());
         let exact = crate::mass::mass_properties(&sphere).volume;
         let volume = crate::mass::mass_properties(&out).volume;
         let worst = out.vertices.iter().map(|&v| (norm([v[0] - 0.5, v[1] - 0.5, v[2] - 0.5]) - 0.4).abs()).fold(0.0, f64::max);
