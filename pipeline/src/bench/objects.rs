@@ -137,7 +137,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
 }
 
 /// Scan-like holes punched in the top of every closed mesh (1 % and 5 % of its area), rebuilt
-/// with the winding-number route and with the flood fill it replaced, against the intact mesh.
+/// with the winding-number route and with the default flood fill, against the intact mesh.
 /// Besides the whole Hausdorff distance it prints the distance away from the hole (points
 /// farther than twice the hole's radius from its centre): a closed surface over a hole cannot
 /// know what the scan missed, so where a hole takes a corner or the top of a dome the cap cuts
@@ -146,7 +146,7 @@ fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
     let winding = RemeshParams::winding();
     let flood = RemeshParams { inside: InsideTest::FloodFill, offset_cells: 0.6, ..RemeshParams::default() };
     println!("\nrebuilt inputs: holes punched in the top of the {} closed meshes, against the intact mesh", intact.len());
-    println!("{:>5} {:>35} {:>35}", "hole", "winding number (now)", "flood fill (before)");
+    println!("{:>5} {:>35} {:>35}", "hole", "winding number (opt-in)", "flood fill (default)");
     let head = format!("{:>8} {:>8} {:>8} {:>8}", "haus %", "away %", "vol %", "cpu s");
     println!("{:>5} {head} {head}", "area");
     for fraction in [0.01, 0.05] {
