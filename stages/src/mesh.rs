@@ -80,7 +80,8 @@ impl TriMesh {
         0.5 * norm(self.face_cross(f))
     }
 
-    pub(crate) fn surface_area(&self) -> f64 {
+    /// Total area of the faces.
+    pub fn surface_area(&self) -> f64 {
         (0..self.faces.len()).map(|f| self.face_area(f)).sum()
     }
 
@@ -185,6 +186,36 @@ impl TriMesh {
         }
         let faces = self.faces.iter().zip(&removed).filter(|(_, r)| !**r).map(|(t, _)| *t).collect();
         TriMesh { vertices: self.vertices.clone(), faces }
+    }
+
+    /// The connected piece of each face (faces joined through shared vertices), numbered from 0
+    /// in order of first appearance, and the number of pieces.
+    pub fn face_pieces(&self) -> (Vec<usize>, usize) {
+        let mut parent: Vec<usize> = (0..self.vertices.len()).collect();
+        fn root(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                parent[i] = parent[parent[i]];
+                i = parent[i];
+            }
+            i
+        }
+        for t in &self.faces {
+            for k in 1..3 {
+                let (a, b) = (root(&mut parent, t[0] as usize), root(&mut parent, t[k] as usize));
+                parent[a] = b;
+            }
+        }
+        let mut number: HashMap<usize, usize> = HashMap::new();
+        let pieces = self
+            .faces
+            .iter()
+            .map(|t| {
+                let r = root(&mut parent, t[0] as usize);
+                let next = number.len();
+                *number.entry(r).or_insert(next)
+            })
+            .collect();
+        (pieces, number.len())
     }
 
     /// The mesh with coincident vertices merged (positions equal to within 1e-9), faces that

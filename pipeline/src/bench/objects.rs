@@ -37,17 +37,6 @@ fn one_way(from: &TriMesh, to: &TriMesh, skip: Option<([f64; 3], f64)>) -> f64 {
         .fold(0.0, f64::max)
 }
 
-fn area(m: &TriMesh) -> f64 {
-    (0..m.faces.len())
-        .map(|f| {
-            let [a, b, c] = m.triangle(f);
-            let (u, v) = ([0, 1, 2].map(|k| b[k] - a[k]), [0, 1, 2].map(|k| c[k] - a[k]));
-            let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
-            0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt()
-        })
-        .sum()
-}
-
 pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(meshes)?
         .filter_map(Result::ok)
@@ -158,7 +147,7 @@ fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
             let top = fine.vertices.iter().copied().max_by(|a, b| a[2].total_cmp(&b[2])).unwrap_or([0.0; 3]);
             let open = fine.with_hole(top, fraction);
             let volume = mass_properties(original).volume;
-            let away = Some((top, 2.0 * (fraction * area(original) / std::f64::consts::PI).sqrt()));
+            let away = Some((top, 2.0 * (fraction * original.surface_area() / std::f64::consts::PI).sqrt()));
             for (row, params) in rows.iter_mut().zip([&winding, &flood]) {
                 let t0 = cpu_seconds(libc::RUSAGE_SELF);
                 let out = remesh(&open, params)?;
@@ -215,25 +204,9 @@ fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Connected pieces of the welded mesh (faces joined through shared vertices).
+/// Connected pieces of the welded mesh.
 fn pieces(m: &TriMesh) -> usize {
-    let m = m.welded();
-    let mut parent: Vec<usize> = (0..m.vertices.len()).collect();
-    fn root(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
-    for t in &m.faces {
-        for k in 1..3 {
-            let (a, b) = (root(&mut parent, t[0] as usize), root(&mut parent, t[k] as usize));
-            parent[a] = b;
-        }
-    }
-    let used: std::collections::BTreeSet<usize> = m.faces.iter().flatten().map(|&i| root(&mut parent, i as usize)).collect();
-    used.len()
+    m.welded().face_pieces().1
 }
 
 /// A mesh as Wavefront OBJ text (for looking at a bench case in a viewer).

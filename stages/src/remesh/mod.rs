@@ -242,29 +242,15 @@ const SPECK_FRACTION: f64 = 0.01;
 /// on which no cloud point can be stepped inward. Pieces are the connected components of the
 /// extraction (it shares vertices along grid edges); a void counts by its volume's magnitude.
 fn without_specks(surface: TriMesh) -> TriMesh {
-    let mut parent: Vec<u32> = (0..surface.vertices.len() as u32).collect();
-    fn root(parent: &mut [u32], mut i: u32) -> u32 {
-        while parent[i as usize] != i {
-            parent[i as usize] = parent[parent[i as usize] as usize];
-            i = parent[i as usize];
-        }
-        i
-    }
-    for t in &surface.faces {
-        for k in 1..3 {
-            let (a, b) = (root(&mut parent, t[0]), root(&mut parent, t[k]));
-            parent[a as usize] = b;
-        }
-    }
-    let mut volume: std::collections::HashMap<u32, f64> = std::collections::HashMap::new();
-    let piece: Vec<u32> = surface.faces.iter().map(|t| root(&mut parent, t[0])).collect();
-    for (t, p) in surface.faces.iter().zip(&piece) {
+    let (piece, count) = surface.face_pieces();
+    let mut volume = vec![0.0_f64; count];
+    for (t, &p) in surface.faces.iter().zip(&piece) {
         let [a, b, c] = t.map(|i| surface.vertices[i as usize]);
-        *volume.entry(*p).or_default() += crate::mesh::dot(a, crate::mesh::cross(b, c)) / 6.0;
+        volume[p] += crate::mesh::dot(a, crate::mesh::cross(b, c)) / 6.0;
     }
-    let largest = volume.values().fold(0.0_f64, |m, v| m.max(v.abs()));
+    let largest = volume.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
     let faces: Vec<[u32; 3]> =
-        surface.faces.iter().zip(&piece).filter(|(_, p)| volume[p].abs() >= SPECK_FRACTION * largest).map(|(t, _)| *t).collect();
+        surface.faces.iter().zip(&piece).filter(|(_, &p)| volume[p].abs() >= SPECK_FRACTION * largest).map(|(t, _)| *t).collect();
     // Vertices of dropped pieces are left out, so every vertex is used.
     let mut index = vec![u32::MAX; surface.vertices.len()];
     let mut vertices = Vec::new();
