@@ -982,6 +982,54 @@ fn an_open_box_still_gets_convex_pieces() {
     check_shards(&out, &["--pieces"]);
 }
 
+#[test]
+fn every_stage_stops_at_its_time_limit_and_a_timeout_is_not_cached() {
+    // An open box (rebuilt through the winding field), a rope and a garment, each under a time
+    // limit no work fits in: each fails naming the key that sets its limit, and the run says so.
+    let dir = scratch("time-limits");
+    let mut obj = String::new();
+    for i in 0..8 {
+        obj += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1);
+    }
+    for f in [[1, 3, 2], [2, 3, 4], [1, 2, 5], [2, 6, 5], [3, 7, 4], [4, 7, 8], [1, 5, 3], [3, 5, 7], [2, 4, 6], [4, 8, 6]] {
+        obj += &format!("f {} {} {}\n", f[0], f[1], f[2]);
+    }
+    std::fs::write(dir.join("open_box.obj"), obj).unwrap();
+    let body = "name = \"limits\"\n[[sources]]\nfiles = [\"open_box.obj\"]\n[scales]\ncount = 1\n[decompose]\nenabled = false\n";
+    let parts = |limit: &str| {
+        format!(
+            "[objects]\ntimeout_s = {limit}\n[mpm]\nropes = 1\ntimeout_s = {limit}\n[mpm.params]\nexamples = 1\nmaterials = 1\n\
+             [cloth]\noutlines = [\"rectangle\"]\ntimeout_s = {limit}\n[cloth.params]\nexamples = 1\nmaterials = 1\n"
+        )
+    };
+    std::fs::write(dir.join("recipe.toml"), format!("{body}{}", parts("1e-6"))).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let m = manifest(&out);
+    let object = &m["objects"]["open_box_obj"];
+    assert_eq!(object["status"], "failed", "{object}");
+    let reason = object["reason"].as_str().unwrap();
+    assert!(reason.contains("objects.timeout_s") && reason.contains("time limit"), "{reason}");
+    for (section, key) in [("deformables", "mpm.timeout_s"), ("cloth", "cloth.timeout_s")] {
+        let jobs = m[section].as_object().unwrap();
+        assert_eq!(jobs.len(), 1, "{section}: {jobs:?}");
+        let job = jobs.values().next().unwrap();
+        assert_eq!(job["status"], "failed", "{job}");
+        assert!(job["reason"].as_str().unwrap().contains(key), "{job}");
+    }
+    assert!(text(&o).contains("objects.timeout_s"), "{}", text(&o));
+    // A timeout depends on the machine, so nothing of it was cached: with room to work, the same
+    // run directory finishes every item.
+    std::fs::write(dir.join("recipe.toml"), format!("{body}{}", parts("600"))).unwrap();
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let m = manifest(&out);
+    assert_eq!(m["objects"]["open_box_obj"]["status"], "done", "{}", m["objects"]);
+    for section in ["deformables", "cloth"] {
+        assert!(m[section].as_object().unwrap().values().all(|j| j["status"] == "done"), "{}", m[section]);
+    }
+}
+
 /// Pids of the processes whose parent is `parent` and whose command line contains `marker`.
 fn children_with(parent: u32, marker: &str) -> Vec<u32> {
     let mut out = Vec::new();

@@ -215,6 +215,7 @@ fn run_objects(
                     Err(reason) => {
                         entry.status = "failed".into();
                         entry.reason = Some(reason.clone());
+                        entry.timed_out = outcome.timed_out;
                         progress.finished(&spec.id, &spec.source, "failed", Some(&reason));
                         None
                     }
@@ -397,6 +398,7 @@ fn run_jobs(pool: &rayon::ThreadPool, items: Vec<usize>, kind: &dyn Simulated, c
                 Err(e) => {
                     entry.status = "failed".into();
                     entry.reason = Some(format!("{e:#}"));
+                    entry.timed_out = crate::kinds::objects::timed_out(&e);
                     None
                 }
             };

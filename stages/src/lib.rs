@@ -26,6 +26,7 @@
 
 pub mod articulated;
 pub mod cloth;
+pub mod deadline;
 pub mod decompose;
 pub mod hand;
 pub mod mass;
@@ -45,6 +46,7 @@ pub mod surface;
 pub mod validate;
 
 pub use cloth::labels::ClothLabels;
+pub use deadline::{Deadline, TimedOut};
 pub use hand::spec::HandSpec;
 pub use hand::HandModel;
 pub use mesh::TriMesh;

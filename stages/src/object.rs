@@ -6,6 +6,7 @@
 //! rebuilds the chain by hand. Loading files and caching stay in the pipeline.
 
 use crate::articulated::{self, Articulation, ArticulationError, Joint, JointKind};
+use crate::deadline::{Deadline, TimedOut};
 use crate::mass::{mass_properties, MassProperties};
 use crate::normalize::{unit_box, Similarity};
 use crate::params::{require, ParamError};
@@ -34,7 +35,10 @@ pub struct ObjectParams {
     pub min_thickness: f64,
     /// kg / m^3, for mass and inertia.
     pub density: f64,
-    /// Seconds one object may spend in convex decomposition before it is failed.
+    /// Seconds each object stage (prepare, decompose, cloud, labels) may take before the object
+    /// is failed; such a failure is not cached. Left out of the recipe hash and the cache keys:
+    /// it does not change what a finished stage makes.
+    #[serde(skip_serializing)]
     pub timeout_s: f64,
 }
 
@@ -198,6 +202,7 @@ pub fn prepare(
     part: Option<PartSource>,
     params: &ObjectParams,
     remesh_params: &RemeshParams,
+    deadline: Deadline,
 ) -> Result<Prepared, ObjectError> {
     let input_faces = raw.faces.len();
     let (mesh, findings) = validate::validate(raw, params.max_input_faces)?;
@@ -206,7 +211,7 @@ pub fn prepare(
         notes.push(format!("{} zero-area faces (collapsed by the remesh)", findings.degenerate_faces));
     }
     let (unit, similarity) = unit_box(&mesh);
-    let remeshed = remesh(&unit, remesh_params)?;
+    let remeshed = remesh(&unit, remesh_params, deadline)?;
     if remeshed.pieces_out < remeshed.pieces_in {
         notes.push(format!("kept {} of {} disjoint pieces (dropped the negligible ones)", remeshed.pieces_out, remeshed.pieces_in));
     }
@@ -273,14 +278,20 @@ pub fn inward_steps(params: &CloudParams, sizes: &[f64]) -> Vec<f64> {
 /// The cloud stage: surface samples with inward normals (kept only where the inward step holds
 /// at every one of `sizes`), k-means regions and (articulated objects) part ids.
 pub fn cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSeeds, sizes: &[f64]) -> Cloud {
-    checked_cloud(prepared, params, seeds, sizes).0
+    checked_cloud(prepared, params, seeds, sizes, Deadline::none()).expect("no time limit").0
 }
 
 /// [`cloud`], and a note when the object is too thin for the inward step at its smallest size
 /// (the filter is then not applied: a cloud of the thin object beats no cloud, but its records
-/// must not claim the guarantee silently).
-pub fn checked_cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSeeds, sizes: &[f64]) -> (Cloud, Option<String>) {
-    let (cloud, faces, held) = surface::sample_with_faces(&prepared.mesh, params, seeds.cloud(), &inward_steps(params, sizes));
+/// must not claim the guarantee silently). Gives up once `deadline` has passed.
+pub fn checked_cloud(
+    prepared: &Prepared,
+    params: &CloudParams,
+    seeds: &ObjectSeeds,
+    sizes: &[f64],
+    deadline: Deadline,
+) -> Result<(Cloud, Option<String>), TimedOut> {
+    let (cloud, faces, held) = surface::sample_with_faces(&prepared.mesh, params, seeds.cloud(), &inward_steps(params, sizes), deadline)?;
     let note = (!held).then(|| {
         let smallest = sizes.iter().copied().fold(f64::INFINITY, f64::min);
         format!(
@@ -293,7 +304,8 @@ pub fn checked_cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSe
         Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
         None => Vec::new(),
     };
-    (Cloud { cloud, regions, part_ids }, note)
+    deadline.check()?;
+    Ok((Cloud { cloud, regions, part_ids }, note))
 }
 
 /// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia

@@ -3,6 +3,7 @@
 //! object is too thin along that normal (a fin, a sliver wall) are not taken, so that every
 //! point's inward normal leads into the object.
 
+use crate::deadline::{Deadline, TimedOut};
 use crate::mesh::{add, normalized, scale, sub, TriMesh, Vec3};
 use crate::seed;
 use rand::Rng;
@@ -56,7 +57,7 @@ pub struct PointCloud {
 
 /// Samples `params.points` points without the inward-step filter.
 pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointCloud {
-    sample_with_faces(mesh, params, seed_value, &[]).0
+    sample_with_faces(mesh, params, seed_value, &[], Deadline::none()).expect("no time limit").0
 }
 
 /// Like [`sample`], also giving the face each point lies on. With `inward_steps` (mesh units),
@@ -70,7 +71,8 @@ pub(crate) fn sample_with_faces(
     params: &CloudParams,
     seed_value: u64,
     inward_steps: &[f64],
-) -> (PointCloud, Vec<usize>, bool) {
+    deadline: Deadline,
+) -> Result<(PointCloud, Vec<usize>, bool), TimedOut> {
     let mut rng = seed::rng(seed_value);
     let areas: Vec<f64> = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).collect();
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -96,7 +98,8 @@ pub(crate) fn sample_with_faces(
     let inward = |f: usize| normalized(scale(mesh.face_cross(f), -1.0));
     let steps: Vec<f64> = inward_steps.iter().copied().filter(|s| *s > 0.0).collect();
     let mut held = steps.is_empty();
-    if let Some(inside) = (!steps.is_empty()).then(|| steps_inside(mesh, &points, &faces, &inward, &steps)).flatten() {
+    if let Some(inside) = (!steps.is_empty()).then(|| steps_inside(mesh, &points, &faces, &inward, &steps, deadline)).flatten() {
+        deadline.check()?;
         if inside.iter().filter(|&&i| i).count() >= params.points {
             let kept: Vec<usize> = (0..points.len()).filter(|&i| inside[i]).collect();
             points = kept.iter().map(|&i| points[i]).collect();
@@ -107,27 +110,41 @@ pub(crate) fn sample_with_faces(
     let chosen = farthest_points(&points, params.points);
     let cloud =
         PointCloud { points: chosen.iter().map(|&i| points[i]).collect(), normals: chosen.iter().map(|&i| inward(faces[i])).collect() };
-    (cloud, chosen.iter().map(|&i| faces[i]).collect(), held)
+    Ok((cloud, chosen.iter().map(|&i| faces[i]).collect(), held))
 }
 
 /// For each sample: is the point each of `steps` along its face's inward normal inside the
-/// mesh? (Exact distance with pseudo-normals, parry; `None` when the mesh does not build.)
-fn steps_inside(mesh: &TriMesh, points: &[Vec3], faces: &[usize], inward: &dyn Fn(usize) -> Vec3, steps: &[f64]) -> Option<Vec<bool>> {
+/// mesh? Inside means both: parry's exact distance with pseudo-normals says so, and the winding
+/// number is above 1/2 (the definition readers check against). On a clean closed mesh the two
+/// agree; where they do not (sub-cell slivers of a rebuilt soup, folds left by simplification)
+/// the sample is not one a label should stand on. `None` when the mesh does not build.
+/// Past `deadline` the remaining samples count as outside (the caller then gives up).
+fn steps_inside(
+    mesh: &TriMesh,
+    points: &[Vec3],
+    faces: &[usize],
+    inward: &dyn Fn(usize) -> Vec3,
+    steps: &[f64],
+    deadline: Deadline,
+) -> Option<Vec<bool>> {
     use parry3d::math::Vector as PVec;
     use parry3d::query::PointQuery;
     use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
     let vertices = mesh.vertices.iter().map(|v| PVec::new(v[0] as f32, v[1] as f32, v[2] as f32)).collect();
     let surface = PMesh::with_flags(vertices, mesh.faces.clone(), TriMeshFlags::ORIENTED).ok()?;
+    let winding = crate::remesh::winding::WindingTree::new(mesh);
     Some(
         points
             .iter()
             .zip(faces)
             .map(|(p, &f)| {
                 let n = inward(f);
-                steps.iter().all(|&step| {
-                    let q = add(*p, scale(n, step));
-                    surface.project_local_point(PVec::new(q[0] as f32, q[1] as f32, q[2] as f32), false).is_inside
-                })
+                !deadline.passed()
+                    && steps.iter().all(|&step| {
+                        let q = add(*p, scale(n, step));
+                        surface.project_local_point(PVec::new(q[0] as f32, q[1] as f32, q[2] as f32), false).is_inside
+                            && winding.winding_number(q) > 0.5
+                    })
             })
             .collect(),
     )
@@ -168,11 +185,11 @@ mod tests {
         let cube = crate::procedural::box_mesh([1.0, 1.0, 1.0]);
         let plate = crate::procedural::box_mesh([1.0, 1.0, 0.01]);
         // A step of 2 % of the box fits the cube everywhere but the plate nowhere.
-        assert!(sample_with_faces(&cube, &params, 1, &[0.02]).2);
-        let (cloud, _, held) = sample_with_faces(&plate, &params, 1, &[0.02]);
+        assert!(sample_with_faces(&cube, &params, 1, &[0.02], Deadline::none()).unwrap().2);
+        let (cloud, _, held) = sample_with_faces(&plate, &params, 1, &[0.02], Deadline::none()).unwrap();
         assert!(!held);
         assert_eq!(cloud.points.len(), 256, "the thin plate still gets its cloud");
         // No step asked for: nothing to hold.
-        assert!(sample_with_faces(&plate, &params, 1, &[]).2);
+        assert!(sample_with_faces(&plate, &params, 1, &[], Deadline::none()).unwrap().2);
     }
 }

@@ -9,7 +9,7 @@
 //! intact shape away from the hole is inside the result (never a hollow shell).
 
 use contactforge_stages::remesh::{remesh, RemeshParams, Route};
-use contactforge_stages::TriMesh;
+use contactforge_stages::{Deadline, TriMesh};
 use parry3d::math::Vector as PVec;
 use parry3d::query::PointQuery;
 use parry3d::shape::{TriMesh as PMesh, TriMeshFlags};
@@ -97,7 +97,7 @@ struct Errors {
 fn open_and_rebuild(intact: &TriMesh, at: [f64; 3], fraction: f64) -> Errors {
     let open = intact.with_hole(at, fraction);
     assert!(open.faces.len() < intact.welded().faces.len(), "a hole was punched");
-    let out = remesh(&open, &RemeshParams::winding()).expect("an open mesh is rebuilt");
+    let out = remesh(&open, &RemeshParams::default(), Deadline::none()).expect("an open mesh is rebuilt");
     assert_eq!(out.route, Route::Rebuilt);
     let (a, b) = (parry(intact), parry(&out.mesh));
     let diag = diagonal(intact);
@@ -278,10 +278,10 @@ fn thin_solids_are_kept_and_sheets_dropped() {
     for (name, size) in [("marker-like rod", [1.0, 0.07, 0.07]), ("plate 8 mm in 1 m", [1.0, 0.6, 0.008])] {
         let mesh = solid(size);
         assert!(volume(&mesh) < 0.01, "{name}: the old rule would drop it");
-        let prepared = prepare(mesh, None, &params, &RemeshParams::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let prepared = prepare(mesh, None, &params, &RemeshParams::default(), Deadline::none()).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!((prepared.mass_unit.volume - volume(&solid(size))).abs() < 1e-9, "{name}: kept exactly");
     }
-    match prepare(solid([1.0, 1.0, 0.001]), None, &params, &RemeshParams::default()) {
+    match prepare(solid([1.0, 1.0, 0.001]), None, &params, &RemeshParams::default(), Deadline::none()) {
         Err(e @ ObjectError::TooThin { .. }) => assert!(e.to_string().contains("objects.min_thickness"), "{e}"),
         other => panic!("a 1 mm sheet in 1 m must be dropped as too thin, got {:?}", other.map(|p| p.mass_unit.volume)),
     }

@@ -8,9 +8,9 @@ use crate::run::{run, RunOptions};
 use contactforge_stages::decompose::CoacdParams;
 use contactforge_stages::mass::mass_properties;
 use contactforge_stages::normalize::unit_box;
-use contactforge_stages::remesh::{field::point_triangle_distance, remesh, InsideTest, RemeshParams, Route};
+use contactforge_stages::remesh::{field::point_triangle_distance, remesh, RemeshParams, Route};
 use contactforge_stages::surface::{sample, CloudParams};
-use contactforge_stages::{validate, TriMesh};
+use contactforge_stages::{validate, Deadline, TriMesh};
 use std::path::{Path, PathBuf};
 
 /// Symmetric Hausdorff distance estimated from 2000 surface samples of each mesh.
@@ -55,7 +55,7 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
         let (mesh, _) = validate::validate(raw, usize::MAX).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
         let (unit, _) = unit_box(&mesh);
         let t0 = cpu_seconds(libc::RUSAGE_SELF);
-        let out = remesh(&unit, &params)?;
+        let out = remesh(&unit, &params, Deadline::none())?;
         let dt = cpu_seconds(libc::RUSAGE_SELF) - t0;
         let h = hausdorff(&unit, &out.mesh) / diag(&unit);
         println!(
@@ -126,16 +126,17 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
 }
 
 /// Scan-like holes punched in the top of every closed mesh (1 % and 5 % of its area), rebuilt
-/// with the winding-number route and with the default flood fill, against the intact mesh.
+/// with the winding-number route (the default) and with the first route's flood fill, against
+/// the intact mesh.
 /// Besides the whole Hausdorff distance it prints the distance away from the hole (points
 /// farther than twice the hole's radius from its centre): a closed surface over a hole cannot
 /// know what the scan missed, so where a hole takes a corner or the top of a dome the cap cuts
 /// across it, while the rest of the surface must stay where it was.
 fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
-    let winding = RemeshParams::winding();
-    let flood = RemeshParams { inside: InsideTest::FloodFill, offset_cells: 0.6, ..RemeshParams::default() };
+    let winding = RemeshParams::default();
+    let flood = RemeshParams::flood_fill();
     println!("\nrebuilt inputs: holes punched in the top of the {} closed meshes, against the intact mesh", intact.len());
-    println!("{:>5} {:>35} {:>35}", "hole", "winding number (opt-in)", "flood fill (default)");
+    println!("{:>5} {:>35} {:>35}", "hole", "winding number (default)", "flood fill (first route)");
     let head = format!("{:>8} {:>8} {:>8} {:>8}", "haus %", "away %", "vol %", "cpu s");
     println!("{:>5} {head} {head}", "area");
     for fraction in [0.01, 0.05] {
@@ -150,7 +151,7 @@ fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
             let away = Some((top, 2.0 * (fraction * original.surface_area() / std::f64::consts::PI).sqrt()));
             for (row, params) in rows.iter_mut().zip([&winding, &flood]) {
                 let t0 = cpu_seconds(libc::RUSAGE_SELF);
-                let out = remesh(&open, params)?;
+                let out = remesh(&open, params, Deadline::none())?;
                 let dt = cpu_seconds(libc::RUSAGE_SELF) - t0;
                 let h = hausdorff(original, &out.mesh) / diag(original);
                 let h_away = one_way(original, &out.mesh, away).max(one_way(&out.mesh, original, away)) / diag(original);

@@ -135,6 +135,10 @@ pub struct Mpm {
     pub rope_radius: [f64; 2],
     #[serde(default)]
     pub params: MpmParams,
+    /// Time limit of one body's labels, in seconds: past it the job is reported failed and not
+    /// cached. Left out of the recipe hash: it does not change what a finished job makes.
+    #[serde(default = "default_job_timeout", skip_serializing)]
+    pub timeout_s: f64,
 }
 
 /// Garments for cloth labels: mesh files and/or procedural outlines, each labelled with
@@ -161,8 +165,15 @@ pub struct Cloth {
     pub garment: contactforge_stages::cloth::garment::GarmentParams,
     #[serde(default)]
     pub params: contactforge_stages::cloth::labels::ClothParams,
+    /// Time limit of one garment's labels, in seconds: past it the job is reported failed and not
+    /// cached. Left out of the recipe hash: it does not change what a finished job makes.
+    #[serde(default = "default_job_timeout", skip_serializing)]
+    pub timeout_s: f64,
 }
 
+fn default_job_timeout() -> f64 {
+    1800.0
+}
 fn default_per_outline() -> usize {
     1
 }
@@ -241,6 +252,9 @@ impl Recipe {
                 fail("mpm", "ask for at least one body (objects or ropes)".into())?;
             }
             d.params.validate().map_err(|e| e.within("mpm.params"))?;
+            if !(d.timeout_s > 0.0 && d.timeout_s.is_finite()) {
+                fail("mpm.timeout_s", format!("must be a positive number of seconds, got {}", d.timeout_s))?;
+            }
             let [lo, hi] = d.rope_radius;
             if !(lo > 0.0 && hi >= lo && 4.0 * hi < d.rope_length && d.rope_length < 0.8) {
                 fail(
@@ -257,6 +271,9 @@ impl Recipe {
                 fail("cloth", "name garments: `glob`, `files`, or `outlines` with per_outline >= 1".into())?;
             }
             c.params.validate().map_err(|e| e.within("cloth.params"))?;
+            if !(c.timeout_s > 0.0 && c.timeout_s.is_finite()) {
+                fail("cloth.timeout_s", format!("must be a positive number of seconds, got {}", c.timeout_s))?;
+            }
             if !(c.spacing > 0.0 && c.spacing.is_finite() && c.garment.size > 0.0 && c.garment.max_vertices >= 16) {
                 fail(
                     "cloth",
@@ -309,6 +326,8 @@ mod tests {
             ("[cloud]\ninward_step_m=nan\n", "cloud.inward_step_m"),
             ("[cloud]\npoints=0\n", "cloud.points"),
             ("[objects]\ntimeout_s=inf\n", "objects.timeout_s"),
+            ("[mpm]\nropes=1\ntimeout_s=0\n", "mpm.timeout_s"),
+            ("[cloth]\noutlines=['rectangle']\ntimeout_s=nan\n", "cloth.timeout_s"),
             ("[objects]\ndensity=nan\n", "objects.density"),
             ("[objects]\nmin_volume=nan\n", "objects.min_volume"),
             ("[objects]\nmin_thickness=-0.1\n", "objects.min_thickness"),

@@ -8,10 +8,10 @@ use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
 use contactforge_shards::{ClothExampleRecord, Record};
 use contactforge_stages::cloth::garment::{outline_mesh, prepare, Outline};
-use contactforge_stages::cloth::labels::{generate, ClothLabels, ClothParams, Garment};
+use contactforge_stages::cloth::labels::{generate, generate_within, ClothLabels, ClothParams, Garment};
 use contactforge_stages::cloth::V3;
 use contactforge_stages::object::Prepared;
-use contactforge_stages::seed;
+use contactforge_stages::{seed, Deadline};
 use rand::Rng;
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
@@ -183,7 +183,8 @@ fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cache) 
     let k = key("cloth", &[&content, &serde_json::to_string(&c.garment)?, &serde_json::to_string(params)?, &garment_seed.to_string()]);
     let (labels, cached) = cache.get_or("cloth", &k, || -> anyhow::Result<ClothLabels> {
         let garment = Garment::new(&spec.id, prepared_garment(spec, c)?, params.points, seed::derive(garment_seed, &["cloud"]));
-        Ok(generate(&garment, params, garment_seed))
+        generate_within(&garment, params, garment_seed, Deadline::after_seconds(c.timeout_s))
+            .map_err(|e| anyhow::Error::new(e).context("cloth.timeout_s"))
     })?;
     Ok(JobDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
 }

@@ -12,7 +12,7 @@ use contactforge_shards::{MpmExampleRecord, Record};
 use contactforge_stages::mesh::TriMesh;
 use contactforge_stages::mpm::labels::{self, body, rope_mesh, MpmLabels, MpmParams};
 use contactforge_stages::object::Prepared;
-use contactforge_stages::seed;
+use contactforge_stages::{seed, Deadline};
 use rand::Rng;
 
 /// The deformable bodies of a run (`[mpm]`).
@@ -158,7 +158,8 @@ fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Mpm, cache: &Cache) -> anyho
     let k = key("mpm", &[&content, &serde_json::to_string(&params)?, &body_seed.to_string()]);
     let (labels, cached) = cache.get_or("mpm", &k, || -> anyhow::Result<MpmLabels> {
         let b = body(&mesh, &params, seed::derive(body_seed, &["body"])).map_err(|e| anyhow::anyhow!("body: {e}"))?;
-        Ok(labels::generate(&b, &params, body_seed))
+        labels::generate_within(&b, &params, body_seed, Deadline::after_seconds(d.timeout_s))
+            .map_err(|e| anyhow::Error::new(e).context("mpm.timeout_s"))
     })?;
     Ok(JobDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
 }

@@ -13,7 +13,7 @@ use contactforge_shards::{ArticulationRecord, ObjectRecord};
 use contactforge_stages::articulated::{self, MeshParts};
 use contactforge_stages::object::{self, PartSource};
 pub use contactforge_stages::object::{Cloud, ObjectSeeds, Prepared};
-use contactforge_stages::{procedural, TriMesh};
+use contactforge_stages::{procedural, Deadline, TimedOut, TriMesh};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::time::Instant;
@@ -86,6 +86,8 @@ pub struct ObjectRun {
     pub stages: Vec<(&'static str, StageReport)>,
     /// The cache keys and the prepare notes, or the failure reason.
     pub result: Result<(StageKeys, Vec<String>), String>,
+    /// The failure was a stage's time limit (the shard is redone on the next run).
+    pub timed_out: bool,
 }
 
 /// Read a finished object's outputs back from the cache.
@@ -108,6 +110,7 @@ pub fn load_finished(cache: &Cache, keys: &StageKeys) -> anyhow::Result<Finished
 /// Collects the per-stage reports of one object, in stage order.
 struct Recorder {
     stages: Vec<(&'static str, StageReport)>,
+    timed_out: bool,
 }
 
 const STAGE_ORDER: [&str; 5] = ["load", "prepare", "decompose", "cloud", "labels"];
@@ -124,6 +127,7 @@ impl Recorder {
                 Ok(value)
             }
             Err(e) => {
+                self.timed_out = timed_out(&e);
                 let reason = format!("{e:#}");
                 let detail = e.chain().find_map(|c| c.downcast_ref::<LoadError>()).map(|l| l.detail.clone()).filter(|d| !d.is_empty());
                 self.stages.push((name, StageReport { status: Status::Failed, reason: Some(reason.clone()), detail, seconds }));
@@ -167,6 +171,7 @@ fn get_or_remember_failure<T: Serialize + serde::de::DeserializeOwned>(
     let (outcome, cached) = cache.get_or(stage, key, || {
         Ok(match compute() {
             Ok(v) => Outcome::Ok(v),
+            Err(e) if timed_out(&e) => return Err(e.context(format!("{stage} (objects.timeout_s)"))),
             Err(e) => match e.chain().find_map(|c| c.downcast_ref::<LoadError>()) {
                 Some(l) => Outcome::Rejected { reason: format!("{e:#}"), detail: l.detail.clone() },
                 None => Outcome::Failed(format!("{e:#}")),
@@ -181,7 +186,7 @@ fn get_or_remember_failure<T: Serialize + serde::de::DeserializeOwned>(
 }
 
 pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Option<&Labeler>) -> ObjectRun {
-    let mut rec = Recorder { stages: Vec::new() };
+    let mut rec = Recorder { stages: Vec::new(), timed_out: false };
     let result = (|| -> Result<(StageKeys, Vec<String>), String> {
         // load: read and hash the bytes; the mesh itself is parsed inside prepare, on a miss.
         let t = Instant::now();
@@ -239,12 +244,15 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
             notes.extend(cache.get::<String>("cloud", &thin_key));
             Ok(((), true))
         } else {
-            let (cloud, thin) = object::checked_cloud(&prepared, &recipe.cloud, &seeds, &sizes);
-            let noted = match thin {
-                Some(note) => cache.put("cloud", &thin_key, &note).map(|()| notes.push(note)),
-                None => Ok(()),
-            };
-            noted.and_then(|()| cache.put("cloud", &ckey, &cloud)).map(|()| ((), false))
+            object::checked_cloud(&prepared, &recipe.cloud, &seeds, &sizes, stage_deadline(recipe))
+                .map_err(|e| anyhow::Error::new(e).context("cloud (objects.timeout_s)"))
+                .and_then(|(cloud, thin)| {
+                    let noted = match thin {
+                        Some(note) => cache.put("cloud", &thin_key, &note).map(|()| notes.push(note)),
+                        None => Ok(()),
+                    };
+                    noted.and_then(|()| cache.put("cloud", &ckey, &cloud)).map(|()| ((), false))
+                })
         };
         rec.step("cloud", t, computed)?;
 
@@ -266,7 +274,7 @@ pub fn run_object(spec: &ObjectSpec, recipe: &Recipe, cache: &Cache, labeler: Op
         let keys = StageKeys { source_hash, prepare: prep_key, decompose, cloud: ckey, labels };
         Ok((keys, notes))
     })();
-    ObjectRun { stages: rec.stages, result }
+    ObjectRun { stages: rec.stages, result, timed_out: rec.timed_out }
 }
 
 fn prepare_key(source_hash: &str, recipe: &Recipe) -> String {
@@ -287,15 +295,17 @@ fn json<T: Serialize>(v: &T) -> String {
 
 /// Load the object's source (a mesh file through trimesh, a procedural shape, a URDF object)
 /// and run the prepare stage on it.
+/// The stage gives up after `objects.timeout_s`.
 pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
     let (objects, remesh) = (&recipe.objects, &recipe.remesh);
-    match &spec.origin {
-        Origin::File(path) => Ok(object::prepare(python::load_mesh(path)?, None, objects, remesh)?),
-        Origin::Procedural(shape) => Ok(object::prepare(procedural::mesh(shape, remesh)?, None, objects, remesh)?),
+    let deadline = stage_deadline(recipe);
+    let prepared = match &spec.origin {
+        Origin::File(path) => object::prepare(python::load_mesh(path)?, None, objects, remesh, deadline),
+        Origin::Procedural(shape) => object::prepare(procedural::mesh(shape, remesh)?, None, objects, remesh, deadline),
         Origin::Articulated(shape) => {
             let on_part = |x: [f64; 3]| shape.on_part(x);
             let part = PartSource { joint: &shape.joint, on_part: &on_part };
-            Ok(object::prepare(procedural::mesh(&shape.union(), remesh)?, Some(part), objects, remesh)?)
+            object::prepare(procedural::mesh(&shape.union(), remesh)?, Some(part), objects, remesh, deadline)
         }
         Origin::ArticulatedUrdf(path) => {
             let parts = crate::input::urdf_objects::load(path)?;
@@ -305,9 +315,21 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
             both.faces.extend(parts.part.faces.iter().map(|f| f.map(|i| i + base)));
             let split = MeshParts::new(&parts.base, &parts.part)?;
             let on_part = |x: [f64; 3]| split.on_part(x);
-            Ok(object::prepare(both, Some(PartSource { joint: &parts.joint, on_part: &on_part }), objects, remesh)?)
+            object::prepare(both, Some(PartSource { joint: &parts.joint, on_part: &on_part }), objects, remesh, deadline)
         }
-    }
+    };
+    Ok(prepared?)
+}
+
+/// The time limit of each object stage, from the stage's start.
+fn stage_deadline(recipe: &Recipe) -> Deadline {
+    Deadline::after_seconds(recipe.objects.timeout_s)
+}
+
+/// Did this error come from a stage's time limit? Such a failure depends on the machine, so it
+/// is never cached, and its message names the key that sets the limit.
+pub(crate) fn timed_out(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.is::<TimedOut>())
 }
 
 /// The object records of a finished object, one per size: the cloud, mesh and pieces scaled

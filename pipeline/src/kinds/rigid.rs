@@ -8,8 +8,8 @@ use crate::rundir::cache::{key, Cache};
 use contactforge_shards::{HandRecord, RigidExampleRecord};
 use contactforge_stages::object::{label_scene, Cloud, ObjectSeeds, Prepared};
 use contactforge_stages::rigid::scene::knn_graph;
-use contactforge_stages::rigid::{dense, generate, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
-use contactforge_stages::seed;
+use contactforge_stages::rigid::{dense, generate_within, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
+use contactforge_stages::{seed, Deadline};
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -42,8 +42,8 @@ pub struct HandLabelKey {
     pub stats: Stats,
 }
 
-/// Run (or reuse) the labels of every hand for one object. Returns the per-hand keys and
-/// whether everything came from the cache.
+/// Run (or reuse) the labels of every hand for one object, within `objects.timeout_s`. Returns
+/// the per-hand keys and whether everything came from the cache.
 pub fn label_object(
     labeler: &Labeler,
     recipe: &Recipe,
@@ -54,6 +54,8 @@ pub fn label_object(
     cloud: impl Fn() -> anyhow::Result<Cloud>,
     cache: &Cache,
 ) -> anyhow::Result<(Vec<HandLabelKey>, bool)> {
+    // One time limit for the stage, over every hand and size.
+    let deadline = Deadline::after_seconds(recipe.objects.timeout_s);
     let mut out = Vec::new();
     let mut all_cached = true;
     let mut loaded: Option<Cloud> = None;
@@ -83,7 +85,8 @@ pub fn label_object(
                 .map(|(i, &s)| {
                     let scene = label_scene(prepared, c, recipe.objects.density, s, cell)?;
                     let mut rng = seed::rng(seeds.labels(&hand.model.name, i));
-                    let (grasps, stats) = generate(&scene, ctx, &labeler.params, &mut rng);
+                    let (grasps, stats) = generate_within(&scene, ctx, &labeler.params, &mut rng, deadline)
+                        .map_err(|e| anyhow::Error::new(e).context("labels (objects.timeout_s)"))?;
                     Ok(ScaleLabels { grasps, stats })
                 })
                 .collect::<anyhow::Result<Vec<_>>>()

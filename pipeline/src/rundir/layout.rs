@@ -157,6 +157,10 @@ impl UnitReport {
         if report.recipe_hash != recipe_hash || report.code_version != CODE_VERSION || report.shard_count != shard_count {
             return None;
         }
+        // An item that ran out of time may finish on the next try: its shard is not done.
+        if report.objects.values().any(|o| o.timed_out) || report.jobs.values().flat_map(|part| part.values()).any(|j| j.timed_out) {
+            return None;
+        }
         let meta = contactforge_shards::ShardReader::open(&Layout::shard_path(run_dir, k)).ok()?.meta().ok()?;
         let is = |key: &str, want: &str| meta.entries.get(key).map(String::as_str) == Some(want);
         let same = is("recipe_hash", recipe_hash)

@@ -31,6 +31,9 @@ pub struct ObjectEntry {
     /// Label generation per hand: attempts, acceptances, rejection reasons, IK counts.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub labels: BTreeMap<String, Stats>,
+    /// It failed at a stage's time limit: its shard is redone on the next run.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub timed_out: bool,
 }
 
 /// Per-item entry of a simulated kind (deformable body, garment) in the run manifest.
@@ -47,6 +50,9 @@ pub struct JobEntry {
     pub failed_examples: Vec<String>,
     #[serde(default)]
     pub cached: bool,
+    /// It failed at its time limit: its shard is redone on the next run.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub timed_out: bool,
 }
 
 /// Entries of the simulated kinds, by part (`deformables`, `cloth`), then by item id. Flattened

@@ -8,6 +8,7 @@ use super::mesh::ClothMesh;
 use super::sim::{ClothSim, Settings, Unstable};
 use super::solver::Fabric;
 use super::V3;
+use crate::deadline::{Deadline, TimedOut};
 use crate::params::{range, require, ParamError};
 use crate::{seed, surface};
 use rand::Rng;
@@ -549,27 +550,39 @@ type Outcome = Result<(ClothExample, u64), ClothError>;
 /// Labels for one garment: `materials` fabrics settled in parallel, then `examples` examples in
 /// parallel, each with its own seed, so the result is the same on any number of threads.
 pub fn generate(garment: &Garment, params: &ClothParams, seed_value: u64) -> ClothLabels {
-    let settled: Vec<(Fabric, Settled)> = (0..params.materials.max(1))
+    generate_within(garment, params, seed_value, Deadline::none()).expect("no time limit")
+}
+
+/// [`generate`], giving up once `deadline` has passed: a settle or an example not yet begun by
+/// then is skipped and the garment's labels are dropped (a partial set would depend on the
+/// machine).
+pub fn generate_within(garment: &Garment, params: &ClothParams, seed_value: u64, deadline: Deadline) -> Result<ClothLabels, TimedOut> {
+    let settled: Vec<Option<(Fabric, Settled)>> = (0..params.materials.max(1))
         .into_par_iter()
         .map(|m| {
             let mut rng = seed::rng(seed::derive(seed_value, &["fabric", &m.to_string()]));
             let fabric = draw_fabric(params, &mut rng);
-            (fabric, settle(garment, params, fabric))
+            (!deadline.passed()).then(|| (fabric, settle(garment, params, fabric)))
         })
         .collect();
-    let outcomes: Vec<(u32, Outcome)> = (0..params.examples)
+    let settled: Vec<(Fabric, Settled)> = settled.into_iter().collect::<Option<_>>().ok_or_else(|| deadline.timed_out())?;
+    let outcomes: Vec<Option<(u32, Outcome)>> = (0..params.examples)
         .into_par_iter()
         .map(|e| {
             let m = e * settled.len() / params.examples.max(1);
             let index = e as u32;
             let (fabric, state) = &settled[m];
+            if deadline.passed() {
+                return None;
+            }
             let result = match state {
                 Ok((x, _)) => run_example(garment, params, *fabric, x, index, ClothParams::example_seed(seed_value, e)),
                 Err(reason) => Err(reason.clone()),
             };
-            (index, result)
+            Some((index, result))
         })
         .collect();
+    let outcomes: Vec<(u32, Outcome)> = outcomes.into_iter().collect::<Option<_>>().ok_or_else(|| deadline.timed_out())?;
     let mut labels = ClothLabels {
         vertices: garment.mesh.vertex_count() as u32,
         triangles: garment.mesh.triangles.len() as u32,
@@ -586,5 +599,5 @@ pub fn generate(garment: &Garment, params: &ClothParams, seed_value: u64) -> Clo
             Err(reason) => labels.failures.push((index, reason.to_string())),
         }
     }
-    labels
+    Ok(labels)
 }

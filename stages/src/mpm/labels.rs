@@ -8,6 +8,7 @@
 #![allow(clippy::unnecessary_cast)]
 
 use super::{fill, Material, MpmError, Push, PushProfile, Real, Settings, Simulation, Unstable, Vec3 as SimVec};
+use crate::deadline::{Deadline, TimedOut};
 use crate::mass::mass_properties;
 use crate::mesh::{TriMesh, Vec3};
 use crate::params::{range, require, ParamError};
@@ -485,23 +486,36 @@ fn tilt(axis: Vec3, cone: f64, rng: &mut impl Rng) -> Vec3 {
     std::array::from_fn(|a| axis[a] * z + (u[a] * phi.cos() + v[a] * phi.sin()) * r)
 }
 
+/// One example's index, the example or why it failed, and the particle steps it took.
+type Outcome = (u32, Result<MpmExample, MpmError>, u64);
+
 /// All examples of one body. Materials settle in parallel, then their examples run in
 /// parallel; each example depends only on its own seed, so thread count changes nothing.
 pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
-    let settled: Vec<Result<Settled, MpmError>> = (0..params.materials)
+    generate_within(body, params, seed_value, Deadline::none()).expect("no time limit")
+}
+
+/// [`generate`], giving up once `deadline` has passed: a settle or an example not yet begun by
+/// then is skipped and the body's labels are dropped (a partial set would depend on the machine).
+pub fn generate_within(body: &Body, params: &MpmParams, seed_value: u64, deadline: Deadline) -> Result<MpmLabels, TimedOut> {
+    let settled: Vec<Option<Result<Settled, MpmError>>> = (0..params.materials)
         .into_par_iter()
         .map(|m| {
             let mut rng = seed::rng(seed::derive(seed_value, &["material", &m.to_string()]));
             let (material, friction) = draw_material(params, &mut rng);
-            settle(body, params, material, friction)
+            (!deadline.passed()).then(|| settle(body, params, material, friction))
         })
         .collect();
-    let outcomes: Vec<(u32, Result<MpmExample, MpmError>, u64)> = (0..params.examples)
+    let settled: Vec<Result<Settled, MpmError>> = settled.into_iter().collect::<Option<_>>().ok_or_else(|| deadline.timed_out())?;
+    let outcomes: Vec<Option<Outcome>> = (0..params.examples)
         .into_par_iter()
         .map(|e| {
             let m = e * params.materials / params.examples.max(1);
             let index = e as u32;
-            match &settled[m] {
+            if deadline.passed() {
+                return None;
+            }
+            Some(match &settled[m] {
                 Ok(s) => {
                     let example_seed = seed::derive(seed_value, &["example", &e.to_string()]);
                     let result = push_with_retries(body, params, s, index, example_seed);
@@ -509,9 +523,10 @@ pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
                     (index, result, steps * s.sim.particles.len() as u64)
                 }
                 Err(reason) => (index, Err(reason.clone()), 0),
-            }
+            })
         })
         .collect();
+    let outcomes: Vec<_> = outcomes.into_iter().collect::<Option<_>>().ok_or_else(|| deadline.timed_out())?;
     let mut labels = MpmLabels {
         body: BodySummary {
             particles: body.positions.len() as u32,
@@ -531,5 +546,5 @@ pub fn generate(body: &Body, params: &MpmParams, seed_value: u64) -> MpmLabels {
             Err(reason) => labels.failures.push((index, reason.to_string())),
         }
     }
-    labels
+    Ok(labels)
 }

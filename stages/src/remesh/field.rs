@@ -1,6 +1,7 @@
 //! A sampled scalar field on a regular grid, and the field that turns any triangle soup into a
 //! solid: the outer offset surface of the input, found by flood-filling the outside.
 
+use crate::deadline::{Deadline, TimedOut};
 use crate::mesh::{add, dot, scale, sub, TriMesh, Vec3};
 use rayon::prelude::*;
 use std::collections::VecDeque;
@@ -267,10 +268,11 @@ pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid
 ///
 /// Returns the field and how many samples lie inside deeper than one cell: zero means the input
 /// encloses nothing (a sheet or a soup of sheets), which needs the shell route.
-pub(crate) fn winding_field(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize) {
+pub(crate) fn winding_field(mesh: &TriMesh, h: f64, offset: f64, deadline: Deadline) -> Result<(Grid, usize), TimedOut> {
     // Distances are exact up to the coarse cell's half diagonal (2 sqrt 3 cells) and beyond.
     let band = (3.6 * h).max(offset + 2.0 * h);
     let mut grid = unsigned_band_aligned(mesh, h, band, 4);
+    deadline.check()?;
     let tree = super::winding::WindingTree::new(mesh);
     let dims = grid.dims;
     let origin = grid.origin;
@@ -280,8 +282,10 @@ pub(crate) fn winding_field(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize
     let exact: Vec<(usize, f32)> = (0..winding.len())
         .into_par_iter()
         .filter(|&idx| on(4, coords(dims, idx)))
-        .map(|idx| (idx, tree.winding_number(point(coords(dims, idx))) as f32))
+        // Past the deadline the remaining samples are skipped (left NaN) and the field is given up.
+        .map(|idx| (idx, if deadline.passed() { f32::NAN } else { tree.winding_number(point(coords(dims, idx))) as f32 }))
         .collect();
+    deadline.check()?;
     for (idx, w) in exact {
         winding[idx] = w;
     }
@@ -307,22 +311,27 @@ pub(crate) fn winding_field(mesh: &TriMesh, h: f64, offset: f64) -> (Grid, usize
                         }
                     }
                 }
-                let w = if clear { sum / count } else { tree.winding_number(point((i, j, k))) as f32 };
+                let w = if clear || deadline.passed() { sum / count } else { tree.winding_number(point((i, j, k))) as f32 };
                 (idx, w)
             })
             .collect();
+        deadline.check()?;
         for (idx, w) in filled {
             winding[idx] = w;
         }
     }
     let (off, deep) = (offset as f32, h as f32);
     let mut interior = 0;
-    for (v, w) in grid.values.iter_mut().zip(&winding) {
-        let inside = w.abs() > 0.5;
+    // Beside a soup's outermost faces the winding number can pass 1/2 just outside the input's
+    // bounds, up to the grid's edge: the grid's outer layer counts as outside, so the box
+    // closes the surface there instead of leaving it open.
+    let on_edge = |(i, j, k): (usize, usize, usize)| i == 0 || j == 0 || k == 0 || i + 1 == dims[0] || j + 1 == dims[1] || k + 1 == dims[2];
+    for (idx, (v, w)) in grid.values.iter_mut().zip(&winding).enumerate() {
+        let inside = w.abs() > 0.5 && !on_edge(coords(dims, idx));
         if inside && *v > deep {
             interior += 1;
         }
         *v = if inside { -*v } else { *v } - off;
     }
-    (grid, interior)
+    Ok((grid, interior))
 }

@@ -13,8 +13,9 @@
 pub mod field;
 mod orient;
 pub(crate) mod tetra;
-mod winding;
+pub(crate) mod winding;
 
+use crate::deadline::{Deadline, TimedOut};
 use crate::mesh::TriMesh;
 use crate::py;
 use pyo3::prelude::*;
@@ -46,13 +47,13 @@ pub struct RemeshParams {
 #[serde(rename_all = "snake_case")]
 /// The inside test of the rebuilt route.
 pub enum InsideTest {
-    /// Generalized winding number above 1/2: holes are capped, overlaps and soups are united
-    /// (use with `offset_cells = 0`).
-    Winding,
-    /// Everything a flood fill from the box boundary cannot reach: leaks through holes wider
-    /// than about two offsets. Still the default: the winding route leaves a few points of the
-    /// shared soup whose inward step the independent checker finds outside.
+    /// Generalized winding number above 1/2 (the default): holes are capped, overlaps and soups
+    /// are united, a closed input comes back on its own surface (`offset_cells = 0`).
     #[default]
+    Winding,
+    /// Everything a flood fill from the box boundary cannot reach (the first route, kept for
+    /// comparison; needs `offset_cells` >= 0.5): leaks through holes wider than about two
+    /// offsets, inflating or hollowing open scans.
     FloodFill,
 }
 
@@ -82,9 +83,10 @@ impl RemeshParams {
 }
 
 impl RemeshParams {
-    /// The defaults with the winding-number inside test (on the input's own surface).
-    pub fn winding() -> Self {
-        Self { inside: InsideTest::Winding, offset_cells: 0.0, ..Self::default() }
+    /// The first rebuilt route, kept for comparison: the defaults with a flood-filled inside
+    /// test on a surface offset 0.6 cells outward.
+    pub fn flood_fill() -> Self {
+        Self { inside: InsideTest::FloodFill, offset_cells: 0.6, ..Self::default() }
     }
 }
 
@@ -92,12 +94,12 @@ impl Default for RemeshParams {
     fn default() -> Self {
         Self {
             resolution: 96,
-            offset_cells: 0.6,
+            offset_cells: 0.0,
             shell_offset_cells: 2.0,
             face_budget: 20_000,
             min_piece_volume_fraction: 0.0,
             simplify_tolerance: 2e-4,
-            inside: InsideTest::FloodFill,
+            inside: InsideTest::Winding,
         }
     }
 }
@@ -152,6 +154,9 @@ pub enum RemeshError {
     /// The rebuilt surface did not come out a closed manifold.
     #[error("level-set mesh could not be finished")]
     Unfinished,
+    /// The rebuild ran past the stage's time limit.
+    #[error("remesh {0}")]
+    TimedOut(#[from] crate::deadline::TimedOut),
 }
 
 /// Call one of the Python finishing helpers (`repair_if_manifold`, `finish_level_set`).
@@ -176,7 +181,8 @@ fn finish_rebuilt(surface: &TriMesh, params: &RemeshParams) -> Result<Finished, 
 }
 
 /// A closed, oriented, manifold mesh of `mesh`: the input itself when it already is one, else a rebuild from its distance field.
-pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> Result<Remeshed, RemeshError> {
+/// A rebuild gives up with [`RemeshError::TimedOut`] once `deadline` has passed.
+pub fn remesh(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Result<Remeshed, RemeshError> {
     let mut reoriented_faces = 0;
     let kept = match finish("repair_if_manifold", mesh, params)? {
         Some(done) => Some(done),
@@ -192,7 +198,7 @@ pub fn remesh(mesh: &TriMesh, params: &RemeshParams) -> Result<Remeshed, RemeshE
     };
     let (route, finished) = match kept {
         Some(done) => (Route::Kept, done),
-        None => (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(mesh, params), params)?),
+        None => (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(mesh, params, deadline)?, params)?),
     };
     let (vb, fb, pieces_in, pieces_out, simplify_tolerance) = finished;
     Ok(Remeshed { mesh: TriMesh::from_bytes(&vb, &fb), route, pieces_in, pieces_out, simplify_tolerance, reoriented_faces })
@@ -205,32 +211,35 @@ const MAX_OVERSHOOT: f64 = 4.0;
 /// [`rebuild_surface`] at the recipe's resolution, or at a coarser one when that would make far
 /// more faces than the budget (large-area inputs such as triangle soups): triangle count grows
 /// with the square of the resolution, so one re-extraction lands near the target.
-pub(crate) fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
-    let surface = rebuild_surface(mesh, params);
+pub(crate) fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Result<TriMesh, TimedOut> {
+    let surface = rebuild_surface(mesh, params, deadline)?;
     let target = MAX_OVERSHOOT * params.face_budget as f64;
     if (surface.faces.len() as f64) <= target {
-        return surface;
+        return Ok(surface);
     }
     let ratio = (target / surface.faces.len() as f64).sqrt();
     let coarser = RemeshParams { resolution: ((params.resolution as f64 * ratio) as usize).max(16), ..params.clone() };
-    rebuild_surface(mesh, &coarser)
+    rebuild_surface(mesh, &coarser, deadline)
 }
 
 /// The rebuilt route without the Python finishing steps: a closed surface from a field.
-pub(crate) fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
+pub(crate) fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Result<TriMesh, TimedOut> {
     let h = 1.0 / params.resolution as f64;
     let (grid, interior) = match params.inside {
-        InsideTest::Winding => field::winding_field(&orient::orient_loosely(&mesh.welded()), h, params.offset_cells * h),
+        InsideTest::Winding => field::winding_field(&orient::orient_loosely(&mesh.welded()), h, params.offset_cells * h, deadline)?,
         InsideTest::FloodFill => field::solid_field_counting(mesh, h, params.offset_cells * h),
     };
+    deadline.check()?;
     if interior > 0 {
         let surface = tetra::extract(&grid);
-        return match params.inside {
+        return Ok(match params.inside {
             InsideTest::Winding => without_specks(surface),
             InsideTest::FloodFill => surface,
-        };
+        });
     }
-    tetra::extract(&field::solid_field(mesh, h, params.shell_offset_cells * h))
+    let shell = field::solid_field(mesh, h, params.shell_offset_cells * h);
+    deadline.check()?;
+    Ok(tetra::extract(&shell))
 }
 
 /// Closed pieces (islands or voids) enclosing less than this share of the largest one's volume
@@ -294,7 +303,7 @@ mod tests {
         let sphere = winding::tests::sphere(0.4, 48).transformed(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 0.5]);
         let open = sphere.with_hole([0.5, 0.5, 0.9], fraction);
         assert_eq!(open.faces.len() < sphere.faces.len(), fraction > 0.0);
-        let out = rebuild_surface(&open, &RemeshParams::winding());
+        let out = rebuild_surface(&open, &RemeshParams::default(), Deadline::none()).unwrap();
         let exact = crate::mass::mass_properties(&sphere).volume;
         let volume = crate::mass::mass_properties(&out).volume;
         let worst = out.vertices.iter().map(|&v| (norm([v[0] - 0.5, v[1] - 0.5, v[2] - 0.5]) - 0.4).abs()).fold(0.0, f64::max);

@@ -76,26 +76,24 @@ fn polygonize(
 ) {
     let ins: Vec<usize> = tet.iter().copied().filter(|&c| value(c) < 0.0).collect();
     let outs: Vec<usize> = tet.iter().copied().filter(|&c| value(c) >= 0.0).collect();
-    // Orientation reference: the outward direction runs from inside corners to outside ones.
-    let centroid = |set: &[usize]| {
-        let mut c = [0.0; 3];
-        for &s in set {
-            let p = grid.point_at(s);
-            (0..3).for_each(|k| c[k] += p[k] / set.len() as f64);
-        }
-        c
+    // Orientation comes from the grid corners, never from the cut's own vertices: those can lie
+    // arbitrarily close to a corner, where a triangle's computed normal is noise and a wrongly
+    // flipped face makes the surface non-manifold (or, simplified, folds it into a fin). The
+    // signed volume of a corner tetrahedron is exact up to rounding of h^3 / 6.
+    let corner_volume = |a: usize, b: usize, c: usize, d: usize| {
+        let o = grid.point_at(a);
+        dot(sub(grid.point_at(b), o), cross(sub(grid.point_at(c), o), sub(grid.point_at(d), o)))
     };
-    let mut emit = |tri: [u32; 3], vertices: &Vec<[f64; 3]>, outward: [f64; 3]| {
-        let [a, b, c] = tri.map(|v| vertices[v as usize]);
-        let n = cross(sub(b, a), sub(c, a));
-        faces.push(if dot(n, outward) >= 0.0 { tri } else { [tri[0], tri[2], tri[1]] });
-    };
+    let mut emit = |tri: [u32; 3], keep: bool| faces.push(if keep { tri } else { [tri[0], tri[2], tri[1]] });
     match ins.len() {
         1 | 3 => {
             let (apex, others) = if ins.len() == 1 { (ins[0], &outs) } else { (outs[0], &ins) };
             let tri = [0, 1, 2].map(|n| vertex_on(apex, others[n], vertices));
-            let outward = sub(centroid(&outs), centroid(&ins));
-            emit(tri, vertices, outward);
+            // Cut vertex n is apex + t_n (corner_n - apex) with t_n in (0, 1), so the triangle
+            // seen from the apex turns the way its three corners do; its normal points away
+            // from an inside apex and towards an outside one.
+            let away_from_apex = corner_volume(apex, others[0], others[1], others[2]) > 0.0;
+            emit(tri, away_from_apex == (ins.len() == 1));
         }
         2 => {
             // The cut is a quad: in0-out0, in0-out1, in1-out1, in1-out0, split along one diagonal.
@@ -105,9 +103,12 @@ fn polygonize(
                 vertex_on(ins[1], outs[1], vertices),
                 vertex_on(ins[1], outs[0], vertices),
             ];
-            let outward = sub(centroid(&outs), centroid(&ins));
-            emit([q[0], q[1], q[2]], vertices, outward);
-            emit([q[0], q[2], q[3]], vertices, outward);
+            // This order faces the outside corners exactly when (in0, in1, out0, out1) is a
+            // positively oriented tetrahedron (checked on a unit corner tetrahedron; it holds
+            // for any cut positions along the edges by continuity).
+            let keep = corner_volume(ins[0], ins[1], outs[0], outs[1]) > 0.0;
+            emit([q[0], q[1], q[2]], keep);
+            emit([q[0], q[2], q[3]], keep);
         }
         _ => {}
     }

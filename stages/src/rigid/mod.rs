@@ -15,6 +15,7 @@ pub use closure::{force_closure, Closure};
 pub use workspace::{Sample, Workspace};
 
 use crate::articulated;
+use crate::deadline::{Deadline, TimedOut};
 use crate::hand::ik::{self, IkParams};
 use crate::hand::spec::PalmSampling;
 use crate::hand::HandModel;
@@ -475,6 +476,18 @@ struct Contact {
 /// Generate up to `params.examples` labels (split by `params.contacts` when given).
 /// Deterministic for a given `rng` state.
 pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut impl Rng) -> (Vec<Grasp>, Stats) {
+    generate_within(scene, ctx, params, rng, Deadline::none()).expect("no time limit")
+}
+
+/// [`generate`], giving up between attempts once `deadline` has passed (the labels made so far
+/// are dropped with it: a stage's output never depends on the machine's speed).
+pub fn generate_within(
+    scene: &Scene,
+    ctx: &HandContext,
+    params: &LabelParams,
+    rng: &mut impl Rng,
+    deadline: Deadline,
+) -> Result<(Vec<Grasp>, Stats), TimedOut> {
     let mut stats = Stats::default();
     let mut out = Vec::new();
     let plan: Vec<(Option<usize>, usize)> = match &params.contacts {
@@ -484,6 +497,7 @@ pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mu
     for (want, examples) in plan {
         let (mut made, mut tried, mut fruitless) = (0, 0, 0);
         while made < examples && tried < examples * params.attempts_per_example && fruitless < params.give_up_after {
+            deadline.check()?;
             stats.attempts += 1;
             tried += 1;
             fruitless += 1;
@@ -497,7 +511,7 @@ pub fn generate(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mu
             }
         }
     }
-    (out, stats)
+    Ok((out, stats))
 }
 
 /// Where a fingertip's centre goes to touch cloud point `i`: its radius out along the normal.
