@@ -155,7 +155,7 @@ pub enum RemeshError {
     #[error("level-set mesh could not be finished")]
     Unfinished,
     /// The rebuild ran past the stage's time limit.
-    #[error("remesh {0}")]
+    #[error("remesh")]
     TimedOut(#[from] crate::deadline::TimedOut),
 }
 
