@@ -145,6 +145,12 @@ fn unsigned_band_aligned(mesh: &TriMesh, h: f64, band: f64, step: usize) -> Grid
         for &f in &by_slab[k] {
             let (tlo, thi) = tri_bounds[f as usize];
             let [a, b, c] = mesh.triangle(f as usize);
+            // A sphere around the triangle bounds its distance from below: where that bound is
+            // no nearer than the sample's current value, the exact distance cannot lower it.
+            // Most samples of the band are reached by several triangles, so this skips most
+            // exact evaluations without changing a value.
+            let centre = [0, 1, 2].map(|k| (a[k] + b[k] + c[k]) / 3.0);
+            let radius = [a, b, c].iter().map(|v| dot(sub(*v, centre), sub(*v, centre))).fold(0.0, f64::max).sqrt();
             let i0 = ((tlo[0] - origin[0]) / h).floor().max(0.0) as usize;
             let i1 = (((thi[0] - origin[0]) / h).ceil() as usize).min(nx - 1);
             let j0 = ((tlo[1] - origin[1]) / h).floor().max(0.0) as usize;
@@ -167,10 +173,19 @@ fn unsigned_band_aligned(mesh: &TriMesh, h: f64, band: f64, step: usize) -> Grid
                 if r0 > r1 {
                     continue;
                 }
+                // The row's squared distance from the sphere's centre, but for x.
+                let off_row = (y - centre[1]).powi(2) + (z - centre[2]).powi(2);
+                if off_row.sqrt() - radius >= band {
+                    continue;
+                }
                 for i in r0..=r1 {
                     let p = [origin[0] + i as f64 * h, y, z];
-                    let d = point_triangle_distance(p, a, b, c) as f32;
                     let v = &mut slab[j * nx + i];
+                    let lower = (off_row + (p[0] - centre[0]).powi(2)).sqrt() - radius;
+                    if lower >= *v as f64 {
+                        continue;
+                    }
+                    let d = point_triangle_distance(p, a, b, c) as f32;
                     if d < *v {
                         *v = d;
                     }
