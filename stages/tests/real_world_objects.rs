@@ -8,6 +8,7 @@
 //! scans with thin parts, about a grid cell and a half), and every deep interior point of the
 //! intact shape away from the hole is inside the result (never a hollow shell).
 
+use contactforge_stages::normalize::unit_box;
 use contactforge_stages::remesh::{remesh, RemeshParams, Route};
 use contactforge_stages::{Deadline, TriMesh};
 use parry3d::math::Vector as PVec;
@@ -240,6 +241,44 @@ fn shared_scans_with_holes_are_not_inflated_or_hollowed() {
 
 /// Vertices and faces of a Wavefront OBJ (polygons fanned), read here rather than by the
 /// pipeline's loader.
+#[test]
+fn the_shared_triangle_soup_is_rebuilt_closed_at_full_resolution() {
+    // 100 disjoint random triangles: beside its outermost faces the winding number passes 1/2
+    // out to the grid's edge, which left the full-resolution surface open there (manifold3d
+    // refused it as NotManifold; only the coarser re-extraction of the default budget passed).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/assets/meshes/trimesh_soup.stl");
+    if !path.exists() {
+        eprintln!("skipped: ../shared/assets is not present");
+        return;
+    }
+    python();
+    let (soup, _) = unit_box(&load_binary_stl(&path));
+    // A budget that needs neither coarsening nor simplification: the raw extraction is kept.
+    let params = RemeshParams { face_budget: 4_000_000, ..RemeshParams::default() };
+    let out = remesh(&soup, &params, Deadline::none()).expect("the full-resolution soup is a closed manifold");
+    assert_eq!(out.route, Route::Rebuilt);
+    assert!(volume(&out.mesh) > 0.0);
+}
+
+/// A binary STL: an 80-byte header, a triangle count, then 50 bytes per triangle (normal,
+/// three corners, attribute); corners are not shared, as in a soup.
+fn load_binary_stl(path: &Path) -> TriMesh {
+    let bytes = std::fs::read(path).unwrap();
+    let count = u32::from_le_bytes(bytes[80..84].try_into().unwrap()) as usize;
+    assert_eq!(bytes.len(), 84 + 50 * count, "{}: not a binary STL", path.display());
+    let float = |at: usize| f32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as f64;
+    let mut m = TriMesh { vertices: Vec::new(), faces: Vec::new() };
+    for t in 0..count {
+        let base = 84 + 50 * t + 12;
+        for c in 0..3 {
+            m.vertices.push(std::array::from_fn(|k| float(base + 12 * c + 4 * k)));
+        }
+        let v = 3 * t as u32;
+        m.faces.push([v, v + 1, v + 2]);
+    }
+    m
+}
+
 fn load_obj(path: &Path) -> TriMesh {
     let text = std::fs::read_to_string(path).unwrap();
     let (mut vertices, mut faces) = (Vec::new(), Vec::new());

@@ -296,6 +296,7 @@ pub(crate) fn mesh_sdf(
 mod tests {
     use super::*;
     use crate::mesh::norm;
+    use rand::Rng;
 
     /// A sphere of radius 0.4 in the unit box with a scan-like hole in its top, rebuilt without
     /// the Python finishing steps: the hole is capped, not leaked through.
@@ -308,6 +309,24 @@ mod tests {
         let volume = crate::mass::mass_properties(&out).volume;
         let worst = out.vertices.iter().map(|&v| (norm([v[0] - 0.5, v[1] - 0.5, v[2] - 0.5]) - 0.4).abs()).fold(0.0, f64::max);
         ((volume - exact) / exact, worst / 3f64.sqrt() * 1.25)
+    }
+
+    #[test]
+    fn a_triangle_soup_is_rebuilt_closed_and_oriented() {
+        // Disjoint random triangles, the kind of input whose winding number passes 1/2 right
+        // beside its outermost faces, out to the edge of the grid.
+        let mut rng = crate::seed::rng(3);
+        let mut soup = TriMesh { vertices: Vec::new(), faces: Vec::new() };
+        for t in 0..60u32 {
+            let centre: [f64; 3] = std::array::from_fn(|_| rng.random_range(-0.3..0.3));
+            for _ in 0..3 {
+                soup.vertices.push(std::array::from_fn(|k| centre[k] + rng.random_range(-0.25..0.25)));
+            }
+            soup.faces.push([3 * t, 3 * t + 1, 3 * t + 2]);
+        }
+        let out = rebuild_surface(&soup, &RemeshParams { resolution: 48, ..RemeshParams::default() }, Deadline::none()).unwrap();
+        assert!(!out.faces.is_empty());
+        assert!(tetra::tests::closed_and_oriented(&out));
     }
 
     #[test]

@@ -113,3 +113,43 @@ fn polygonize(
         _ => {}
     }
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::seed;
+    use rand::Rng;
+
+    /// A closed, consistently oriented surface uses each directed edge once and its reverse once.
+    pub(crate) fn closed_and_oriented(m: &TriMesh) -> bool {
+        let mut uses: HashMap<(u32, u32), i32> = HashMap::new();
+        for t in &m.faces {
+            for e in 0..3 {
+                *uses.entry((t[e], t[(e + 1) % 3])).or_default() += 1;
+            }
+        }
+        uses.iter().all(|(&(a, b), &n)| n == 1 && uses.get(&(b, a)) == Some(&1))
+    }
+
+    #[test]
+    fn cuts_next_to_grid_corners_keep_the_surface_closed_and_oriented() {
+        // A ball whose field is, at a third of the samples, within a hair of zero: their cut
+        // vertices sit almost on the grid corners, where a triangle's computed normal is noise
+        // (orienting faces by it left flipped faces and non-manifold surfaces).
+        let mut rng = seed::rng(7);
+        let hairs: Vec<bool> = (0..30_000).map(|_| rng.random::<f64>() < 0.33).collect();
+        let grid = Grid::sample([0.0; 3], [1.0; 3], 0.05, |p| {
+            let r = ((p[0] - 0.5).powi(2) + (p[1] - 0.5).powi(2) + (p[2] - 0.5).powi(2)).sqrt() - 0.3;
+            let cell = ((p[0] * 20.0 + 2.5) as usize * 31 + (p[1] * 20.0 + 2.5) as usize) * 31 + (p[2] * 20.0 + 2.5) as usize;
+            if hairs[cell % hairs.len()] {
+                r.signum() * 1e-12
+            } else {
+                r
+            }
+        });
+        let m = extract(&grid);
+        assert!(m.faces.len() > 500, "{} faces", m.faces.len());
+        assert!(closed_and_oriented(&m));
+        assert!(crate::mass::mass_properties(&m).volume > 0.0, "the surface faces outward");
+    }
+}
