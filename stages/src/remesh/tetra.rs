@@ -76,10 +76,10 @@ fn polygonize(
 ) {
     let ins: Vec<usize> = tet.iter().copied().filter(|&c| value(c) < 0.0).collect();
     let outs: Vec<usize> = tet.iter().copied().filter(|&c| value(c) >= 0.0).collect();
-    // Orientation comes from the grid corners, never from the cut's own vertices: those can lie
-    // arbitrarily close to a corner, where a triangle's computed normal is noise and a wrongly
-    // flipped face makes the surface non-manifold (or, simplified, folds it into a fin). The
-    // signed volume of a corner tetrahedron is exact up to rounding of h^3 / 6.
+    // Orientation comes from the grid corners, not from the cut's own vertices: those can lie
+    // close to a corner, where a triangle's computed normal is ill-conditioned, and one wrongly
+    // flipped face would make the surface non-manifold. The signed volume of a corner
+    // tetrahedron is exact up to rounding of h^3 / 6, whatever the cut positions.
     let corner_volume = |a: usize, b: usize, c: usize, d: usize| {
         let o = grid.point_at(a);
         dot(sub(grid.point_at(b), o), cross(sub(grid.point_at(c), o), sub(grid.point_at(d), o)))
@@ -134,8 +134,8 @@ pub(crate) mod tests {
     #[test]
     fn cuts_next_to_grid_corners_keep_the_surface_closed_and_oriented() {
         // A ball whose field is, at a third of the samples, within a hair of zero: their cut
-        // vertices sit almost on the grid corners, where a triangle's computed normal is noise
-        // (orienting faces by it left flipped faces and non-manifold surfaces).
+        // vertices sit almost on the grid corners, where a triangle's computed normal would be
+        // ill-conditioned; the orientation from the corners does not depend on it.
         let mut rng = seed::rng(7);
         let hairs: Vec<bool> = (0..30_000).map(|_| rng.random::<f64>() < 0.33).collect();
         let grid = Grid::sample([0.0; 3], [1.0; 3], 0.05, |p| {
