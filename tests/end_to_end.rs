@@ -955,20 +955,24 @@ fn bench_refine_skips_an_object_the_stages_refuse_and_measures_the_rest() {
     assert!(t.contains("forge_hand: success task-oriented"), "the box must still be measured:\n{t}");
 }
 
+/// A unit cube with its top missing (bottom and four sides), as an OBJ file.
+fn write_open_box(path: &Path) {
+    let mut obj = String::new();
+    for i in 0..8 {
+        obj += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1);
+    }
+    for f in [[1, 3, 2], [2, 3, 4], [1, 2, 5], [2, 6, 5], [3, 7, 4], [4, 7, 8], [1, 5, 3], [3, 5, 7], [2, 4, 6], [4, 8, 6]] {
+        obj += &format!("f {} {} {}\n", f[0], f[1], f[2]);
+    }
+    std::fs::write(path, obj).unwrap();
+}
+
 #[test]
 fn an_open_box_still_gets_convex_pieces() {
     // An open cube (its top missing) is rebuilt watertight; CoACD has aborted on such a box,
     // and then the run retries with preprocessing forced on, then takes the piece's hull.
     let dir = scratch("open-box");
-    let mut obj = String::new();
-    for i in 0..8 {
-        obj += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1);
-    }
-    // Bottom, four sides, no top.
-    for f in [[1, 3, 2], [2, 3, 4], [1, 2, 5], [2, 6, 5], [3, 7, 4], [4, 7, 8], [1, 5, 3], [3, 5, 7], [2, 4, 6], [4, 8, 6]] {
-        obj += &format!("f {} {} {}\n", f[0], f[1], f[2]);
-    }
-    std::fs::write(dir.join("open_box.obj"), obj).unwrap();
+    write_open_box(&dir.join("open_box.obj"));
     let recipe = "name = \"open\"\n[[sources]]\nfiles = [\"open_box.obj\"]\n[scales]\ncount = 1\n\
                   [decompose.coacd]\nthreshold = 0.1\npreprocess_resolution = 30\nmcts_iterations = 60\nmcts_nodes = 10\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
@@ -987,14 +991,7 @@ fn every_stage_stops_at_its_time_limit_and_a_timeout_is_not_cached() {
     // An open box (rebuilt through the winding field), a rope and a garment, each under a time
     // limit no work fits in: each fails naming the key that sets its limit, and the run says so.
     let dir = scratch("time-limits");
-    let mut obj = String::new();
-    for i in 0..8 {
-        obj += &format!("v {} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1);
-    }
-    for f in [[1, 3, 2], [2, 3, 4], [1, 2, 5], [2, 6, 5], [3, 7, 4], [4, 7, 8], [1, 5, 3], [3, 5, 7], [2, 4, 6], [4, 8, 6]] {
-        obj += &format!("f {} {} {}\n", f[0], f[1], f[2]);
-    }
-    std::fs::write(dir.join("open_box.obj"), obj).unwrap();
+    write_open_box(&dir.join("open_box.obj"));
     let body = "name = \"limits\"\n[[sources]]\nfiles = [\"open_box.obj\"]\n[scales]\ncount = 1\n[decompose]\nenabled = false\n";
     let parts = |limit: &str| {
         format!(

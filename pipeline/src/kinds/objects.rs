@@ -294,8 +294,7 @@ fn json<T: Serialize>(v: &T) -> String {
 }
 
 /// Load the object's source (a mesh file through trimesh, a procedural shape, a URDF object)
-/// and run the prepare stage on it.
-/// The stage gives up after `objects.timeout_s`.
+/// and run the prepare stage on it, within `objects.timeout_s`.
 pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
     let (objects, remesh) = (&recipe.objects, &recipe.remesh);
     let deadline = stage_deadline(recipe);
@@ -322,7 +321,7 @@ pub fn prepare(spec: &ObjectSpec, recipe: &Recipe) -> anyhow::Result<Prepared> {
 }
 
 /// The time limit of each object stage, from the stage's start.
-fn stage_deadline(recipe: &Recipe) -> Deadline {
+pub(crate) fn stage_deadline(recipe: &Recipe) -> Deadline {
     Deadline::after_seconds(recipe.objects.timeout_s)
 }
 

@@ -9,7 +9,7 @@ use contactforge_shards::{HandRecord, RigidExampleRecord};
 use contactforge_stages::object::{label_scene, Cloud, ObjectSeeds, Prepared};
 use contactforge_stages::rigid::scene::knn_graph;
 use contactforge_stages::rigid::{dense, generate_within, grid_cell, CloudView, Grasp, HandContext, LabelParams, Stats};
-use contactforge_stages::{seed, Deadline};
+use contactforge_stages::seed;
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -55,7 +55,7 @@ pub fn label_object(
     cache: &Cache,
 ) -> anyhow::Result<(Vec<HandLabelKey>, bool)> {
     // One time limit for the stage, over every hand and size.
-    let deadline = Deadline::after_seconds(recipe.objects.timeout_s);
+    let deadline = crate::kinds::objects::stage_deadline(recipe);
     let mut out = Vec::new();
     let mut all_cached = true;
     let mut loaded: Option<Cloud> = None;
