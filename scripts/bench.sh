@@ -19,8 +19,9 @@ if [ "$what" = labels ] || [ "$what" = all ]; then
     --hand manifests/hands/kinova_3f.toml --hand manifests/hands/forge_hand.toml
 fi
 if [ "$what" = refine ] || [ "$what" = all ]; then
-  ./target/release/contactforge bench-refine "$assets/meshes" --objects 10 --examples 12 \
-    --hand manifests/hands/leap_hand.toml --hand manifests/hands/panda_gripper.toml
+  ./target/release/contactforge bench-refine "$assets/meshes" --objects 24 --articulated 6 --examples 8 \
+    --hand manifests/hands/leap_hand.toml --hand manifests/hands/panda_gripper.toml \
+    --hand manifests/hands/kinova_3f.toml --hand manifests/hands/forge_hand.toml
 fi
 if [ "$what" = mpm ] || [ "$what" = all ]; then
   ./target/release/contactforge bench-mpm

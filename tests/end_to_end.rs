@@ -278,6 +278,55 @@ fn shared_meshes_remesh_faithfully_and_four_hands_label_them_at_four_sizes_passi
     assert!(v.status.success() && text(&v).contains("validated"), "{}", text(&v));
 }
 
+/// A hand no config in `manifests/hands` describes (the shared Robotiq 3-finger URDF, with a
+/// config written here: 10 variables, the two side fingers' spread coupled) labels two scanned
+/// meshes (the Stanford bunny and a photogrammetry bottle) at four sizes, and `validate`
+/// recovers at least 90 % of those labels from their heatmap alone.
+#[test]
+fn a_hand_configured_in_the_test_recovers_its_labels_from_their_heatmaps_on_scanned_meshes() {
+    let assets = repo().join("../shared/assets");
+    if !assets.join("hands/robotiq_3finger").exists() {
+        eprintln!("skipped: ../shared/assets is not present");
+        return;
+    }
+    let dir = scratch("new-hand");
+    let urdf = assets.join("hands/robotiq_3finger/urdf/robotiq_3finger_description.urdf").canonicalize().unwrap();
+    let mut config = format!(
+        "name = \"robotiq_3f\"\nurdf = \"{}\"\npalm_link = \"gripper_palm\"\napproach = [0.0, 0.0, 1.0]\nbackoff = [0.08, 0.16]\n\
+         fingertips = [\n  {{ link = \"fingerA_tip\", radius = 0.01 }},\n  {{ link = \"fingerB_tip\", radius = 0.01 }},\n  {{ link = \"fingerC_tip\", radius = 0.01 }},\n]\n\
+         couplings = [ {{ joint = \"gripper_fingerC_knuckle\", follows = \"gripper_fingerB_knuckle\" }} ]\n[rest]\ngripper_fingerB_knuckle = 0.0\n",
+        urdf.display()
+    );
+    for finger in ["A", "B", "C"] {
+        for (joint, value) in [(2, 0.5), (3, 0.0), (4, 0.0)] {
+            config.push_str(&format!("gripper_finger{finger}_joint_{joint} = {value}\n"));
+        }
+    }
+    std::fs::write(dir.join("robotiq_3f.toml"), config).unwrap();
+    let m = assets.join("meshes").canonicalize().unwrap();
+    let recipe = format!(
+        "name = \"new-hand\"\nseed = 3\nshard_size = 64\n[[sources]]\nglob = \"{0}/pybullet_bunny.obj\"\n[[sources]]\nglob = \"{0}/trimesh_fuze.obj\"\n\
+         [scales]\ncount = 4\n[decompose]\nenabled = false\n[rigid]\nhands = [\"{1}\"]\n[rigid.params]\nexamples = 6\n",
+        m.display(),
+        dir.join("robotiq_3f.toml").display()
+    );
+    std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
+    let out = dir.join("run");
+    let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let report_path = dir.join("validation.json");
+    let man = manifest(&out);
+    let mut args = vec!["validate".to_string(), "--report".into(), report_path.to_string_lossy().into_owned()];
+    args.extend(man["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()));
+    let v = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(v.status.success(), "{}", text(&v));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&report_path).unwrap()).unwrap();
+    let examples = report["per_hand"]["robotiq_3f"]["examples"].as_u64().unwrap();
+    let recovered = report["per_hand"]["robotiq_3f"]["recovered"].as_u64().unwrap();
+    assert!(examples >= 24, "only {examples} labels on two meshes at four sizes:\n{}", text(&v));
+    assert!(recovered * 10 >= examples * 9, "recovered {recovered} of {examples} from their heatmaps (want >= 90 %):\n{}", text(&v));
+}
+
 #[test]
 fn broken_hand_files_are_named() {
     let dir = scratch("broken-hand");
@@ -948,11 +997,25 @@ fn bench_refine_skips_an_object_the_stages_refuse_and_measures_the_rest() {
     write_box("a_plate.obj", [1.0, 1.0, 0.0005]);
     write_box("b_box.obj", [1.0, 0.8, 0.6]);
     let hand = repo().join("manifests/hands/forge_hand.toml");
-    let o = run(&["bench-refine", dir.to_str().unwrap(), "--hand", hand.to_str().unwrap(), "--objects", "2", "--examples", "2"]);
+    let o = run(&[
+        "bench-refine",
+        dir.to_str().unwrap(),
+        "--hand",
+        hand.to_str().unwrap(),
+        "--objects",
+        "2",
+        "--examples",
+        "2",
+        "--articulated",
+        "1",
+    ]);
     let t = text(&o);
     assert!(o.status.success(), "{t}");
     assert!(t.contains("skipped") && t.contains("a_plate.obj") && t.contains("1 measured, 1 skipped"), "{t}");
     assert!(t.contains("forge_hand: success task-oriented"), "the box must still be measured:\n{t}");
+    // The articulated object (a lidded box) is measured in joint space, Table II and recovery.
+    assert!(t.contains("forge_hand: articulated, success task-oriented"), "no articulated Table II line:\n{t}");
+    assert!(t.contains("forge_hand: articulated, recovered from the heatmap alone"), "no articulated recovery line:\n{t}");
 }
 
 /// A unit cube with its top missing (bottom and four sides), as an OBJ file.

@@ -159,9 +159,10 @@ enum Command {
         #[arg(long, default_value_t = 200)]
         steps: usize,
     },
-    /// Re-derive every stored rigid label: NMS contacts from its heatmap, palm initialization,
-    /// the friction-cone force step for its wrench, and a physics check in rapier; print success
-    /// per hand with failure reasons and timings, and write a JSON report.
+    /// Re-derive every stored rigid label: is it achievable (the friction-cone force step for its
+    /// wrench at its contacts, then a physics check in rapier), and can it be recovered from its
+    /// heatmap alone (NMS contacts, the hand seated on them, refinement, the same physics)?
+    /// Prints success per hand with failure reasons and timings; writes a JSON report.
     Validate {
         /// Shard files (e.g. runs/demo/shards/*.mcap).
         #[arg(required = true)]
@@ -173,6 +174,11 @@ enum Command {
         /// Write the full report (every example) here as JSON.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// Write each label not recovered from its heatmap into this folder as the input of
+        /// `contactforge refine` (<shard>-<record>-<hand>.json: cloud, normals, heatmap, wrench
+        /// or joint, friction, mesh), to re-run one by one with that hand's config.
+        #[arg(long)]
+        failures: Option<PathBuf>,
     },
     /// Refine one input given as a JSON file ({points, normals, heatmap, wrench? or joint?,
     /// friction?, mesh?}): NMS contacts, palm initialization, friction-cone forces for the
@@ -186,7 +192,9 @@ enum Command {
         hand: PathBuf,
     },
     /// Refinement on the paper's Table II protocol with our own ground-truth grasps: success
-    /// rates (task-oriented and force closure) and milliseconds per refinement, per hand.
+    /// rates (task-oriented and force closure) and milliseconds per refinement, per hand; then
+    /// recovery from each label's heatmap alone, clean and degraded (blurred, binarised,
+    /// shifted 5 / 10 mm, a spurious blob); the same for articulated labels in joint space.
     BenchRefine {
         meshes: PathBuf,
         #[arg(long = "hand", required = true)]
@@ -195,6 +203,10 @@ enum Command {
         objects: usize,
         #[arg(long, default_value_t = 4)]
         examples: usize,
+        /// Built-in articulated objects (lidded box, drawer, door, in turn) measured in joint
+        /// space after the meshes; 0: none.
+        #[arg(long, default_value_t = 3)]
+        articulated: usize,
         /// Print every failed refinement: mode, contacts, residual, fingertip distance,
         /// iterations, penetration, and how far each contact ended from its goal.
         #[arg(long)]
@@ -250,10 +262,12 @@ fn main() -> ExitCode {
         }
         Command::BenchCloth { garments, steps } => bench_cloth::bench_cloth(&bench_cloth::BenchCloth { garments, steps }),
         Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
-        Command::Validate { shards, hands_dirs, report } => validate::validate(&shards, &hands_dirs, report.as_deref()),
+        Command::Validate { shards, hands_dirs, report, failures } => {
+            validate::validate(&shards, &hands_dirs, report.as_deref(), failures.as_deref())
+        }
         Command::Refine { input, hand } => refine_cmd::refine(&input, &hand),
-        Command::BenchRefine { meshes, hands, objects, examples, list_failures } => {
-            bench_refine::bench_refine(&meshes, &hands, objects, examples, list_failures)
+        Command::BenchRefine { meshes, hands, objects, articulated, examples, list_failures } => {
+            bench_refine::bench_refine(&meshes, &hands, objects, articulated, examples, list_failures)
         }
         Command::Hand { config } => hands::describe(&config),
         Command::Decompose { library, params } => worker::serve(&library, &params),

@@ -14,7 +14,7 @@
 //! | the label scene at one size | [`object::label_scene`] | [`Scene`] |
 //! | a hand from its config and URDF | [`HandModel::build`] | [`HandModel`] |
 //! | rigid and articulated labels | [`rigid::generate`], then [`rigid::dense`] | [`Grasp`] |
-//! | refinement from a heatmap | [`refine::nms::nms`], [`refine::init::initialize`], [`refine::optimize::refine_with_restart`], [`refine::physics::check`] | [`Refined`] |
+//! | recovery from a heatmap | [`refine::recover::recover`] (NMS, [`refine::seat::seat_each`], [`refine::optimize::refine`]), judged by [`refine::physics::check`] | [`Refined`] |
 //! | 3D deformables (MLS-MPM) | [`mpm::labels::body`], then [`mpm::labels::generate`] | [`MpmLabels`] |
 //! | cloth | [`cloth::garment::prepare`], [`cloth::labels::Garment::new`], then [`cloth::labels::generate`] | [`ClothLabels`] |
 //!

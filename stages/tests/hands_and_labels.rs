@@ -726,3 +726,67 @@ fn leap_hand_with_meshes() -> Option<HandModel> {
     let geometry = geometry::from_urdf(&robot, &mut |f: &str| Ok(obj(&dir.join(f)))).unwrap();
     Some(HandModel::build(&spec, robot, &geometry, 1).unwrap())
 }
+
+/// Where a free rigid body goes under a constant force and torque (world frame, about its centre
+/// of mass) from rest: Euler's equations with the inertia turning with the body, integrated here
+/// with classical RK4 on (R, L) in many small steps (no rapier, no motion model of ours).
+fn integrate(
+    mass: f64,
+    inertia: &nalgebra::Matrix3<f64>,
+    force: &Vector3<f64>,
+    torque: &Vector3<f64>,
+    dt: f64,
+) -> (Vector3<f64>, nalgebra::Matrix3<f64>) {
+    use nalgebra::Matrix3;
+    let inverse = inertia.try_inverse().unwrap();
+    // State: rotation R and angular momentum L = torque * t (constant torque, from rest).
+    let rate = |r: &Matrix3<f64>, l: &Vector3<f64>| {
+        let omega = r * inverse * r.transpose() * l;
+        omega.cross_matrix() * r
+    };
+    let steps = 2000;
+    let h = dt / steps as f64;
+    let mut r = Matrix3::identity();
+    for k in 0..steps {
+        let t = k as f64 * h;
+        let l = |s: f64| torque * s;
+        let k1 = rate(&r, &l(t));
+        let k2 = rate(&(r + k1 * (h / 2.0)), &l(t + h / 2.0));
+        let k3 = rate(&(r + k2 * (h / 2.0)), &l(t + h / 2.0));
+        let k4 = rate(&(r + k3 * h), &l(t + h));
+        r += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    }
+    (force / mass * dt * dt / 2.0, r)
+}
+
+#[test]
+fn label_motions_are_what_a_free_body_does_under_their_wrench_even_for_a_lopsided_body() {
+    // A long, thin, light bar: pushes off its long axis turn it fast, and its inertia, which
+    // turns with it, takes the real motion away from a fixed-inertia model within the horizon.
+    let hand = forge_hand();
+    let params = LabelParams { examples: 24, ..Default::default() };
+    // Turned off the axes, so its inertia has products as a scanned object's does.
+    let turn = nalgebra::Rotation3::from_euler_angles(0.5, 0.3, 0.8);
+    let mut mesh = box_mesh([0.16, 0.02, 0.012]);
+    mesh.vertices = mesh.vertices.iter().map(|v| (turn * Point3::from(*v)).coords.into()).collect();
+    let cloud = surface::sample(&mesh, &CloudParams::default(), 5);
+    let reg = regions::regions(&cloud.points, &cloud.normals, 32, 6);
+    let mp = mass::mass_properties(&mesh);
+    let density = 300.0;
+    let inertia = mp.inertia_unit_density.map(|r| r.map(|x| x * density));
+    let scene = Scene::new(&mesh, &cloud.points, &cloud.normals, &reg, mp.volume * density, inertia, params.reach + 0.01).unwrap();
+    let (examples, stats) = generate(&scene, &HandContext::new(&hand, &params), &params, &mut seed::rng(3));
+    assert!(examples.len() >= 8, "only {} examples: {stats:?}", examples.len());
+    let inertia = nalgebra::Matrix3::from_fn(|r, c| inertia[r][c]);
+    let mut worst: f64 = 0.0;
+    for e in &examples {
+        let force = Vector3::from_row_slice(&e.wrench[..3]);
+        let torque = Vector3::from_row_slice(&e.wrench[3..]);
+        let (shift, turn) = integrate(scene.mass, &inertia, &force, &torque, e.dt);
+        let motion = forces::Motion { translation: Vector3::from(e.translation), rotation: Vector3::from(e.rotation) };
+        let mean = scene.points.iter().map(|p| (motion.apply(p) - (turn * p + shift)).norm()).sum::<f64>() / scene.points.len() as f64;
+        worst = worst.max(mean);
+        assert!(mean <= 1e-3, "label's target {:.2} mm (mean) from the free body's motion over {:.3} s", mean * 1e3, e.dt);
+    }
+    println!("{} labels, worst mean distance to the free body's motion {:.3} mm", examples.len(), worst * 1e3);
+}

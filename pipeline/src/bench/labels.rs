@@ -47,10 +47,17 @@ pub fn preprocess(meshes: &Path, count: usize) -> anyhow::Result<(Recipe, Vec<Pr
     let list: Vec<String> =
         files.iter().map(|f| format!("{:?}", f.canonicalize().unwrap_or_else(|_| f.clone()).to_string_lossy())).collect();
     let recipe = Recipe::parse(&format!("name = \"bench\"\n[[sources]]\nfiles = [{}]\n", list.join(", ")))?;
+    let objects = preprocess_recipe(&recipe)?;
+    anyhow::ensure!(!objects.is_empty(), "every mesh in {} was refused by the object stages", meshes.display());
+    Ok((recipe, objects))
+}
+
+/// Every object of a recipe's sources through the object stages, as [`preprocess`] does.
+pub fn preprocess_recipe(recipe: &Recipe) -> anyhow::Result<Vec<Preprocessed>> {
     let mut objects = Vec::new();
     let mut skipped = Vec::new();
-    for spec in sources::expand(&recipe)? {
-        match prepare(&spec, &recipe) {
+    for spec in sources::expand(recipe)? {
+        match prepare(&spec, recipe) {
             Ok(prepared) => {
                 let seeds = ObjectSeeds::new(recipe.seed, &spec.id);
                 let cloud = object::cloud(&prepared, &recipe.cloud, &seeds, &seeds.sizes(&recipe.scales));
@@ -63,8 +70,7 @@ pub fn preprocess(meshes: &Path, count: usize) -> anyhow::Result<(Recipe, Vec<Pr
         }
     }
     println!("objects: {} measured, {} skipped (refused by the object stages)", objects.len(), skipped.len());
-    anyhow::ensure!(!objects.is_empty(), "every mesh in {} was refused by the object stages", meshes.display());
-    Ok((recipe, objects))
+    Ok(objects)
 }
 
 pub fn bench_labels(b: &BenchLabels) -> anyhow::Result<()> {

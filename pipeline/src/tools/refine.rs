@@ -1,13 +1,15 @@
 //! `contactforge refine <input.json> --hand <config>`: one input from outside (a trained
 //! network's output, say): an object cloud with inward normals, a contact heatmap, a target
 //! wrench (none for force closure, or a generalized force about an articulated object's
-//! joint) and a friction coefficient, and optionally the object's mesh. Prints NMS contacts, the initialized palm pose with its fingertip assignment, and
-//! friction-cone forces for the wrench at the contacts; with a mesh, also the iterative
-//! wrench-based refinement from there (palm pose, joints, forces, residual), which needs the
-//! surface's exact distance.
+//! joint) and a friction coefficient, and optionally the object's mesh. Prints NMS contacts, the
+//! rest-pose palm fit with its fingertip assignment, and friction-cone forces for the wrench at
+//! the contacts; with a mesh, also what `validate`'s recovery does (the hand seated on the
+//! contacts, then the iterative wrench-based refinement: palm pose, joints, forces, residual),
+//! which needs the surface's exact distance. `validate --failures DIR` writes the labels it could
+//! not recover in this input format.
 
 use crate::input::hands;
-use contactforge_stages::refine::{init, nms, optimize, wrench};
+use contactforge_stages::refine::{init, nms, recover, wrench};
 use contactforge_stages::rigid::scene::Scene;
 use nalgebra::{Point3, Vector3, Vector6};
 use serde::Deserialize;
@@ -69,7 +71,9 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
     let (lo, hi) =
         points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
     let extent = (hi - lo).max();
-    let contacts = nms::nms(&points, &inp.heatmap, hand.model.tips.len(), extent / 10.0, 0.5);
+    let graph = contactforge_stages::rigid::scene::knn_graph(&points, contactforge_stages::rigid::scene::GRAPH_NEIGHBOURS);
+    let nms_params = contactforge_stages::refine::recover::NmsParams::default();
+    let contacts = nms::nms(&points, &graph, &inp.heatmap, hand.model.tips.len(), extent * nms_params.radius, nms_params.threshold);
     anyhow::ensure!(!contacts.is_empty(), "the heatmap has no point above 0.5: nothing to grasp");
     let start = init::initialize(&hand.model, &points, &normals, &inp.heatmap, &contacts, extent / 25.0)
         .ok_or_else(|| anyhow::anyhow!("palm initialization failed"))?;
@@ -100,19 +104,19 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
                 cell,
             )
             .map_err(|e| anyhow::anyhow!("{}: mesh: {e}", input.display()))?;
-            let r = optimize::refine_with_restart(
-                &scene,
-                &hand.model,
-                start.palm_pose,
-                hand.model.rest.clone(),
-                &start.assignment,
-                &cp,
-                inp.friction,
-                &aim,
-                &optimize::RefineParams::default(),
-            );
+            // What validate's recovery runs, without a target to push towards: the first seat
+            // (or, failing every seat, the rest-pose fit) whose refinement ends in a grasp.
+            let label = contactforge_stages::rigid::LabelParams::default();
+            let ctx = contactforge_stages::rigid::HandContext::new(&hand.model, &label);
+            let params = recover::RecoverParams::default();
+            let mut rng = contactforge_stages::seed::rng(contactforge_stages::seed::derive(hand.model.seed, &["refine"]));
+            let found = recover::recover(&scene, &ctx, &label, &inp.heatmap, inp.friction, &aim, &params, |_| true, &mut rng);
+            let Some(r) = found.refined else { anyhow::bail!("no contact in the heatmap") };
             let (rt, rq) = (r.palm_pose.translation.vector, r.palm_pose.rotation.coords);
             serde_json::json!({
+                "seats_tried": found.seats,
+                "fingertips": found.tips,
+                "grasp": r.has_grasp(&params.refine),
                 "converged": r.converged,
                 "iterations": r.iterations,
                 "palm_pose": [rt.x, rt.y, rt.z, rq[0], rq[1], rq[2], rq[3]],
@@ -137,7 +141,7 @@ pub fn refine(input: &Path, hand_config: &Path) -> anyhow::Result<()> {
         "wrench_residual": step.residual,
         "mode": match aim { wrench::Aim::Wrench(_) => "task", wrench::Aim::ForceClosure => "force_closure", wrench::Aim::Joint { .. } => "joint" },
         "refined": refined,
-        "note": if inp.mesh.is_some() { "palm_pose and forces above: initialization and the force step at the NMS contacts; refined: the iterative refinement from there, fingers starting at rest" } else { "no mesh given: palm pose from fingertip fitting, forces from the exact-cone SOCP at the NMS contacts (add \"mesh\": {vertices, faces} to refine joints and pose)" },
+        "note": if inp.mesh.is_some() { "palm_pose and forces above: the rest-pose fit and the force step at the NMS contacts; refined: the hand seated on the contacts and refined from there (validate's recovery, without the physics check)" } else { "no mesh given: palm pose from fingertip fitting, forces from the exact-cone SOCP at the NMS contacts (add \"mesh\": {vertices, faces} to refine joints and pose)" },
     });
     println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())

@@ -104,6 +104,7 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<()> {
                     stats.add_rigid(&e);
                     if let (true, Some(obj)) = (to_validate.contains(&(s, i)), objects.get(&(e.object_id.clone(), e.scale_index))) {
                         stats.articulated += usize::from(e.joint.is_some());
+                        validator.prepare(obj, &e);
                         let r = validator.check(&name, i, obj, &e);
                         stats.validation.push((r.hand, r.validated, r.reason, r.recovered));
                     }

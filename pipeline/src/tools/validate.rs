@@ -4,18 +4,24 @@
 //! Two questions per label. *Is it achievable?* The friction-cone force step at its stored
 //! contacts reproduces its wrench, and those forces move the object (true mass and inertia, in
 //! rapier) onto its target cloud: that is `validated`. *Can it be recovered from its heatmap
-//! alone?* NMS contacts from the heatmap, palm initialization from them, the iterative
-//! wrench-based refinement from there (fingers at rest), and the physics check with the refined
-//! forces at the refined contacts: that is `recovered`.
+//! alone?* NMS contacts from the heatmap, seats for the hand on them (palm poses from its own
+//! reachable fingertip configurations, fingers placed by the generator's IK and judge), the
+//! iterative wrench-based refinement from each seat in turn (else from the rest-pose fit), and
+//! the physics check with the refined forces at the refined contacts: that is `recovered`
+//! (`contactforge_stages::refine::recover`). Examples are checked in parallel.
 
 use crate::input::hands::{self, HandSources, LoadedHand};
 use anyhow::Context;
 use contactforge_shards::{HandRecord, Kind, ObjectRecord, RigidExampleRecord, ShardReader};
 use contactforge_stages::articulated::{self, Joint, JointKind};
-use contactforge_stages::refine::optimize::{refine_with_restart, RefineParams, Refined};
-use contactforge_stages::refine::{init, nms, physics, wrench};
+use contactforge_stages::refine::optimize::Refined;
+use contactforge_stages::refine::recover::{self, RecoverParams};
+use contactforge_stages::refine::{physics, wrench};
 use contactforge_stages::rigid::scene::{Scene, SceneError};
+use contactforge_stages::rigid::{HandContext, LabelParams};
+use contactforge_stages::seed;
 use nalgebra::{Matrix3, Point3, Vector3, Vector6};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -55,10 +61,13 @@ pub struct ExampleResult {
     wrench_residual: f64,
     physics_mean_error_m: f64,
     nms_recall: f64,
+    /// Soft IoU of the rest-pose fit, when the recovery fell back to it.
     init_iou: Option<f64>,
+    /// Seats found for the hand on the NMS contacts, and refinements run.
+    seats: usize,
+    refinements: usize,
     ms_force: f64,
     ms_physics: f64,
-    ms_init: f64,
 }
 
 #[derive(Serialize)]
@@ -75,14 +84,17 @@ struct Report {
 }
 
 /// Validates the rigid examples of one shard after another, keeping what they share: hands
-/// (rebuilt once per content hash from the copies the shards carry) and, within a shard, each
-/// object record's label scene per hand.
+/// (rebuilt once per content hash from the copies the shards carry, with the label context
+/// recovery seats them with) and, within a shard, each object record's label scene per hand.
+/// [`Validator::prepare`] builds what an example needs; [`Validator::check`] then only reads,
+/// so a shard's examples are checked in parallel.
 pub struct Validator<'a> {
     /// Folders of hand configs to compare the shards' hands with (by name): a config whose
     /// content differs from the hand a shard was made with is refused.
     hands_dirs: &'a [PathBuf],
-    /// Hands by content hash.
-    hands: BTreeMap<String, LoadedHand>,
+    /// Hands by content hash, each with its label context. A hand lives as long as the
+    /// program (it is leaked once per distinct hand): the context borrows it.
+    hands: BTreeMap<String, (&'static LoadedHand, HandContext<'static>)>,
     /// The current shard's hands: name to content hash.
     shard_hands: BTreeMap<String, String>,
     scenes: BTreeMap<(String, u32, String), Result<Scene, SceneError>>,
@@ -129,48 +141,67 @@ impl<'a> Validator<'a> {
                     &hand.content_hash[..12],
                     &r.content_hash[..12]
                 );
-                self.hands.insert(r.content_hash.clone(), hand);
+                let hand: &'static LoadedHand = Box::leak(Box::new(hand));
+                self.hands.insert(r.content_hash.clone(), (hand, HandContext::new(&hand.model, &LabelParams::default())));
             }
             self.shard_hands.insert(name, r.content_hash);
         }
         Ok(())
     }
 
-    /// Example `index` of shard `shard`, whose object record is `obj`: in joint space on
-    /// articulated objects, else the label check and the recovery from its heatmap. An object
-    /// whose mesh makes no label scene fails its examples with that reason.
-    pub fn check(&mut self, shard: &str, index: usize, obj: &ObjectRecord, e: &RigidExampleRecord) -> ExampleResult {
-        let Some(hand) = self.shard_hands.get(&e.hand).and_then(|hash| self.hands.get(hash)) else {
+    /// Builds what [`Validator::check`] needs for example `e` on object record `obj`: its
+    /// label scene.
+    pub fn prepare(&mut self, obj: &ObjectRecord, e: &RigidExampleRecord) {
+        if let Some((hand, _)) = self.shard_hands.get(&e.hand).and_then(|hash| self.hands.get(hash)) {
+            self.scenes.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_insert_with(|| scene_of(obj, hand));
+        }
+    }
+
+    /// Example `index` of shard `shard`, whose object record is `obj` (prepared): in joint
+    /// space on articulated objects, else the label check and the recovery from its heatmap.
+    /// An object whose mesh makes no label scene fails its examples with that reason.
+    pub fn check(&self, shard: &str, index: usize, obj: &ObjectRecord, e: &RigidExampleRecord) -> ExampleResult {
+        let Some((hand, ctx)) = self.shard_hands.get(&e.hand).and_then(|hash| self.hands.get(hash)) else {
             return ExampleResult {
                 reason: Some(format!("hand `{}` is not attached to the shard", e.hand)),
                 ..ExampleResult::new(shard, index, e)
             };
         };
-        let hand = Some(hand);
-        let scene = match hand {
-            Some(h) => match self.scenes.entry((e.object_id.clone(), e.scale_index, e.hand.clone())).or_insert_with(|| scene_of(obj, h)) {
-                Ok(scene) => Some(&*scene),
-                Err(why) => return ExampleResult { reason: Some(format!("label scene: {why}")), ..ExampleResult::new(shard, index, e) },
-            },
-            None => None,
+        let scene = match self.scenes.get(&(e.object_id.clone(), e.scale_index, e.hand.clone())) {
+            Some(Ok(scene)) => scene,
+            Some(Err(why)) => return ExampleResult { reason: Some(format!("label scene: {why}")), ..ExampleResult::new(shard, index, e) },
+            None => panic!("Validator::check before Validator::prepare for this example"),
         };
+        let found = Found { hand, ctx, scene };
         if e.joint.is_some() {
-            validate_joint(shard, index, obj, e, hand, scene)
+            validate_joint(shard, index, obj, e, &found)
         } else {
-            validate_one(shard, index, obj, e, hand, scene)
+            validate_one(shard, index, obj, e, &found)
         }
     }
 }
 
-pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<&Path>) -> anyhow::Result<()> {
+/// What an example is checked with: its hand, the hand's label context and the scene.
+struct Found<'v> {
+    hand: &'v LoadedHand,
+    ctx: &'v HandContext<'static>,
+    scene: &'v Scene,
+}
+
+pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<&Path>, failures: Option<&Path>) -> anyhow::Result<()> {
+    if let Some(dir) = failures {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     let mut validator = Validator::new(hands_dirs);
     let mut results = Vec::new();
     let mut articulated = 0;
-    for shard in shards {
+    let mut done = 0;
+    for (s, shard) in shards.iter().enumerate() {
         let reader = ShardReader::open(shard)?;
         let mut objects: BTreeMap<(String, u32), ObjectRecord> = BTreeMap::new();
         validator.next_shard(&reader, shard)?;
         let name = shard.file_name().unwrap_or_default().to_string_lossy().into_owned();
+        let mut examples = Vec::new();
         for i in 0..reader.len() {
             // Only objects and rigid examples are decoded; the kind comes from the channel.
             match reader.kind(i) {
@@ -184,10 +215,33 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
                         anyhow::bail!("{name} record {i}: example before its object record (shards must be whole)");
                     };
                     articulated += usize::from(e.joint.is_some());
-                    results.push(validator.check(&name, i, obj, &e));
+                    validator.prepare(obj, &e);
+                    examples.push((i, e));
                 }
                 _ => {}
             }
+        }
+        // Every example is checked on its own (seeded by its object and scale): in parallel,
+        // collected in shard order, so the report does not depend on the thread count.
+        let validator = &validator;
+        results.extend(
+            examples
+                .par_iter()
+                .map(|(i, e)| validator.check(&name, *i, &objects[&(e.object_id.clone(), e.scale_index)], e))
+                .collect::<Vec<_>>(),
+        );
+        if let Some(dir) = failures {
+            let stem = shard.file_stem().unwrap_or_default().to_string_lossy().into_owned();
+            for ((i, e), r) in examples.iter().zip(&results[results.len() - examples.len()..]) {
+                if r.recovered == Some(false) {
+                    let input = refine_input(&objects[&(e.object_id.clone(), e.scale_index)], e);
+                    crate::rundir::atomic::write_atomic(&dir.join(format!("{stem}-{i}-{}.json", e.hand)), &serde_json::to_vec(&input)?)?;
+                }
+            }
+        }
+        done += examples.len();
+        if shards.len() > 1 {
+            eprintln!("[{}/{}] {name}: {done} examples checked", s + 1, shards.len());
         }
     }
     let mut report = Report {
@@ -220,8 +274,7 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
     for (label, get) in [
         ("force_step", (|r: &ExampleResult| r.ms_force) as fn(&ExampleResult) -> f64),
         ("physics", |r| r.ms_physics),
-        ("init", |r| r.ms_init),
-        ("refine", |r| r.ms_refine),
+        ("recover", |r| r.ms_refine),
     ] {
         report.median_ms.insert(label.into(), crate::measure::median(results.iter().map(get).collect()));
     }
@@ -239,7 +292,10 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
         }
     }
     let attempted = results.iter().filter(|r| r.recovered.is_some()).count();
-    println!("recovered {} of {attempted} from their heatmap alone (NMS, palm initialization, refinement from the rest pose, physics) ({:.1} %){}", report.recovered, crate::measure::percent(report.recovered, attempted),
+    println!(
+        "recovered {} of {attempted} from their heatmap alone (NMS contacts, the hand seated on them, refinement, physics) ({:.1} %){}",
+        report.recovered,
+        crate::measure::percent(report.recovered, attempted),
         if articulated > 0 {
             let of_joint = results.iter().filter(|r| r.articulated && r.recovered.is_some()).count();
             let ok_joint = results.iter().filter(|r| r.articulated && r.recovered == Some(true)).count();
@@ -247,7 +303,8 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
                 report.recovered - ok_joint, attempted - of_joint)
         } else {
             String::new()
-        });
+        }
+    );
     for (h, t) in &report.per_hand {
         let tried = t.recovered + t.recovery_failures.values().sum::<usize>();
         println!("  {h}: {} of {tried} ({:.1} %)", t.recovered, crate::measure::percent(t.recovered, tried));
@@ -257,16 +314,17 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
     }
     let recalls: Vec<f64> = results.iter().map(|r| r.nms_recall).filter(|r| r.is_finite()).collect();
     let recall = recalls.iter().sum::<f64>() / recalls.len().max(1) as f64;
-    let ious: Vec<f64> = results.iter().filter_map(|r| r.init_iou).collect();
+    let tried: Vec<&ExampleResult> = results.iter().filter(|r| r.recovered.is_some()).collect();
+    let seated = tried.iter().filter(|r| r.seats > 0).count();
+    let fallback = tried.iter().filter(|r| r.init_iou.is_some()).count();
     println!(
-        "  heatmap NMS recovers {:.1} % of the stored contacts; palm initialization median IoU {:.3} ({} examples)",
+        "  heatmap NMS recovers {:.1} % of the stored contacts; the hand was seated on them in {seated} of {} examples, {fallback} fell back to the rest-pose fit",
         100.0 * recall,
-        crate::measure::median(ious.clone()),
-        ious.len()
+        tried.len()
     );
     println!(
-        "  median ms per example: force step {:.3}, physics {:.3}, initialization {:.3}, refinement {:.1}",
-        report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["init"], report.median_ms["refine"]
+        "  median ms per example: force step {:.3}, physics {:.3}, recovery from the heatmap {:.1}",
+        report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["recover"]
     );
     report.results = results;
     if let Some(path) = report_path {
@@ -274,6 +332,31 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
         println!("report: {}", path.display());
     }
     Ok(())
+}
+
+/// Example `e` on object record `obj` as the input of `contactforge refine`.
+fn refine_input(obj: &ObjectRecord, e: &RigidExampleRecord) -> serde_json::Value {
+    let mut input = serde_json::json!({
+        "points": obj.points,
+        "normals": obj.normals,
+        "heatmap": e.heatmap,
+        "friction": e.friction,
+        "mesh": { "vertices": obj.mesh_vertices, "faces": obj.mesh_faces },
+    });
+    match (&obj.articulation, &e.joint) {
+        (Some(a), Some((_, effort, _))) => {
+            let revolute = a.joint_kind == JointKind::Revolute.as_str();
+            let joint = Joint {
+                kind: if revolute { JointKind::Revolute } else { JointKind::Prismatic },
+                axis: a.joint_axis,
+                origin: a.joint_origin,
+                range: [0.0; 2],
+            };
+            input["joint"] = serde_json::json!({ "projection": articulated::projection(&joint), "effort": effort });
+        }
+        _ => input["wrench"] = serde_json::json!(e.wrench),
+    }
+    input
 }
 
 /// The label scene of an object record for a hand: its mesh, cloud, mass and inertia.
@@ -298,82 +381,75 @@ struct Recovery {
     ms_refine: f64,
     nms_recall: f64,
     init_iou: Option<f64>,
-    ms_init: f64,
+    seats: usize,
+    refinements: usize,
 }
 
-/// Steps 1-4 from the heatmap alone: NMS contacts, palm initialization from them, refinement
-/// from there with the fingers at rest towards `aim`, then `physics` with the refined contacts
-/// and forces.
+/// Steps 1-4 from the heatmap alone ([`contactforge_stages::refine::recover`]): NMS contacts,
+/// seats for the hand on them, refinement from each towards `aim` until `physics` with the
+/// refined contacts and forces succeeds, else the rest-pose fit's refinement.
 fn recover(
     obj: &ObjectRecord,
     e: &RigidExampleRecord,
-    hand: Option<&LoadedHand>,
-    scene: Option<&Scene>,
+    found: &Found,
     aim: &wrench::Aim,
     physics: impl Fn(&Refined) -> physics::PhysicsCheck,
 ) -> Recovery {
     let points = cloud_of(obj);
-    let normals: Vec<Vector3<f64>> = obj.normals.iter().map(|n| Vector3::new(n[0] as f64, n[1] as f64, n[2] as f64)).collect();
-    let (lo, hi) =
-        points.iter().fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(a, b), p| (a.inf(&p.coords), b.sup(&p.coords)));
-    let extent = (hi - lo).max();
-    let fingers = hand.map_or(e.contact_ids.len().max(1), |h| h.model.tips.len());
-
-    // 1. NMS on the stored heatmap; how many stored contacts it finds again.
-    let radius = extent / 10.0;
-    let picked = nms::nms(&points, &e.heatmap, fingers, radius, 0.5);
-    let found = e.contact_ids.iter().filter(|&&c| picked.iter().any(|&p| (points[p] - points[c as usize]).norm() <= radius)).count();
-    let nms_recall = found as f64 / e.contact_ids.len().max(1) as f64;
-
-    // 2. Palm initialization from those contacts (needs the hand's kinematics).
-    let t = Instant::now();
-    let start = hand.and_then(|h| init::initialize(&h.model, &points, &normals, &e.heatmap, &picked, extent / 25.0));
-    let init_iou = start.as_ref().map(|i| i.iou);
-    let ms_init = t.elapsed().as_secs_f64() * 1e3;
-    let mut out = Recovery { recovered: None, reason: None, iterations: 0, ms_refine: 0.0, nms_recall, init_iou, ms_init };
-    let (Some(hand), Some(scene)) = (hand, scene) else { return out };
-    let Some(start) = start else {
-        out.recovered = Some(false);
-        out.reason = Some("palm initialization found no pose".into());
-        return out;
+    let extent = recover::extent(&points);
+    let (hand, scene) = (found.hand, found.scene);
+    let params = RecoverParams::default();
+    let mut out = Recovery {
+        recovered: None,
+        reason: None,
+        iterations: 0,
+        ms_refine: 0.0,
+        nms_recall: 0.0,
+        init_iou: None,
+        seats: 0,
+        refinements: 0,
     };
 
-    // 3. Refinement; 4. physics with what it found.
-    let goals: Vec<Point3<f64>> = picked.iter().map(|&p| points[p]).collect();
     let t = Instant::now();
-    let r = refine_with_restart(
-        scene,
-        &hand.model,
-        start.palm_pose,
-        hand.model.rest.clone(),
-        &start.assignment,
-        &goals,
-        e.friction,
-        aim,
-        &RefineParams::default(),
-    );
+    let label = LabelParams::default();
+    // The same draws for every label of a hand, whatever the order labels are checked in.
+    let mut rng = seed::rng(seed::derive(hand.model.seed, &["recover", &e.object_id, &e.scale_index.to_string()]));
+    let got = recover::recover(scene, found.ctx, &label, &e.heatmap, e.friction, aim, &params, |r| physics(r).success, &mut rng);
     out.ms_refine = t.elapsed().as_secs_f64() * 1e3;
+    // How many stored contacts the recovery's NMS found again: a pick within half the
+    // heatmap's width (extent / 25) of it.
+    let near = extent / 50.0;
+    let again = e.contact_ids.iter().filter(|&&c| got.contacts.iter().any(|&p| (points[p] - points[c as usize]).norm() <= near)).count();
+    out.nms_recall = again as f64 / e.contact_ids.len().max(1) as f64;
+    out.init_iou = got.fallback_iou;
+    out.seats = got.seats;
+    out.refinements = got.refinements;
+    let Some(r) = got.refined else {
+        out.recovered = Some(false);
+        out.reason = Some("NMS found no contact in the heatmap".into());
+        return out;
+    };
     out.iterations = r.iterations;
     // A refinement that stops short of a 1e-6 residual with its fingertips on the surface still
     // recovers the label when its forces produce the target motion: physics decides (a grasp of
     // one or two contacts seldom matches all six wrench components exactly once its contacts
     // moved from the stored ones).
-    let failure = if r.retreated {
+    let failure = if got.accepted {
+        None
+    } else if r.retreated {
         Some("refinement: every grasp it reached penetrates the object".to_string())
-    } else if r.contact_error >= RefineParams::default().contact_distance {
+    } else if r.contact_error >= params.refine.contact_distance {
         Some("refinement: fingertips did not reach the surface".into())
-    } else if r.penetration > RefineParams::default().penetration_tolerance {
+    } else if r.penetration > params.refine.penetration_tolerance {
         Some("refinement: the hand penetrates the object".into())
     } else if hand.model.self_collides(&hand.model.poses(&r.q)) {
         Some("refinement: fingers collide".into())
-    } else if !physics(&r).success {
+    } else {
         Some(format!(
             "physics with the refined forces: mean point distance above {} mm{}",
             PHYSICS_TOLERANCE * 1e3,
             if r.converged { "" } else { " after an unconverged refinement" }
         ))
-    } else {
-        None
     };
     out.recovered = Some(failure.is_none());
     out.reason = failure;
@@ -402,7 +478,8 @@ impl ExampleResult {
             ms_refine: r.ms_refine,
             nms_recall: r.nms_recall,
             init_iou: r.init_iou,
-            ms_init: r.ms_init,
+            seats: r.seats,
+            refinements: r.refinements,
             ..self
         }
     }
@@ -424,9 +501,10 @@ impl ExampleResult {
             physics_mean_error_m: f64::NAN,
             nms_recall: f64::NAN,
             init_iou: None,
+            seats: 0,
+            refinements: 0,
             ms_force: 0.0,
             ms_physics: 0.0,
-            ms_init: 0.0,
         }
     }
 }
@@ -458,14 +536,7 @@ fn stored_force_step(e: &RigidExampleRecord, result: &mut ExampleResult) -> Opti
 /// on the joint, moves the cloud onto the target within 1 mm under those forces. Recovery
 /// refines towards that generalized force (the refinement's joint-space mode) and runs the
 /// same joint physics with the refined forces.
-fn validate_joint(
-    shard: &str,
-    index: usize,
-    obj: &ObjectRecord,
-    e: &RigidExampleRecord,
-    hand: Option<&LoadedHand>,
-    scene: Option<&Scene>,
-) -> ExampleResult {
+fn validate_joint(shard: &str, index: usize, obj: &ObjectRecord, e: &RigidExampleRecord, found: &Found) -> ExampleResult {
     let mut result = ExampleResult::new(shard, index, e);
     let (Some(a), Some((_, effort, _))) = (&obj.articulation, &e.joint) else {
         result.reason = Some("articulated example on an object record without a joint".into());
@@ -495,8 +566,8 @@ fn validate_joint(
         physics::check_joint(&points, &part, &target, &body, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE)
     };
     let aim = wrench::Aim::Joint { projection, effort: *effort };
-    result = result.with_recovery(recover(obj, e, hand, scene, &aim, |r| joint_physics(&r.contact_points, &r.forces)));
-    if let Some(why) = hand_geometry_fault(e, hand, scene) {
+    result = result.with_recovery(recover(obj, e, found, &aim, |r| joint_physics(&r.contact_points, &r.forces)));
+    if let Some(why) = hand_geometry_fault(e, found) {
         result.reason = Some(why);
         return result;
     }
@@ -517,23 +588,16 @@ fn validate_joint(
 /// A rigid label: the force step at its stored contacts reproduces its wrench and those forces
 /// move the object onto the target (validated); and the recovery from its heatmap towards the
 /// stored wrench, judged by the same physics.
-fn validate_one(
-    shard: &str,
-    index: usize,
-    obj: &ObjectRecord,
-    e: &RigidExampleRecord,
-    hand: Option<&LoadedHand>,
-    scene: Option<&Scene>,
-) -> ExampleResult {
+fn validate_one(shard: &str, index: usize, obj: &ObjectRecord, e: &RigidExampleRecord, found: &Found) -> ExampleResult {
     let (points, target) = cloud_and_target(obj, e);
     let inertia = Matrix3::from_row_slice(&obj.inertia);
     let rigid_physics = |contacts: &[Point3<f64>], forces: &[Vector3<f64>]| {
         physics::check(&points, &target, obj.mass_kg, &inertia, contacts, forces, e.dt, PHYSICS_STEPS, PHYSICS_TOLERANCE)
     };
     let aim = wrench::Aim::Wrench(Vector6::from_row_slice(&e.wrench));
-    let mut result = ExampleResult::new(shard, index, e)
-        .with_recovery(recover(obj, e, hand, scene, &aim, |r| rigid_physics(&r.contact_points, &r.forces)));
-    if let Some(why) = hand_geometry_fault(e, hand, scene) {
+    let mut result =
+        ExampleResult::new(shard, index, e).with_recovery(recover(obj, e, found, &aim, |r| rigid_physics(&r.contact_points, &r.forces)));
+    if let Some(why) = hand_geometry_fault(e, found) {
         result.reason = Some(why);
         return result;
     }
@@ -549,8 +613,8 @@ fn validate_one(
 
 /// The stored hand pose judged on the exact geometry: no link deeper than 1 mm in the object
 /// (both ways), no link pair outside the allowed-collision matrix overlapping by more than 1 mm.
-fn hand_geometry_fault(e: &RigidExampleRecord, hand: Option<&LoadedHand>, scene: Option<&Scene>) -> Option<String> {
-    let (hand, scene) = (hand?, scene?);
+fn hand_geometry_fault(e: &RigidExampleRecord, found: &Found) -> Option<String> {
+    let (hand, scene) = (found.hand, found.scene);
     let m = &hand.model;
     if e.joint_pos.len() != m.kin.dof() {
         return Some(format!("{} joint values for a hand with {}", e.joint_pos.len(), m.kin.dof()));

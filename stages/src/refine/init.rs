@@ -50,27 +50,6 @@ pub(crate) fn soft_iou(a: &[f32], b: &[f32]) -> f64 {
     }
 }
 
-/// Every injective assignment of `k` contacts to `t` fingertips.
-fn assignments(k: usize, t: usize) -> Vec<Vec<usize>> {
-    let mut out = Vec::new();
-    let mut current = Vec::new();
-    fn go(k: usize, t: usize, current: &mut Vec<usize>, out: &mut Vec<Vec<usize>>) {
-        if current.len() == k {
-            out.push(current.clone());
-            return;
-        }
-        for tip in 0..t {
-            if !current.contains(&tip) {
-                current.push(tip);
-                go(k, t, current, out);
-                current.pop();
-            }
-        }
-    }
-    go(k, t, &mut current, &mut out);
-    out
-}
-
 /// The palm pose that puts the rest-pose fingertips `assignment[k]` on contact `k` (points with
 /// their inward normals), anchored behind the contacts: the palm origin sits as far from them
 /// as the fingertips are from it at rest, opposite to the mean inward normal, its approach axis
@@ -110,7 +89,7 @@ pub fn initialize(
     let mut best: Option<Init> = None;
     let contact_points: Vec<Point3<f64>> = contacts.iter().map(|&i| points[i]).collect();
     let contact_normals: Vec<Vector3<f64>> = contacts.iter().map(|&i| normals[i]).collect();
-    for assignment in assignments(contacts.len(), hand.tips.len()) {
+    for assignment in super::seat::assignments(contacts.len(), hand.tips.len()) {
         let pose = fit(hand, &contact_points, &contact_normals, &assignment);
         let fitted: Vec<Point3<f64>> = assignment.iter().map(|&t| pose * tips[t]).collect();
         let predicted: Vec<f32> = points

@@ -400,7 +400,7 @@ pub fn refine_with_restart(
 
 impl Refined {
     /// Fingertips on the surface, with forces, at a pose that keeps out of the object.
-    pub(crate) fn has_grasp(&self, params: &RefineParams) -> bool {
+    pub fn has_grasp(&self, params: &RefineParams) -> bool {
         !self.retreated
             && !self.forces.is_empty()
             && self.contact_error < params.contact_distance

@@ -7,7 +7,7 @@ mod closure;
 pub mod exact;
 pub mod forces;
 mod heatmap;
-mod palm;
+pub(crate) mod palm;
 pub mod scene;
 mod workspace;
 
@@ -177,6 +177,13 @@ pub struct Grasp {
     /// Deepest hand sample inside the object (m, 0 when none).
     pub penetration: f64,
 }
+
+/// Halvings of a label's horizon at most before it is dropped for failing its physics check.
+const HORIZON_HALVINGS: usize = 3;
+
+/// The label's own physics check asks for this share of the tolerance readers use, so that a
+/// reader's f32 copy of the cloud and target passes too.
+const PHYSICS_MARGIN: f64 = 0.5;
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 /// An articulated object's label in joint space.
@@ -354,6 +361,10 @@ pub struct Stats {
     /// Candidates rejected for self-collision.
     pub self_collision: u64,
     pub(crate) too_few_contacts: u64,
+    /// Labels whose forces missed their own target motion in rapier even with the horizon
+    /// halved (not made).
+    #[serde(default)]
+    pub physics_rejected: u64,
     /// Accepted examples per contact count: `contacts[k]` have `k` contacts. (A list, not a
     /// map: run logs flatten these stats, and serde cannot read integer map keys back there.)
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -377,6 +388,7 @@ impl Stats {
         self.idle_finger_penetration += o.idle_finger_penetration;
         self.self_collision += o.self_collision;
         self.too_few_contacts += o.too_few_contacts;
+        self.physics_rejected += o.physics_rejected;
         for (k, &n) in o.contacts.iter().enumerate() {
             self.count_contacts(k, n);
         }
@@ -394,13 +406,14 @@ impl Stats {
     }
 
     /// Rejections by reason, for reports.
-    pub fn rejections(&self) -> [(&'static str, u64); 5] {
+    pub fn rejections(&self) -> [(&'static str, u64); 6] {
         [
             ("palm_collision", self.palm_collision),
             ("finger_penetration", self.finger_penetration),
             ("idle_finger_penetration", self.idle_finger_penetration),
             ("self_collision", self.self_collision),
             ("too_few_contacts", self.too_few_contacts),
+            ("physics_rejected", self.physics_rejected),
         ]
     }
 }
@@ -419,11 +432,11 @@ pub struct HandContext<'a> {
     /// Its reachable configurations, sampled once.
     pub workspace: Workspace,
     group_links: Vec<Vec<usize>>,
-    group_spheres: Vec<Vec<usize>>,
+    pub(crate) group_spheres: Vec<Vec<usize>>,
     /// Per group, which links it moves (indexed by link): its exact self-collision pairs are
     /// those with a link in here.
     group_moves: Vec<Vec<bool>>,
-    palm_links: Vec<usize>,
+    pub(crate) palm_links: Vec<usize>,
     /// Per fingertip, the links from it up to the root (the finger, as a checker reading the
     /// shard sees it): a tip without a contact is an idle finger even when its group has one.
     tip_chains: Vec<Vec<usize>>,
@@ -468,9 +481,9 @@ impl<'a> HandContext<'a> {
     }
 }
 
-struct Contact {
-    tip: usize,
-    point: usize,
+pub(crate) struct Contact {
+    pub(crate) tip: usize,
+    pub(crate) point: usize,
 }
 
 /// Generate up to `params.examples` labels (split by `params.contacts` when given).
@@ -515,7 +528,7 @@ pub fn generate_within(
 }
 
 /// Where a fingertip's centre goes to touch cloud point `i`: its radius out along the normal.
-fn target_centre(scene: &Scene, hand: &HandModel, tip: usize, i: usize) -> Point3<f64> {
+pub(crate) fn target_centre(scene: &Scene, hand: &HandModel, tip: usize, i: usize) -> Point3<f64> {
     scene.points[i] - scene.normals[i] * hand.tips[tip].radius
 }
 
@@ -523,7 +536,7 @@ fn target_centre(scene: &Scene, hand: &HandModel, tip: usize, i: usize) -> Point
 /// deep sample. The signed distance is 1-Lipschitz, so one query at the centre of a sphere
 /// holding samples proves all of them clear when it is at least the radius minus `tol`: links
 /// and then cells that are clear are passed over without a query per sample.
-fn links_penetrate(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize], tol: f64) -> bool {
+pub(crate) fn links_penetrate(scene: &Scene, hand: &HandModel, world: &[Isometry3<f64>], links: &[usize], tol: f64) -> bool {
     links.iter().any(|&l| {
         let Some((c, r)) = hand.link_bounds[l] else { return false };
         let link_centre = world[l] * c;
@@ -567,7 +580,7 @@ const IDLE_CLEARANCE: f64 = 1e-5;
 /// Where an idle finger group goes: its rest values, else opened towards its lower or its upper
 /// limits (25, 50, 75 and 100 % of the way), the first that keeps every link of the group out of
 /// the object and out of every other link. `None` when none does.
-fn idle_configuration(
+pub(crate) fn idle_configuration(
     scene: &Scene,
     hand: &HandModel,
     ctx: &HandContext,
@@ -600,7 +613,15 @@ fn idle_configuration(
 
 /// Does idle group `g` touch nothing at this palm pose and these joints: no collision sample
 /// inside the object, no exact overlap with it, no link pair overlap beyond `tol`?
-fn idle_clear(scene: &Scene, hand: &HandModel, ctx: &HandContext, g: usize, palm_pose: &Isometry3<f64>, q: &[f64], tol: f64) -> bool {
+pub(crate) fn idle_clear(
+    scene: &Scene,
+    hand: &HandModel,
+    ctx: &HandContext,
+    g: usize,
+    palm_pose: &Isometry3<f64>,
+    q: &[f64],
+    tol: f64,
+) -> bool {
     let links = &ctx.group_links[g];
     let local = hand.poses(q);
     let world: Vec<Isometry3<f64>> = local.iter().map(|p| palm_pose * p).collect();
@@ -657,7 +678,7 @@ fn idle_finger_links(ctx: &HandContext, contacts: &[Contact]) -> Vec<usize> {
 }
 
 /// A fingertip aimed at a cloud point: (tip, point index, where the tip's centre goes).
-type TipTarget = (usize, usize, Point3<f64>);
+pub(crate) type TipTarget = (usize, usize, Point3<f64>);
 
 /// One palm pose and its fingers; `want` asks for exactly that many contacts.
 fn attempt(
@@ -717,7 +738,7 @@ fn attempt(
     let (world, penetration) = judge(scene, ctx, params, want, &partial, stats)?;
     let Partial { palm_pose, q, mut contacts } = partial;
     contacts.sort_by_key(|c| c.tip);
-    Some(label(scene, hand, params, palm_pose, q, &world, &contacts, penetration, rng))
+    label(scene, hand, params, palm_pose, q, &world, &contacts, penetration, stats, rng)
 }
 
 /// Where an attempt starts: a palm pose and, with pad sampling, the finger group, workspace
@@ -790,14 +811,14 @@ fn palm_start(scene: &Scene, ctx: &HandContext, params: &LabelParams, rng: &mut 
 
 /// Where an attempt stands: the palm pose (fingers may shift it), the joint values and the
 /// contacts made so far.
-struct Partial {
-    palm_pose: Isometry3<f64>,
-    q: Vec<f64>,
-    contacts: Vec<Contact>,
+pub(crate) struct Partial {
+    pub(crate) palm_pose: Isometry3<f64>,
+    pub(crate) q: Vec<f64>,
+    pub(crate) contacts: Vec<Contact>,
 }
 
 /// Every link's world pose with the palm at `pose`.
-fn world_of(hand: &HandModel, pose: &Isometry3<f64>, q: &[f64]) -> Vec<Isometry3<f64>> {
+pub(crate) fn world_of(hand: &HandModel, pose: &Isometry3<f64>, q: &[f64]) -> Vec<Isometry3<f64>> {
     hand.poses(q).into_iter().map(|p| pose * p).collect()
 }
 
@@ -816,9 +837,8 @@ fn reach(
     stats: &mut Stats,
     rng: &mut impl Rng,
 ) -> bool {
-    let (hand, tol) = (ctx.hand, params.penetration_tolerance);
+    let hand = ctx.hand;
     let group = &hand.groups[g];
-    let links = &ctx.group_links[g];
     // Candidate configurations, in random order and found as needed: some tip within
     // reach of touching a free surface point (a forced one first).
     let mut order: Vec<usize> = (0..ctx.workspace.groups[g].len()).collect();
@@ -848,55 +868,86 @@ fn reach(
         }
         // A start whose finger already lies inside the object would end there too (IK
         // only closes the last centimetres): skip it if a link sphere centre is inside.
-        let start = world_of(hand, &partial.palm_pose, &q0);
-        let inside = ctx.group_spheres[g].iter().any(|&si| {
-            let sp = &hand.spheres[si];
-            scene.signed_distance(&(start[sp.link] * sp.center)) < 0.0
-        });
-        if inside {
+        if group_starts_inside(scene, ctx, g, &world_of(hand, &partial.palm_pose, &q0)) {
             continue;
         }
         tried += 1;
-        let inverse = partial.palm_pose.inverse();
-        let local: Vec<ik::Target> =
-            targets.iter().map(|&(tip, i, t)| ik::Target { tip, point: inverse * t, normal: Some(inverse * scene.normals[i]) }).collect();
-        let shift_limit = if partial.contacts.is_empty() { params.palm_shift } else { 0.0 };
-        let sol = ik::solve_with_shift(hand, &group.vars, &local, &q0, shift_limit, &params.ik, rng);
-        stats.ik_calls += 1;
-        stats.ik_iterations += sol.iterations as u64;
-        if !sol.reached {
-            continue;
+        if seat_group(scene, ctx, params, g, &targets, q0, true, partial, stats, rng) {
+            return true;
         }
-        stats.ik_reached += 1;
-        let pose = partial.palm_pose * nalgebra::Translation3::from(sol.shift);
-        let world = world_of(hand, &pose, &sol.q);
-        if links_penetrate(scene, hand, &world, links, tol) {
-            stats.finger_penetration += 1;
-            continue;
-        }
-        if sol.shift != Vector3::zeros() && links_penetrate(scene, hand, &world, &ctx.palm_links, tol) {
-            stats.palm_collision += 1;
-            continue;
-        }
-        // Fingers must not cross the palm, the ones already placed (or resting), or
-        // themselves: exact link geometry, every pair outside the allowed-collision matrix.
-        let local = hand.poses(&sol.q);
-        if hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol) {
-            stats.self_collision += 1;
-            continue;
-        }
-        partial.palm_pose = pose;
-        partial.q = sol.q;
-        partial.contacts.extend(targets.iter().map(|&(tip, point, _)| Contact { tip, point }));
-        return true;
     }
     false
+}
+
+/// Does a collision sphere of finger group `g` have its centre inside the object, with the hand's
+/// links at `world`? Such a start ends inside too (IK only closes the last centimetres); the
+/// generator and the refinement's seats skip it.
+pub(crate) fn group_starts_inside(scene: &Scene, ctx: &HandContext, g: usize, world: &[Isometry3<f64>]) -> bool {
+    ctx.group_spheres[g].iter().any(|&si| {
+        let sp = &ctx.hand.spheres[si];
+        scene.signed_distance(&(world[sp.link] * sp.center)) < 0.0
+    })
+}
+
+/// IK of finger group `g` from `q0` (the other groups' values as in `partial`) onto `targets`;
+/// the first group placed may also shift the palm when `may_shift`. Accepted when every target is reached, the
+/// group's links (and a shifted palm) keep out of the object and no link pair outside the
+/// allowed-collision matrix overlaps; then `partial` takes the pose, the joints and the
+/// contacts. The label generator and the refinement's seats (`refine::seat`) place fingers through this one function.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn seat_group(
+    scene: &Scene,
+    ctx: &HandContext,
+    params: &LabelParams,
+    g: usize,
+    targets: &[TipTarget],
+    q0: Vec<f64>,
+    may_shift: bool,
+    partial: &mut Partial,
+    stats: &mut Stats,
+    rng: &mut impl Rng,
+) -> bool {
+    let (hand, tol) = (ctx.hand, params.penetration_tolerance);
+    let group = &hand.groups[g];
+    let links = &ctx.group_links[g];
+    let inverse = partial.palm_pose.inverse();
+    let local: Vec<ik::Target> =
+        targets.iter().map(|&(tip, i, t)| ik::Target { tip, point: inverse * t, normal: Some(inverse * scene.normals[i]) }).collect();
+    let shift_limit = if partial.contacts.is_empty() && may_shift { params.palm_shift } else { 0.0 };
+    let sol = ik::solve_with_shift(hand, &group.vars, &local, &q0, shift_limit, &params.ik, rng);
+    stats.ik_calls += 1;
+    stats.ik_iterations += sol.iterations as u64;
+    if !sol.reached {
+        return false;
+    }
+    stats.ik_reached += 1;
+    let pose = partial.palm_pose * nalgebra::Translation3::from(sol.shift);
+    let world = world_of(hand, &pose, &sol.q);
+    if links_penetrate(scene, hand, &world, links, tol) {
+        stats.finger_penetration += 1;
+        return false;
+    }
+    if sol.shift != Vector3::zeros() && links_penetrate(scene, hand, &world, &ctx.palm_links, tol) {
+        stats.palm_collision += 1;
+        return false;
+    }
+    // Fingers must not cross the palm, the ones already placed (or resting), or
+    // themselves: exact link geometry, every pair outside the allowed-collision matrix.
+    let local = hand.poses(&sol.q);
+    if hand.exact.collides(&local, Some(&ctx.group_moves[g]), tol) {
+        stats.self_collision += 1;
+        return false;
+    }
+    partial.palm_pose = pose;
+    partial.q = sol.q;
+    partial.contacts.extend(targets.iter().map(|&(tip, point, _)| Contact { tip, point }));
+    true
 }
 
 /// Step 3: the finished hand as a whole. Enough contacts, no self-collision, idle jaws touching
 /// nothing, and the judge (exact geometry both ways) within the tolerance. Returns the link
 /// poses and the penetration depth.
-fn judge(
+pub(crate) fn judge(
     scene: &Scene,
     ctx: &HandContext,
     params: &LabelParams,
@@ -950,8 +1001,9 @@ fn label(
     world: &[Isometry3<f64>],
     contacts: &[Contact],
     penetration: f64,
+    stats: &mut Stats,
     rng: &mut impl Rng,
-) -> Grasp {
+) -> Option<Grasp> {
     let mu = rng.random_range(params.friction[0]..=params.friction[1]);
     let com = Point3::origin();
     let mut wrench = Vector6::zeros();
@@ -987,6 +1039,39 @@ fn label(
         dt = (params.max_motion / unit_bound).sqrt();
     }
     let mut motion = motion_from_wrench(&wrench, scene.mass, &scene.inertia, dt);
+    if joint_unit.is_none() {
+        // The motion model keeps the inertia fixed while the body turns; a lopsided body that
+        // turns far enough leaves it within the horizon, and the label would fail the physics
+        // check every reader can run (rapier, `validate`). Such a label gets half the horizon
+        // (its motion a quarter, the model's error about a sixteenth) until the check passes,
+        // at most `HORIZON_HALVINGS` times; else it is not made.
+        let contact_points: Vec<Point3<f64>> = contacts.iter().map(|c| scene.points[c.point]).collect();
+        let mut halvings = 0;
+        loop {
+            let target: Vec<Point3<f64>> = scene.points.iter().map(|p| motion.apply(p)).collect();
+            let check = crate::refine::physics::check(
+                &scene.points,
+                &target,
+                scene.mass,
+                &scene.inertia,
+                &contact_points,
+                &forces,
+                dt,
+                crate::refine::physics::SUCCESS_STEPS,
+                PHYSICS_MARGIN * crate::refine::physics::SUCCESS_TOLERANCE,
+            );
+            if check.success {
+                break;
+            }
+            if halvings == HORIZON_HALVINGS {
+                stats.physics_rejected += 1;
+                return None;
+            }
+            halvings += 1;
+            dt /= 2.0;
+            motion = motion_from_wrench(&wrench, scene.mass, &scene.inertia, dt);
+        }
+    }
     let joint = joint_unit.map(|(projection, effort, inertia, _)| {
         let displacement = articulated::displacement(effort, inertia, dt);
         let (t, r) = articulated::part_motion(&scene.joint.as_ref().unwrap().0, displacement);
@@ -999,7 +1084,7 @@ fn label(
     let p3 = |p: &Point3<f64>| [p.x, p.y, p.z];
     let t = palm_pose.translation.vector;
     let r = palm_pose.rotation.coords; // (i, j, k, w)
-    Grasp {
+    Some(Grasp {
         palm_pose: [t.x, t.y, t.z, r[0], r[1], r[2], r[3]],
         joint_pos: q,
         contact_ids: ids.iter().map(|&i| i as u32).collect(),
@@ -1024,5 +1109,5 @@ fn label(
         },
         joint,
         penetration,
-    }
+    })
 }

@@ -7,6 +7,7 @@ use crate::hand::HandModel;
 use crate::seed;
 use nalgebra::{Point3, Vector3};
 use rand::Rng;
+use std::sync::OnceLock;
 
 /// One reachable configuration of a finger group.
 pub struct Sample {
@@ -22,12 +23,29 @@ pub struct Sample {
 pub struct Workspace {
     /// Per finger group.
     pub groups: Vec<Vec<Sample>>,
+    /// Per pair of slots (group, slot) in different groups, the distances between their
+    /// fingertips over every pair of samples, sorted; built the first time one is asked for.
+    distances: std::collections::BTreeMap<(Slot, Slot), OnceLock<Vec<Spacing>>>,
+}
+
+/// A fingertip of a finger group: (group, position in `Group::tips`).
+pub type Slot = (usize, usize);
+
+/// The distance between two fingertips, in samples `i` and `j` of their groups.
+#[derive(Clone, Copy, Debug)]
+pub struct Spacing {
+    /// Distance between the fingertip centres (m).
+    pub distance: f64,
+    /// Sample of the first slot's group.
+    pub i: u32,
+    /// Sample of the second slot's group.
+    pub j: u32,
 }
 
 impl Workspace {
     /// `samples` random configurations per finger group, drawn with `seed_value`.
     pub fn new(hand: &HandModel, samples: usize, seed_value: u64) -> Workspace {
-        let groups = hand
+        let groups: Vec<Vec<Sample>> = hand
             .groups
             .iter()
             .enumerate()
@@ -52,6 +70,45 @@ impl Workspace {
                     .collect()
             })
             .collect();
-        Workspace { groups }
+        let slots: Vec<Slot> = hand.groups.iter().enumerate().flat_map(|(g, group)| (0..group.tips.len()).map(move |t| (g, t))).collect();
+        let distances =
+            slots.iter().flat_map(|&a| slots.iter().filter(move |b| b.0 > a.0).map(move |&b| ((a, b), OnceLock::new()))).collect();
+        Workspace { groups, distances }
+    }
+
+    /// The `count` sample pairs of slots `a` and `b` (different groups, `a`'s first) whose
+    /// fingertips are spaced nearest to `distance`, nearest first (ties by sample indices);
+    /// `None` when the slots are not a pair of different groups in that order.
+    pub fn spaced(&self, a: Slot, b: Slot, distance: f64, count: usize) -> Option<Vec<Spacing>> {
+        let table = self.distances.get(&(a, b))?.get_or_init(|| {
+            let (first, second) = (&self.groups[a.0], &self.groups[b.0]);
+            let mut all: Vec<Spacing> = Vec::with_capacity(first.len() * second.len());
+            for (i, s) in first.iter().enumerate() {
+                for (j, t) in second.iter().enumerate() {
+                    all.push(Spacing { distance: (s.tips[a.1] - t.tips[b.1]).norm(), i: i as u32, j: j as u32 });
+                }
+            }
+            all.sort_by(|x, y| x.distance.total_cmp(&y.distance).then((x.i, x.j).cmp(&(y.i, y.j))));
+            all
+        });
+        // Walk outwards from where `distance` would sort, taking the nearer side each time.
+        let start = table.partition_point(|s| s.distance < distance);
+        let (mut below, mut above) = (start, start);
+        let mut out = Vec::with_capacity(count.min(table.len()));
+        while out.len() < count && (below > 0 || above < table.len()) {
+            let take_below = match (below.checked_sub(1).map(|k| &table[k]), table.get(above)) {
+                (Some(l), Some(h)) => distance - l.distance <= h.distance - distance,
+                (Some(_), None) => true,
+                _ => false,
+            };
+            if take_below {
+                below -= 1;
+                out.push(table[below]);
+            } else {
+                out.push(table[above]);
+                above += 1;
+            }
+        }
+        Some(out)
     }
 }
