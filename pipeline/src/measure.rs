@@ -9,6 +9,15 @@ pub fn cpu_seconds(who: i32) -> f64 {
     t(u.ru_utime) + t(u.ru_stime)
 }
 
+/// CPU seconds this thread has used, to the nanosecond (`CLOCK_THREAD_CPUTIME_ID`; the
+/// rusage counters advance in scheduler ticks, 4 ms here, too coarse for one refinement).
+pub fn thread_cpu_seconds() -> f64 {
+    // SAFETY: clock_gettime only writes the struct we hand it.
+    let mut t: libc::timespec = unsafe { std::mem::zeroed() };
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+}
+
 /// The median (upper middle for an even count; NaN when empty).
 pub fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {

@@ -21,7 +21,7 @@
 
 use crate::input::hands::{self, LoadedHand};
 use crate::input::recipe::Recipe;
-use crate::measure::median;
+use crate::measure::{median, thread_cpu_seconds};
 use contactforge_stages::articulated::JointKind;
 use contactforge_stages::object::{label_scene, Cloud, Prepared};
 use contactforge_stages::refine::noise;
@@ -37,7 +37,6 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, V
 use rand::Rng;
 use rayon::prelude::*;
 use std::path::PathBuf;
-use std::time::Instant;
 
 pub fn bench_refine(
     meshes: &std::path::Path,
@@ -199,7 +198,7 @@ impl TableTwo {
             vec![("task", task)]
         };
         for (mode, aim) in modes {
-            let t0 = Instant::now();
+            let t0 = thread_cpu_seconds();
             let r = refine_with_restart(
                 &case.scene,
                 &hand.model,
@@ -211,7 +210,7 @@ impl TableTwo {
                 &aim,
                 &refine_params,
             );
-            self.ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            self.ms.push((thread_cpu_seconds() - t0) * 1e3);
             let verdict = judge(case, hand, g, scale, &targets, &aim, &r, &refine_params);
             // Converged implies on the surface, no penetration and no finger collision.
             if mode == "task" && r.converged {
@@ -239,7 +238,7 @@ impl TableTwo {
         } else {
             format!("force closure {:.1} % of the {} force-closure ones", crate::measure::percent(self.ok_fc, self.n_fc), self.n_fc)
         };
-        println!("\n{hand}: {what}success task-oriented {:.1} % of {} grasps, {closure} (paper, LeapHand: 91.9 / 95.1 %; our target for LeapHand >= 95 / 95); median {:.1} ms per refinement (target <= 50)",
+        println!("\n{hand}: {what}success task-oriented {:.1} % of {} grasps, {closure} (paper, LeapHand: 91.9 / 95.1 %; our target for LeapHand >= 95 / 95); median {:.1} CPU-ms per refinement (target <= 50)",
             crate::measure::percent(self.ok_task, self.n), self.n, median(self.ms.clone()));
         println!(
             "  task-oriented refinements that also reach a wrench residual below 1e-6: {:.1} %",
@@ -308,13 +307,13 @@ impl Recoveries {
         let label = LabelParams::default();
         let params = RecoverParams::default();
         for (v, h) in variants.iter().enumerate() {
-            let t0 = Instant::now();
+            let t0 = thread_cpu_seconds();
             let push = |r: &Refined| case.reaches(&targets, g.dt, &r.contact_points, &r.forces);
             let found = recover::recover(scene, ctx, &label, h, g.friction, &aim, &params, push, rng);
             self.tried[v] += 1;
             self.recovered[v] += usize::from(found.accepted);
             if v == 0 && found.accepted {
-                self.ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                self.ms.push((thread_cpu_seconds() - t0) * 1e3);
             }
         }
     }
@@ -334,7 +333,7 @@ impl Recoveries {
             .map(|(v, name)| format!("{name} {:.1} %", crate::measure::percent(self.recovered[v], self.tried[v])))
             .collect();
         println!(
-            "  {hand}: {what}recovered from the heatmap alone (NMS, seats, refinement, physics) of {} labels: {}; median {:.1} ms per recovered clean label (target <= 20)",
+            "  {hand}: {what}recovered from the heatmap alone (NMS, seats, refinement, physics) of {} labels: {}; median {:.1} CPU-ms per recovered clean label (target <= 20)",
             self.tried[0],
             rates.join(", "),
             median(self.ms.clone())

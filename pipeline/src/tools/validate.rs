@@ -11,6 +11,7 @@
 //! (`contactforge_stages::refine::recover`). Examples are checked in parallel.
 
 use crate::input::hands::{self, HandSources, LoadedHand};
+use crate::measure::thread_cpu_seconds;
 use anyhow::Context;
 use contactforge_shards::{HandRecord, Kind, ObjectRecord, RigidExampleRecord, ShardReader};
 use contactforge_stages::articulated::{self, Joint, JointKind};
@@ -25,7 +26,6 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 // A label validates when the force step reproduces its wrench within WRENCH_TOLERANCE
 // (relative) and those forces move the object onto the target cloud (the paper's rigid
@@ -323,7 +323,7 @@ pub fn validate(shards: &[PathBuf], hands_dirs: &[PathBuf], report_path: Option<
         tried.len()
     );
     println!(
-        "  median ms per example: force step {:.3}, physics {:.3}, recovery from the heatmap {:.1}",
+        "  median CPU-ms per example: force step {:.3}, physics {:.3}, recovery from the heatmap {:.1}",
         report.median_ms["force_step"], report.median_ms["physics"], report.median_ms["recover"]
     );
     report.results = results;
@@ -410,12 +410,12 @@ fn recover(
         refinements: 0,
     };
 
-    let t = Instant::now();
+    let t = thread_cpu_seconds();
     let label = LabelParams::default();
     // The same draws for every label of a hand, whatever the order labels are checked in.
     let mut rng = seed::rng(seed::derive(hand.model.seed, &["recover", &e.object_id, &e.scale_index.to_string()]));
     let got = recover::recover(scene, found.ctx, &label, &e.heatmap, e.friction, aim, &params, |r| physics(r).success, &mut rng);
-    out.ms_refine = t.elapsed().as_secs_f64() * 1e3;
+    out.ms_refine = (thread_cpu_seconds() - t) * 1e3;
     // How many stored contacts the recovery's NMS found again: a pick within half the
     // heatmap's width (extent / 25) of it.
     let near = extent / 50.0;
@@ -459,9 +459,9 @@ fn recover(
 impl ExampleResult {
     /// The physics check with the stored forces decides `validated` (timed); `why` words a miss.
     fn judge_stored(&mut self, check: impl FnOnce() -> physics::PhysicsCheck, why: impl FnOnce(&physics::PhysicsCheck) -> String) {
-        let t = Instant::now();
+        let t = thread_cpu_seconds();
         let c = check();
-        self.ms_physics = t.elapsed().as_secs_f64() * 1e3;
+        self.ms_physics = (thread_cpu_seconds() - t) * 1e3;
         self.physics_mean_error_m = c.mean_error;
         if c.success {
             self.validated = true;
@@ -515,9 +515,9 @@ fn stored_force_step(e: &RigidExampleRecord, result: &mut ExampleResult) -> Opti
     let contacts: Vec<Point3<f64>> = e.contact_points.iter().map(|p| Point3::from(*p)).collect();
     let cn: Vec<Vector3<f64>> = e.contact_normals.iter().map(|n| Vector3::from(*n)).collect();
     let w = Vector6::from_row_slice(&e.wrench);
-    let t = Instant::now();
+    let t = thread_cpu_seconds();
     let step = wrench::solve(&contacts, &cn, e.friction, &Point3::origin(), &wrench::Aim::Wrench(w));
-    result.ms_force = t.elapsed().as_secs_f64() * 1e3;
+    result.ms_force = (thread_cpu_seconds() - t) * 1e3;
     let Some(step) = step else {
         result.reason = Some("force step: solver failed".into());
         return None;

@@ -15,6 +15,7 @@ mod svd;
 /// The simulator's float (f32, or f64 with the `mpm-f64` feature).
 pub type Real = f32;
 #[cfg(feature = "mpm-f64")]
+/// The simulator's float (f64: the `mpm-f64` feature is on).
 pub type Real = f64;
 
 /// The simulator's vector type.

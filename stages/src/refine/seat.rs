@@ -224,9 +224,9 @@ fn icp(scene: &Scene, ctx: &HandContext, contacts: &[usize], c: &mut Candidate) 
             if mine.is_empty() {
                 continue;
             }
-            let samples = &ctx.workspace.groups[g];
-            let miss = |s: &rigid::Sample| mine.iter().map(|&k| (s.tips[slots[k].1] - local[k]).norm_squared()).sum::<f64>();
-            let best = &samples[(0..samples.len()).min_by(|&a, &b| miss(&samples[a]).total_cmp(&miss(&samples[b]))).unwrap()];
+            let mine_slots: Vec<usize> = mine.iter().map(|&k| slots[k].1).collect();
+            let mine_local: Vec<Point3<f64>> = mine.iter().map(|&k| local[k]).collect();
+            let best = &ctx.workspace.groups[g][ctx.workspace.nearest(g, &mine_slots, &mine_local).0];
             for &v in &hand.groups[g].vars {
                 q[v] = best.q[v];
             }
@@ -536,11 +536,11 @@ fn facing(
                     let mut err = 0.0;
                     let mut chosen = Vec::with_capacity(by_group.len());
                     for (g, mine) in by_group {
-                        let samples = &ctx.workspace.groups[*g];
-                        let miss = |s: &rigid::Sample| {
-                            mine.iter().map(|&(slot, k)| (s.tips[slot] - local[tips[k]][k]).norm_squared()).sum::<f64>()
+                        let nearest = || {
+                            let slots: Vec<usize> = mine.iter().map(|&(slot, _)| slot).collect();
+                            let at: Vec<Point3<f64>> = mine.iter().map(|&(_, k)| local[tips[k]][k]).collect();
+                            ctx.workspace.nearest(*g, &slots, &at)
                         };
-                        let nearest = || (0..samples.len()).map(|i| (i, miss(&samples[i]))).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
                         let (k_best, m) = if mine.len() == 1 && hand.groups[*g].tips.len() == 1 {
                             *single[tips[mine[0].1]][mine[0].1].get_or_insert_with(nearest)
                         } else {

@@ -7,6 +7,7 @@ mod closure;
 pub mod exact;
 pub mod forces;
 mod heatmap;
+mod nearest;
 pub(crate) mod palm;
 pub mod scene;
 mod workspace;

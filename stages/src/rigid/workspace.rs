@@ -3,6 +3,7 @@
 //! picks from these the configurations that bring a fingertip near the object's surface,
 //! then IK closes the remaining gap, so IK starts from a nearby, feasible seed.
 
+use super::nearest::{flat, SampleTree};
 use crate::hand::HandModel;
 use crate::seed;
 use nalgebra::{Point3, Vector3};
@@ -26,7 +27,13 @@ pub struct Workspace {
     /// Per pair of slots (group, slot) in different groups, the distances between their
     /// fingertips over every pair of samples, sorted; built the first time one is asked for.
     distances: std::collections::BTreeMap<(Slot, Slot), OnceLock<Vec<Spacing>>>,
+    /// Per finger group and subset of its tips (a bit mask), a k-d tree over those tips'
+    /// centres in every sample; built the first time one is asked for.
+    trees: std::collections::BTreeMap<(usize, u32), OnceLock<SampleTree>>,
 }
+
+/// Groups with more tips than this are scanned, not indexed (2^n subsets each).
+const MAX_INDEXED_TIPS: usize = 8;
 
 /// A fingertip of a finger group: (group, position in `Group::tips`).
 pub type Slot = (usize, usize);
@@ -73,7 +80,34 @@ impl Workspace {
         let slots: Vec<Slot> = hand.groups.iter().enumerate().flat_map(|(g, group)| (0..group.tips.len()).map(move |t| (g, t))).collect();
         let distances =
             slots.iter().flat_map(|&a| slots.iter().filter(move |b| b.0 > a.0).map(move |&b| ((a, b), OnceLock::new()))).collect();
-        Workspace { groups, distances }
+        let trees = hand
+            .groups
+            .iter()
+            .enumerate()
+            .filter(|(_, group)| group.tips.len() <= MAX_INDEXED_TIPS)
+            .flat_map(|(g, group)| (1..1u32 << group.tips.len()).map(move |mask| ((g, mask), OnceLock::new())))
+            .collect();
+        Workspace { groups, distances, trees }
+    }
+
+    /// The sample of group `g` whose tips `slots[k]` lie nearest `targets[k]` (least sum of
+    /// squared distances, summed in the order given), with that sum; ties go to the lowest
+    /// index. Exactly what scanning every sample gives, usually from a few dozen of them.
+    pub fn nearest(&self, g: usize, slots: &[usize], targets: &[Point3<f64>]) -> (usize, f64) {
+        let samples = &self.groups[g];
+        let miss = |i: usize| slots.iter().zip(targets).map(|(&s, t)| (samples[i].tips[s] - t).norm_squared()).sum::<f64>();
+        let mask = slots.iter().fold(0u32, |m, &s| m | 1u32.checked_shl(s as u32).unwrap_or(0));
+        let indexed = mask.count_ones() as usize == slots.len() && !slots.is_empty();
+        if let Some(cell) = self.trees.get(&(g, mask)).filter(|_| indexed) {
+            let mine: Vec<usize> = (0..u32::BITS as usize).filter(|&s| mask & (1 << s) != 0).collect();
+            let tree = cell.get_or_init(|| SampleTree::new(3 * mine.len(), samples.iter().map(|x| flat(mine.iter().map(|&s| x.tips[s])))));
+            // The query in the tree's coordinate order (its tips ascending).
+            let query = flat(mine.iter().map(|s| targets[slots.iter().position(|x| x == s).unwrap()]));
+            if let Some(found) = tree.nearest(&query, miss) {
+                return found;
+            }
+        }
+        (0..samples.len()).map(|i| (i, miss(i))).min_by(|a, b| a.1.total_cmp(&b.1)).unwrap_or((0, f64::INFINITY))
     }
 
     /// The `count` sample pairs of slots `a` and `b` (different groups, `a`'s first) whose
