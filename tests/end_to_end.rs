@@ -650,6 +650,7 @@ release_time = 0.2
     check_python_readers(&out);
     let manifest = manifest(&out);
     check_manifm_export(&dir, &out, &manifest);
+    check_parquet_export(&dir, &out, &manifest);
     check_refine_from_files(&dir, &out);
     check_report(&out, &manifest);
     check_pictures(&out);
@@ -681,6 +682,49 @@ fn check_manifm_export(dir: &Path, out: &Path, manifest: &serde_json::Value) {
     let o = Command::new(python()).arg(repo().join("tests/manifm_export.py")).arg(&export).arg(out).output().expect("python runs");
     println!("{}", text(&o));
     assert!(o.status.success(), "ManiFM export checks failed:\n{}", text(&o));
+}
+
+/// The Parquet export equals the shards (pyarrow and DuckDB, tests/parquet_export.py), and
+/// exporting again keeps every file (same bytes); a file lost is written again, identical.
+fn check_parquet_export(dir: &Path, out: &Path, manifest: &serde_json::Value) {
+    let export = dir.join("parquet");
+    let mut args: Vec<String> = vec!["export".into(), "--format".into(), "parquet".into()];
+    args.extend(
+        manifest["shards"].as_array().unwrap().iter().map(|s| out.join(s["file"].as_str().unwrap()).to_string_lossy().into_owned()),
+    );
+    args.push(export.to_string_lossy().into_owned());
+    let export_once = || {
+        let o = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{}", text(&o));
+        text(&o)
+    };
+    let first = export_once();
+    assert!(first.contains(", 0 kept"), "{first}");
+    let o = Command::new(python()).arg(repo().join("tests/parquet_export.py")).arg(&export).arg(out).output().expect("python runs");
+    println!("{}", text(&o));
+    assert!(
+        o.status.success(),
+        "Parquet export checks failed (pyarrow from requirements.txt, duckdb from requirements-test.txt):\n{}",
+        text(&o)
+    );
+    let files = |d: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+        let mut v: Vec<(PathBuf, Vec<u8>)> = Vec::new();
+        for kind in std::fs::read_dir(d).unwrap() {
+            for f in std::fs::read_dir(kind.unwrap().path()).unwrap() {
+                let p = f.unwrap().path();
+                v.push((p.clone(), std::fs::read(&p).unwrap()));
+            }
+        }
+        v.sort();
+        v
+    };
+    let before = files(&export);
+    let again = export_once();
+    assert!(again.contains("(0 Parquet files written"), "a second export of the same shards rewrote files: {again}");
+    std::fs::remove_file(&before[0].0).unwrap();
+    let resumed = export_once();
+    assert!(resumed.contains("(1 Parquet files written"), "{resumed}");
+    assert_eq!(files(&export), before, "the export of the same shards must be byte-identical");
 }
 
 fn check_refine_from_files(dir: &Path, out: &Path) {

@@ -128,12 +128,18 @@ enum Command {
     },
     /// Write shards in another dataset layout. `manifm`: ManiFM's rigid pickles (one per object,
     /// scale and hand, their field names) and one pickle per deformable body, so their
-    /// training code can read the data.
-    #[command(after_help = "Example:\n  contactforge export --format manifm runs/demo/shards/*.mcap exports/demo")]
+    /// training code can read the data. `parquet`: one Parquet dataset per record kind
+    /// (`<dir>/<kind>/<shard>.parquet`, a row per record, tensors as list columns with their
+    /// dtype and shape in the field metadata) for Hugging Face datasets, Ray Data, DuckDB and
+    /// Polars; rerunning it keeps the files already written from the same shards.
+    #[command(
+        after_help = "Examples:\n  contactforge export --format manifm runs/demo/shards/*.mcap exports/demo\n  contactforge export --format parquet runs/demo/shards/*.mcap exports/demo-parquet\n  duckdb -c \"SELECT hand, count(*), avg(friction) FROM 'exports/demo-parquet/rigid_example/*.parquet' GROUP BY hand\""
+    )]
     Export {
         /// Shard files (e.g. runs/demo/shards/*.mcap), then the output folder.
         #[arg(required = true, num_args = 2..)]
         paths: Vec<PathBuf>,
+        /// manifm or parquet.
         #[arg(long, default_value = "manifm")]
         format: String,
     },

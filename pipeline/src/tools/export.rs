@@ -254,7 +254,22 @@ fn cloth_group(dir: &Path, name: &str, examples: &[&ClothExampleRecord]) -> anyh
 }
 
 pub fn export(shards: &[PathBuf], format: &str, dir: &Path) -> anyhow::Result<()> {
-    anyhow::ensure!(format == "manifm", "unknown export format {format:?} (supported: manifm)");
+    match format {
+        "manifm" => export_manifm(shards, dir),
+        "parquet" => {
+            let (written, kept, rows) = super::parquet::export_parquet(shards, dir)?;
+            println!(
+                "exported {rows} records of {} shards into {} ({written} Parquet files written, {kept} kept from an earlier export of the same shards)",
+                shards.len(),
+                dir.display()
+            );
+            Ok(())
+        }
+        _ => anyhow::bail!("unknown export format {format:?} (supported: manifm, parquet)"),
+    }
+}
+
+fn export_manifm(shards: &[PathBuf], dir: &Path) -> anyhow::Result<()> {
     python::init();
     let mut counts: BTreeMap<&str, (usize, usize)> = BTreeMap::new(); // part: (files, examples)
     for shard in shards {
