@@ -651,6 +651,7 @@ release_time = 0.2
     let manifest = manifest(&out);
     check_manifm_export(&dir, &out, &manifest);
     check_parquet_export(&dir, &out, &manifest);
+    check_wheel_in_a_fresh_venv(&dir, &out);
     check_refine_from_files(&dir, &out);
     check_report(&out, &manifest);
     check_pictures(&out);
@@ -725,6 +726,47 @@ fn check_parquet_export(dir: &Path, out: &Path, manifest: &serde_json::Value) {
     let resumed = export_once();
     assert!(resumed.contains("(1 Parquet files written"), "{resumed}");
     assert_eq!(files(&export), before, "the export of the same shards must be byte-identical");
+}
+
+/// The wheel scripts/python_package.sh built installs into a fresh venv with nothing else from
+/// this repository (numpy from PyPI), and the README's snippet reads the shards from there; the
+/// package and `contactforge --version` print the same versions.
+fn check_wheel_in_a_fresh_venv(dir: &Path, out: &Path) {
+    let wheels: Vec<PathBuf> = std::fs::read_dir(repo().join("target/wheels"))
+        .expect("scripts/python_package.sh builds target/wheels/contactforge-*.whl")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("contactforge-") && p.extension().is_some_and(|e| e == "whl"))
+        .collect();
+    assert_eq!(wheels.len(), 1, "want one contactforge wheel in target/wheels: {wheels:?}");
+    let venv = dir.join("fresh-venv");
+    let o = Command::new(python()).args(["-m", "venv"]).arg(&venv).output().expect("python runs");
+    assert!(o.status.success(), "{}", text(&o));
+    let o = Command::new(venv.join("bin/pip"))
+        .args(["install", "--quiet", "--disable-pip-version-check"])
+        .arg(&wheels[0])
+        .output()
+        .expect("pip runs");
+    assert!(o.status.success(), "pip install of the wheel into a fresh venv failed:\n{}", text(&o));
+    let snippet = r#"
+import sys, contactforge
+assert contactforge.__file__.startswith(sys.prefix), contactforge.__file__
+ds = contactforge.Dataset(sys.argv[1], kind="rigid_example")
+ex = ds[3]; heat = ex["heatmap"]; name = ex.meta["object_id"]
+batch = ds.batch([0, 1, 2], names=["heatmap", "force_map"])
+from contactforge.sampling import slot_indices
+assert heat.dtype.name == "float32" and heat.shape == (2048,) and 0.0 <= heat.min() and heat.max() <= 1.0
+assert batch["heatmap"].shape == (3, 2048) and batch["force_map"].shape == (3, 2048, 3)
+print(contactforge.__version__, contactforge.SCHEMA_VERSION, len(ds))
+"#;
+    // Run from the scratch folder, so nothing of the repository is on the import path.
+    let o = Command::new(venv.join("bin/python")).arg("-c").arg(snippet).arg(out).current_dir(dir).output().expect("python runs");
+    assert!(o.status.success(), "the README snippet failed from the wheel:\n{}", text(&o));
+    let printed = String::from_utf8_lossy(&o.stdout).trim().to_string();
+    let fields: Vec<&str> = printed.split_whitespace().collect();
+    let version = run(&["--version"]);
+    let cli = String::from_utf8_lossy(&version.stdout).trim().to_string();
+    assert_eq!(cli, format!("contactforge {} (shard schema v{})", fields[0], fields[1]), "package prints {printed:?}");
+    assert!(wheels[0].file_name().unwrap().to_string_lossy().starts_with(&format!("contactforge-{}-", fields[0])));
 }
 
 fn check_refine_from_files(dir: &Path, out: &Path) {

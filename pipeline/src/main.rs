@@ -10,10 +10,16 @@ use contactforge::tools::{export, inspect, refine as refine_cmd, report, validat
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// `--version`: the program's version and the shard schema version it writes.
+fn long_version() -> &'static str {
+    static TEXT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    TEXT.get_or_init(|| format!("{} (shard schema v{})", env!("CARGO_PKG_VERSION"), contactforge_shards::SCHEMA_VERSION))
+}
+
 #[derive(Parser)]
 #[command(
     name = "contactforge",
-    version,
+    version = long_version(),
     about = "Generate contact-synthesis training data (ManiFoundation-style) as MCAP shards.",
     long_about = "Generate contact-synthesis training data (ManiFoundation-style) as MCAP shards.\n\n\
         A recipe (TOML, see manifests/demo.toml) names the objects and the stage parameters. \

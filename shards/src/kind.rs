@@ -127,3 +127,19 @@ impl AnyRecord {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every schema name and SCHEMA.md's title carry `SCHEMA_VERSION`.
+    #[test]
+    fn schema_names_carry_the_schema_version() {
+        let v = format!(".v{}", crate::SCHEMA_VERSION);
+        for k in Kind::ALL {
+            assert!(k.schema().ends_with(&v), "{}", k.schema());
+        }
+        assert!(crate::HAND_MEDIA_TYPE.ends_with(&v));
+        assert!(include_str!("../SCHEMA.md").starts_with(&format!("# contactforge shard schema (v{})", crate::SCHEMA_VERSION)));
+    }
+}

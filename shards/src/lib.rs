@@ -28,6 +28,9 @@ pub use object::{ArticulationRecord, ObjectRecord};
 pub use rigid_example::RigidExampleRecord;
 pub use tensors::{Layout, Record, Tensor};
 
+/// The shard schema's version: the `v1` of every record schema name (`contactforge.RigidExample.v1`)
+/// and of SCHEMA.md's title. Readers print it next to their own version.
+pub const SCHEMA_VERSION: u32 = 1;
 /// Hands are attachments named `hands/<name>` with this media type.
 pub const HAND_MEDIA_TYPE: &str = "application/x-safetensors; schema=contactforge.Hand.v1";
 /// Payload encoding of every record channel.

@@ -12,13 +12,18 @@ use lz4_sys::{
 };
 
 /// Decompress the LZ4 frame `src` into `dst`, which must be exactly its decompressed size.
-pub fn decompress_into(src: &[u8], dst: &mut [u8]) -> anyhow::Result<()> {
+/// With `content_checksum` false, the frame's own XXH32 checksum is neither computed nor
+/// checked: for a caller that checks the output with a checksum of its own (an MCAP chunk's
+/// CRC), computing both cost a quarter of a random read.
+pub fn decompress_into(src: &[u8], dst: &mut [u8], content_checksum: bool) -> anyhow::Result<()> {
     let mut ctx = LZ4FDecompressionContext(std::ptr::null_mut());
     // SAFETY: the context is created here, used with in-bounds pointers and lengths only, and
     // freed on every path below.
     unsafe {
         ensure!(LZ4F_isError(LZ4F_createDecompressionContext(&mut ctx, LZ4F_VERSION)) == 0, "cannot create an LZ4 decompression context");
-        let options = LZ4FDecompressOptions { stable_dst: 1, reserved: [0; 3] };
+        // lz4-sys declares liblz4's options as `stableDst` and three reserved words; the first
+        // of those is `skipChecksums` since liblz4 1.9.4 (lz4-sys 1.11 builds 1.10.0).
+        let options = LZ4FDecompressOptions { stable_dst: 1, reserved: [u32::from(!content_checksum), 0, 0] };
         let (mut read, mut written) = (0usize, 0usize);
         let outcome = loop {
             let mut src_size = src.len() - read;

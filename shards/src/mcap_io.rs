@@ -187,7 +187,9 @@ fn chunk_message_into(
             let n = zstd::bulk::decompress_to_buffer(&data, out)?;
             anyhow::ensure!(n == size, "chunk decompressed to {n} bytes, its header says {size}");
         }
-        "lz4" => crate::lz4_frame::decompress_into(&data, out)?,
+        // The chunk's CRC below covers the output; the frame's own checksum only where the
+        // chunk has none.
+        "lz4" => crate::lz4_frame::decompress_into(&data, out, crc == 0)?,
         other => bail!("unsupported chunk compression {other:?}"),
     }
     // The writer's CRC of the decompressed chunk: a flipped byte anywhere in it is an error,

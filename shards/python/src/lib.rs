@@ -114,5 +114,9 @@ impl Shard {
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Shard>()?;
+    // The package's version (the wheel's, from Cargo.toml through maturin) and the version of
+    // the shard schema it reads.
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("SCHEMA_VERSION", contactforge_shards::SCHEMA_VERSION)?;
     Ok(())
 }

@@ -15,9 +15,9 @@ import os
 
 import numpy as np
 
-from ._native import Shard
+from ._native import SCHEMA_VERSION, Shard, __version__
 
-__all__ = ["Dataset", "Example", "Shard", "open_shards"]
+__all__ = ["Dataset", "Example", "Shard", "open_shards", "SCHEMA_VERSION", "__version__"]
 
 _DTYPES = {"F64": "<f8", "F32": "<f4", "U32": "<u4", "U16": "<u2", "U8": "u1", "I64": "<i8", "I32": "<i4"}
 _SIZES = {"F64": 8, "F32": 4, "U32": 4, "U16": 2, "U8": 1, "I64": 8, "I32": 4}
