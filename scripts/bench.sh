@@ -32,7 +32,14 @@ fi
 if [ "$what" = python ] || [ "$what" = all ]; then
   scripts/python_package.sh
   [ -d runs/demo/shards ] || ./target/release/contactforge run manifests/demo.toml
+  # The same demo with uncompressed chunks (shard_compression = "none"), for training reads.
+  raw=$(mktemp manifests/.demo-raw-XXXX.toml)
+  sed 's/^shard_compression = "lz4"/shard_compression = "none"/' manifests/demo.toml > "$raw"
+  [ -d runs/demo-raw/shards ] || ./target/release/contactforge run "$raw" --out runs/demo-raw > /dev/null
+  rm -f "$raw"
   for kind in rigid_example mpm_example cloth_example; do
-    .venv/bin/python scripts/bench_python_reader.py runs/demo/shards --kind "$kind"
+    for run in runs/demo runs/demo-raw; do
+      .venv/bin/python scripts/bench_python_reader.py "$run/shards" --kind "$kind"
+    done
   done
 fi

@@ -1,6 +1,6 @@
 """Random-access reads of one shard from Python: the contactforge package against Foxglove's
 `mcap` package (its seeking reader, then the same numpy decoding), one thread, same indices.
-Also shard bytes per example against the raw payload bytes.
+Also shard bytes per example against the raw payload bytes, and the chunk compression.
 
 usage: bench_python_reader.py SHARD_OR_SHARDS_DIR [--kind KIND] [--reads N]
 """
@@ -67,8 +67,13 @@ with open(args.shard, "rb") as f:
     theirs = args.reads / (time.process_time() - t)
 
 size = os.path.getsize(args.shard)
-print(f"random access, one thread, {args.reads} reads of {n} {args.kind} records in {os.path.basename(args.shard)}:")
-print(f"  contactforge package: {ours:,.0f} examples per second (target >= 5,000)")
+# Chunk compression of the shard (the recipe's shard_compression).
+compression = {c.compression for c in summary.chunk_indexes} if summary else set()
+compression = "none" if compression <= {""} else "+".join(sorted(compression))
+# Targets at training time (uncompressed shards): issue "Training jobs read it their way".
+target = {"rigid_example": 20_000, "mpm_example": 15_000}.get(args.kind) if compression == "none" else None
+print(f"random access, one thread, {args.reads} reads of {n} {args.kind} records in {args.shard} (chunks: {compression}):")
+print(f"  contactforge package: {ours:,.0f} examples per second" + (f" (target >= {target:,})" if target else ""))
 print(f"  Foxglove mcap {getattr(__import__('mcap'), '__version__', '')} seeking reader + numpy decode: {theirs:,.0f} examples per second")
 print(f"  ratio: {ours / theirs:.1f}x")
-print(f"  shard bytes per record {size / records:,.0f} vs raw payload {payload_bytes / records:,.0f} ({size / payload_bytes:.2f}x: LZ4 chunks, indexes, hand attachments)")
+print(f"  shard bytes per record {size / records:,.0f} vs raw payload {payload_bytes / records:,.0f} ({size / payload_bytes:.2f}x: {compression} chunks, indexes, hand attachments)")

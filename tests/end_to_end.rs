@@ -852,6 +852,55 @@ fn check_pictures(out: &Path) {
     }
 }
 
+/// `shard_compression = "none"` (shards for training-time reads) stores the same records: the
+/// Rust reader prints the same, the independent checker (Foxglove's `mcap` reader) passes, and
+/// the Python package reads equal arrays; only the chunks, and so the shard sizes, differ.
+#[test]
+fn uncompressed_shards_hold_the_same_records() {
+    let dir = scratch("uncompressed");
+    let make = |compression: &str| {
+        let recipe = format!(
+            "name = \"raw\"\nseed = 9\nshard_size = 8\nshard_compression = \"{compression}\"\n[[sources]]\nprocedural = {{ count = 1 }}\n\
+             [scales]\ncount = 2\n[decompose]\nenabled = false\n[rigid]\nhands = [\"{}\"]\n[rigid.params]\nexamples = 2\n\
+             [mpm]\nropes = 1\n[mpm.params]\nparticles = 800\nexamples = 2\nmaterials = 1\nhorizon = 0.05\nsettle_time = 0.02\n",
+            repo().join("manifests/hands/forge_hand.toml").display()
+        );
+        std::fs::write(dir.join(format!("{compression}.toml")), recipe).unwrap();
+        let out = dir.join(compression);
+        let o = run(&["run", dir.join(format!("{compression}.toml")).to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", text(&o));
+        out
+    };
+    let (lz4, raw) = (make("lz4"), make("none"));
+    let (a, b) = (dir.join("lz4.jsonl"), dir.join("none.jsonl"));
+    rust_dump(&lz4, &a);
+    rust_dump(&raw, &b);
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "the records differ between lz4 and uncompressed shards");
+    check_shards(&raw, &[]);
+    let size = |run: &Path| shard_bytes(run).iter().map(|(_, b)| b.len()).sum::<usize>();
+    assert!(size(&raw) > size(&lz4), "uncompressed shards ({} bytes) should be larger than LZ4 ones ({})", size(&raw), size(&lz4));
+    let o = Command::new(python())
+        .args([
+            "-c",
+            r#"
+import sys, numpy as np, contactforge
+a, b = contactforge.Dataset(sys.argv[1]), contactforge.Dataset(sys.argv[2])
+assert len(a) == len(b) > 0
+for i in range(len(a)):
+    x, y = a[i], b[i]
+    assert x.meta == y.meta and sorted(x) == sorted(y)
+    for k in x:
+        assert x[k].dtype == y[k].dtype and np.array_equal(x[k], y[k]), (i, k)
+print(len(a), "records read alike")
+"#,
+        ])
+        .arg(&lz4)
+        .arg(&raw)
+        .output()
+        .expect("python runs");
+    assert!(o.status.success(), "{}", text(&o));
+}
+
 #[test]
 fn ray_run_killed_midway_and_rerun_matches_a_single_machine_run() {
     let probe = Command::new(python()).args(["-c", "import ray"]).output().expect("python runs");

@@ -332,7 +332,7 @@ impl UnitWriter<'_> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         }
-        ShardWriter::write(&path, &meta, &records, hand_records, recipe.foxglove)?;
+        ShardWriter::write(&path, &meta, &records, hand_records, recipe.foxglove, recipe.shard_compression)?;
         report.records = records.len();
         report.save(self.run_dir, k)?;
         Ok(report)

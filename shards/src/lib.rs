@@ -22,7 +22,7 @@ pub mod tensors;
 pub use cloth_example::ClothExampleRecord;
 pub use hand::HandRecord;
 pub use kind::{AnyRecord, Kind};
-pub use mcap_io::{ShardMeta, ShardReader, ShardWriter};
+pub use mcap_io::{ChunkCompression, ShardMeta, ShardReader, ShardWriter};
 pub use mpm_example::MpmExampleRecord;
 pub use object::{ArticulationRecord, ObjectRecord};
 pub use rigid_example::RigidExampleRecord;

@@ -21,6 +21,18 @@ pub struct ShardMeta {
 /// Field description stored as the schema record's data (informative; SCHEMA.md is normative).
 const OBJECT_SCHEMA_TEXT: &str = include_str!("../SCHEMA.md");
 
+/// How record chunks are stored.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ChunkCompression {
+    /// LZ4 frames: about three quarters of the raw bytes, decoded at several GB/s.
+    #[default]
+    Lz4,
+    /// Raw bytes: about a third larger than LZ4, and a random read skips the decoding (the
+    /// layout for training-time reads, `scripts/bench.sh python`).
+    None,
+}
+
 pub struct ShardWriter;
 
 impl ShardWriter {
@@ -29,14 +41,25 @@ impl ShardWriter {
     /// records other shards hold, so shards of one run can be written on different machines.
     /// Records go to the channel of their `kind`; `hands` become attachments named `hands/<name>`.
     /// With `foxglove`, the examples are also drawn on Foxglove channels ([`crate::foxglove`]),
-    /// after all records, so they never share a chunk with one.
-    pub fn write(path: &Path, meta: &ShardMeta, records: &[Record], hands: &[(String, Record)], foxglove: bool) -> anyhow::Result<()> {
+    /// after all records, so they never share a chunk with one. Chunks are stored as
+    /// `compression` says.
+    pub fn write(
+        path: &Path,
+        meta: &ShardMeta,
+        records: &[Record],
+        hands: &[(String, Record)],
+        foxglove: bool,
+        compression: ChunkCompression,
+    ) -> anyhow::Result<()> {
         let tmp = temp_path(path);
         let file = std::fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
         let mut writer = mcap::WriteOptions::new()
             // LZ4, not zstd: random access decompresses one record per read, and LZ4 decodes
             // several times faster for about 10 % larger shards (bench_python_reader.py).
-            .compression(Some(mcap::Compression::Lz4))
+            .compression(match compression {
+                ChunkCompression::Lz4 => Some(mcap::Compression::Lz4),
+                ChunkCompression::None => None,
+            })
             .chunk_size(Some(CHUNK_BYTES))
             .library(format!("contactforge {}", env!("CARGO_PKG_VERSION")))
             .profile("")

@@ -66,7 +66,7 @@ fn flipped_bytes_and_truncations_give_errors_or_the_right_records() {
     let (want, want_hand) = (records(), hand());
     let mut meta = ShardMeta::default();
     meta.entries.insert("recipe_name".into(), "fuzz".into());
-    ShardWriter::write(&good, &meta, &want, std::slice::from_ref(&want_hand), false).unwrap();
+    ShardWriter::write(&good, &meta, &want, std::slice::from_ref(&want_hand), false, Default::default()).unwrap();
     let bytes = std::fs::read(&good).unwrap();
     let clean = read_all(&good, &want, &want_hand);
     assert!(clean.opened && clean.records_right);

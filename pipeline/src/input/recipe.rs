@@ -30,6 +30,11 @@ pub struct Recipe {
     /// field, `foxglove.SceneUpdate` force arrows), to open a shard in Foxglove or Lichtblick.
     #[serde(default)]
     pub foxglove: bool,
+    /// How shard chunks are stored: `"lz4"` (default) or `"none"` (about a third larger, and
+    /// random reads at training time skip the decoding). Left out of the recipe hash when it is
+    /// the default, so older runs keep their shards.
+    #[serde(default, skip_serializing_if = "is_lz4")]
+    pub shard_compression: contactforge_shards::ChunkCompression,
     /// Where the objects come from (files, globs, procedural or articulated families, URDFs);
     /// may be empty when the recipe makes only ropes or garments.
     #[serde(default)]
@@ -297,9 +302,27 @@ impl Recipe {
     }
 }
 
+/// The default chunk compression, which the recipe hash leaves out.
+fn is_lz4(c: &contactforge_shards::ChunkCompression) -> bool {
+    *c == contactforge_shards::ChunkCompression::Lz4
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shard_compression_defaults_to_lz4_outside_the_hash() {
+        let plain = Recipe::parse("name='x'\n[[sources]]\nprocedural={count=2}\n").unwrap();
+        let lz4 = Recipe::parse("name='x'\nshard_compression='lz4'\n[[sources]]\nprocedural={count=2}\n").unwrap();
+        let none = Recipe::parse("name='x'\nshard_compression='none'\n[[sources]]\nprocedural={count=2}\n").unwrap();
+        assert_eq!(plain.shard_compression, contactforge_shards::ChunkCompression::Lz4);
+        assert_eq!(plain.hash(), lz4.hash());
+        assert_eq!(none.shard_compression, contactforge_shards::ChunkCompression::None);
+        assert_ne!(plain.hash(), none.hash());
+        let bad = Recipe::parse("name='x'\nshard_compression='zstd'\n[[sources]]\nprocedural={count=2}\n").unwrap_err();
+        assert!(format!("{bad:#}").contains("shard_compression"), "{bad:#}");
+    }
 
     #[test]
     fn first_section_names_read_the_same_and_hash_the_same() {
