@@ -38,8 +38,7 @@ if [ "$what" = python ] || [ "$what" = all ]; then
   [ -d runs/demo-raw/shards ] || ./target/release/contactforge run "$raw" --out runs/demo-raw > /dev/null
   rm -f "$raw"
   for kind in rigid_example mpm_example cloth_example; do
-    for run in runs/demo runs/demo-raw; do
-      .venv/bin/python scripts/bench_python_reader.py "$run/shards" --kind "$kind"
-    done
+    .venv/bin/python scripts/bench_python_reader.py runs/demo/shards --kind "$kind"
+    .venv/bin/python scripts/bench_python_reader.py runs/demo-raw/shards --kind "$kind" --compare runs/demo/shards
   done
 fi

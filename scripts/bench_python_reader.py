@@ -34,12 +34,28 @@ ap = argparse.ArgumentParser()
 ap.add_argument("shard", help="a shard, or a shards folder (its first shard holding --kind records is used)")
 ap.add_argument("--reads", type=int, default=3000)
 ap.add_argument("--kind", default="rigid_example", help="record kind to read (object, rigid_example, mpm_example, cloth_example)")
+ap.add_argument("--compare", help="another shards folder (e.g. the same run with other chunk compression): the package's rate there, and the ratio")
 args = ap.parse_args()
-if os.path.isdir(args.shard):
-    found = [p for p in sorted(glob.glob(os.path.join(args.shard, "shard-*.mcap"))) if len(contactforge.Dataset([p], kind=args.kind)) > 0]
+
+
+def first_shard(folder):
+    found = [p for p in sorted(glob.glob(os.path.join(folder, "shard-*.mcap"))) if len(contactforge.Dataset([p], kind=args.kind)) > 0]
     if not found:
-        raise SystemExit(f"no shard under {args.shard} has {args.kind} records")
-    args.shard = found[0]
+        raise SystemExit(f"no shard under {folder} has {args.kind} records")
+    return found[0]
+
+
+def package_rate(path, reads):
+    d = contactforge.Dataset([path], kind=args.kind)
+    r = random.Random(0)
+    idx = [r.randrange(len(d)) for _ in range(reads)]
+    t = time.process_time()
+    for i in idx:
+        d[i]
+    return reads / (time.process_time() - t)
+
+if os.path.isdir(args.shard):
+    args.shard = first_shard(args.shard)
 
 ds = contactforge.Dataset([args.shard], kind=args.kind)
 n = len(ds)
@@ -76,4 +92,8 @@ print(f"random access, one thread, {args.reads} reads of {n} {args.kind} records
 print(f"  contactforge package: {ours:,.0f} examples per second" + (f" (target >= {target:,})" if target else ""))
 print(f"  Foxglove mcap {getattr(__import__('mcap'), '__version__', '')} seeking reader + numpy decode: {theirs:,.0f} examples per second")
 print(f"  ratio: {ours / theirs:.1f}x")
+if args.compare:
+    other = first_shard(args.compare) if os.path.isdir(args.compare) else args.compare
+    rate = package_rate(other, args.reads)
+    print(f"  the package on {other}: {rate:,.0f} examples per second; this shard reads {ours / rate:.2f}x as fast, {size / os.path.getsize(other):.2f}x the bytes")
 print(f"  shard bytes per record {size / records:,.0f} vs raw payload {payload_bytes / records:,.0f} ({size / payload_bytes:.2f}x: {compression} chunks, indexes, hand attachments)")

@@ -651,7 +651,6 @@ release_time = 0.2
     let manifest = manifest(&out);
     check_manifm_export(&dir, &out, &manifest);
     check_parquet_export(&dir, &out, &manifest);
-    check_wheel_in_a_fresh_venv(&dir, &out);
     check_refine_from_files(&dir, &out);
     check_report(&out, &manifest);
     check_pictures(&out);
@@ -729,7 +728,7 @@ fn check_parquet_export(dir: &Path, out: &Path, manifest: &serde_json::Value) {
 }
 
 /// The wheel scripts/python_package.sh built installs into a fresh venv with nothing else from
-/// this repository (numpy from PyPI), and the README's snippet reads the shards from there; the
+/// this repository (numpy from PyPI), and the README's snippet reads the demo from there; the
 /// package and `contactforge --version` print the same versions.
 fn check_wheel_in_a_fresh_venv(dir: &Path, out: &Path) {
     let wheels: Vec<PathBuf> = std::fs::read_dir(repo().join("target/wheels"))
@@ -1025,6 +1024,8 @@ fn demo_shards_do_not_depend_on_where_the_run_starts() {
         })
         .collect();
     assert!(got == pinned, "the demo's shards differ from tests/data/demo_shards.sha256:\n{got}");
+    // The wheel, installed into a fresh venv, reads the demo.
+    check_wheel_in_a_fresh_venv(&dir, &root_run);
     // (b) From another folder with an absolute recipe path.
     let elsewhere = dir.join("elsewhere");
     std::fs::create_dir_all(&elsewhere).unwrap();
