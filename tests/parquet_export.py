@@ -3,9 +3,10 @@
 usage: parquet_export.py <export dir> <run dir>
 
 The shards are decoded with Foxglove's `mcap` reader and a safetensors parser written from
-SCHEMA.md (tests/check_shards.py); the export is read with pyarrow and with DuckDB. Every
-record must be one row of its kind's dataset, every metadata entry equal, every tensor equal
-byte for byte (dtype and shape as the field metadata states), every absent tensor null.
+SCHEMA.md (tests/check_shards.py); the export is read with pyarrow and with DuckDB. Through
+each, every record must be one row of its kind's dataset, every metadata entry equal, every
+tensor equal byte for byte (dtype and shape as the field metadata states), every absent tensor
+null.
 """
 import json
 import os
@@ -72,8 +73,28 @@ def main():
             assert m[b"contactforge.shard"].decode() == path.replace(".parquet", ".mcap")
             assert b"contactforge.shard.recipe_hash" in m and b"contactforge.shard.code_version" in m, sorted(m)
 
-    # DuckDB reads the same rows and values.
+    # DuckDB reads the same rows and values: every column of every row, byte for byte.
     con = duckdb.connect()
+    for kind, recs in by_kind.items():
+        glob = os.path.join(export, kind, "*.parquet")
+        cursor = con.execute(f"SELECT * FROM '{glob}'")
+        names = [d[0] for d in cursor.description]
+        rows = {(r[names.index("_shard")], r[names.index("_record")]): r for r in cursor.fetchall()}
+        schema = pq.read_schema(os.path.join(export, kind, sorted(os.listdir(os.path.join(export, kind)))[0]))
+        for shard, log_time, meta, tensors in recs:
+            row = rows[(shard, log_time)]
+            for name, value in zip(names, row):
+                field = schema.field(name)
+                if name.startswith("_") or name.endswith("__shape"):
+                    continue
+                if not (field.metadata and b"contactforge.dtype" in field.metadata):
+                    assert value == meta.get(name), (kind, shard, log_time, name)
+                elif name not in tensors:
+                    assert value is None, (kind, shard, log_time, name)
+                else:
+                    t = tensors[name]
+                    got = np.array(value, dtype=t.dtype)
+                    assert got.tobytes() == np.ascontiguousarray(t).tobytes(), ("duckdb", kind, shard, log_time, name)
     rigid = by_kind.get("rigid_example", [])
     if rigid:
         glob = os.path.join(export, "rigid_example", "*.parquet")
@@ -86,7 +107,7 @@ def main():
     for kind, recs in by_kind.items():
         (n,) = con.execute(f"SELECT count(*) FROM '{os.path.join(export, kind, '*.parquet')}'").fetchone()
         assert n == len(recs), (kind, n, len(recs))
-    print(f"parquet export: {checked} records in {len(by_kind)} datasets equal the shards (pyarrow, byte for byte; DuckDB count, mean friction, a heatmap)")
+    print(f"parquet export: {checked} records in {len(by_kind)} datasets equal the shards byte for byte, through pyarrow and through DuckDB (and DuckDB's count and mean friction)")
 
 
 if __name__ == "__main__":
