@@ -15,7 +15,8 @@ pub struct Tensor {
     pub data: Vec<u8>,
 }
 
-fn dtype_size(dtype: &str) -> Option<usize> {
+/// Bytes per element of a safetensors dtype (`None` for a dtype this format does not know).
+pub fn dtype_size(dtype: &str) -> Option<usize> {
     Some(match dtype {
         "F64" | "I64" | "U64" => 8,
         "F32" | "I32" | "U32" => 4,

@@ -17,7 +17,8 @@
 
 use crate::input::python;
 use anyhow::{bail, Context};
-use contactforge_shards::{Record, ShardReader};
+use contactforge_shards::tensors::dtype_size;
+use contactforge_shards::{Layout, Record, ShardReader};
 use contactforge_stages::py;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyList, PyTuple};
@@ -60,7 +61,7 @@ struct KindPlan {
     columns: BTreeMap<String, Plan>,
 }
 
-fn plan_record(plans: &mut BTreeMap<String, KindPlan>, r: &Record, at: &dyn Fn() -> String) -> anyhow::Result<()> {
+fn plan_record(plans: &mut BTreeMap<String, KindPlan>, r: &Layout, at: &dyn Fn() -> String) -> anyhow::Result<()> {
     let Some(kind) = r.meta.get("kind") else { bail!("{}: a record without a kind", at()) };
     let kind_plan = plans.entry(kind.clone()).or_default();
     kind_plan.records += 1;
@@ -74,18 +75,18 @@ fn plan_record(plans: &mut BTreeMap<String, KindPlan>, r: &Record, at: &dyn Fn()
             Some(Plan::Tensor { .. }) => bail!("{}: {name} is a metadata entry here and a tensor in another record", at()),
         }
     }
-    for (name, t) in &r.tensors {
+    for (name, t_dtype, t_shape, _) in &r.tensors {
         match plan.get_mut(name) {
             None => {
-                plan.insert(name.clone(), Plan::Tensor { dtype: t.dtype, shape: t.shape.iter().map(|&d| Some(d)).collect(), present: 1 });
+                plan.insert(name.clone(), Plan::Tensor { dtype: t_dtype, shape: t_shape.iter().map(|&d| Some(d)).collect(), present: 1 });
             }
             Some(Plan::Meta) => bail!("{}: {name} is a tensor here and a metadata entry in another record", at()),
             Some(Plan::Tensor { dtype, shape, present }) => {
                 *present += 1;
-                if *dtype != t.dtype || shape.len() != t.shape.len() {
-                    bail!("{}: tensor {name} is {} {:?} here and {dtype} of rank {} elsewhere", at(), t.dtype, t.shape, shape.len());
+                if dtype != t_dtype || shape.len() != t_shape.len() {
+                    bail!("{}: tensor {name} is {t_dtype} {t_shape:?} here and {dtype} of rank {} elsewhere", at(), shape.len());
                 }
-                for (planned, &d) in shape.iter_mut().zip(&t.shape) {
+                for (planned, &d) in shape.iter_mut().zip(t_shape) {
                     if *planned != Some(d) {
                         *planned = None;
                     }
@@ -96,17 +97,22 @@ fn plan_record(plans: &mut BTreeMap<String, KindPlan>, r: &Record, at: &dyn Fn()
     Ok(())
 }
 
-/// The column plan of every kind over all `shards`.
-fn plan(shards: &[PathBuf]) -> anyhow::Result<BTreeMap<String, KindPlan>> {
+/// The column plan of every kind over all `shards`, from the record headers alone (no tensor
+/// is copied), and each shard's SHA-256 (what its files record as their source).
+fn plan(shards: &[PathBuf]) -> anyhow::Result<(BTreeMap<String, KindPlan>, Vec<String>)> {
     let mut plans = BTreeMap::new();
+    let mut digests = Vec::with_capacity(shards.len());
     for shard in shards {
         let reader = ShardReader::open(shard)?;
         for i in 0..reader.len() {
-            let r = reader.record(i)?;
-            plan_record(&mut plans, &r, &|| format!("{}: record {i}", shard.display()))?;
+            let at = || format!("{}: record {i}", shard.display());
+            let layout = Layout::parse(&reader.payload(i)?).with_context(at)?;
+            plan_record(&mut plans, &layout, &at)?;
         }
+        let bytes = std::fs::read(shard).with_context(|| format!("cannot read {}", shard.display()))?;
+        digests.push(format!("{:x}", Sha256::digest(&bytes)));
     }
-    Ok(plans)
+    Ok((plans, digests))
 }
 
 /// One column's values for the rows of one file, as the Python writer takes them.
@@ -127,15 +133,6 @@ enum Values {
     },
 }
 
-fn element_size(dtype: &str) -> usize {
-    match dtype {
-        "F64" | "I64" | "U64" => 8,
-        "F32" | "I32" | "U32" => 4,
-        "U16" | "I16" | "F16" => 2,
-        _ => 1,
-    }
-}
-
 fn columns(plan: &KindPlan, rows: &[&Record]) -> Vec<(String, Values)> {
     plan.columns
         .iter()
@@ -146,7 +143,8 @@ fn columns(plan: &KindPlan, rows: &[&Record]) -> Vec<(String, Values)> {
                     let fixed = p.fixed(plan.records);
                     // Scalars are plain nullable values: every row has its slot.
                     let zero_filled = fixed || shape.is_empty();
-                    let slot = element_size(dtype) * shape.iter().map(|d| d.unwrap_or(0)).product::<usize>();
+                    let slot =
+                        dtype_size(dtype).expect("planned from a parsed record") * shape.iter().map(|d| d.unwrap_or(0)).product::<usize>();
                     let mut data = Vec::new();
                     let mut valid = Vec::with_capacity(rows.len());
                     let mut lengths = Vec::with_capacity(rows.len());
@@ -210,14 +208,10 @@ fn to_python<'py>(py: Python<'py>, name: &str, v: &Values) -> PyResult<Bound<'py
     Ok(PyTuple::new(py, item)?.into_any())
 }
 
-/// The source a file records: the shard's bytes and the column plan of its kind.
-fn source_of(shard_bytes: &[u8], plan: &KindPlan) -> String {
-    let mut h = Sha256::new();
-    h.update(shard_bytes);
-    let shard = format!("{:x}", h.finalize());
-    let mut h = Sha256::new();
-    h.update(serde_json::to_vec(&(LAYOUT_VERSION, plan)).expect("a plan serializes"));
-    format!("shard sha256 {shard}, layout {:x}", h.finalize())
+/// The source a file records: the shard's SHA-256 and the column plan of its kind.
+fn source_of(shard_digest: &str, plan: &KindPlan) -> String {
+    let layout = Sha256::digest(serde_json::to_vec(&(LAYOUT_VERSION, plan)).expect("a plan serializes"));
+    format!("shard sha256 {shard_digest}, layout {layout:x}")
 }
 
 /// What an existing export file says it was written from, if it is a readable Parquet file.
@@ -264,31 +258,30 @@ pub fn export_parquet(shards: &[PathBuf], dir: &Path) -> anyhow::Result<(usize, 
             bail!("two shards are named {stem} ({}): export each run into its own folder", s.display());
         }
     }
-    let plans = plan(shards)?;
+    let (plans, digests) = plan(shards)?;
     let (mut written, mut kept, mut rows_total) = (0, 0, 0);
-    for shard in shards {
-        let bytes = std::fs::read(shard).with_context(|| format!("cannot read {}", shard.display()))?;
+    for (shard, digest) in shards.iter().zip(&digests) {
         let reader = ShardReader::open(shard)?;
         let shard_name = shard.file_name().unwrap_or_default().to_string_lossy().into_owned();
-        let mut records: Vec<(usize, Record)> = Vec::with_capacity(reader.len());
+        // Records by kind, from their channels: a shard whose files are all current is not
+        // decoded again.
+        let mut by_kind: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
         for i in 0..reader.len() {
-            records.push((i, reader.record(i)?));
-        }
-        let mut by_kind: BTreeMap<&str, Vec<(usize, &Record)>> = BTreeMap::new();
-        for (i, r) in &records {
-            by_kind.entry(r.meta["kind"].as_str()).or_default().push((*i, r));
+            let kind = reader.kind(i).with_context(|| format!("{}: record {i} is on no record channel", shard.display()))?;
+            by_kind.entry(kind.name()).or_default().push(i);
         }
         let meta = reader.meta()?;
         for (kind, rows) in by_kind {
-            let plan = &plans[kind];
+            let plan = plans.get(kind).with_context(|| format!("{}: {kind} records whose metadata names another kind", shard.display()))?;
             let path = dir.join(kind).join(format!("{}.parquet", shard.file_stem().unwrap_or_default().to_string_lossy()));
-            let source = source_of(&bytes, plan);
+            let source = source_of(digest, plan);
             rows_total += rows.len();
             if recorded_source(&path).as_deref() == Some(source.as_str()) {
                 kept += 1;
                 continue;
             }
-            let only: Vec<&Record> = rows.iter().map(|(_, r)| *r).collect();
+            let records = rows.iter().map(|&i| reader.record(i)).collect::<anyhow::Result<Vec<Record>>>()?;
+            let only: Vec<&Record> = records.iter().collect();
             let mut cols = vec![
                 ("_shard".to_string(), Values::Meta(vec![Some(shard_name.clone()); rows.len()])),
                 (
@@ -296,7 +289,7 @@ pub fn export_parquet(shards: &[PathBuf], dir: &Path) -> anyhow::Result<(usize, 
                     Values::Tensor {
                         dtype: "U32",
                         shape: Vec::new(),
-                        data: rows.iter().flat_map(|(i, _)| (*i as u32).to_le_bytes()).collect(),
+                        data: rows.iter().flat_map(|&i| (i as u32).to_le_bytes()).collect(),
                         valid: vec![true; rows.len()],
                         lengths: None,
                         shapes: None,
