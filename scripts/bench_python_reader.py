@@ -46,6 +46,7 @@ def first_shard(folder):
 
 
 def package_rate(path, reads):
+    """Examples per CPU-second reading `reads` random records of --kind (seed 0) from `path`."""
     d = contactforge.Dataset([path], kind=args.kind)
     r = random.Random(0)
     idx = [r.randrange(len(d)) for _ in range(reads)]
@@ -61,15 +62,12 @@ ds = contactforge.Dataset([args.shard], kind=args.kind)
 n = len(ds)
 if n == 0:
     raise SystemExit(f"{args.shard} has no {args.kind} records")
+# The indices package_rate reads, and the same records' MCAP log times (their indexes in the
+# shard), for the seeking reader.
 rng = random.Random(0)
 picks = [rng.randrange(n) for _ in range(args.reads)]
-# The same records' MCAP log times (their indexes in the shard), for the seeking reader.
 times = [ds.shards[0].log_time(ds.locate(i)[1]) for i in picks]
-
-t = time.process_time()
-for i in picks:
-    ex = ds[i]
-ours = args.reads / (time.process_time() - t)
+ours = package_rate(args.shard, args.reads)
 
 with open(args.shard, "rb") as f:
     reader = make_reader(f)
