@@ -152,7 +152,7 @@ enum Command {
     /// MLS-MPM speed: particle-steps per CPU-second on a 10k-particle plastic cube on a 64^3
     /// grid, next to the same scene in Taichi's CPU backend (scripts/bench.sh mpm installs it).
     BenchMpm {
-        /// Measured steps (after 50 warm-up steps).
+        /// Measured steps (after 50 warm-up steps); 0 measures the labelled examples only.
         #[arg(long, default_value_t = 1000)]
         steps: usize,
         /// Also measure with this many threads.

@@ -187,3 +187,46 @@ fn one_and_two_threads_give_identical_bytes() {
     };
     assert!(simulate(1) == simulate(2), "thread count changed the simulation");
 }
+
+/// A stiff ball rolling without slipping on the ground slows at 5/7 C_rr g (the rolling
+/// resistance torque C_rr M g r about the contact point over the inertia 7/5 M r^2 about it),
+/// on top of what the grid's ground contact takes anyway (friction acts on every ground node
+/// under the ball's stencils, some of which move forward: about 0.16 m/s in the 0.1 s here).
+#[test]
+fn rolling_resistance_slows_a_rolling_ball_at_five_sevenths_c_rr_g() {
+    let ground = 0.05;
+    let radius = 0.08;
+    let speed_after = |c_rr: f64| {
+        let settings = Settings { ground: Some(ground), friction: 0.8, damping: 0.0, rolling_resistance: c_rr, ..Settings::default() };
+        let centre = [0.4, ground + radius + 0.25 / 64.0, 0.5];
+        let filled = lattice_box(
+            [centre[0] - radius, centre[1] - radius, 0.5 - radius],
+            [centre[0] + radius, centre[1] + radius, 0.5 + radius],
+            0.5 / 64.0,
+        );
+        let inside: Vec<Vec3> = filled
+            .positions
+            .iter()
+            .copied()
+            .filter(|p| {
+                ((p[0] as f64 - centre[0]).powi(2) + (p[1] as f64 - centre[1]).powi(2) + (p[2] as f64 - centre[2]).powi(2)).sqrt() <= radius
+            })
+            .collect();
+        let mut sim = Simulation::new(&inside, filled.particle_volume, elastic(2e4), settings).unwrap();
+        // Rolling along +x without slipping: v = omega x (x - contact), omega along -z.
+        let (v0, omega) = (0.5, 0.5 / radius);
+        let spin = nalgebra::Matrix3::new(0.0, omega, 0.0, -omega, 0.0, 0.0, 0.0, 0.0, 0.0).cast::<Real>();
+        for p in sim.particles.iter_mut() {
+            let r = [p.x[0] as f64 - centre[0], p.x[1] as f64 - centre[1]];
+            p.v = Vec3::new((v0 + omega * r[1]) as Real, (-omega * r[0]) as Real, 0.0);
+            p.c = spin;
+        }
+        run_for(&mut sim, 0.1);
+        sim.particles.iter().map(|p| p.v[0] as f64).sum::<f64>() / sim.particles.len() as f64
+    };
+    let (free, resisted) = (speed_after(0.0), speed_after(0.2));
+    let expected = 5.0 / 7.0 * 0.2 * 9.8 * 0.1;
+    assert!(free > 0.25, "without rolling resistance the ball slowed from 0.5 to {free} m/s");
+    let slowed = free - resisted;
+    assert!((slowed - expected).abs() < 0.25 * expected, "rolling resistance took {slowed:.4} m/s off, theory {expected:.4}");
+}

@@ -5,6 +5,7 @@
 pub mod cloth;
 pub mod labels;
 pub mod mpm;
+pub mod mpm_labels;
 pub mod objects;
 pub mod plan;
 pub mod refine;

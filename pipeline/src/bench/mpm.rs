@@ -4,7 +4,6 @@
 
 use crate::measure::cpu_seconds;
 use contactforge_stages::mpm::fill::lattice_box;
-use contactforge_stages::mpm::labels::{self, MpmParams};
 use contactforge_stages::mpm::{Material, Settings, Simulation};
 use std::time::Instant;
 
@@ -51,6 +50,9 @@ fn run_ours(steps: usize, threads: usize) -> anyhow::Result<(f64, f64, f64, usiz
 }
 
 pub fn bench_mpm(b: &BenchMpm) -> anyhow::Result<()> {
+    if b.steps == 0 {
+        return super::mpm_labels::label_cost();
+    }
     let (sim, material, settings) = scene();
     let count = sim.particles.len();
     println!("MLS-MPM: {count} particles, {}^3 grid, fixed-corotated + von Mises plasticity (E {}, nu {}, yield {}), f32, dt {:e} s, {} steps after {WARMUP} warm-up",
@@ -84,7 +86,7 @@ pub fn bench_mpm(b: &BenchMpm) -> anyhow::Result<()> {
         Ok(r) => r,
         Err(why) => {
             println!("  Taichi: not measured ({why}); scripts/bench.sh mpm installs it");
-            return label_cost();
+            return super::mpm_labels::label_cost();
         }
     };
     let theirs = r["particle_steps_per_cpu_s"].as_f64().unwrap_or(f64::NAN);
@@ -99,30 +101,5 @@ pub fn bench_mpm(b: &BenchMpm) -> anyhow::Result<()> {
         "  same physics check: mean particle height at the end {h1:.5} m (ours) vs {:.5} m (Taichi)",
         r["com_height"].as_f64().unwrap_or(f64::NAN)
     );
-    label_cost()
-}
-
-/// Seconds per labelled deformable example at the default label settings (10k particles,
-/// 64^3 grid, settle + push until rest or the 0.4 s horizon), on one thread.
-fn label_cost() -> anyhow::Result<()> {
-    let defaults = MpmParams::default();
-    let probe = MpmParams { examples: 3, materials: 1, ..defaults.clone() };
-    let mesh = contactforge_stages::hand::shapes::sphere(0.5);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-    let t = cpu_seconds(libc::RUSAGE_SELF);
-    let body = labels::body(&mesh, &probe, 1).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let out = pool.install(|| labels::generate(&body, &probe, 2));
-    let cpu = cpu_seconds(libc::RUSAGE_SELF) - t;
-    let (settle, push) = (out.settle_particle_steps as f64, out.push_particle_steps as f64);
-    // Scale to the default ratio of settles to pushes (one settle per 10 examples).
-    let per_example =
-        cpu * (settle * defaults.materials as f64 / defaults.examples as f64 + push / probe.examples as f64) / (settle + push);
-    println!(
-        "\nlabels: a sphere of {} particles, default settings (one material settled per {} pushes), one thread",
-        body.positions.len(),
-        defaults.examples / defaults.materials
-    );
-    println!("  {:.1} CPU-s per labelled example ({:.2} M particle-steps per CPU-second including body setup), {} of {} examples at rest by the horizon",
-        per_example, (settle + push) / cpu / 1e6, out.examples.iter().filter(|x| x.at_rest).count(), out.examples.len());
-    Ok(())
+    super::mpm_labels::label_cost()
 }

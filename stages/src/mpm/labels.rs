@@ -60,14 +60,28 @@ pub struct MpmParams {
     pub settle_time: f64,
     /// Longest simulated time from the start of the push (s).
     pub horizon: f64,
-    /// The body counts as at rest once no particle is faster than this (m/s).
+    /// The body counts as at rest once no particle has been faster than this (m/s) for
+    /// `rest_time`.
     pub rest_speed: f64,
+    /// How long the body must stay below `rest_speed` to count as at rest (s): a body that
+    /// bounces or rocks passes through zero speed at every turn.
+    pub rest_time: f64,
+    /// Grid velocity damping (1/s) while the body settles under gravity. Only the settled state
+    /// matters, so the settle is damped hard to reach it quickly and truly at rest.
+    pub settle_damping: f64,
     /// Grid velocity damping (1/s), standing in for the air and internal friction.
     pub damping: f64,
     /// Fraction of the CFL step used, and the longest step (s).
     pub cfl: f64,
     /// The longest time step (s).
     pub max_dt: f64,
+    /// Grid velocity damping (1/s) once the push has ended. The label is where the push takes
+    /// the body, not how far it coasts, bounces or rocks afterwards (that depends on a table
+    /// the network never sees, and the rigid labels are quasi-static too): the relaxation is
+    /// damped hard so the body comes to rest where the push left it.
+    pub relax_damping: f64,
+    /// Rolling resistance coefficient of the table, C_rr.
+    pub rolling_resistance: f64,
 }
 
 impl Default for MpmParams {
@@ -92,14 +106,33 @@ impl Default for MpmParams {
             settle_time: 0.3,
             horizon: 0.4,
             rest_speed: 0.01,
+            rest_time: 0.02,
+            settle_damping: 30.0,
             damping: 2.0,
-            cfl: 0.5,
-            max_dt: 2e-4,
+            cfl: 0.8,
+            max_dt: 5e-3,
+            relax_damping: 25.0,
+            rolling_resistance: 0.1,
         }
     }
 }
 
 impl MpmParams {
+    /// The settings before the cost work of issue 19: every material stepped at most 2e-4 s, no
+    /// internal friction, no rolling resistance (bodies roll until the horizon). Kept for the
+    /// benchmarks, which print today's cost next to this one.
+    pub fn legacy() -> MpmParams {
+        MpmParams {
+            cfl: 0.5,
+            max_dt: 2e-4,
+            relax_damping: 2.0,
+            rolling_resistance: 0.0,
+            rest_time: 0.0,
+            settle_damping: 2.0,
+            ..MpmParams::default()
+        }
+    }
+
     /// Checks every range and count; the error names the key.
     pub fn validate(&self) -> Result<(), ParamError> {
         range("youngs", self.youngs, f64::MIN_POSITIVE)?;
@@ -129,9 +162,19 @@ impl MpmParams {
         positive("settle_time", self.settle_time, 100.0)?;
         positive("horizon", self.horizon, 100.0)?;
         positive("rest_speed", self.rest_speed, 100.0)?;
+        require((0.0..=100.0).contains(&self.rest_time), "rest_time", || format!("must be in [0, 100] s, got {}", self.rest_time))?;
+        require((0.0..=1e3).contains(&self.settle_damping), "settle_damping", || {
+            format!("must be in [0, 1000] 1/s, got {}", self.settle_damping)
+        })?;
         positive("cfl", self.cfl, 1.0)?;
         positive("max_dt", self.max_dt, 0.1)?;
         require((0.0..=1e3).contains(&self.damping), "damping", || format!("must be in [0, 1000] 1/s, got {}", self.damping))?;
+        require((0.0..=1e3).contains(&self.relax_damping), "relax_damping", || {
+            format!("must be in [0, 1000] 1/s, got {}", self.relax_damping)
+        })?;
+        require((0.0..=1.0).contains(&self.rolling_resistance), "rolling_resistance", || {
+            format!("must be in [0, 1], got {}", self.rolling_resistance)
+        })?;
         require((0.0..=90.0).contains(&self.push_cone_deg), "push_cone_deg", || format!("must be in [0, 90], got {}", self.push_cone_deg))
     }
 
@@ -333,6 +376,24 @@ fn draw(r: [f64; 2], rng: &mut impl Rng) -> f64 {
     }
 }
 
+/// Since when the body has been slower than the rest speed.
+#[derive(Default)]
+struct RestClock {
+    since: Option<f64>,
+}
+
+impl RestClock {
+    /// Whether the body has now stayed slower than `rest_speed` for `rest_time`.
+    fn still(&mut self, sim: &Simulation, stats: &super::StepStats, params: &MpmParams) -> bool {
+        if stats.max_speed >= params.rest_speed {
+            self.since = None;
+            return false;
+        }
+        let since = *self.since.get_or_insert(sim.time - sim.dt as f64);
+        sim.time - since >= params.rest_time - 1e-12
+    }
+}
+
 fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) -> Result<Settled, MpmError> {
     let settings = Settings {
         grid: params.grid,
@@ -341,19 +402,23 @@ fn settle(body: &Body, params: &MpmParams, material: Material, friction: f64) ->
         gravity: GRAVITY,
         ground: Some(params.ground()),
         friction,
-        damping: params.damping,
+        damping: params.settle_damping,
+        rolling_resistance: params.rolling_resistance,
     };
     let positions: Vec<SimVec> = body.positions.iter().map(|p| SimVec::new(p[0] as Real, p[1] as Real, p[2] as Real)).collect();
     let mut sim = Simulation::new(&positions, body.particle_volume, material, settings)?;
     sim.tracers = body.points.iter().map(|p| SimVec::new(p[0] as Real, p[1] as Real, p[2] as Real)).collect();
     // Let gravity load the body for at least a few wave crossings before testing for rest.
     let min_time = (0.02f64).min(params.settle_time);
+    let mut rest = RestClock::default();
     while sim.time < params.settle_time {
         let stats = sim.step().map_err(|source| MpmError::Unstable { phase: "settling", source })?;
-        if sim.time >= min_time && stats.max_speed < params.rest_speed {
+        if rest.still(&sim, &stats, params) && sim.time >= min_time {
             break;
         }
     }
+    // The pushes run with the recipe's damping, not the settle's.
+    sim.settings.damping = params.damping;
     Ok(Settled { sim, material, friction })
 }
 
@@ -441,9 +506,13 @@ fn push_example(
         profile: PushProfile::HalfSine,
     });
     let mut at_rest = false;
+    let mut rest = RestClock::default();
     while sim.time - start < params.horizon {
         let stats = sim.step().map_err(|e: Unstable| PushError::Unstable(format!("pushing: {e}")))?;
-        if sim.time - start > push_duration && stats.max_speed < params.rest_speed {
+        if sim.time - start >= push_duration {
+            sim.settings.damping = params.relax_damping;
+        }
+        if rest.still(&sim, &stats, params) && sim.time - start > push_duration {
             at_rest = true;
             break;
         }

@@ -8,6 +8,7 @@ pub mod fill;
 mod grid;
 pub mod labels;
 mod material;
+mod resistance;
 mod sim;
 mod svd;
 

@@ -4,6 +4,7 @@
 
 use super::grid::{stencil, Grid, Node};
 use super::material::{Constitutive, Material};
+use super::resistance::{resist, Resistance};
 use super::svd::svd3_warm;
 use super::MpmError;
 use super::{Mat3, Real, Vec3};
@@ -28,11 +29,22 @@ pub struct Settings {
     pub friction: f64,
     /// Velocity damping rate (1/s) applied on the grid.
     pub damping: f64,
+    /// Rolling resistance coefficient of the ground, C_rr (resisting torque C_rr N r).
+    pub rolling_resistance: f64,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { grid: 64, cfl: 0.5, max_dt: 2e-4, gravity: [0.0, -9.8, 0.0], ground: Some(0.05), friction: 0.5, damping: 0.0 }
+        Settings {
+            grid: 64,
+            cfl: 0.5,
+            max_dt: 2e-4,
+            gravity: [0.0, -9.8, 0.0],
+            ground: Some(0.05),
+            friction: 0.5,
+            damping: 0.0,
+            rolling_resistance: 0.0,
+        }
     }
 }
 
@@ -53,7 +65,7 @@ pub struct Particle {
     /// it: small strains then drift, and stiff bodies come out visibly too soft.
     pub h: Mat3,
     /// Transfer matrix for the next scatter: stress term + m C.
-    affine: Mat3,
+    pub(crate) affine: Mat3,
     /// Right singular vectors of F from the last step, the warm start of the next SVD.
     svd_v: Mat3,
     /// Whether the current push acts on this particle.
@@ -287,6 +299,7 @@ impl Simulation {
         self.update_grid();
         lap(3, &mut self.phase_seconds);
         let stats = self.gather();
+        self.resist();
         lap(4, &mut self.phase_seconds);
         self.advect_tracers();
         lap(5, &mut self.phase_seconds);
@@ -530,6 +543,14 @@ impl Simulation {
             kinetic_energy: acc.kinetic_energy + s.kinetic_energy,
             max_speed: if s.max_speed.is_nan() || acc.max_speed.is_nan() { f64::NAN } else { acc.max_speed.max(s.max_speed) },
         })
+    }
+
+    /// Rolling resistance (counted in the gather's time).
+    fn resist(&mut self) {
+        let s = &self.settings;
+        let gravity = s.gravity.iter().map(|g| g * g).sum::<f64>().sqrt();
+        let r = Resistance { rolling: s.rolling_resistance, ground: s.ground, gravity, touch: 2.0 * self.grid.dx as f64 };
+        resist(&mut self.particles, &r, self.dt as f64, self.particle_mass);
     }
 
     fn advect_tracers(&mut self) {

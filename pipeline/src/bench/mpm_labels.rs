@@ -1,0 +1,151 @@
+//! The cost and accuracy of labelled deformable examples (part of `bench-mpm`): CPU-s per
+//! labelled push at the recipe's defaults next to the earlier defaults (`MpmParams::legacy`),
+//! the share of examples that end at rest, and a convergence check of the defaults against a
+//! reference with a quarter of the time step and twice the particles, on the same examples.
+
+use crate::measure::thread_cpu_seconds;
+use contactforge_stages::hand::shapes::{cylinder, sphere};
+use contactforge_stages::mpm::labels::{self, rope_mesh, MpmLabels, MpmParams};
+use contactforge_stages::procedural::box_mesh;
+use contactforge_stages::TriMesh;
+
+/// The bodies measured: a ball (rolls), a box (slides, tips), a can and a rope.
+fn bodies() -> Vec<(&'static str, TriMesh, f64)> {
+    // The recipe's default rope: 0.5 m long, 24 mm thick, filling a ball of half its length.
+    vec![
+        ("sphere", sphere(0.5), 0.0),
+        ("box", box_mesh([0.6, 0.4, 0.5]), 0.0),
+        ("cylinder", cylinder(0.3, 0.8), 0.0),
+        ("rope", rope_mesh(0.452, 0.024), 0.25),
+    ]
+}
+
+/// One body's labels at `params`, on one thread; returns them with the CPU seconds spent, the
+/// settles scaled to the recipe's one settle per `examples / materials` pushes.
+fn label(mesh: &TriMesh, params: &MpmParams, body_radius: f64, seed: u64) -> anyhow::Result<(MpmLabels, f64)> {
+    let params = if body_radius > 0.0 { MpmParams { body_radius, ..params.clone() } } else { params.clone() };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    pool.install(|| {
+        let t = thread_cpu_seconds();
+        let body = labels::body(mesh, &params, seed).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let out = labels::generate(&body, &params, seed + 1);
+        Ok((out, thread_cpu_seconds() - t))
+    })
+}
+
+/// Examples per body and materials (one material per example, so the draws cover the range).
+const EXAMPLES: usize = 4;
+
+struct Cost {
+    per_example: f64,
+    at_rest: usize,
+    examples: usize,
+}
+
+fn cost(params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<(Cost, Vec<MpmLabels>)> {
+    let probe = MpmParams { examples: EXAMPLES, materials: EXAMPLES, ..params.clone() };
+    let (mut cpu, mut examples, mut at_rest, mut all) = (0.0, 0, 0, Vec::new());
+    for (i, (_, mesh, radius)) in bodies().iter().enumerate() {
+        let (out, seconds) = label(mesh, &probe, *radius, 10 + i as u64)?;
+        let (settle, push) = (out.settle_particle_steps as f64, out.push_particle_steps as f64);
+        // Each material here has one push; the recipe settles one per examples / materials.
+        let share = recipe.materials as f64 / recipe.examples as f64;
+        cpu += seconds * (settle * share + push) / (settle + push).max(1.0);
+        examples += out.examples.len();
+        at_rest += out.examples.iter().filter(|x| x.at_rest).count();
+        all.push(out);
+    }
+    Ok((Cost { per_example: cpu / examples.max(1) as f64, at_rest, examples }, all))
+}
+
+pub fn label_cost() -> anyhow::Result<()> {
+    let defaults = MpmParams::default();
+    let legacy = MpmParams::legacy();
+    println!(
+        "\nlabels: {} bodies (sphere, box, cylinder, rope) x {EXAMPLES} pushes, {} particles, {}^3 grid, one thread; settles counted at the recipe's one per {} pushes",
+        bodies().len(),
+        defaults.particles,
+        defaults.grid,
+        defaults.examples / defaults.materials
+    );
+    let (new, labelled) = cost(&defaults, &defaults)?;
+    let (old, _) = cost(&legacy, &defaults)?;
+    let share = |c: &Cost| 100.0 * c.at_rest as f64 / c.examples.max(1) as f64;
+    println!(
+        "  defaults:            {:.2} CPU-s per labelled example, {} of {} at rest ({:.0} %; target <= 1.5 CPU-s, >= 95 % at rest)",
+        new.per_example,
+        new.at_rest,
+        new.examples,
+        share(&new)
+    );
+    println!(
+        "  legacy (max_dt 2e-4, no rolling resistance, light relaxation): {:.2} CPU-s per labelled example, {} of {} at rest ({:.0} %)",
+        old.per_example,
+        old.at_rest,
+        old.examples,
+        share(&old)
+    );
+    println!("  ratio legacy / defaults: {:.1}x", old.per_example / new.per_example);
+    convergence(&defaults, &labelled)
+}
+
+/// The defaults against a reference with dt / 4 and 2x particles, example by example: the
+/// target clouds' point-by-point distance. The cloud, its clusters, the materials and the pushes
+/// come from seeds that do not depend on the particle count, so the examples are the same.
+fn convergence(defaults: &MpmParams, labelled: &[MpmLabels]) -> anyhow::Result<()> {
+    let reference = MpmParams {
+        examples: EXAMPLES,
+        materials: EXAMPLES,
+        cfl: defaults.cfl / 4.0,
+        max_dt: defaults.max_dt / 4.0,
+        particles: defaults.particles * 2,
+        ..defaults.clone()
+    };
+    println!("\nconvergence: defaults against dt / 4 and 2x particles on the same pushes (target cloud, point by point)");
+    let (mut all, mut moved) = (Vec::new(), Vec::new());
+    for ((i, (name, mesh, radius)), ours) in bodies().iter().enumerate().zip(labelled) {
+        let (theirs, _) = label(mesh, &reference, *radius, 10 + i as u64)?;
+        let size = 2.0 * if *radius > 0.0 { *radius } else { defaults.body_radius };
+        let mut distances = Vec::new();
+        for x in &ours.examples {
+            let Some(r) = theirs.examples.iter().find(|r| r.example_index == x.example_index) else { continue };
+            for (a, b) in x.target.iter().zip(&r.target) {
+                distances.push(dist(a, b) / size);
+            }
+            for (a, b) in r.initial.iter().zip(&r.target) {
+                moved.push(dist(a, b) / size);
+            }
+        }
+        let (mean, p95) = stats(&mut distances);
+        println!(
+            "  {name:<9} mean {:.3} %, 95th percentile {:.3} % of its size ({:.4} / {:.4} m)",
+            100.0 * mean,
+            100.0 * p95,
+            mean * size,
+            p95 * size
+        );
+        all.extend(distances);
+    }
+    let (mean, p95) = stats(&mut all);
+    let (moved_mean, _) = stats(&mut moved);
+    println!(
+        "  all: mean {:.3} %, 95th percentile {:.3} % of the object's size (target < 1 %); the clouds moved {:.1} % on average",
+        100.0 * mean,
+        100.0 * p95,
+        100.0 * moved_mean
+    );
+    Ok(())
+}
+
+fn dist(a: &[f32; 3], b: &[f32; 3]) -> f64 {
+    (0..3).map(|k| (a[k] as f64 - b[k] as f64).powi(2)).sum::<f64>().sqrt()
+}
+
+/// Mean and 95th percentile.
+fn stats(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    (v.iter().sum::<f64>() / v.len() as f64, v[(v.len() * 95 / 100).min(v.len() - 1)])
+}
