@@ -1302,3 +1302,43 @@ fn a_recipe_of_garments_alone_runs() {
     assert_eq!(shards.len(), 1, "one garment, one shard");
     check_shards(&out, &["--cloth"]);
 }
+
+/// Pushes whose body is still moving at the horizon are counted by `status` and kept with
+/// `at_rest` false, or left out with `drop_moving = true`: the second run's records are exactly
+/// the first run's at-rest ones.
+#[test]
+fn examples_still_moving_at_the_horizon_are_counted_and_can_be_dropped() {
+    let dir = scratch("moving");
+    let make = |drop: bool| {
+        // A horizon shorter than most relaxations leaves some pushes moving.
+        let recipe = format!(
+            "name = \"moving\"\nseed = 4\n[mpm]\nropes = 2\ndrop_moving = {drop}\n[mpm.params]\nparticles = 800\nexamples = 6\nmaterials = 2\n\
+             horizon = 0.12\nsettle_time = 0.1\n"
+        );
+        let path = dir.join(format!("drop-{drop}.toml"));
+        std::fs::write(&path, recipe).unwrap();
+        let out = dir.join(format!("drop-{drop}"));
+        let o = run(&["run", path.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", text(&o));
+        let jsonl = dir.join(format!("drop-{drop}.jsonl"));
+        rust_dump(&out, &jsonl);
+        let records: Vec<serde_json::Value> =
+            std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let status = run(&["status", out.to_str().unwrap()]);
+        assert!(status.status.success(), "{}", text(&status));
+        (records, String::from_utf8_lossy(&status.stdout).to_string())
+    };
+    // `inspect --json` gives each tensor's SHA-256; at_rest is one byte, 1 when at rest.
+    let rest_sha = format!("{:x}", <sha2::Sha256 as sha2::Digest>::digest([1u8]));
+    let at_rest = |r: &serde_json::Value| r["tensors"]["at_rest"]["sha256"].as_str() == Some(rest_sha.as_str());
+    let (kept, kept_status) = make(false);
+    let moving = kept.iter().filter(|r| !at_rest(r)).count();
+    assert!(moving > 0 && moving < kept.len(), "{moving} of {} pushes still moving: the test needs some of each", kept.len());
+    assert!(kept_status.contains(&format!("{moving} still moving at the horizon (kept")), "{kept_status}");
+    let (dropped, dropped_status) = make(true);
+    assert!(dropped.iter().all(at_rest), "a moving push was written despite drop_moving");
+    assert!(dropped_status.contains(&format!("{moving} more still moving at the horizon and left out")), "{dropped_status}");
+    let key = |r: &serde_json::Value| (r["meta"]["body_id"].clone(), r["meta"]["example_index"].clone(), r["tensors"].clone());
+    let expected: Vec<_> = kept.iter().filter(|r| at_rest(r)).map(key).collect();
+    assert_eq!(dropped.iter().map(key).collect::<Vec<_>>(), expected, "the kept records differ from the first run's at-rest ones");
+}

@@ -393,6 +393,7 @@ fn run_jobs(pool: &rayon::ThreadPool, items: Vec<usize>, kind: &dyn Simulated, c
                     entry.examples = d.examples;
                     entry.cached = d.cached;
                     entry.failed_examples = d.failures.iter().map(|(i, why)| format!("example {i}: {why}")).collect();
+                    (entry.moving, entry.moving_dropped) = (d.moving, d.moving_dropped);
                     Some(d)
                 }
                 Err(e) => {

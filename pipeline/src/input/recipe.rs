@@ -140,6 +140,10 @@ pub struct Mpm {
     pub rope_radius: [f64; 2],
     #[serde(default)]
     pub params: MpmParams,
+    /// Leave out of the shards the pushes whose body is still moving at the horizon (their
+    /// target is taken mid-motion). Kept by default, with `at_rest` false in the record.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub drop_moving: bool,
     /// Time limit of one body's labels, in seconds: past it the job is reported failed and not
     /// cached. Left out of the recipe hash: it does not change what a finished job makes.
     #[serde(default = "default_job_timeout", skip_serializing)]
@@ -170,6 +174,10 @@ pub struct Cloth {
     pub garment: contactforge_stages::cloth::garment::GarmentParams,
     #[serde(default)]
     pub params: contactforge_stages::cloth::labels::ClothParams,
+    /// Leave out of the shards the drags and folds whose garment is still moving at the
+    /// horizon. Kept by default, with `at_rest` false in the record.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub drop_moving: bool,
     /// Time limit of one garment's labels, in seconds: past it the job is reported failed and not
     /// cached. Left out of the recipe hash: it does not change what a finished job makes.
     #[serde(default = "default_job_timeout", skip_serializing)]

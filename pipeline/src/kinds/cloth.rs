@@ -186,7 +186,9 @@ fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cache) 
         generate_within(&garment, params, garment_seed, Deadline::after_seconds(c.timeout_s))
             .map_err(|e| anyhow::Error::new(e).context("cloth.timeout_s"))
     })?;
-    Ok(JobDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
+    let moving = labels.examples.iter().filter(|x| !x.at_rest).count();
+    let examples = labels.examples.len() - if c.drop_moving { moving } else { 0 };
+    Ok(JobDone { key: k, examples, failures: labels.failures, moving, moving_dropped: c.drop_moving, cached })
 }
 
 fn load(cache: &Cache, key: &str) -> anyhow::Result<ClothLabels> {
@@ -202,6 +204,7 @@ fn records(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, labels: &ClothLabels)
     labels
         .examples
         .iter()
+        .filter(|x| x.at_rest || !c.drop_moving)
         .map(|x| ClothExampleRecord {
             garment_id: spec.id.clone(),
             source: spec.source.clone(),

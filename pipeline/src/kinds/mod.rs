@@ -52,6 +52,10 @@ pub struct JobDone {
     pub examples: usize,
     /// Examples that ended early, with their reason.
     pub failures: Vec<(u32, String)>,
+    /// Examples still moving at the horizon, and whether the recipe drops them
+    /// (`drop_moving`); `examples` counts what is written.
+    pub moving: usize,
+    pub moving_dropped: bool,
     pub cached: bool,
 }
 

@@ -55,7 +55,8 @@ impl Simulated for Bodies<'_> {
     fn records(&self, j: usize, done: &JobDone, cache: &Cache) -> anyhow::Result<Vec<Record>> {
         let body = &self.bodies[j];
         let labels = load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
-        Ok(records(body, &self.section.params, &labels).iter().map(|r| r.to_record()).collect())
+        let kept = labels.examples.iter().filter(|x| x.at_rest || !self.section.drop_moving);
+        Ok(records(body, &self.section.params, &labels.body, kept).iter().map(|r| r.to_record()).collect())
     }
     fn plan_examples(&self, items: usize, objects: usize) -> (usize, String) {
         let d = self.section;
@@ -161,7 +162,9 @@ fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Mpm, cache: &Cache) -> anyho
         labels::generate_within(&b, &params, body_seed, Deadline::after_seconds(d.timeout_s))
             .map_err(|e| anyhow::Error::new(e).context("mpm.timeout_s"))
     })?;
-    Ok(JobDone { key: k, examples: labels.examples.len(), failures: labels.failures, cached })
+    let moving = labels.examples.iter().filter(|x| !x.at_rest).count();
+    let examples = labels.examples.len() - if d.drop_moving { moving } else { 0 };
+    Ok(JobDone { key: k, examples, failures: labels.failures, moving, moving_dropped: d.drop_moving, cached })
 }
 
 fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {
@@ -171,11 +174,13 @@ fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {
 }
 
 /// Shard records of one body's examples.
-fn records(spec: &BodySpec, params: &MpmParams, labels: &MpmLabels) -> Vec<MpmExampleRecord> {
-    let b = &labels.body;
-    labels
-        .examples
-        .iter()
+fn records<'a>(
+    spec: &BodySpec,
+    params: &MpmParams,
+    b: &labels::BodySummary,
+    examples: impl Iterator<Item = &'a labels::MpmExample>,
+) -> Vec<MpmExampleRecord> {
+    examples
         .map(|x| MpmExampleRecord {
             body_id: spec.id.clone(),
             source: spec.source.clone(),

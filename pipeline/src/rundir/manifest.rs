@@ -48,6 +48,12 @@ pub struct JobEntry {
     /// Examples that ended early, with their reason.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub failed_examples: Vec<String>,
+    /// Examples still moving at the horizon (written with `at_rest` false, or dropped when the
+    /// recipe sets `drop_moving`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub moving: usize,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub moving_dropped: bool,
     #[serde(default)]
     pub cached: bool,
     /// It failed at its time limit: its shard is redone on the next run.
@@ -179,4 +185,8 @@ impl EventLog {
         self.file.write_all(&line)?;
         Ok(())
     }
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }

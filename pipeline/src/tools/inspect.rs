@@ -76,7 +76,14 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
         let done: Vec<_> = jobs.values().filter(|b| b.status == "done").collect();
         let examples: usize = done.iter().map(|b| b.examples).sum();
         let ended: usize = done.iter().map(|b| b.failed_examples.len()).sum();
-        println!("{part}: {} total, {} done; {examples} examples, {ended} ended early", jobs.len(), done.len());
+        let moving: usize = done.iter().map(|b| b.moving).sum();
+        let dropped = done.iter().any(|b| b.moving_dropped);
+        let moving = match (moving, dropped) {
+            (0, _) => String::new(),
+            (n, false) => format!(", {n} still moving at the horizon (kept with at_rest false; drop_moving = true leaves them out)"),
+            (n, true) => format!(", {n} more still moving at the horizon and left out (drop_moving)"),
+        };
+        println!("{part}: {} total, {} done; {examples} examples, {ended} ended early{moving}", jobs.len(), done.len());
         for (id, b) in jobs {
             match b.status.as_str() {
                 "failed" => println!("FAILED {id} ({}): {}", b.source, b.reason.as_deref().unwrap_or("?")),
