@@ -39,6 +39,10 @@ crate::record! {
         grid: u32 => Scalar,
         ground: f64 => Scalar,
         damping: f64 => Scalar,
+        /// Grid velocity damping once the push has ended (1/s).
+        relax_damping: f64 => Scalar,
+        /// Rolling resistance coefficient of the ground.
+        rolling_resistance: f64 => Scalar,
         gravity: [f64; 3] => Array,
         /// Body frame -> domain: x = scale * x_body + offset.
         body_scale: f64 => Scalar,

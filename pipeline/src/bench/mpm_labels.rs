@@ -34,7 +34,7 @@ fn label(mesh: &TriMesh, params: &MpmParams, body_radius: f64, seed: u64) -> any
 }
 
 /// Examples per body and materials (one material per example, so the draws cover the range).
-const EXAMPLES: usize = 4;
+const EXAMPLES: usize = 6;
 
 struct Cost {
     per_example: f64,
@@ -42,7 +42,7 @@ struct Cost {
     examples: usize,
 }
 
-fn cost(params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<(Cost, Vec<MpmLabels>)> {
+fn cost(preset: &str, params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<(Cost, Vec<MpmLabels>)> {
     let probe = MpmParams { examples: EXAMPLES, materials: EXAMPLES, ..params.clone() };
     let (mut cpu, mut examples, mut at_rest, mut all) = (0.0, 0, 0, Vec::new());
     for (i, (_, mesh, radius)) in bodies().iter().enumerate() {
@@ -53,6 +53,17 @@ fn cost(params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<(Cost, Vec<Mpm
         cpu += seconds * (settle * share + push) / (settle + push).max(1.0);
         examples += out.examples.len();
         at_rest += out.examples.iter().filter(|x| x.at_rest).count();
+        for x in out.examples.iter().filter(|x| !x.at_rest) {
+            let force = x.force.iter().map(|f| f * f).sum::<f64>().sqrt();
+            println!(
+                "    {preset}: still moving at the {:.2} s horizon: {} push {} (E {:.0}, {}, force {force:.3})",
+                params.horizon,
+                bodies()[i].0,
+                x.example_index,
+                x.material.youngs,
+                if x.material.yield_stress.is_some() { "plastic" } else { "elastic" }
+            );
+        }
         all.push(out);
     }
     Ok((Cost { per_example: cpu / examples.max(1) as f64, at_rest, examples }, all))
@@ -68,8 +79,8 @@ pub fn label_cost() -> anyhow::Result<()> {
         defaults.grid,
         defaults.examples / defaults.materials
     );
-    let (new, labelled) = cost(&defaults, &defaults)?;
-    let (old, _) = cost(&legacy, &defaults)?;
+    let (new, labelled) = cost("defaults", &defaults, &defaults)?;
+    let (old, _) = cost("legacy", &legacy, &defaults)?;
     let share = |c: &Cost| 100.0 * c.at_rest as f64 / c.examples.max(1) as f64;
     println!(
         "  defaults:            {:.2} CPU-s per labelled example, {} of {} at rest ({:.0} %; target <= 1.5 CPU-s, >= 95 % at rest)",
@@ -91,47 +102,53 @@ pub fn label_cost() -> anyhow::Result<()> {
 
 /// The defaults against a reference with dt / 4 and 2x particles, example by example: the
 /// target clouds' point-by-point distance. The cloud, its clusters, the materials and the pushes
-/// come from seeds that do not depend on the particle count, so the examples are the same.
+/// come from seeds that do not depend on the particle count, so the examples are the same. The
+/// same against dt / 4 alone separates the time step (what the defaults changed) from the
+/// particle count (10k, as before).
 fn convergence(defaults: &MpmParams, labelled: &[MpmLabels]) -> anyhow::Result<()> {
-    let reference = MpmParams {
-        examples: EXAMPLES,
-        materials: EXAMPLES,
-        cfl: defaults.cfl / 4.0,
-        max_dt: defaults.max_dt / 4.0,
-        particles: defaults.particles * 2,
-        ..defaults.clone()
-    };
-    println!("\nconvergence: defaults against dt / 4 and 2x particles on the same pushes (target cloud, point by point)");
-    let (mut all, mut moved) = (Vec::new(), Vec::new());
+    let fine_dt =
+        MpmParams { examples: EXAMPLES, materials: EXAMPLES, cfl: defaults.cfl / 4.0, max_dt: defaults.max_dt / 4.0, ..defaults.clone() };
+    let reference = MpmParams { particles: defaults.particles * 2, ..fine_dt.clone() };
+    println!("\nconvergence: the defaults' target clouds, point by point, against the same pushes with dt / 4 and 2x particles (and with dt / 4 alone)");
+    let (mut all, mut all_dt, mut moved) = (Vec::new(), Vec::new(), Vec::new());
     for ((i, (name, mesh, radius)), ours) in bodies().iter().enumerate().zip(labelled) {
-        let (theirs, _) = label(mesh, &reference, *radius, 10 + i as u64)?;
         let size = 2.0 * if *radius > 0.0 { *radius } else { defaults.body_radius };
-        let mut distances = Vec::new();
-        for x in &ours.examples {
-            let Some(r) = theirs.examples.iter().find(|r| r.example_index == x.example_index) else { continue };
-            for (a, b) in x.target.iter().zip(&r.target) {
-                distances.push(dist(a, b) / size);
+        let against = |params: &MpmParams, moved: Option<&mut Vec<f64>>| -> anyhow::Result<Vec<f64>> {
+            let (theirs, _) = label(mesh, params, *radius, 10 + i as u64)?;
+            let mut distances = Vec::new();
+            let mut travelled = Vec::new();
+            for x in &ours.examples {
+                let Some(r) = theirs.examples.iter().find(|r| r.example_index == x.example_index) else { continue };
+                distances.extend(x.target.iter().zip(&r.target).map(|(a, b)| dist(a, b) / size));
+                travelled.extend(r.initial.iter().zip(&r.target).map(|(a, b)| dist(a, b) / size));
             }
-            for (a, b) in r.initial.iter().zip(&r.target) {
-                moved.push(dist(a, b) / size);
+            if let Some(m) = moved {
+                m.extend(travelled);
             }
-        }
-        let (mean, p95) = stats(&mut distances);
+            Ok(distances)
+        };
+        let mut d = against(&reference, Some(&mut moved))?;
+        let mut d_dt = against(&fine_dt, None)?;
+        let ((mean, p95), (mean_dt, p95_dt)) = (stats(&mut d), stats(&mut d_dt));
         println!(
-            "  {name:<9} mean {:.3} %, 95th percentile {:.3} % of its size ({:.4} / {:.4} m)",
+            "  {name:<9} mean {:.3} %, 95th percentile {:.3} % of its size ({:.4} / {:.4} m); dt / 4 alone: {:.3} % / {:.3} %",
             100.0 * mean,
             100.0 * p95,
             mean * size,
-            p95 * size
+            p95 * size,
+            100.0 * mean_dt,
+            100.0 * p95_dt
         );
-        all.extend(distances);
+        all.extend(d);
+        all_dt.extend(d_dt);
     }
-    let (mean, p95) = stats(&mut all);
-    let (moved_mean, _) = stats(&mut moved);
+    let ((mean, p95), (mean_dt, p95_dt), (moved_mean, _)) = (stats(&mut all), stats(&mut all_dt), stats(&mut moved));
     println!(
-        "  all: mean {:.3} %, 95th percentile {:.3} % of the object's size (target < 1 %); the clouds moved {:.1} % on average",
+        "  all: mean {:.3} %, 95th percentile {:.3} % of the object's size (target: mean < 1 %); dt / 4 alone {:.3} % / {:.3} %; the clouds moved {:.1} % on average",
         100.0 * mean,
         100.0 * p95,
+        100.0 * mean_dt,
+        100.0 * p95_dt,
         100.0 * moved_mean
     );
     Ok(())

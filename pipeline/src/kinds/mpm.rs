@@ -72,16 +72,19 @@ impl Simulated for Bodies<'_> {
         (examples, line)
     }
     fn plan_cost(&self, proxy: &Prepared) -> anyhow::Result<(f64, String)> {
-        // One material settled and one push on the proxy, scaled to the recipe's counts.
+        // Three materials, each settled and pushed once on the proxy, scaled to the recipe's
+        // counts: a push's cost grows with the square root of Young's modulus (the CFL step),
+        // so a single draw could be off by 3x either way.
         let d = &self.section.params;
-        let probe = MpmParams { examples: 1, materials: 1, ..d.clone() };
+        let probe = MpmParams { examples: PLAN_DRAWS, materials: PLAN_DRAWS, ..d.clone() };
         let t = cpu_seconds(libc::RUSAGE_SELF);
         let body = body(&proxy.mesh, &probe, 5).map_err(|e| anyhow::anyhow!("deformable proxy: {e}"))?;
         let out = one_thread_pool()?.install(|| labels::generate(&body, &probe, 6));
         let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
         let work = (out.settle_particle_steps + out.push_particle_steps).max(1) as f64;
-        let per_body =
-            dt * (out.settle_particle_steps as f64 * d.materials as f64 + out.push_particle_steps as f64 * d.examples as f64) / work;
+        let per_body = dt * (out.settle_particle_steps as f64 * d.materials as f64 + out.push_particle_steps as f64 * d.examples as f64)
+            / work
+            / PLAN_DRAWS as f64;
         let line = format!(
             "deformables (MLS-MPM):        {:.1} CPU-s per push example, {per_body:.0} CPU-s per body ({} materials settled, {} pushes)",
             per_body / d.examples.max(1) as f64,
@@ -91,6 +94,9 @@ impl Simulated for Bodies<'_> {
         Ok((per_body, line))
     }
 }
+
+/// Materials (one push each) that `plan` times on its proxy.
+const PLAN_DRAWS: usize = 3;
 
 /// One deformable body of a run.
 struct BodySpec {
@@ -211,6 +217,8 @@ fn records<'a>(
             grid: params.grid as u32,
             ground: params.ground(),
             damping: params.damping,
+            relax_damping: params.relax_damping,
+            rolling_resistance: params.rolling_resistance,
             gravity: labels::GRAVITY,
             body_scale: b.scale,
             body_offset: b.offset,

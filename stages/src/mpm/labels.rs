@@ -109,10 +109,10 @@ impl Default for MpmParams {
             rest_time: 0.02,
             settle_damping: 30.0,
             damping: 2.0,
-            cfl: 0.8,
+            cfl: 0.9,
             max_dt: 5e-3,
-            relax_damping: 25.0,
-            rolling_resistance: 0.1,
+            relax_damping: 80.0,
+            rolling_resistance: 0.2,
         }
     }
 }
