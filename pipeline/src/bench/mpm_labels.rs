@@ -53,7 +53,8 @@ fn cost(preset: &str, params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<
         cpu += seconds * (settle * share + push) / (settle + push).max(1.0);
         examples += out.examples.len();
         at_rest += out.examples.iter().filter(|x| x.at_rest).count();
-        for x in out.examples.iter().filter(|x| !x.at_rest) {
+        // The pushes the defaults leave moving, by name (the legacy settings leave most).
+        for x in out.examples.iter().filter(|x| !x.at_rest && preset == "defaults") {
             let force = x.force.iter().map(|f| f * f).sum::<f64>().sqrt();
             println!(
                 "    {preset}: still moving at the {:.2} s horizon: {} push {} (E {:.0}, {}, force {force:.3})",
