@@ -3,14 +3,17 @@
 //! the share of examples that end at rest, and a convergence check of the defaults against a
 //! reference with a quarter of the time step and twice the particles, on the same examples.
 
-use crate::measure::thread_cpu_seconds;
+use crate::measure::{one_thread_pool, percent, thread_cpu_seconds};
 use contactforge_stages::hand::shapes::{cylinder, sphere};
 use contactforge_stages::mpm::labels::{self, rope_mesh, MpmLabels, MpmParams};
 use contactforge_stages::procedural::box_mesh;
 use contactforge_stages::TriMesh;
 
+/// A measured body: its name, its mesh, and its body radius in the domain (0: the default).
+type Body = (&'static str, TriMesh, f64);
+
 /// The bodies measured: a ball (rolls), a box (slides, tips), a can and a rope.
-fn bodies() -> Vec<(&'static str, TriMesh, f64)> {
+fn bodies() -> Vec<Body> {
     // The recipe's default rope: 0.5 m long, 24 mm thick, filling a ball of half its length.
     vec![
         ("sphere", sphere(0.5), 0.0),
@@ -20,12 +23,10 @@ fn bodies() -> Vec<(&'static str, TriMesh, f64)> {
     ]
 }
 
-/// One body's labels at `params`, on one thread; returns them with the CPU seconds spent, the
-/// settles scaled to the recipe's one settle per `examples / materials` pushes.
+/// One body's labels at `params`, on one thread, with the CPU seconds they took.
 fn label(mesh: &TriMesh, params: &MpmParams, body_radius: f64, seed: u64) -> anyhow::Result<(MpmLabels, f64)> {
     let params = if body_radius > 0.0 { MpmParams { body_radius, ..params.clone() } } else { params.clone() };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-    pool.install(|| {
+    one_thread_pool()?.install(|| {
         let t = thread_cpu_seconds();
         let body = labels::body(mesh, &params, seed).map_err(|e| anyhow::anyhow!("{e}"))?;
         let out = labels::generate(&body, &params, seed + 1);
@@ -42,10 +43,12 @@ struct Cost {
     examples: usize,
 }
 
-fn cost(preset: &str, params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<(Cost, Vec<MpmLabels>)> {
+/// CPU-s per labelled push at `params` over `bodies`, the settles counted at the recipe's one
+/// per `examples / materials` pushes; with every body's labels.
+fn cost(bodies: &[Body], params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<(Cost, Vec<MpmLabels>)> {
     let probe = MpmParams { examples: EXAMPLES, materials: EXAMPLES, ..params.clone() };
     let (mut cpu, mut examples, mut at_rest, mut all) = (0.0, 0, 0, Vec::new());
-    for (i, (_, mesh, radius)) in bodies().iter().enumerate() {
+    for (i, (_, mesh, radius)) in bodies.iter().enumerate() {
         let (out, seconds) = label(mesh, &probe, *radius, 10 + i as u64)?;
         let (settle, push) = (out.settle_particle_steps as f64, out.push_particle_steps as f64);
         // Each material here has one push; the recipe settles one per examples / materials.
@@ -53,18 +56,6 @@ fn cost(preset: &str, params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<
         cpu += seconds * (settle * share + push) / (settle + push).max(1.0);
         examples += out.examples.len();
         at_rest += out.examples.iter().filter(|x| x.at_rest).count();
-        // The pushes the defaults leave moving, by name (the legacy settings leave most).
-        for x in out.examples.iter().filter(|x| !x.at_rest && preset == "defaults") {
-            let force = x.force.iter().map(|f| f * f).sum::<f64>().sqrt();
-            println!(
-                "    {preset}: still moving at the {:.2} s horizon: {} push {} (E {:.0}, {}, force {force:.3})",
-                params.horizon,
-                bodies()[i].0,
-                x.example_index,
-                x.material.youngs,
-                if x.material.yield_stress.is_some() { "plastic" } else { "elastic" }
-            );
-        }
         all.push(out);
     }
     Ok((Cost { per_example: cpu / examples.max(1) as f64, at_rest, examples }, all))
@@ -73,16 +64,30 @@ fn cost(preset: &str, params: &MpmParams, recipe: &MpmParams) -> anyhow::Result<
 pub fn label_cost() -> anyhow::Result<()> {
     let defaults = MpmParams::default();
     let legacy = MpmParams::legacy();
+    let bodies = bodies();
     println!(
         "\nlabels: {} bodies (sphere, box, cylinder, rope) x {EXAMPLES} pushes, {} particles, {}^3 grid, one thread; settles counted at the recipe's one per {} pushes",
-        bodies().len(),
+        bodies.len(),
         defaults.particles,
         defaults.grid,
         defaults.examples / defaults.materials
     );
-    let (new, labelled) = cost("defaults", &defaults, &defaults)?;
-    let (old, _) = cost("legacy", &legacy, &defaults)?;
-    let share = |c: &Cost| 100.0 * c.at_rest as f64 / c.examples.max(1) as f64;
+    let (new, labelled) = cost(&bodies, &defaults, &defaults)?;
+    // The pushes the defaults leave moving, by name (the legacy settings leave most).
+    for ((name, _, _), out) in bodies.iter().zip(&labelled) {
+        for x in out.examples.iter().filter(|x| !x.at_rest) {
+            let force = x.force.iter().map(|f| f * f).sum::<f64>().sqrt();
+            println!(
+                "    defaults: still moving at the {:.2} s horizon: {name} push {} (E {:.0}, {}, force {force:.3})",
+                defaults.horizon,
+                x.example_index,
+                x.material.youngs,
+                if x.material.yield_stress.is_some() { "plastic" } else { "elastic" }
+            );
+        }
+    }
+    let (old, _) = cost(&bodies, &legacy, &defaults)?;
+    let share = |c: &Cost| percent(c.at_rest, c.examples);
     println!(
         "  defaults:            {:.2} CPU-s per labelled example, {} of {} at rest ({:.0} %; target <= 1.5 CPU-s, >= 95 % at rest)",
         new.per_example,
@@ -98,7 +103,7 @@ pub fn label_cost() -> anyhow::Result<()> {
         share(&old)
     );
     println!("  ratio legacy / defaults: {:.1}x", old.per_example / new.per_example);
-    convergence(&defaults, &labelled)
+    convergence(&bodies, &defaults, &labelled)
 }
 
 /// The defaults against a reference with dt / 4 and 2x particles, example by example: the
@@ -106,13 +111,13 @@ pub fn label_cost() -> anyhow::Result<()> {
 /// come from seeds that do not depend on the particle count, so the examples are the same. The
 /// same against dt / 4 alone separates the time step (what the defaults changed) from the
 /// particle count (10k, as before).
-fn convergence(defaults: &MpmParams, labelled: &[MpmLabels]) -> anyhow::Result<()> {
+fn convergence(bodies: &[Body], defaults: &MpmParams, labelled: &[MpmLabels]) -> anyhow::Result<()> {
     let fine_dt =
         MpmParams { examples: EXAMPLES, materials: EXAMPLES, cfl: defaults.cfl / 4.0, max_dt: defaults.max_dt / 4.0, ..defaults.clone() };
     let reference = MpmParams { particles: defaults.particles * 2, ..fine_dt.clone() };
     println!("\nconvergence: the defaults' target clouds, point by point, against the same pushes with dt / 4 and 2x particles (and with dt / 4 alone)");
     let (mut all, mut all_dt, mut moved) = (Vec::new(), Vec::new(), Vec::new());
-    for ((i, (name, mesh, radius)), ours) in bodies().iter().enumerate().zip(labelled) {
+    for ((i, (name, mesh, radius)), ours) in bodies.iter().enumerate().zip(labelled) {
         let size = 2.0 * if *radius > 0.0 { *radius } else { defaults.body_radius };
         let against = |params: &MpmParams, moved: Option<&mut Vec<f64>>| -> anyhow::Result<Vec<f64>> {
             let (theirs, _) = label(mesh, params, *radius, 10 + i as u64)?;

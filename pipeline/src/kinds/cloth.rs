@@ -2,7 +2,7 @@
 //! (cached per garment), and turning the labels into shard records.
 
 use crate::input::recipe::{Cloth, Recipe};
-use crate::kinds::{JobDone, Simulated};
+use crate::kinds::{written, JobDone, Simulated};
 use crate::measure::{cpu_seconds, one_thread_pool};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
@@ -186,9 +186,7 @@ fn label_garment(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, cache: &Cache) 
         generate_within(&garment, params, garment_seed, Deadline::after_seconds(c.timeout_s))
             .map_err(|e| anyhow::Error::new(e).context("cloth.timeout_s"))
     })?;
-    let moving = labels.examples.iter().filter(|x| !x.at_rest).count();
-    let examples = labels.examples.len() - if c.drop_moving { moving } else { 0 };
-    Ok(JobDone { key: k, examples, failures: labels.failures, moving, moving_dropped: c.drop_moving, cached })
+    Ok(JobDone::new(k, labels.examples.iter().map(|x| x.at_rest), labels.failures, c.drop_moving, cached))
 }
 
 fn load(cache: &Cache, key: &str) -> anyhow::Result<ClothLabels> {
@@ -204,7 +202,7 @@ fn records(spec: &GarmentSpec, recipe: &Recipe, c: &Cloth, labels: &ClothLabels)
     labels
         .examples
         .iter()
-        .filter(|x| x.at_rest || !c.drop_moving)
+        .filter(|x| written(x.at_rest, c.drop_moving))
         .map(|x| ClothExampleRecord {
             garment_id: spec.id.clone(),
             source: spec.source.clone(),

@@ -59,6 +59,25 @@ pub struct JobDone {
     pub cached: bool,
 }
 
+impl JobDone {
+    /// A finished item whose examples ended at rest or not (`at_rest`, one per example), with
+    /// the recipe's `drop_moving`: the written count leaves out the moving ones it drops.
+    pub fn new(key: String, at_rest: impl Iterator<Item = bool>, failures: Vec<(u32, String)>, drop_moving: bool, cached: bool) -> JobDone {
+        let (mut examples, mut moving) = (0, 0);
+        for rest in at_rest {
+            moving += usize::from(!rest);
+            examples += usize::from(written(rest, drop_moving));
+        }
+        JobDone { key, examples, failures, moving, moving_dropped: drop_moving, cached }
+    }
+}
+
+/// Whether an example goes into the shards: every one does, unless the recipe drops those
+/// still moving at the horizon (`drop_moving`).
+pub fn written(at_rest: bool, drop_moving: bool) -> bool {
+    at_rest || !drop_moving
+}
+
 /// The simulated kinds a recipe asks for, in layout order (after the objects).
 pub fn simulated<'r>(recipe: &'r Recipe, objects: &[ObjectSpec]) -> anyhow::Result<Vec<Box<dyn Simulated + 'r>>> {
     let mut out: Vec<Box<dyn Simulated + 'r>> = Vec::new();

@@ -4,7 +4,7 @@
 use crate::input::recipe::{Mpm, Recipe};
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::objects::prepared_cached;
-use crate::kinds::{JobDone, Simulated};
+use crate::kinds::{written, JobDone, Simulated};
 use crate::measure::{cpu_seconds, one_thread_pool};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
@@ -55,7 +55,7 @@ impl Simulated for Bodies<'_> {
     fn records(&self, j: usize, done: &JobDone, cache: &Cache) -> anyhow::Result<Vec<Record>> {
         let body = &self.bodies[j];
         let labels = load(cache, &done.key).with_context(|| format!("body {}", body.id))?;
-        let kept = labels.examples.iter().filter(|x| x.at_rest || !self.section.drop_moving);
+        let kept = labels.examples.iter().filter(|x| written(x.at_rest, self.section.drop_moving));
         Ok(records(body, &self.section.params, &labels.body, kept).iter().map(|r| r.to_record()).collect())
     }
     fn plan_examples(&self, items: usize, objects: usize) -> (usize, String) {
@@ -168,9 +168,7 @@ fn label_body(spec: &BodySpec, recipe: &Recipe, d: &Mpm, cache: &Cache) -> anyho
         labels::generate_within(&b, &params, body_seed, Deadline::after_seconds(d.timeout_s))
             .map_err(|e| anyhow::Error::new(e).context("mpm.timeout_s"))
     })?;
-    let moving = labels.examples.iter().filter(|x| !x.at_rest).count();
-    let examples = labels.examples.len() - if d.drop_moving { moving } else { 0 };
-    Ok(JobDone { key: k, examples, failures: labels.failures, moving, moving_dropped: d.drop_moving, cached })
+    Ok(JobDone::new(k, labels.examples.iter().map(|x| x.at_rest), labels.failures, d.drop_moving, cached))
 }
 
 fn load(cache: &Cache, key: &str) -> anyhow::Result<MpmLabels> {

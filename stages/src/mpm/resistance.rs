@@ -7,7 +7,7 @@
 //! friction on the grid still handles sliding). The rotation is that of the body's best-fit
 //! rigid motion, which a deformable body has as well as its deformation.
 
-use super::sim::Particle;
+use super::sim::{Particle, Settings};
 use super::Real;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -96,29 +96,20 @@ pub(crate) fn rigid_motion(particles: &[Particle]) -> Option<RigidMotion> {
     Some(RigidMotion { com, omega, inertia, count: m.count, lowest: m.lowest })
 }
 
-/// How strongly the body's rolling is resisted.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Resistance {
-    /// Rolling resistance coefficient C_rr (resisting torque C_rr N r).
-    pub rolling: f64,
-    /// Ground height and gravity's magnitude; the body touches the ground when its lowest
-    /// particle is within `touch` of it.
-    pub ground: Option<f64>,
-    pub gravity: f64,
-    pub touch: f64,
-}
-
-/// Applies the rolling resistance over one step of `dt`: the body's spin slows by at most the
-/// spin it has, as a rotation about the contact point below its centre of mass.
-pub(crate) fn resist(particles: &mut [Particle], r: &Resistance, dt: f64, mass: Real) {
-    if r.rolling <= 0.0 {
+/// Applies the settings' rolling resistance over one step of `dt`: the body's spin slows by at
+/// most the spin it has, as a rotation about the contact point below its centre of mass. The
+/// body touches the ground when its lowest particle is within `touch` of it; `mass` is one
+/// particle's mass.
+pub(crate) fn resist(particles: &mut [Particle], settings: &Settings, touch: f64, dt: f64, mass: Real) {
+    let rolling = settings.rolling_resistance;
+    if rolling <= 0.0 {
         return;
     }
     let Some(fit) = rigid_motion(particles) else { return };
     // Rolling: slow the rotation about the contact point below the centre of mass.
     let mut spin_change = Vector3::zeros();
     let mut pivot = fit.com;
-    if let Some(ground) = r.ground.filter(|&g| fit.lowest <= g + r.touch) {
+    if let Some(ground) = settings.ground.filter(|&g| fit.lowest <= g + touch) {
         let lever = (fit.com[1] - ground).max(0.0);
         pivot = Vector3::new(fit.com[0], ground, fit.com[2]);
         let d = fit.com - pivot;
@@ -127,7 +118,8 @@ pub(crate) fn resist(particles: &mut [Particle], r: &Resistance, dt: f64, mass: 
         if speed > 0.0 {
             let axis = fit.omega / speed;
             let inertia = (axis.transpose() * about_contact * axis)[0];
-            let deceleration = r.rolling * fit.count * r.gravity * lever / inertia.max(f64::MIN_POSITIVE);
+            let gravity = settings.gravity.iter().map(|g| g * g).sum::<f64>().sqrt();
+            let deceleration = rolling * fit.count * gravity * lever / inertia.max(f64::MIN_POSITIVE);
             spin_change = -axis * speed.min(deceleration * dt);
         }
     }

@@ -4,7 +4,7 @@
 
 use super::grid::{stencil, Grid, Node};
 use super::material::{Constitutive, Material};
-use super::resistance::{resist, Resistance};
+use super::resistance::resist;
 use super::svd::svd3_warm;
 use super::MpmError;
 use super::{Mat3, Real, Vec3};
@@ -547,10 +547,7 @@ impl Simulation {
 
     /// Rolling resistance (counted in the gather's time).
     fn resist(&mut self) {
-        let s = &self.settings;
-        let gravity = s.gravity.iter().map(|g| g * g).sum::<f64>().sqrt();
-        let r = Resistance { rolling: s.rolling_resistance, ground: s.ground, gravity, touch: 2.0 * self.grid.dx as f64 };
-        resist(&mut self.particles, &r, self.dt as f64, self.particle_mass);
+        resist(&mut self.particles, &self.settings, 2.0 * self.grid.dx as f64, self.dt as f64, self.particle_mass);
     }
 
     fn advect_tracers(&mut self) {
