@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Benchmarks: object stages (remesh, CoACD, end to end), rigid labels (examples per
-# CPU-second per hand, IK against PyBullet), refinement, MLS-MPM against Taichi, and cloth. Installs the comparison packages into .venv.
-# usage: scripts/bench.sh [objects|labels|refine|mpm|cloth|python|all]   (default: all; needs ../shared/assets)
+# CPU-second per hand, IK against PyBullet), refinement, MLS-MPM against Taichi, cloth, and plan's estimate against a run. Installs the comparison packages into .venv.
+# usage: scripts/bench.sh [objects|labels|refine|mpm|cloth|plan|python|all]   (default: all; needs ../shared/assets)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -27,7 +27,11 @@ if [ "$what" = mpm ] || [ "$what" = all ]; then
   ./target/release/contactforge bench-mpm
 fi
 if [ "$what" = cloth ] || [ "$what" = all ]; then
-  ./target/release/contactforge bench-cloth --garments "$assets/garments"
+  ./target/release/contactforge bench-cloth --garments "$assets/garments" \
+    --label-garments tshirt.obj,dress.obj,skirt.obj,hat.obj,sock.obj
+fi
+if [ "$what" = plan ] || [ "$what" = all ]; then
+  scripts/plan_slice.sh
 fi
 if [ "$what" = python ] || [ "$what" = all ]; then
   scripts/python_package.sh

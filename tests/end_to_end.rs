@@ -1342,3 +1342,35 @@ fn examples_still_moving_at_the_horizon_are_counted_and_can_be_dropped() {
     let expected: Vec<_> = kept.iter().filter(|r| at_rest(r)).map(key).collect();
     assert_eq!(dropped.iter().map(key).collect::<Vec<_>>(), expected, "the kept records differ from the first run's at-rest ones");
 }
+
+#[test]
+fn plan_counts_assumed_garment_files_and_times_a_layered_garment_without_them() {
+    let dir = scratch("plan");
+    let recipe = dir.join("recipe.toml");
+    let body = demo_like().replace("[decompose.coacd]", "[decompose]\nenabled = false\n[decompose.coacd]").replace(
+        "[cloth]\noutlines = [\"tshirt\"]",
+        "[cloth]\nglob = \"garments/*.obj\"\noutlines = [\"tshirt\"]\nper_outline = 2",
+    );
+    std::fs::write(&recipe, body).unwrap();
+    let out = run(&["plan", recipe.to_str().unwrap(), "--objects", "5", "--garments", "7"]);
+    let t = text(&out);
+    assert!(out.status.success(), "{t}");
+    // 7 assumed files + 2 procedural T-shirts, 2 examples each.
+    assert!(t.contains("cloth examples: at most 18 (9 garments: 7 garment files assumed (the glob matches 0 now) and 2 procedural"), "{t}");
+    assert!(t.contains("a layered procedural T-shirt"), "{t}");
+    let total: f64 = t
+        .split(" CPU-s in all)")
+        .next()
+        .and_then(|s| s.rsplit('(').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no total in {t}"));
+    // The total holds the cloth part: 9 garments at the timed per-garment cost.
+    let per_garment: f64 = t
+        .lines()
+        .find(|l| l.contains("CPU-s per garment"))
+        .and_then(|l| l.split(" CPU-s per garment").next())
+        .and_then(|s| s.rsplit(", ").next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no per-garment cost in {t}"));
+    assert!(per_garment > 0.0 && total >= 9.0 * (per_garment - 0.5), "total {total}, {per_garment} per garment: {t}");
+}

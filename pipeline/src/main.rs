@@ -30,7 +30,7 @@ fn long_version() -> &'static str {
         Runs are resumable: kill one at any moment and run the same command again; finished \
         work is reused and the shards come out byte-identical. `run --shard i/n` splits a run \
         over n machines (scripts/ray_generate.py drives it on Ray).",
-    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3 --png example.png\n  contactforge report runs/demo\n  contactforge plan manifests/manifm-200k.toml --objects 700\n  contactforge hand manifests/hands/leap_hand.toml"
+    after_help = "Examples:\n  contactforge run manifests/demo.toml\n  contactforge status runs/demo\n  contactforge inspect runs/demo/shards/shard-00000.mcap --index 3 --png example.png\n  contactforge report runs/demo\n  contactforge plan manifests/manifm-200k.toml --objects 700 --garments 520\n  contactforge hand manifests/hands/leap_hand.toml"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -63,6 +63,10 @@ enum Command {
         /// Plan for this many objects instead of what the sources match now.
         #[arg(long)]
         objects: Option<usize>,
+        /// Plan for this many garment files instead of what `cloth.glob` matches now (the
+        /// recipe's procedural garments come on top).
+        #[arg(long)]
+        garments: Option<usize>,
     },
     /// Summarize a run directory: objects done / failed per stage, failures with reasons.
     Status { run_dir: PathBuf },
@@ -170,6 +174,16 @@ enum Command {
         /// Measured steps per garment (a drop from 0.5 du onto the ground).
         #[arg(long, default_value_t = 200)]
         steps: usize,
+        /// Garment files (in --garments) whose drags and folds are labelled, decimated to 1.5k
+        /// vertices; a missing file falls back to the procedural T-shirt.
+        #[arg(long, value_delimiter = ',', default_value = "tshirt.obj")]
+        label_garments: Vec<String>,
+        /// Labelled examples per garment and setting.
+        #[arg(long, default_value_t = contactforge::bench::cloth_labels::EXAMPLES)]
+        examples: usize,
+        /// Skip the convergence check (the reference costs about 10x the defaults).
+        #[arg(long)]
+        no_convergence: bool,
     },
     /// Re-derive every stored rigid label: is it achievable (the friction-cone force step for its
     /// wrench at its contacts, then a physics check in rapier), and can it be recovered from its
@@ -254,7 +268,7 @@ fn main() -> ExitCode {
                 );
             })
         }
-        Command::Plan { recipe, objects } => plan::plan(&recipe, objects),
+        Command::Plan { recipe, objects, garments } => plan::plan(&recipe, objects, garments),
         Command::Status { run_dir } => inspect::status(&run_dir),
         Command::Inspect { shard, all: true, .. } => inspect::json_lines(&shard),
         Command::Inspect { shard, index, json, png, all: false } => inspect::inspect(&shard, index, json).and_then(|()| match png {
@@ -272,7 +286,9 @@ fn main() -> ExitCode {
             let out = paths.pop().expect("clap requires two paths");
             export::export(&paths, &format, &out)
         }
-        Command::BenchCloth { garments, steps } => bench_cloth::bench_cloth(&bench_cloth::BenchCloth { garments, steps }),
+        Command::BenchCloth { garments, steps, label_garments, examples, no_convergence } => {
+            bench_cloth::bench_cloth(&bench_cloth::BenchCloth { garments, steps, label_garments, examples, convergence: !no_convergence })
+        }
         Command::BenchMpm { steps, threads } => bench_mpm::bench_mpm(&bench_mpm::BenchMpm { steps, threads }),
         Command::Validate { shards, hands_dirs, report, failures } => {
             validate::validate(&shards, &hands_dirs, report.as_deref(), failures.as_deref())

@@ -1,7 +1,7 @@
 //! Cloth labels: garments fall flat, drags and folds move their grasp points where planned, the
 //! label fields agree with each other, and a seed gives the same bytes on any thread count.
 
-use contactforge_stages::cloth::garment::{outline_mesh, prepare, GarmentParams, Outline};
+use contactforge_stages::cloth::garment::{layered_mesh, outline_mesh, prepare, GarmentParams, Outline};
 use contactforge_stages::cloth::labels::{generate, ClothLabels, ClothParams, Garment, Motion};
 use contactforge_stages::cloth::V3;
 
@@ -103,4 +103,104 @@ fn a_blow_up_ends_the_example_with_its_reason() {
     bad[0].x = f64::NAN;
     let mut sim = ClothSim::new(garment.mesh.clone(), Fabric::default(), Settings::default(), Some(bad));
     assert_eq!(sim.step().unwrap_err(), Unstable::NotFinite { step: 0 });
+}
+
+#[test]
+fn the_layered_proxy_is_two_sewn_layers_open_at_the_hem() {
+    let (flat, flat_triangles) = outline_mesh(Outline::Tshirt, 10.0, 0.6);
+    let (v, f) = layered_mesh(Outline::Tshirt, 10.0, 0.6, 1.0);
+    assert_eq!(f.len(), 2 * flat_triangles.len());
+    // Every edge on one or two triangles (a manifold), and the open edges all along the hem.
+    let mut uses = std::collections::BTreeMap::<(u32, u32), usize>::new();
+    for t in &f {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            *uses.entry((a.min(b), a.max(b))).or_default() += 1;
+        }
+    }
+    assert!(uses.values().all(|&n| n == 1 || n == 2), "an edge on more than two triangles");
+    let lowest = flat.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+    let open: Vec<(u32, u32)> = uses.iter().filter(|(_, &n)| n == 1).map(|(&e, _)| e).collect();
+    assert!(!open.is_empty());
+    // Open edges: the hem, plus where a chord across a narrow part left a seam vertex unsewn;
+    // most of the outline stays sewn.
+    let at_hem = open.iter().filter(|(a, b)| v[*a as usize].z < lowest + 0.5 && v[*b as usize].z < lowest + 0.5).count();
+    println!("{} open edges, {at_hem} at the hem; {} edges in all", open.len(), uses.len());
+    assert!(at_hem >= 4, "{at_hem} open edges at the hem");
+    assert!(open.len() < 100, "{} open edges (60 when this was written)", open.len());
+    // Front one gap above the back away from the seams; both faces point away from each other.
+    let front_up = f[..flat_triangles.len()].iter().all(|t| {
+        let [a, b, c] = t.map(|i| v[i as usize]);
+        (b - a).cross(&(c - a)).y > 0.0
+    });
+    assert!(front_up);
+    let mesh = prepare(&v, &f, &GarmentParams::default()).expect("the layered proxy is a usable cloth mesh");
+    assert!(mesh.vertex_count() > flat.len() / 2 * 3 / 2, "{} vertices", mesh.vertex_count());
+}
+
+#[test]
+fn folds_land_their_grasps_on_top_of_the_cloth_below() {
+    // A layered garment: a fold that mirrored the grasp's height about the fold line would put
+    // it inside the two layers lying where it lands.
+    let (v, f) = layered_mesh(Outline::Tshirt, 10.0, 0.6, 1.0);
+    let garment = Garment::new("layered", prepare(&v, &f, &GarmentParams::default()).unwrap(), 256, 7);
+    let params = ClothParams { examples: 3, materials: 1, fold_fraction: 1.0, ..small_params() };
+    let out = generate(&garment, &params, 5);
+    assert!(!out.examples.is_empty(), "{:?}", out.failures);
+    // Within about half a lattice spacing (0.6 du) of the landing spot.
+    let reach = 0.3f32;
+    for e in &out.examples {
+        for (k, &g) in e.grasp_points.iter().enumerate() {
+            let start = e.initial[g as usize];
+            let m = e.grasp_motion[k];
+            // The grasped vertex is near its cloud point; its landing spot is where it was put.
+            let end = [start[0] + m[0], start[1] + m[1], start[2] + m[2]];
+            let below = e
+                .initial
+                .iter()
+                .filter(|p| ((p[0] - end[0]).powi(2) + (p[2] - end[2]).powi(2)).sqrt() < reach)
+                .map(|p| p[1])
+                // Nothing below: the ground, where a lying layer's centre is.
+                .fold(0.5 * params.settings.thickness as f32 - params.settings.thickness as f32, f32::max);
+            println!("example {} grasp {k}: lands at {:.3}, cloth below up to {below:.3}", e.index, end[1]);
+            assert!(
+                // (The cloud point sits near the grasped vertex, a little off its height.)
+                end[1] as f64 >= below as f64 + 0.8 * params.settings.thickness,
+                "example {}: grasp lands at {} inside cloth up to {below}",
+                e.index,
+                end[1]
+            );
+        }
+    }
+}
+
+#[test]
+fn rest_over_a_window_and_release_damping_are_checked_and_act_after_the_release_only() {
+    let garment = tshirt();
+    let base = ClothParams { examples: 2, materials: 1, ..small_params() };
+    for (bad, key) in [
+        (ClothParams { rest_window: -0.1, ..base.clone() }, "rest_window"),
+        (ClothParams { rest_window: f64::NAN, ..base.clone() }, "rest_window"),
+        (ClothParams { relax_damping: -1.0, ..base.clone() }, "relax_damping"),
+        (ClothParams { relax_damping: f64::INFINITY, ..base.clone() }, "relax_damping"),
+    ] {
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains(key), "{err}");
+    }
+    // A rest speed every motion is below: judged per step, an example ends one step after the
+    // release; judged over a window, once the window has filled after it.
+    let dt = base.settings.dt;
+    let per_step = generate(&garment, &ClothParams { rest_speed: 1e3, ..base.clone() }, 11);
+    let windowed = generate(&garment, &ClothParams { rest_speed: 1e3, rest_window: 10.0 * dt, ..base.clone() }, 11);
+    let damped = generate(&garment, &ClothParams { relax_damping: 20.0, ..base.clone() }, 11);
+    assert_eq!(per_step.examples.len(), 2, "{:?}", per_step.failures);
+    assert_eq!(windowed.examples.len(), 2, "{:?}", windowed.failures);
+    assert_eq!(damped.examples.len(), 2, "{:?}", damped.failures);
+    for ((a, b), c) in per_step.examples.iter().zip(&windowed.examples).zip(&damped.examples) {
+        assert!(a.at_rest && b.at_rest);
+        assert_eq!(b.steps, a.steps + 10, "example {}", a.index);
+        // Same settled garment and motion: the settings differ only after the release.
+        assert_eq!(a.initial, c.initial);
+        assert_eq!(a.grasp_motion, c.grasp_motion);
+    }
 }

@@ -5,13 +5,18 @@
 
 use crate::measure::cpu_seconds;
 use contactforge_stages::cloth::garment::{outline_mesh, prepare, GarmentParams, Outline};
-use contactforge_stages::cloth::labels::{generate, ClothParams, Garment};
 use contactforge_stages::cloth::{ClothMesh, ClothSim, Fabric, Settings, V3};
 use std::path::{Path, PathBuf};
 
 pub struct BenchCloth {
     pub garments: Option<PathBuf>,
     pub steps: usize,
+    /// Garment files labelled (decimated to 1.5k vertices).
+    pub label_garments: Vec<String>,
+    /// Labelled examples per garment.
+    pub examples: usize,
+    /// Whether to compare the defaults with the dt/4, 3x-iterations reference.
+    pub convergence: bool,
 }
 
 const DIFFCLOTH_MS_PER_STEP: f64 = 164.0;
@@ -90,29 +95,10 @@ pub fn bench_cloth(b: &BenchCloth) -> anyhow::Result<()> {
         );
         time_drop(mesh, b.steps)?;
     }
-    // Seconds per labelled example at the default label settings, on one thread.
-    let defaults = ClothParams::default();
-    let probe = ClothParams { examples: 4, materials: 1, ..defaults.clone() };
-    let garment = Garment::new("bench", shirt.1.clone(), probe.points, 1);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-    let t = cpu_seconds(libc::RUSAGE_SELF);
-    let out = pool.install(|| generate(&garment, &probe, 2));
-    let cpu = cpu_seconds(libc::RUSAGE_SELF) - t;
-    let (settle, examples) = (out.settle_vertex_steps as f64, out.example_vertex_steps as f64);
-    // Scale to the default ratio of settles to examples (one fabric per ten examples).
-    let per_example = cpu * (settle * defaults.materials as f64 / defaults.examples as f64 + examples / probe.examples as f64)
-        / (settle + examples).max(1.0);
-    let folds = out.examples.iter().filter(|e| e.motion.name() == "fold").count();
-    println!(
-        "\nlabels: {}, default settings (one fabric settled per {} examples), one thread",
-        shirt.0,
-        defaults.examples / defaults.materials
-    );
-    println!(
-        "  {per_example:.1} CPU-s per labelled example ({} drags, {folds} folds measured; {} at rest by the horizon, {} ended early)",
-        out.examples.len() - folds,
-        out.examples.iter().filter(|e| e.at_rest).count(),
-        out.failures.len()
-    );
-    Ok(())
+    // Labelled examples at the defaults and the legacy settings, with their convergence.
+    let mut labelled = Vec::new();
+    for file in &b.label_garments {
+        labelled.push(if file == "tshirt.obj" { shirt.clone() } else { garment(dir.as_deref(), file, Outline::Tshirt, 1500)? });
+    }
+    super::cloth_labels::label_cost(&labelled, b.examples, b.convergence)
 }

@@ -3,6 +3,7 @@
 //! references.
 
 pub mod cloth;
+pub mod cloth_labels;
 pub mod labels;
 pub mod mpm;
 pub mod mpm_labels;

@@ -9,6 +9,7 @@ use crate::input::recipe::Recipe;
 use crate::input::sources::{self, ObjectSpec, Origin};
 use crate::kinds::coacd_worker as worker;
 use crate::kinds::objects::prepare;
+use crate::kinds::Assumed;
 use crate::measure::cpu_seconds;
 use contactforge_stages::object::{self, Cloud, ObjectSeeds, Prepared};
 use contactforge_stages::rigid::{dense, generate, grid_cell, HandContext, LabelParams};
@@ -19,7 +20,7 @@ use std::path::Path;
 /// (`contactforge bench`, 1 thread, 2-core machine).
 const COACD_DEFAULTS_MEDIAN_S: f64 = 18.3;
 
-pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result<()> {
+pub fn plan(recipe_path: &Path, assume_objects: Option<usize>, assume_garments: Option<usize>) -> anyhow::Result<()> {
     let recipe = Recipe::load(recipe_path)?;
     let specs = sources::expand(&recipe)?;
     let objects = assume_objects.unwrap_or(specs.len());
@@ -36,11 +37,12 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
         None => Vec::new(),
     };
     let simulated = crate::kinds::simulated(&recipe, &specs)?;
+    let assumed = Assumed { objects, garment_files: assume_garments };
     let planned: Vec<(&'static str, usize, usize)> =
-        simulated.iter().map(|k| (k.part(), k.planned_len(objects), k.records_per_item())).collect();
+        simulated.iter().map(|k| (k.part(), k.planned_len(&assumed), k.records_per_item())).collect();
     let mut records = rigid_counts(&recipe, &hands, objects);
     for (kind, &(_, items, _)) in simulated.iter().zip(&planned) {
-        let (examples, line) = kind.plan_examples(items, objects);
+        let (examples, line) = kind.plan_examples(items, &assumed);
         println!("  {line}");
         records += examples;
     }
@@ -64,7 +66,7 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>) -> anyhow::Result
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
     println!(
-        "\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all; about {} wall on this machine's {cores} cores",
+        "\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all ({total:.0} CPU-s in all); about {} wall on this machine's {cores} cores",
         human(total),
         human(total / cores as f64)
     );

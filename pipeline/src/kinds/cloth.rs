@@ -2,12 +2,12 @@
 //! (cached per garment), and turning the labels into shard records.
 
 use crate::input::recipe::{Cloth, Recipe};
-use crate::kinds::{written, JobDone, Simulated};
+use crate::kinds::{written, Assumed, JobDone, Simulated};
 use crate::measure::{cpu_seconds, one_thread_pool};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
 use contactforge_shards::{ClothExampleRecord, Record};
-use contactforge_stages::cloth::garment::{outline_mesh, prepare, Outline};
+use contactforge_stages::cloth::garment::{layered_mesh, outline_mesh, prepare, Outline};
 use contactforge_stages::cloth::labels::{generate, generate_within, ClothLabels, ClothParams, Garment};
 use contactforge_stages::cloth::V3;
 use contactforge_stages::object::Prepared;
@@ -53,23 +53,41 @@ impl Simulated for Garments<'_> {
         let labels = load(cache, &done.key).with_context(|| format!("garment {}", garment.id))?;
         Ok(records(garment, self.recipe, self.section, &labels).iter().map(|r| r.to_record()).collect())
     }
-    fn plan_examples(&self, items: usize, _objects: usize) -> (usize, String) {
+    fn planned_len(&self, assumed: &Assumed) -> usize {
+        match assumed.garment_files {
+            Some(files) => files + self.procedural(),
+            None => self.count(),
+        }
+    }
+    fn plan_examples(&self, items: usize, assumed: &Assumed) -> (usize, String) {
         let c = self.section;
         let examples = items * c.params.examples;
+        let files = match assumed.garment_files {
+            Some(n) => format!("{n} garment files assumed (the glob matches {} now)", self.count() - self.procedural()),
+            None => format!("{} garment files", self.count() - self.procedural()),
+        };
         let line = format!(
-            "cloth examples: at most {examples} ({items} garments found now: files and {} procedural, {} drags and folds each, {} fabrics)",
-            c.outlines.len() * c.per_outline,
+            "cloth examples: at most {examples} ({items} garments: {files} and {} procedural, {} drags and folds each, {} fabrics)",
+            self.procedural(),
             c.params.examples,
             c.params.materials
         );
         (examples, line)
     }
     fn plan_cost(&self, _proxy: &Prepared) -> anyhow::Result<(f64, String)> {
-        // One fabric settled and two examples on a procedural T-shirt at the recipe's spacing.
+        // One fabric settled and two examples on the first garment file the recipe names, else
+        // on a layered procedural T-shirt: files are layered, and their layers pressing on each
+        // other are what a step costs (a flat outline costs several times less).
         let c = self.section;
         let probe = ClothParams { examples: 2, materials: 1, ..c.params.clone() };
-        let (v, f) = outline_mesh(Outline::Tshirt, c.garment.size, c.spacing);
-        let mesh = prepare(&v, &f, &c.garment).map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
+        let (mesh, what) = match self.garments.iter().find(|g| matches!(g.kind, GarmentKind::File(_))) {
+            Some(file) => (prepared_garment(file, c)?, format!("{}, the first garment file", file.source)),
+            None => {
+                let (v, f) = layered_mesh(Outline::Tshirt, c.garment.size, c.spacing, LAYERED_GAP);
+                let mesh = prepare(&v, &f, &c.garment).map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
+                (mesh, "a layered procedural T-shirt (front sewn to back); no garment file found".to_string())
+            }
+        };
         let vertices = mesh.vertex_count();
         let t = cpu_seconds(libc::RUSAGE_SELF);
         let garment = Garment::new("proxy", mesh, probe.points, 7);
@@ -81,10 +99,21 @@ impl Simulated for Garments<'_> {
                 + out.example_vertex_steps as f64 * c.params.examples as f64 / probe.examples as f64)
             / work;
         let line = format!(
-            "cloth:                        {:.1} CPU-s per example, {per_garment:.0} CPU-s per garment (a flat procedural T-shirt of {vertices} vertices; layered 3D garments cost several times more, see bench-cloth)",
+            "cloth:                        {:.1} CPU-s per example, {per_garment:.0} CPU-s per garment ({what}; {vertices} vertices)",
             per_garment / c.params.examples.max(1) as f64
         );
         Ok((per_garment, line))
+    }
+}
+
+/// Thickness of the layered proxy garment (du): a T-shirt's two layers lie this far apart before
+/// it is dropped.
+const LAYERED_GAP: f64 = 1.0;
+
+impl Garments<'_> {
+    /// How many of the garments are procedural outlines.
+    fn procedural(&self) -> usize {
+        self.garments.iter().filter(|g| matches!(g.kind, GarmentKind::Outline { .. })).count()
     }
 }
 

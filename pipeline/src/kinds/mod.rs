@@ -29,8 +29,8 @@ pub trait Simulated: Sync {
     /// How many records one item makes when every example succeeds (it sizes the shards).
     fn records_per_item(&self) -> usize;
     fn count(&self) -> usize;
-    /// How many items a run over `objects` recipe objects would have (`plan --objects N`).
-    fn planned_len(&self, _objects: usize) -> usize {
+    /// How many items a run would have with the counts `plan` assumes (`--objects`, `--garments`).
+    fn planned_len(&self, _assumed: &Assumed) -> usize {
         self.count()
     }
     /// Id and source (as the recipe wrote it) of item `j`.
@@ -40,10 +40,17 @@ pub trait Simulated: Sync {
     /// The shard records of a finished item, from the cache.
     fn records(&self, j: usize, done: &JobDone, cache: &Cache) -> anyhow::Result<Vec<Record>>;
     /// `plan`: the most examples `items` items make, and a line saying what they are.
-    fn plan_examples(&self, items: usize, objects: usize) -> (usize, String);
+    fn plan_examples(&self, items: usize, assumed: &Assumed) -> (usize, String);
     /// `plan`: the CPU-seconds one item costs, timed once on the plan's proxy object (its
     /// prepared mesh), and a line saying what was timed.
     fn plan_cost(&self, proxy: &Prepared) -> anyhow::Result<(f64, String)>;
+}
+
+/// The counts `plan` works with: recipe objects, and garment files when `--garments` says how
+/// many there will be (`None`: the files the glob matches now).
+pub struct Assumed {
+    pub objects: usize,
+    pub garment_files: Option<usize>,
 }
 
 /// What a finished simulated item leaves for the shard writer: its cache key and example count.

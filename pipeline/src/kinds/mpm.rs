@@ -4,7 +4,7 @@
 use crate::input::recipe::{Mpm, Recipe};
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::objects::prepared_cached;
-use crate::kinds::{written, JobDone, Simulated};
+use crate::kinds::{written, Assumed, JobDone, Simulated};
 use crate::measure::{cpu_seconds, one_thread_pool};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
@@ -43,8 +43,8 @@ impl Simulated for Bodies<'_> {
     fn count(&self) -> usize {
         self.bodies.len()
     }
-    fn planned_len(&self, objects: usize) -> usize {
-        self.section.objects.min(objects) + self.section.ropes
+    fn planned_len(&self, assumed: &Assumed) -> usize {
+        self.section.objects.min(assumed.objects) + self.section.ropes
     }
     fn item(&self, j: usize) -> (&str, &str) {
         (&self.bodies[j].id, &self.bodies[j].source)
@@ -58,12 +58,12 @@ impl Simulated for Bodies<'_> {
         let kept = labels.examples.iter().filter(|x| written(x.at_rest, self.section.drop_moving));
         Ok(records(body, &self.section.params, &labels.body, kept).iter().map(|r| r.to_record()).collect())
     }
-    fn plan_examples(&self, items: usize, objects: usize) -> (usize, String) {
+    fn plan_examples(&self, items: usize, assumed: &Assumed) -> (usize, String) {
         let d = self.section;
         let examples = items * d.params.examples;
         let line = format!(
             "deformable examples: at most {examples} ({items} bodies: {} objects and {} ropes, {} pushes each, {} particles, {}^3 grid)",
-            d.objects.min(objects),
+            d.objects.min(assumed.objects),
             d.ropes,
             d.params.examples,
             d.params.particles,

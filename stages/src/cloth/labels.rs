@@ -51,8 +51,16 @@ pub struct ClothParams {
     pub settle_time: f64,
     /// Longest time after the release (s).
     pub release_time: f64,
-    /// The cloth counts as at rest once its RMS speed is below this (du/s).
+    /// The cloth counts as at rest once its RMS speed is below this (du/s): the speed of the
+    /// last step, or with `rest_window` > 0 the speed over that window (how far the vertices
+    /// moved in it, mass-weighted RMS, divided by it).
     pub rest_speed: f64,
+    /// The window of the rest test (s); 0 judges each step's speed. Over a window, vertices
+    /// where layers touch and flicker by a fraction of the thickness from step to step (they
+    /// do on layered garments) no longer count as motion; the garment's drift still does.
+    pub rest_window: f64,
+    /// Velocity damping after the release (1/s), replacing the simulator's own; 0 keeps it.
+    pub relax_damping: f64,
     /// Surface points tracked (the label cloud).
     pub points: usize,
     /// Width of the contact heatmap around a grasp point, as a fraction of the garment size.
@@ -79,6 +87,8 @@ impl Default for ClothParams {
             settle_time: 3.0,
             release_time: 1.5,
             rest_speed: 0.05,
+            rest_window: 0.0,
+            relax_damping: 0.0,
             points: 2048,
             heat_radius: 0.03,
             settings: Settings::default(),
@@ -116,6 +126,11 @@ impl ClothParams {
         bounded("settle_time", self.settle_time, 1000.0)?;
         bounded("release_time", self.release_time, 1000.0)?;
         bounded("rest_speed", self.rest_speed, 1e3)?;
+        require((0.0..=10.0).contains(&self.rest_window), "rest_window", || format!("must be in [0, 10] s, got {}", self.rest_window))?;
+        require((0.0..=1e3).contains(&self.relax_damping), "relax_damping", || {
+            format!("must be in [0, 1000] 1/s, got {}", self.relax_damping)
+        })?;
+
         bounded("heat_radius", self.heat_radius, 1.0)?;
         bounded("drop_height", self.drop_height.abs(), 100.0)?;
         require(self.points <= 1_000_000 && self.examples <= 10_000, "", || {
@@ -325,6 +340,38 @@ fn rms_speed(sim: &ClothSim) -> f64 {
     (2.0 * sim.kinetic_energy() / mass.max(1e-30)).sqrt()
 }
 
+/// The rest test: the mass-weighted RMS speed over the last `window` seconds (the RMS speed of
+/// the last step when the window is shorter than a step).
+struct RestTest {
+    /// Positions of the last steps, oldest first, `window / dt` of them.
+    history: std::collections::VecDeque<Vec<V3>>,
+    steps: usize,
+    threshold: f64,
+}
+
+impl RestTest {
+    fn new(params: &ClothParams) -> RestTest {
+        let steps = (params.rest_window / params.settings.dt).round() as usize;
+        RestTest { history: Default::default(), steps, threshold: params.rest_speed }
+    }
+
+    /// Whether the cloth is at rest after the step just taken.
+    fn at_rest(&mut self, sim: &ClothSim) -> bool {
+        if self.steps == 0 {
+            return rms_speed(sim) < self.threshold;
+        }
+        self.history.push_back(sim.x.clone());
+        if self.history.len() <= self.steps {
+            return false;
+        }
+        let old = self.history.pop_front().expect("history holds the window");
+        let mass = sim.mass();
+        let moved: f64 = sim.x.iter().zip(&old).zip(mass).map(|((a, b), m)| m * (a - b).norm_squared()).sum();
+        let speed = (moved / mass.iter().sum::<f64>().max(1e-30)).sqrt() / (self.steps as f64 * sim.settings.dt);
+        speed < self.threshold
+    }
+}
+
 /// Why a cloth example could not be made: the simulation stopped early, in this phase.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error("{phase}: {source}")]
@@ -343,9 +390,10 @@ fn settle(garment: &Garment, params: &ClothParams, fabric: Fabric) -> Result<(Ve
     let mut sim = ClothSim::new(garment.mesh.clone(), fabric, params.settings.clone(), Some(start));
     let max_steps = (params.settle_time / params.settings.dt).ceil() as usize;
     let min_steps = (0.3 / params.settings.dt).ceil() as usize;
+    let mut rest = RestTest::new(params);
     for step in 0..max_steps {
         sim.step().map_err(|source| ClothError { phase: "settling".into(), source })?;
-        if step >= min_steps && rms_speed(&sim) < params.rest_speed {
+        if rest.at_rest(&sim) && step >= min_steps {
             break;
         }
     }
@@ -358,8 +406,9 @@ enum Plan {
     /// Lift and translate: p(s) = p0 + d·e(s) + up·lift·sin(π e(s)).
     Drag { offsets: Vec<V3>, lift: f64 },
     /// Swing about the fold line (through `origin` along `axis`, on the ground) by π, pulled in by
-    /// a quarter at the top so the swinging part keeps slack.
-    Fold { origin: V3, axis: V3 },
+    /// a quarter at the top so the swinging part keeps slack, and raised by `rise[k]` at the end
+    /// so grasp k lands on top of the cloth already lying there rather than inside it.
+    Fold { origin: V3, axis: V3, rise: Vec<f64> },
 }
 
 fn ease(s: f64) -> f64 {
@@ -371,12 +420,12 @@ impl Plan {
         let e = ease(s);
         match self {
             Plan::Drag { offsets, lift } => p0 + offsets[k] * e + V3::y() * (lift * (std::f64::consts::PI * e).sin()),
-            Plan::Fold { origin, axis } => {
+            Plan::Fold { origin, axis, rise } => {
                 let rel = p0 - origin;
                 let along = axis * axis.dot(&rel);
                 let radial = (rel - along) * (1.0 - 0.25 * (std::f64::consts::PI * e).sin());
                 let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(*axis), std::f64::consts::PI * e);
-                origin + along + rot * radial
+                origin + along + rot * radial + V3::y() * (rise.get(k).copied().unwrap_or(0.0) * e)
             }
         }
     }
@@ -432,7 +481,34 @@ fn plan_example(garment: &Garment, params: &ClothParams, x: &[V3], motion: Motio
             }
             let ground = params.settings.ground.map(|g| g.offset).unwrap_or(0.0);
             let origin = V3::new(centre.x, ground, centre.z) + n * offset + V3::y() * params.settings.thickness;
-            (grasps, Plan::Fold { origin, axis: V3::y().cross(&n).normalize() })
+            let axis = V3::y().cross(&n).normalize();
+            // The swing mirrors a grasp's height about the fold line's, which would put it
+            // inside the layers lying where it lands (with the layers pressing on a pinned
+            // vertex until the step blows up), or into the ground: it lands one thickness above
+            // the highest of them, or half of one above the ground.
+            let flat = Plan::Fold { origin, axis, rise: Vec::new() };
+            let reach = 1.5 * garment.mesh.mean_edge_length();
+            let rise = (0..grasps.len())
+                .map(|k| {
+                    let end = flat.at(k, x[grasps[k]], 1.0);
+                    let top = x
+                        .iter()
+                        .filter(|p| (p.x - end.x).hypot(p.z - end.z) < reach)
+                        .map(|p| p.y)
+                        // Off the garment, the grasp lands on the ground (it is pinned, so the
+                        // ground would not push it out).
+                        .fold(ground - 0.5 * params.settings.thickness, f64::max);
+                    // Rounding leaves ~1e-16 where nothing lies below; that is no rise (and keeps
+                    // single-layer folds bit for bit what they were).
+                    let rise = top + params.settings.thickness - end.y;
+                    if rise > 1e-9 {
+                        rise
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            (grasps, Plan::Fold { origin, axis, rise })
         }
     }
 }
@@ -487,11 +563,15 @@ fn run_example(
     }
     let released: Vec<V3> = grasps.iter().map(|&v| sim.x[v]).collect();
     sim.attach(&[]);
+    if params.relax_damping > 0.0 {
+        sim.settings.damping = params.relax_damping;
+    }
     let release_steps = (params.release_time / dt).ceil() as usize;
     let mut at_rest = false;
+    let mut rest = RestTest::new(params);
     for _ in 0..release_steps {
         sim.step().map_err(|source| ClothError { phase: format!("{} example {index} after release", motion.name()), source })?;
-        if rms_speed(&sim) < params.rest_speed {
+        if rest.at_rest(&sim) {
             at_rest = true;
             break;
         }
@@ -600,4 +680,34 @@ pub fn generate_within(garment: &Garment, params: &ClothParams, seed_value: u64,
         }
     }
     Ok(labels)
+}
+
+/// One example run at two settings from the same settled garment (for convergence checks).
+pub struct ExamplePair {
+    /// The example at the labels' own settings.
+    pub example: ClothExample,
+    /// The same example (same fabric, grasps and path) at the reference settings, or why it
+    /// ended early.
+    pub reference: Result<ClothExample, String>,
+}
+
+/// The first `params.examples` examples of a garment at `params` and again at the simulator
+/// settings `reference`, both from the garment settled once at `params` with its first fabric:
+/// the grasps are chosen on the settled shape, so settling each way would compare different
+/// grasps, not the same motion simulated more finely. Examples that end early at `params` are
+/// left out.
+pub fn convergence_pairs(garment: &Garment, params: &ClothParams, reference: &Settings, seed_value: u64) -> Vec<ExamplePair> {
+    let mut rng = seed::rng(seed::derive(seed_value, &["fabric", "0"]));
+    let fabric = draw_fabric(params, &mut rng);
+    let Ok((settled, _)) = settle(garment, params, fabric) else { return Vec::new() };
+    let fine = ClothParams { settings: reference.clone(), ..params.clone() };
+    (0..params.examples)
+        .into_par_iter()
+        .filter_map(|e| {
+            let seed_e = ClothParams::example_seed(seed_value, e);
+            let (example, _) = run_example(garment, params, fabric, &settled, e as u32, seed_e).ok()?;
+            let reference = run_example(garment, &fine, fabric, &settled, e as u32, seed_e).map(|r| r.0).map_err(|err| err.to_string());
+            Some(ExamplePair { example, reference })
+        })
+        .collect()
 }

@@ -1,0 +1,132 @@
+//! The cost and accuracy of labelled cloth examples (part of `bench-cloth`): CPU-s per labelled
+//! drag or fold at the recipe's defaults and with the rest judged over a window and the release
+//! damped, the share that ends at rest, and a convergence check of the defaults against a reference
+//! with a quarter of the time step and three times the solver iterations, on the same examples.
+
+use crate::measure::{one_thread_pool, percent, thread_cpu_seconds};
+use contactforge_stages::cloth::labels::{convergence_pairs, generate, ClothLabels, ClothParams, Garment};
+use contactforge_stages::cloth::{ClothMesh, Settings};
+
+/// Examples per garment (all from one fabric, as the recipe shares one per ten examples).
+pub const EXAMPLES: usize = 4;
+
+pub struct Cost {
+    pub per_example: f64,
+    pub at_rest: usize,
+    pub examples: usize,
+    pub failures: usize,
+}
+
+/// One garment's labels at `params` on one thread, with the CPU-s per example (settles counted
+/// at the recipe's one per `examples / materials`).
+fn label(garment: &Garment, params: &ClothParams, recipe: &ClothParams, examples: usize, seed: u64) -> anyhow::Result<(ClothLabels, f64)> {
+    let probe = ClothParams { examples, materials: 1, ..params.clone() };
+    let (out, seconds) = one_thread_pool()?.install(|| {
+        let t = thread_cpu_seconds();
+        let out = generate(garment, &probe, seed);
+        (out, thread_cpu_seconds() - t)
+    });
+    let (settle, work) = (out.settle_vertex_steps as f64, out.example_vertex_steps as f64);
+    let share = recipe.materials as f64 / recipe.examples as f64;
+    let per_example = seconds * (settle * share + work / examples as f64) / (settle + work).max(1.0);
+    Ok((out, per_example))
+}
+
+/// CPU-s per labelled example over `garments` at `params`, with every garment's labels.
+pub fn cost(garments: &[Garment], params: &ClothParams, examples: usize) -> anyhow::Result<(Cost, Vec<ClothLabels>)> {
+    let recipe = ClothParams::default();
+    let mut total = Cost { per_example: 0.0, at_rest: 0, examples: 0, failures: 0 };
+    let mut all = Vec::new();
+    for (i, g) in garments.iter().enumerate() {
+        // A seed per garment, so the garments between them draw both drags and folds.
+        let (out, per_example) = label(g, params, &recipe, examples, 2 + i as u64)?;
+        total.per_example += per_example / garments.len() as f64;
+        total.examples += out.examples.len();
+        total.failures += out.failures.len();
+        total.at_rest += out.examples.iter().filter(|x| x.at_rest).count();
+        all.push(out);
+    }
+    Ok((total, all))
+}
+
+/// Target-cloud differences (per point, as a fraction of the garment's size) between each
+/// example and its reference run: the mean and 95th percentile over all points, the examples
+/// compared, and the references that ended early.
+fn differences(garments: &[Garment], params: &ClothParams, reference: &Settings) -> anyhow::Result<(f64, f64, usize, Vec<String>)> {
+    let mut d: Vec<f64> = Vec::new();
+    let (mut compared, mut failed) = (0, Vec::new());
+    for (i, g) in garments.iter().enumerate() {
+        let pairs = one_thread_pool()?.install(|| convergence_pairs(g, params, reference, 2 + i as u64));
+        for pair in pairs {
+            match pair.reference {
+                Ok(fine) => {
+                    compared += 1;
+                    for (p, q) in pair.example.target.iter().zip(&fine.target) {
+                        let e: f64 = (0..3).map(|k| (p[k] as f64 - q[k] as f64).powi(2)).sum::<f64>().sqrt();
+                        d.push(e / g.size);
+                    }
+                }
+                Err(reason) => failed.push(format!("{} example {}: {reason}", g.name, pair.example.index)),
+            }
+        }
+    }
+    if d.is_empty() {
+        return Ok((f64::NAN, f64::NAN, 0, failed));
+    }
+    d.sort_by(f64::total_cmp);
+    let mean = d.iter().sum::<f64>() / d.len() as f64;
+    Ok((mean, d[((d.len() - 1) as f64 * 0.95).round() as usize], compared, failed))
+}
+
+/// Prints the cost, at-rest share and convergence of the cloth labels on `garments` (name, mesh).
+pub fn label_cost(garments: &[(String, ClothMesh)], examples: usize, convergence: bool) -> anyhow::Result<()> {
+    let defaults = ClothParams::default();
+    let list: Vec<Garment> = garments.iter().map(|(name, mesh)| Garment::new(name, mesh.clone(), defaults.points, 1)).collect();
+    println!(
+        "\nlabels: {} garment(s) x {examples} drags and folds, one thread; settles counted at the recipe's one fabric per {} examples",
+        list.len(),
+        defaults.examples / defaults.materials
+    );
+    for (name, _) in garments {
+        println!("  {name}");
+    }
+    let (new, labelled) = cost(&list, &defaults, examples)?;
+    // A variant that judges rest over a window and damps the release (ClothParams docs).
+    let variant = ClothParams { rest_window: 0.1, relax_damping: 3.0, ..defaults.clone() };
+    let (old, _) = cost(&list, &variant, examples)?;
+    let line = |name: &str, c: &Cost| {
+        println!(
+            "  {name}: {:.2} CPU-s per labelled example; at rest {}/{} ({:.0} %); {} ended early",
+            c.per_example,
+            c.at_rest,
+            c.examples,
+            percent(c.at_rest, c.examples),
+            c.failures
+        )
+    };
+    line("defaults", &new);
+    line("rest over 0.1 s, release damped 3/s", &old);
+    for (g, out) in list.iter().zip(&labelled) {
+        for x in out.examples.iter().filter(|x| !x.at_rest) {
+            println!("    still moving: {} example {} ({}, {:.1} s)", g.name, x.index, x.motion.name(), x.duration);
+        }
+        for (i, reason) in &out.failures {
+            println!("    ended early: {} example {i}: {reason}", g.name);
+        }
+    }
+    if convergence {
+        let reference =
+            Settings { dt: defaults.settings.dt / 4.0, iterations: defaults.settings.iterations * 3, ..defaults.settings.clone() };
+        let probe = ClothParams { examples, materials: 1, ..defaults.clone() };
+        let (mean, p95, n, failed) = differences(&list, &probe, &reference)?;
+        println!(
+            "  convergence against dt/4 and 3x iterations ({n} examples, each from the same settled garment): target clouds differ by {:.2} % of the garment's size on average, {:.2} % at the 95th percentile",
+            100.0 * mean,
+            100.0 * p95
+        );
+        for f in failed {
+            println!("    reference ended early: {f}");
+        }
+    }
+    Ok(())
+}
