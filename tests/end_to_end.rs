@@ -1347,10 +1347,9 @@ fn examples_still_moving_at_the_horizon_are_counted_and_can_be_dropped() {
 fn plan_counts_assumed_garment_files_and_times_a_layered_garment_without_them() {
     let dir = scratch("plan");
     let recipe = dir.join("recipe.toml");
-    let body = demo_like().replace("[decompose.coacd]", "[decompose]\nenabled = false\n[decompose.coacd]").replace(
-        "[cloth]\noutlines = [\"tshirt\"]",
-        "[cloth]\nglob = \"garments/*.obj\"\noutlines = [\"tshirt\"]\nper_outline = 2",
-    );
+    let body = demo_like()
+        .replace("[decompose.coacd]", "[decompose]\nenabled = false\n[decompose.coacd]")
+        .replace("[cloth]\noutlines = [\"tshirt\"]", "[cloth]\nglob = \"garments/*.obj\"\noutlines = [\"tshirt\"]\nper_outline = 2");
     std::fs::write(&recipe, body).unwrap();
     let out = run(&["plan", recipe.to_str().unwrap(), "--objects", "5", "--garments", "7"]);
     let t = text(&out);
