@@ -188,3 +188,45 @@ fn same_start_same_bytes() {
     };
     assert_eq!(go(), go());
 }
+
+#[test]
+fn inelastic_self_contact_separates_overlapping_layers_without_launching_them() {
+    // Two small sheets, the upper one a third of the thickness above the lower, no gravity and
+    // no ground: self-collision pushes them a thickness apart within one step. With the contact
+    // inelastic the push moves them but gives them no speed; without, they fly apart at
+    // overlap / dt.
+    let (mut v, mut t) = grid_sheet(2.0, 2.0, 8, 8);
+    let n = v.len() as u32;
+    let settings = Settings { gravity: [0.0; 3], ground: None, ..Settings::default() };
+    let gap = settings.thickness / 3.0;
+    // Apart at rest (pairs touching in the rest shape are not contacts), close at the start.
+    v.extend(v.clone().into_iter().map(|p| p + V3::new(0.0, 1.0, 0.0)));
+    t.extend(t.clone().into_iter().map(|f| f.map(|i| i + n)));
+    let mesh = ClothMesh::new(v, t).unwrap();
+    let upper: Vec<bool> = mesh.rest.iter().map(|p| p.y > 0.5).collect();
+    let start: Vec<V3> = mesh.rest.iter().map(|p| if p.y > 0.5 { p - V3::new(0.0, 1.0 - gap, 0.0) } else { *p }).collect();
+    let speeds = |inelastic: bool| {
+        let mut sim = ClothSim::new(
+            mesh.clone(),
+            Fabric::default(),
+            Settings { inelastic_self_contact: inelastic, ..settings.clone() },
+            Some(start.clone()),
+        );
+        let stats = sim.step().unwrap();
+        assert!(stats.self_contacts > 0);
+        let mean_y = |top: bool| {
+            let ys: Vec<f64> = sim.x.iter().zip(&upper).filter(|(_, &u)| u == top).map(|(p, _)| p.y).collect();
+            ys.iter().sum::<f64>() / ys.len() as f64
+        };
+        let spread = mean_y(true) - mean_y(false);
+        (sim.max_speed(), spread)
+    };
+    let (launched, apart_elastic) = speeds(false);
+    let (kept, apart) = speeds(true);
+    let overlap_speed = (settings.thickness - gap) / settings.dt;
+    println!("max speed {launched:.3} du/s without, {kept:.5} with (overlap / dt = {overlap_speed:.3}); layers {apart_elastic:.4} and {apart:.4} apart");
+    assert!(launched > 0.3 * overlap_speed, "without it the layers should fly apart");
+    assert!(kept < 1e-3 * overlap_speed, "the inelastic contact left {kept} du/s");
+    // The positions are pushed apart all the same.
+    assert!((apart - apart_elastic).abs() < 1e-9 && apart > 0.9 * settings.thickness, "layers {apart} apart");
+}

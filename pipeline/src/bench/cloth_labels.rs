@@ -91,9 +91,15 @@ pub fn label_cost(garments: &[(String, ClothMesh)], examples: usize, convergence
         println!("  {name}");
     }
     let (new, labelled) = cost(&list, &defaults, examples)?;
-    // A variant that judges rest over a window and damps the release (ClothParams docs).
-    let variant = ClothParams { rest_window: 0.1, relax_damping: 3.0, ..defaults.clone() };
-    let (old, _) = cost(&list, &variant, examples)?;
+    // The options of ClothParams and Settings that address rest and blow-ups, alone and together.
+    let windowed = ClothParams { rest_window: 0.1, relax_damping: 3.0, ..defaults.clone() };
+    let inelastic =
+        |p: &ClothParams| ClothParams { settings: Settings { inelastic_self_contact: true, ..p.settings.clone() }, ..p.clone() };
+    let variants = [
+        ("rest over 0.1 s, release damped 3/s", windowed.clone()),
+        ("inelastic self-contact", inelastic(&defaults)),
+        ("both", inelastic(&windowed)),
+    ];
     let line = |name: &str, c: &Cost| {
         println!(
             "  {name}: {:.2} CPU-s per labelled example; at rest {}/{} ({:.0} %); {} ended early",
@@ -105,7 +111,10 @@ pub fn label_cost(garments: &[(String, ClothMesh)], examples: usize, convergence
         )
     };
     line("defaults", &new);
-    line("rest over 0.1 s, release damped 3/s", &old);
+    for (name, params) in &variants {
+        line(name, &cost(&list, params, examples)?.0);
+    }
+    println!("  (an example that ends early is cheap: compare costs where as many finish)");
     for (g, out) in list.iter().zip(&labelled) {
         for x in out.examples.iter().filter(|x| !x.at_rest) {
             println!("    still moving: {} example {} ({}, {:.1} s)", g.name, x.index, x.motion.name(), x.duration);

@@ -30,6 +30,11 @@ pub struct Settings {
     pub collision_passes: usize,
     /// Velocity damping rate (1/s).
     pub damping: f64,
+    /// Whether pushing layers apart stops their approach without launching them: the position
+    /// correction of self-collision is kept in full, but along it a vertex keeps only the
+    /// larger of its own separating speed and rest. Off, a pair overlapping at the start of a
+    /// step flies apart at overlap / dt.
+    pub inelastic_self_contact: bool,
     /// A vertex faster than this (du/s) means the step blew up.
     pub max_speed: f64,
     /// A step that still moves a vertex this far (du) in its last iteration has not converged.
@@ -48,6 +53,7 @@ impl Default for Settings {
             self_collision: true,
             collision_passes: 4,
             damping: 0.0,
+            inelastic_self_contact: false,
             max_speed: 100.0,
             divergence: 0.5,
         }
@@ -217,6 +223,7 @@ impl ClothSim {
         }
         self.phase_seconds[0] += clock.elapsed().as_secs_f64();
         let clock = std::time::Instant::now();
+        let before_contact = (self.settings.self_collision && self.settings.inelastic_self_contact).then(|| x.clone());
         if self.settings.self_collision {
             let contacts: Vec<Contact> = resolve_self_collisions(
                 &self.mesh,
@@ -237,6 +244,11 @@ impl ClothSim {
         let keep = (1.0 - self.settings.damping * dt).max(0.0);
         for i in 0..n {
             self.v[i] = (x[i] - start[i]) * (keep / dt);
+        }
+        if let Some(before) = &before_contact {
+            for i in 0..n {
+                self.v[i] = inelastic(self.v[i], (before[i] - start[i]) * (keep / dt), x[i] - before[i]);
+            }
         }
         let fastest = self.max_speed();
         self.x = x;
@@ -262,4 +274,17 @@ impl ClothSim {
             })
             .fold(0.0, f64::max)
     }
+}
+
+/// The velocity `v` of a vertex whose contact correction was `correction`, `before` its velocity
+/// without it: along the correction, the larger of its own separating speed and rest, never
+/// more than the full correction gives.
+fn inelastic(v: V3, before: V3, correction: V3) -> V3 {
+    let len = correction.norm();
+    if len <= 1e-15 {
+        return v;
+    }
+    let n = correction / len;
+    let (full, own) = (v.dot(&n), before.dot(&n));
+    v + n * (full.min(own.max(0.0)) - full)
 }
