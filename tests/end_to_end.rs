@@ -1371,5 +1371,15 @@ fn plan_counts_assumed_garment_files_and_times_a_layered_garment_without_them() 
         .and_then(|s| s.rsplit(", ").next())
         .and_then(|s| s.trim().parse().ok())
         .unwrap_or_else(|| panic!("no per-garment cost in {t}"));
-    assert!(per_garment > 0.0 && total >= 9.0 * (per_garment - 0.5), "total {total}, {per_garment} per garment: {t}");
+    // (Printed to the second, so a cheap garment can read 0.)
+    assert!(total >= 9.0 * (per_garment - 0.5), "total {total}, {per_garment} per garment: {t}");
+    let per_example: f64 = t
+        .lines()
+        .find(|l| l.trim_start().starts_with("cloth:"))
+        .and_then(|l| l.split(" CPU-s per example").next())
+        .and_then(|s| s.split_whitespace().last())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no per-example cost in {t}"));
+    assert!(per_example > 0.0, "{t}");
+    assert!(t.contains("CPU-hours by part: objects "), "{t}");
 }

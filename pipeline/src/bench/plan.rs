@@ -56,17 +56,23 @@ pub fn plan(recipe_path: &Path, assume_objects: Option<usize>, assume_garments: 
 
     // Time every stage once on a procedural proxy object with the recipe's settings.
     println!("\ntiming each stage once on a procedural proxy (a mug: concave, with a handle), this machine, one thread:");
-    let (per_object, prepared) = time_object_stages(&recipe, &hands)?;
-    let mut total = per_object * objects as f64;
+    let (object_cost, prepared) = time_object_stages(&recipe, &hands)?;
+    let n = objects as f64;
+    let mut parts: Vec<(&str, f64)> =
+        vec![("objects", object_cost.objects * n), ("CoACD", object_cost.coacd * n), ("rigid labels", object_cost.rigid * n)];
     for (kind, &(_, items, _)) in simulated.iter().zip(&planned) {
         let (per_item, line) = kind.plan_cost(&prepared)?;
         println!("  {line}");
-        total += per_item * items as f64;
+        parts.push((kind.part(), per_item * items as f64));
     }
+    let total: f64 = parts.iter().map(|p| p.1).sum();
+    let per_object = object_cost.objects + object_cost.coacd + object_cost.rigid;
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let human = |s: f64| if s < 3600.0 { format!("{:.1} min", s / 60.0) } else { format!("{:.1} h", s / 3600.0) };
+    let by_part: Vec<String> = parts.iter().map(|(name, s)| format!("{name} {:.1}", s / 3600.0)).collect();
+    println!("\nCPU-hours by part: {}", by_part.join(", "));
     println!(
-        "\nestimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all ({total:.0} CPU-s in all); about {} wall on this machine's {cores} cores",
+        "estimate: {per_object:.1} CPU-s per rigid object, {} of CPU in all ({total:.0} CPU-s in all); about {} wall on this machine's {cores} cores",
         human(total),
         human(total / cores as f64)
     );
@@ -93,9 +99,18 @@ fn rigid_counts(recipe: &Recipe, hands: &[LoadedHand], objects: usize) -> usize 
     objects * scales + objects * per_object_examples
 }
 
+/// CPU-seconds per rigid object, by part.
+struct ObjectCost {
+    /// Load, remesh, mass properties, cloud and regions.
+    objects: f64,
+    coacd: f64,
+    /// Every hand's labels at every size.
+    rigid: f64,
+}
+
 /// Times prepare, CoACD, the cloud and the rigid labels once on the proxy object; returns the
 /// CPU-seconds per rigid object and the proxy's prepared mesh (the simulated kinds time on it).
-fn time_object_stages(recipe: &Recipe, hands: &[LoadedHand]) -> anyhow::Result<(f64, Prepared)> {
+fn time_object_stages(recipe: &Recipe, hands: &[LoadedHand]) -> anyhow::Result<(ObjectCost, Prepared)> {
     let mut rng = seed::rng(3);
     let (name, shape) = procedural::family_member(7, &mut rng);
     let spec = ObjectSpec { id: name.clone(), source: format!("procedural:{name}"), origin: Origin::Procedural(shape) };
@@ -119,7 +134,7 @@ fn time_object_stages(recipe: &Recipe, hands: &[LoadedHand]) -> anyhow::Result<(
     let decompose_est = coacd_estimate(recipe, decompose_s)?;
     println!("  cloud and regions:            {cloud_s:.2} CPU-s per object");
     let label_s = time_labels(recipe, hands, &prepared, &cloud)?;
-    Ok((prepare_s + decompose_est + cloud_s + label_s, prepared))
+    Ok((ObjectCost { objects: prepare_s + cloud_s, coacd: decompose_est, rigid: label_s }, prepared))
 }
 
 /// CoACD's cost depends on the shape far more than the other stages' does; with its default
