@@ -1,4 +1,5 @@
-//! Measuring helpers shared by the benches, `plan` and the tools: CPU time, medians, percentages.
+//! Measuring helpers shared by the benches, `plan` and the tools: CPU time, medians, percentages,
+//! cloud distances.
 
 /// CPU seconds used so far by `who` (`libc::RUSAGE_THREAD`, `RUSAGE_SELF` or `RUSAGE_CHILDREN`).
 pub fn cpu_seconds(who: i32) -> f64 {
@@ -60,4 +61,25 @@ pub fn percent(part: impl Count, whole: impl Count) -> f64 {
 /// A one-thread pool, so CPU time measured around it is one core's work.
 pub fn one_thread_pool() -> anyhow::Result<rayon::ThreadPool> {
     Ok(rayon::ThreadPoolBuilder::new().num_threads(1).build()?)
+}
+
+/// Distance between two points of a label cloud.
+pub fn distance(a: &[f32; 3], b: &[f32; 3]) -> f64 {
+    (0..3).map(|k| (a[k] as f64 - b[k] as f64).powi(2)).sum::<f64>().sqrt()
+}
+
+/// Mean and 95th percentile (NaN when empty); sorts `v`.
+pub fn mean_and_p95(v: &mut [f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    (v.iter().sum::<f64>() / v.len() as f64, v[(v.len() * 95 / 100).min(v.len() - 1)])
+}
+
+/// Splits `seconds` measured over a probe's settles and examples in proportion to their work
+/// (vertex- or particle-steps), so a caller can scale each to the recipe's counts.
+pub fn split_by_work(seconds: f64, settle_work: u64, example_work: u64) -> (f64, f64) {
+    let total = (settle_work + example_work).max(1) as f64;
+    (seconds * settle_work as f64 / total, seconds * example_work as f64 / total)
 }

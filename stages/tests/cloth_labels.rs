@@ -108,7 +108,7 @@ fn a_blow_up_ends_the_example_with_its_reason() {
 #[test]
 fn the_layered_proxy_is_two_sewn_layers_open_at_the_hem() {
     let (flat, flat_triangles) = outline_mesh(Outline::Tshirt, 10.0, 0.6);
-    let (v, f) = layered_mesh(Outline::Tshirt, 10.0, 0.6, 1.0);
+    let (v, f) = layered_mesh(Outline::Tshirt, 10.0, 0.6, 1.0).unwrap();
     assert_eq!(f.len(), 2 * flat_triangles.len());
     // Every edge on one or two triangles (a manifold), and the open edges all along the hem.
     let mut uses = std::collections::BTreeMap::<(u32, u32), usize>::new();
@@ -142,7 +142,7 @@ fn the_layered_proxy_is_two_sewn_layers_open_at_the_hem() {
 fn folds_land_their_grasps_on_top_of_the_cloth_below() {
     // A layered garment: a fold that mirrored the grasp's height about the fold line would put
     // it inside the two layers lying where it lands.
-    let (v, f) = layered_mesh(Outline::Tshirt, 10.0, 0.6, 1.0);
+    let (v, f) = layered_mesh(Outline::Tshirt, 10.0, 0.6, 1.0).unwrap();
     let garment = Garment::new("layered", prepare(&v, &f, &GarmentParams::default()).unwrap(), 256, 7);
     let params = ClothParams { examples: 3, materials: 1, fold_fraction: 1.0, ..small_params() };
     let out = generate(&garment, &params, 5);

@@ -95,7 +95,8 @@ pub fn bench_cloth(b: &BenchCloth) -> anyhow::Result<()> {
         );
         time_drop(mesh, b.steps)?;
     }
-    // Labelled examples at the defaults and the legacy settings, with their convergence.
+    // Labelled examples at the defaults and at the rest and self-contact options, with the
+    // defaults' convergence.
     let mut labelled = Vec::new();
     for file in &b.label_garments {
         labelled.push(if file == "tshirt.obj" { shirt.clone() } else { garment(dir.as_deref(), file, Outline::Tshirt, 1500)? });

@@ -3,7 +3,7 @@
 //! damped, the share that ends at rest, and a convergence check of the defaults against a reference
 //! with a quarter of the time step and three times the solver iterations, on the same examples.
 
-use crate::measure::{one_thread_pool, percent, thread_cpu_seconds};
+use crate::measure::{distance, mean_and_p95, one_thread_pool, percent, split_by_work, thread_cpu_seconds};
 use contactforge_stages::cloth::labels::{convergence_pairs, generate, ClothLabels, ClothParams, Garment};
 use contactforge_stages::cloth::{ClothMesh, Settings};
 
@@ -26,9 +26,8 @@ fn label(garment: &Garment, params: &ClothParams, recipe: &ClothParams, examples
         let out = generate(garment, &probe, seed);
         (out, thread_cpu_seconds() - t)
     });
-    let (settle, work) = (out.settle_vertex_steps as f64, out.example_vertex_steps as f64);
-    let share = recipe.materials as f64 / recipe.examples as f64;
-    let per_example = seconds * (settle * share + work / examples as f64) / (settle + work).max(1.0);
+    let (settle_s, examples_s) = split_by_work(seconds, out.settle_vertex_steps, out.example_vertex_steps);
+    let per_example = settle_s * recipe.materials as f64 / recipe.examples as f64 + examples_s / examples as f64;
     Ok((out, per_example))
 }
 
@@ -61,21 +60,14 @@ fn differences(garments: &[Garment], params: &ClothParams, reference: &Settings)
             match pair.reference {
                 Ok(fine) => {
                     compared += 1;
-                    for (p, q) in pair.example.target.iter().zip(&fine.target) {
-                        let e: f64 = (0..3).map(|k| (p[k] as f64 - q[k] as f64).powi(2)).sum::<f64>().sqrt();
-                        d.push(e / g.size);
-                    }
+                    d.extend(pair.example.target.iter().zip(&fine.target).map(|(p, q)| distance(p, q) / g.size));
                 }
                 Err(reason) => failed.push(format!("{} example {}: {reason}", g.name, pair.example.index)),
             }
         }
     }
-    if d.is_empty() {
-        return Ok((f64::NAN, f64::NAN, 0, failed));
-    }
-    d.sort_by(f64::total_cmp);
-    let mean = d.iter().sum::<f64>() / d.len() as f64;
-    Ok((mean, d[((d.len() - 1) as f64 * 0.95).round() as usize], compared, failed))
+    let (mean, p95) = mean_and_p95(&mut d);
+    Ok((mean, p95, compared, failed))
 }
 
 /// Prints the cost, at-rest share and convergence of the cloth labels on `garments` (name, mesh).

@@ -3,7 +3,7 @@
 //! the share of examples that end at rest, and a convergence check of the defaults against a
 //! reference with a quarter of the time step and twice the particles, on the same examples.
 
-use crate::measure::{one_thread_pool, percent, thread_cpu_seconds};
+use crate::measure::{distance, mean_and_p95, one_thread_pool, percent, split_by_work, thread_cpu_seconds};
 use contactforge_stages::hand::shapes::{cylinder, sphere};
 use contactforge_stages::mpm::labels::{self, rope_mesh, MpmLabels, MpmParams};
 use contactforge_stages::procedural::box_mesh;
@@ -50,10 +50,9 @@ fn cost(bodies: &[Body], params: &MpmParams, recipe: &MpmParams) -> anyhow::Resu
     let (mut cpu, mut examples, mut at_rest, mut all) = (0.0, 0, 0, Vec::new());
     for (i, (_, mesh, radius)) in bodies.iter().enumerate() {
         let (out, seconds) = label(mesh, &probe, *radius, 10 + i as u64)?;
-        let (settle, push) = (out.settle_particle_steps as f64, out.push_particle_steps as f64);
+        let (settle_s, push_s) = split_by_work(seconds, out.settle_particle_steps, out.push_particle_steps);
         // Each material here has one push; the recipe settles one per examples / materials.
-        let share = recipe.materials as f64 / recipe.examples as f64;
-        cpu += seconds * (settle * share + push) / (settle + push).max(1.0);
+        cpu += settle_s * recipe.materials as f64 / recipe.examples as f64 + push_s;
         examples += out.examples.len();
         at_rest += out.examples.iter().filter(|x| x.at_rest).count();
         all.push(out);
@@ -125,8 +124,8 @@ fn convergence(bodies: &[Body], defaults: &MpmParams, labelled: &[MpmLabels]) ->
             let mut travelled = Vec::new();
             for x in &ours.examples {
                 let Some(r) = theirs.examples.iter().find(|r| r.example_index == x.example_index) else { continue };
-                distances.extend(x.target.iter().zip(&r.target).map(|(a, b)| dist(a, b) / size));
-                travelled.extend(r.initial.iter().zip(&r.target).map(|(a, b)| dist(a, b) / size));
+                distances.extend(x.target.iter().zip(&r.target).map(|(a, b)| distance(a, b) / size));
+                travelled.extend(r.initial.iter().zip(&r.target).map(|(a, b)| distance(a, b) / size));
             }
             if let Some(m) = moved {
                 m.extend(travelled);
@@ -135,7 +134,7 @@ fn convergence(bodies: &[Body], defaults: &MpmParams, labelled: &[MpmLabels]) ->
         };
         let mut d = against(&reference, Some(&mut moved))?;
         let mut d_dt = against(&fine_dt, None)?;
-        let ((mean, p95), (mean_dt, p95_dt)) = (stats(&mut d), stats(&mut d_dt));
+        let ((mean, p95), (mean_dt, p95_dt)) = (mean_and_p95(&mut d), mean_and_p95(&mut d_dt));
         println!(
             "  {name:<9} mean {:.3} %, 95th percentile {:.3} % of its size ({:.4} / {:.4} m); dt / 4 alone: {:.3} % / {:.3} %",
             100.0 * mean,
@@ -148,7 +147,7 @@ fn convergence(bodies: &[Body], defaults: &MpmParams, labelled: &[MpmLabels]) ->
         all.extend(d);
         all_dt.extend(d_dt);
     }
-    let ((mean, p95), (mean_dt, p95_dt), (moved_mean, _)) = (stats(&mut all), stats(&mut all_dt), stats(&mut moved));
+    let ((mean, p95), (mean_dt, p95_dt), (moved_mean, _)) = (mean_and_p95(&mut all), mean_and_p95(&mut all_dt), mean_and_p95(&mut moved));
     println!(
         "  all: mean {:.3} %, 95th percentile {:.3} % of the object's size (target: mean < 1 %); dt / 4 alone {:.3} % / {:.3} %; the clouds moved {:.1} % on average",
         100.0 * mean,
@@ -158,17 +157,4 @@ fn convergence(bodies: &[Body], defaults: &MpmParams, labelled: &[MpmLabels]) ->
         100.0 * moved_mean
     );
     Ok(())
-}
-
-fn dist(a: &[f32; 3], b: &[f32; 3]) -> f64 {
-    (0..3).map(|k| (a[k] as f64 - b[k] as f64).powi(2)).sum::<f64>().sqrt()
-}
-
-/// Mean and 95th percentile.
-fn stats(v: &mut [f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    v.sort_by(f64::total_cmp);
-    (v.iter().sum::<f64>() / v.len() as f64, v[(v.len() * 95 / 100).min(v.len() - 1)])
 }

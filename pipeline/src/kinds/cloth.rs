@@ -3,7 +3,7 @@
 
 use crate::input::recipe::{Cloth, Recipe};
 use crate::kinds::{written, Assumed, JobDone, Simulated};
-use crate::measure::{cpu_seconds, one_thread_pool};
+use crate::measure::{cpu_seconds, one_thread_pool, split_by_work};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
 use contactforge_shards::{ClothExampleRecord, Record};
@@ -83,7 +83,8 @@ impl Simulated for Garments<'_> {
         let (mesh, what) = match self.garments.iter().find(|g| matches!(g.kind, GarmentKind::File(_))) {
             Some(file) => (prepared_garment(file, c)?, format!("{}, the first garment file", file.source)),
             None => {
-                let (v, f) = layered_mesh(Outline::Tshirt, c.garment.size, c.spacing, LAYERED_GAP);
+                let (v, f) = layered_mesh(Outline::Tshirt, c.garment.size, c.spacing, LAYERED_GAP)
+                    .map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
                 let mesh = prepare(&v, &f, &c.garment).map_err(|e| anyhow::anyhow!("cloth proxy: {e}"))?;
                 (mesh, "a layered procedural T-shirt (front sewn to back); no garment file found".to_string())
             }
@@ -92,12 +93,8 @@ impl Simulated for Garments<'_> {
         let t = cpu_seconds(libc::RUSAGE_SELF);
         let garment = Garment::new("proxy", mesh, probe.points, 7);
         let out = one_thread_pool()?.install(|| generate(&garment, &probe, 8));
-        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
-        let work = (out.settle_vertex_steps + out.example_vertex_steps).max(1) as f64;
-        let per_garment = dt
-            * (out.settle_vertex_steps as f64 * c.params.materials as f64
-                + out.example_vertex_steps as f64 * c.params.examples as f64 / probe.examples as f64)
-            / work;
+        let (settle_s, examples_s) = split_by_work(cpu_seconds(libc::RUSAGE_SELF) - t, out.settle_vertex_steps, out.example_vertex_steps);
+        let per_garment = settle_s * c.params.materials as f64 + examples_s * c.params.examples as f64 / probe.examples as f64;
         let line = format!(
             "cloth:                        {:.1} CPU-s per example, {per_garment:.0} CPU-s per garment ({what}; {vertices} vertices)",
             per_garment / c.params.examples.max(1) as f64

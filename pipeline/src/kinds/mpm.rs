@@ -5,7 +5,7 @@ use crate::input::recipe::{Mpm, Recipe};
 use crate::input::sources::{ObjectSpec, Origin};
 use crate::kinds::objects::prepared_cached;
 use crate::kinds::{written, Assumed, JobDone, Simulated};
-use crate::measure::{cpu_seconds, one_thread_pool};
+use crate::measure::{cpu_seconds, one_thread_pool, split_by_work};
 use crate::rundir::cache::{key, Cache};
 use anyhow::Context;
 use contactforge_shards::{MpmExampleRecord, Record};
@@ -80,11 +80,8 @@ impl Simulated for Bodies<'_> {
         let t = cpu_seconds(libc::RUSAGE_SELF);
         let body = body(&proxy.mesh, &probe, 5).map_err(|e| anyhow::anyhow!("deformable proxy: {e}"))?;
         let out = one_thread_pool()?.install(|| labels::generate(&body, &probe, 6));
-        let dt = cpu_seconds(libc::RUSAGE_SELF) - t;
-        let work = (out.settle_particle_steps + out.push_particle_steps).max(1) as f64;
-        let per_body = dt * (out.settle_particle_steps as f64 * d.materials as f64 + out.push_particle_steps as f64 * d.examples as f64)
-            / work
-            / PLAN_DRAWS as f64;
+        let (settle_s, push_s) = split_by_work(cpu_seconds(libc::RUSAGE_SELF) - t, out.settle_particle_steps, out.push_particle_steps);
+        let per_body = (settle_s * d.materials as f64 + push_s * d.examples as f64) / PLAN_DRAWS as f64;
         let line = format!(
             "deformables (MLS-MPM):        {:.1} CPU-s per push example, {per_body:.0} CPU-s per body ({} materials settled, {} pushes)",
             per_body / d.examples.max(1) as f64,

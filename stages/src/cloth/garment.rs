@@ -292,44 +292,31 @@ fn front_up(mesh: &ClothMesh) -> Vec<V3> {
 /// Garment files are layered like this (a shirt's front lies on its back), and their layers
 /// pressing on each other are most of what a step costs, so this is the stand-in that `plan`
 /// times when no garment file is at hand; a flat outline costs several times less.
-pub fn layered_mesh(outline: Outline, size: f64, spacing: f64, gap: f64) -> (Vec<V3>, Vec<[u32; 3]>) {
-    let (front, triangles) = outline_mesh(outline, size, spacing);
-    let mut uses: std::collections::BTreeMap<(u32, u32), usize> = Default::default();
-    for t in &triangles {
-        for k in 0..3 {
-            let (a, b) = (t[k], t[(k + 1) % 3]);
-            *uses.entry((a.min(b), a.max(b))).or_default() += 1;
-        }
-    }
-    let mut on_outline = vec![false; front.len()];
-    for (&(a, b), &n) in &uses {
-        if n == 1 {
-            on_outline[a as usize] = true;
-            on_outline[b as usize] = true;
-        }
-    }
-    let hem = front.iter().map(|p| p.z).fold(f64::INFINITY, f64::min) + 0.5 * spacing;
-    let mut sewn: Vec<bool> = (0..front.len()).map(|v| on_outline[v] && front[v].z > hem).collect();
+pub fn layered_mesh(outline: Outline, size: f64, spacing: f64, gap: f64) -> Result<(Vec<V3>, Vec<[u32; 3]>), ClothMeshError> {
+    let (v, f) = outline_mesh(outline, size, spacing);
+    let front = ClothMesh::new(v, f)?;
+    let hem = front.rest.iter().map(|p| p.z).fold(f64::INFINITY, f64::min) + 0.5 * spacing;
+    let mut sewn: Vec<bool> = front.boundary_vertices().iter().zip(&front.rest).map(|(&on, p)| on && p.z > hem).collect();
     // An inner edge between two sewn vertices (a chord across a narrow part) would be shared by
     // both layers: leave one end open there.
-    for (&(a, b), &n) in &uses {
-        if n == 2 && sewn[a as usize] && sewn[b as usize] {
-            sewn[b as usize] = false;
+    for e in front.edges.iter().filter(|e| !e.is_boundary()) {
+        if sewn[e.v[0] as usize] && sewn[e.v[1] as usize] {
+            sewn[e.v[1] as usize] = false;
         }
     }
-    let mut vertices: Vec<V3> = front.iter().zip(&sewn).map(|(p, &s)| V3::new(p.x, if s { 0.5 * gap } else { gap }, p.z)).collect();
-    let back: Vec<u32> = (0..front.len())
+    let mut vertices: Vec<V3> = front.rest.iter().zip(&sewn).map(|(p, &s)| V3::new(p.x, if s { 0.5 * gap } else { gap }, p.z)).collect();
+    let back: Vec<u32> = (0..front.rest.len())
         .map(|v| {
             if sewn[v] {
                 v as u32
             } else {
-                vertices.push(V3::new(front[v].x, 0.0, front[v].z));
+                vertices.push(V3::new(front.rest[v].x, 0.0, front.rest[v].z));
                 (vertices.len() - 1) as u32
             }
         })
         .collect();
-    let mut all = triangles.clone();
+    let mut all = front.triangles.clone();
     // The back faces down: its triangles turn the other way.
-    all.extend(triangles.iter().map(|t| [back[t[0] as usize], back[t[2] as usize], back[t[1] as usize]]));
-    (vertices, all)
+    all.extend(front.triangles.iter().map(|t| [back[t[0] as usize], back[t[2] as usize], back[t[1] as usize]]));
+    Ok((vertices, all))
 }

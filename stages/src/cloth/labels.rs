@@ -360,14 +360,17 @@ impl RestTest {
         if self.steps == 0 {
             return rms_speed(sim) < self.threshold;
         }
-        self.history.push_back(sim.x.clone());
-        if self.history.len() <= self.steps {
+        if self.history.len() < self.steps {
+            self.history.push_back(sim.x.clone());
             return false;
         }
-        let old = self.history.pop_front().expect("history holds the window");
+        // The oldest positions are compared, then their buffer holds the newest.
+        let mut old = self.history.pop_front().expect("history holds the window");
         let mass = sim.mass();
         let moved: f64 = sim.x.iter().zip(&old).zip(mass).map(|((a, b), m)| m * (a - b).norm_squared()).sum();
         let speed = (moved / mass.iter().sum::<f64>().max(1e-30)).sqrt() / (self.steps as f64 * sim.settings.dt);
+        old.copy_from_slice(&sim.x);
+        self.history.push_back(old);
         speed < self.threshold
     }
 }
