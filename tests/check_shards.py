@@ -323,6 +323,8 @@ def main():
 
     checked_meshes = set()
     worst_inside = 1.0
+    worst_gap = 0.0
+    thin_records = 0
     hausdorff_max = 0.0
     for shard, seq, log_time, (meta, t) in records:
         rid = f"{shard}#{seq} {meta['object_id']}@{meta['scale_index']}"
@@ -380,13 +382,36 @@ def main():
         if len(pts) != 2048 or np.abs(np.linalg.norm(nrm, axis=1) - 1).max() > 1e-4:
             failures.append(f"{rid}: expected 2048 points with unit normals")
         if args.normals:
-            # Every point, at every size (the cloud stage drops samples on features too thin
-            # for the step at any of the object's sizes).
-            w = winding_numbers(v, f, pts + 1e-3 * nrm)
+            # Every point not marked in thin_points, at every size (the schema vouches for the
+            # step only there; marked points lie on walls or fins too thin for it).
+            thin = t.get("thin_points")
+            if thin is None:
+                vouched = np.ones(len(pts), dtype=bool)
+            elif thin.shape != (len(pts),) or not np.isin(thin, [0, 1]).all() or not thin.any():
+                failures.append(f"{rid}: thin_points must be 0/1 per point with at least one 1 when present")
+                vouched = np.ones(len(pts), dtype=bool)
+            else:
+                vouched = thin == 0
+                thin_records += 1
+            w = winding_numbers(v, f, pts[vouched] + 1e-3 * nrm[vouched]) if vouched.any() else np.ones(1)
             inside = (w > 0.5).mean()
             worst_inside = min(worst_inside, inside)
             if inside < 1.0:
-                failures.append(f"{rid}: only {inside:.2%} of points moved 1 mm along their normal are inside")
+                failures.append(f"{rid}: only {inside:.2%} of unmarked points moved 1 mm along their normal are inside")
+            # The cloud covers the surface (thin walls and fins included): no part of it farther
+            # than 5 % of the size from a point (our own area-weighted samples of the record's
+            # mesh, a k-d tree of scipy). A surface too large for N points at 5 % is allowed
+            # twice the radius N discs of its area would need: what greedy farthest points
+            # guarantee against the best possible N-centre covering.
+            from scipy.spatial import cKDTree
+
+            surface = trimesh.Trimesh(v, f, process=False)
+            probes, _ = trimesh.sample.sample_surface(surface, 20000, seed=1)
+            gap = cKDTree(pts).query(probes)[0].max() / scale
+            allowed = max(0.05, 2 * np.sqrt(surface.area / scale**2 / (np.pi * len(pts))))
+            worst_gap = max(worst_gap, gap)
+            if gap > allowed:
+                failures.append(f"{rid}: part of the surface lies {gap:.2%} of the size from the nearest cloud point (> {allowed:.2%})")
         if args.pieces:
             starts_v, starts_f = t["piece_vertex_start"], t["piece_face_start"]
             pv, pf = t["piece_vertices"].astype(np.float64), t["piece_faces"].astype(np.int64)
@@ -497,7 +522,8 @@ def main():
             print(f"exact hand geometry: {len(examples) - geometry_failed_examples} of {len(examples)} examples pass ({100 * (1 - share):.1f} %; allowed to fail: {100 * args.max_geometry_failures:.1f} %)")
             print(f"exact hand geometry (python-fcl, trimesh): deepest hand-object overlap {geometry_stats.get('object', 0) * 1e3:.3f} mm, deepest link-link overlap outside the matrix {geometry_stats.get('self', 0) * 1e3:.3f} mm")
     print(f"checked {len(records)} records, {len(checked_meshes)} meshes; worst Hausdorff {hausdorff_max:.4%} of the diagonal; "
-          f"worst inward-normal fraction {worst_inside:.2%}")
+          f"worst inward-normal fraction {worst_inside:.2%}" +
+          (f"; widest surface gap between cloud points {worst_gap:.2%} of the size; {thin_records} records mark points too thin for the step" if args.normals else ""))
     for line in failures:
         print("FAIL", line)
     sys.exit(1 if failures else 0)

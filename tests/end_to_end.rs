@@ -407,6 +407,26 @@ fn write_big_sphere_stl(path: &Path, n: usize) {
     std::fs::write(path, bytes).unwrap();
 }
 
+/// An inverted T extruded along x in the unit box: a block 0.3 thick with a fin 0.01 thick
+/// carrying about 30 % of the surface. Each cap is a fan from a point that sees the whole
+/// profile.
+fn block_with_fin_obj() -> String {
+    let profile = [(-0.5, -0.5), (0.5, -0.5), (0.5, -0.2), (0.005, -0.2), (0.005, 0.5), (-0.005, 0.5), (-0.005, -0.2), (-0.5, -0.2)];
+    let mut obj = String::new();
+    for x in [-0.5, 0.5] {
+        for (y, z) in profile.iter().chain([&(0.0, -0.35)]) {
+            obj += &format!("v {x} {y} {z}\n");
+        }
+    }
+    // 1-based: the near cap's profile is 1..=8 and its centre 9; the far cap's 10..=17 and 18.
+    for i in 0..8 {
+        let j = (i + 1) % 8;
+        let (a, b, c, d) = (1 + i, 1 + j, 10 + i, 10 + j);
+        obj += &format!("f 9 {b} {a}\nf 18 {c} {d}\nf {a} {d} {c}\nf {a} {b} {d}\n");
+    }
+    obj
+}
+
 #[test]
 fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     let dir = scratch("bad");
@@ -461,6 +481,9 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
         plate += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
     }
     std::fs::write(inp.join("plate.obj"), plate).unwrap();
+    // A block with a fin half a millimetre thick at the smallest size: the fin keeps points,
+    // marked as too thin for the step (the checker covers the surface and tests the rest).
+    std::fs::write(inp.join("fin.obj"), block_with_fin_obj()).unwrap();
     write_big_sphere_stl(&inp.join("million.stl"), 500); // 2 * 500 * 1000 - 2 * 1000 = 998 k faces
                                                          // Garments: a non-manifold one (three triangles on one edge) fails with its reason, the
                                                          // procedural one is labelled.
@@ -510,8 +533,15 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
     let plate = &objects["plate_obj"];
     assert_eq!(plate["status"], "done", "{plate}");
     assert!(plate["notes"].to_string().contains("too thin for the 1.0 mm inward step"), "{plate}");
+    let fin = &objects["fin_obj"];
+    assert_eq!(fin["status"], "done", "{fin}");
+    assert!(fin["notes"].to_string().contains("marked in thin_points"), "{fin}");
     let st = run(&["status", out.to_str().unwrap()]);
     assert!(text(&st).contains("too thin for the inward step") && text(&st).contains("plate_obj"), "{}", text(&st));
+    assert!(text(&st).contains("fin_obj"), "{}", text(&st));
+    // Independently: unmarked points' steps hold, marked ones are flagged as the schema says,
+    // and no part of any surface (the fin's included) is far from a cloud point.
+    check_shards(&out, &["--normals"]);
     let big = &objects["million_stl"];
     assert_eq!(big["status"], "done", "{big}");
     assert!(big["notes"].to_string().contains("simplified"), "{big}");

@@ -191,6 +191,28 @@ impl<E: Elem> Codec<Vec<E>> for List {
     }
 }
 
+/// A per-point list `[n]` that is stored only when it says something: an empty list writes
+/// nothing and a missing entry reads as empty (shards written before the field existed, or
+/// with nothing to mark, read alike).
+pub struct OptionalList;
+impl<E: Elem> Codec<Vec<E>> for OptionalList {
+    fn put(value: &Vec<E>, r: &mut Record, name: &str) {
+        if !value.is_empty() {
+            List::put(value, r, name);
+        }
+    }
+    fn get(r: &Record, name: &str) -> anyhow::Result<Vec<E>> {
+        if r.tensors.contains_key(name) {
+            List::get(r, name)
+        } else {
+            Ok(Vec::new())
+        }
+    }
+    fn schema(name: &str) -> Vec<FieldSchema> {
+        vec![FieldSchema { optional: true, ..FieldSchema::tensor(name, E::DTYPE, 1) }]
+    }
+}
+
 /// Rows of `N` values `[n, N]` (points, normals, forces, triangles).
 pub struct Rows;
 impl<E: Elem, const N: usize> Codec<Vec<[E; N]>> for Rows {

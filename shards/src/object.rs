@@ -1,6 +1,6 @@
 //! The object record: one per (object, scale). See SCHEMA.md for every field.
 
-use crate::fields::{Array, List, Matrix3, Nested, Rows, Scalar, Text};
+use crate::fields::{Array, List, Matrix3, Nested, OptionalList, Rows, Scalar, Text};
 
 crate::record! {
     /// One object at one scale: its cloud, mesh, convex pieces and mass properties.
@@ -30,6 +30,9 @@ crate::record! {
         /// Unit normals pointing into the object.
         normals: Vec<[f32; 3]> => Rows,
         region_ids: Vec<u16> => List,
+        /// Per point: 1 where it lies on a feature too thin for the inward step, whose step is
+        /// therefore not vouched for; absent (empty) when every point's step holds.
+        thin_points: Vec<u8> => OptionalList,
         mesh_vertices: Vec<[f32; 3]> => Rows,
         mesh_faces: Vec<[u32; 3]> => Rows,
         /// Convex pieces, concatenated; piece i owns vertices `piece_vertex_start[i]..[i+1]` and

@@ -165,6 +165,10 @@ pub struct Cloud {
     /// For articulated objects: 1 where a point lies on the moving part, else 0.
     #[serde(default)]
     pub part_ids: Vec<u8>,
+    /// 1 where a point lies on a feature too thin for the inward step at one of the object's
+    /// sizes (its step is not vouched for), else 0; empty when every point's step holds.
+    #[serde(default)]
+    pub thin: Vec<u8>,
 }
 
 /// How an articulated object's source describes its moving part: the joint, and which points
@@ -275,15 +279,17 @@ pub fn inward_steps(params: &CloudParams, sizes: &[f64]) -> Vec<f64> {
     sizes.iter().filter(|s| **s > 0.0).map(|s| params.inward_step_m / s).collect()
 }
 
-/// The cloud stage: surface samples with inward normals (kept only where the inward step holds
-/// at every one of `sizes`), k-means regions and (articulated objects) part ids.
+/// The cloud stage: surface samples with inward normals (preferring those where the inward step
+/// holds at every one of `sizes`, marking the others), k-means regions and (articulated
+/// objects) part ids.
 pub fn cloud(prepared: &Prepared, params: &CloudParams, seeds: &ObjectSeeds, sizes: &[f64]) -> Cloud {
     checked_cloud(prepared, params, seeds, sizes, Deadline::none()).expect("no time limit").0
 }
 
-/// [`cloud`], and a note when the object is too thin for the inward step at its smallest size
-/// (the filter is then not applied: a cloud of the thin object beats no cloud, but its records
-/// must not claim the guarantee silently). Gives up once `deadline` has passed.
+/// [`cloud`], and a note when some of its points lie on features too thin for the inward step
+/// at its smallest size: they are kept, so that thin walls and rims have points, and marked in
+/// [`Cloud::thin`], so that records do not claim the step for them. Gives up once `deadline`
+/// has passed.
 pub fn checked_cloud(
     prepared: &Prepared,
     params: &CloudParams,
@@ -291,21 +297,23 @@ pub fn checked_cloud(
     sizes: &[f64],
     deadline: Deadline,
 ) -> Result<(Cloud, Option<String>), TimedOut> {
-    let (cloud, faces, held) = surface::sample_with_faces(&prepared.mesh, params, seeds.cloud(), &inward_steps(params, sizes), deadline)?;
-    let note = (!held).then(|| {
+    let sampled = surface::sample_with_faces(&prepared.mesh, params, seeds.cloud(), &inward_steps(params, sizes), deadline)?;
+    let thin = sampled.thin.iter().filter(|&&t| t == 1).count();
+    let note = (thin > 0).then(|| {
         let smallest = sizes.iter().copied().fold(f64::INFINITY, f64::min);
         format!(
-            "too thin for the {:.1} mm inward step at its smallest size ({smallest:.3} m): the cloud keeps samples on thin features",
-            params.inward_step_m * 1e3
+            "too thin for the {:.1} mm inward step at its smallest size ({smallest:.3} m) at {thin} of {} points: kept, and marked in thin_points",
+            params.inward_step_m * 1e3,
+            sampled.cloud.points.len()
         )
     });
-    let regions = regions::regions(&cloud.points, &cloud.normals, params.regions, seeds.regions());
+    let regions = regions::regions(&sampled.cloud.points, &sampled.cloud.normals, params.regions, seeds.regions());
     let part_ids = match &prepared.articulation {
-        Some(a) => faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
+        Some(a) => sampled.faces.iter().map(|&f| u8::from(a.part_faces.binary_search(&(f as u32)).is_ok())).collect(),
         None => Vec::new(),
     };
     deadline.check()?;
-    Ok((Cloud { cloud, regions, part_ids }, note))
+    Ok((Cloud { cloud: sampled.cloud, regions, part_ids, thin: sampled.thin }, note))
 }
 
 /// The label scene of a prepared object at size `s` (metres): mesh, cloud, mass and inertia

@@ -57,22 +57,39 @@ pub struct PointCloud {
 
 /// Samples `params.points` points without the inward-step filter.
 pub fn sample(mesh: &TriMesh, params: &CloudParams, seed_value: u64) -> PointCloud {
-    sample_with_faces(mesh, params, seed_value, &[], Deadline::none()).expect("no time limit").0
+    sample_with_faces(mesh, params, seed_value, &[], Deadline::none()).expect("no time limit").cloud
 }
 
+/// A sampled cloud, the face each point lies on, and where the inward step does not hold.
+pub(crate) struct Sampled {
+    pub cloud: PointCloud,
+    pub faces: Vec<usize>,
+    /// Per point: 1 where the point lies on a feature too thin for the inward step (or the mesh
+    /// could not be queried), so its step is not vouched for. Empty when every step holds.
+    pub thin: Vec<u8>,
+}
+
+/// How close (unit-box units, the longest edge being 1) every sample on a feature too thin
+/// for the inward step must end up to a chosen point. Thin samples only compete with the
+/// others while they are farther than this from every chosen point, so a fin or a rim keeps
+/// points about this far apart while thick surface gets all the rest. 2048 points spread
+/// evenly over a unit cube are about 3.4 % apart (hexagon circumradius), which this matches;
+/// the coverage target is 5 % of the object's size.
+pub(crate) const THIN_COVER: f64 = 0.03;
+
 /// Like [`sample`], also giving the face each point lies on. With `inward_steps` (mesh units),
-/// only samples whose every step that far along their inward normal lands inside the mesh are
-/// kept, unless fewer than `params.points` would remain (an object thin all over keeps all).
-/// The third value says whether the inward-step filter held: `false` when the mesh is too thin
-/// for it (fewer than `params.points` samples pass, or the mesh cannot be queried), and then
-/// every sample is kept.
+/// samples whose every step that far along their inward normal lands inside the mesh are
+/// preferred: farthest point sampling takes a sample that fails a step only while it is more
+/// than [`THIN_COVER`] from every point taken (or once the passing ones run out), and marks it
+/// in `thin`. Thin walls, fins and rims are thus covered without the guarantee being claimed
+/// for them; an object thin all over gets an ordinary cloud, every point marked.
 pub(crate) fn sample_with_faces(
     mesh: &TriMesh,
     params: &CloudParams,
     seed_value: u64,
     inward_steps: &[f64],
     deadline: Deadline,
-) -> Result<(PointCloud, Vec<usize>, bool), TimedOut> {
+) -> Result<Sampled, TimedOut> {
     let mut rng = seed::rng(seed_value);
     let areas: Vec<f64> = (0..mesh.faces.len()).map(|f| mesh.face_area(f)).collect();
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -97,20 +114,25 @@ pub(crate) fn sample_with_faces(
     }
     let inward = |f: usize| normalized(scale(mesh.face_cross(f), -1.0));
     let steps: Vec<f64> = inward_steps.iter().copied().filter(|s| *s > 0.0).collect();
-    let mut held = steps.is_empty();
-    if let Some(inside) = (!steps.is_empty()).then(|| steps_inside(mesh, &points, &faces, &inward, &steps, deadline)).flatten() {
+    let passes = if steps.is_empty() {
+        None
+    } else {
+        // A mesh that cannot be queried vouches for no step.
+        let inside = steps_inside(mesh, &points, &faces, &inward, &steps, deadline).unwrap_or_else(|| vec![false; points.len()]);
         deadline.check()?;
-        if inside.iter().filter(|&&i| i).count() >= params.points {
-            let kept: Vec<usize> = (0..points.len()).filter(|&i| inside[i]).collect();
-            points = kept.iter().map(|&i| points[i]).collect();
-            faces = kept.iter().map(|&i| faces[i]).collect();
-            held = true;
-        }
-    }
-    let chosen = farthest_points(&points, params.points);
+        Some(inside)
+    };
+    let chosen = match &passes {
+        Some(inside) => farthest_points_preferring(&points, params.points, inside, THIN_COVER),
+        None => farthest_points(&points, params.points),
+    };
+    let thin = match &passes {
+        Some(inside) if chosen.iter().any(|&i| !inside[i]) => chosen.iter().map(|&i| u8::from(!inside[i])).collect(),
+        _ => Vec::new(),
+    };
     let cloud =
         PointCloud { points: chosen.iter().map(|&i| points[i]).collect(), normals: chosen.iter().map(|&i| inward(faces[i])).collect() };
-    Ok((cloud, chosen.iter().map(|&i| faces[i]).collect(), held))
+    Ok(Sampled { cloud, faces: chosen.iter().map(|&i| faces[i]).collect(), thin })
 }
 
 /// For each sample: is the point each of `steps` along its face's inward normal inside the
@@ -152,25 +174,40 @@ fn steps_inside(
 
 /// Greedy farthest point sampling starting from the first point; ties go to the lower index.
 pub(crate) fn farthest_points(points: &[Vec3], count: usize) -> Vec<usize> {
+    farthest_points_preferring(points, count, &vec![true; points.len()], 0.0)
+}
+
+/// Farthest point sampling that prefers the points marked in `preferred`: the others compete
+/// only while they are farther than `cover` from every point taken, or once no preferred point
+/// is left untaken. It starts from the first preferred point (the first point if none is);
+/// ties go to the lower index. With every point preferred this is plain farthest point
+/// sampling, and with every unpreferred point within `cover` of the result it is plain farthest
+/// point sampling of the preferred points alone.
+pub(crate) fn farthest_points_preferring(points: &[Vec3], count: usize, preferred: &[bool], cover: f64) -> Vec<usize> {
     let count = count.min(points.len());
+    let cover2 = cover * cover;
     let mut chosen = Vec::with_capacity(count);
     let mut nearest = vec![f64::INFINITY; points.len()];
-    let mut current = 0;
+    let mut current = preferred.iter().position(|&p| p).unwrap_or(0);
     for _ in 0..count {
         chosen.push(current);
         let c = points[current];
-        let mut best = (f64::NEG_INFINITY, 0);
+        // The best candidate: (competes in the first rank, squared distance to the nearest
+        // point taken), compared first rank first.
+        let (mut best, mut best_first, mut best_d2) = (0, false, f64::NEG_INFINITY);
         for (i, p) in points.iter().enumerate() {
             let d = sub(*p, c);
             let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
             if d2 < nearest[i] {
                 nearest[i] = d2;
             }
-            if nearest[i] > best.0 {
-                best = (nearest[i], i);
+            // A point already taken (distance 0) never ranks first again.
+            let first = nearest[i] > 0.0 && (preferred[i] || nearest[i] > cover2);
+            if (first && !best_first) || (first == best_first && nearest[i] > best_d2) {
+                (best, best_first, best_d2) = (i, first, nearest[i]);
             }
         }
-        current = best.1;
+        current = best;
     }
     chosen
 }
@@ -180,16 +217,33 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_inward_step_filter_says_when_a_mesh_is_too_thin_for_it() {
+    fn points_on_features_too_thin_for_the_inward_step_are_marked() {
         let params = CloudParams { points: 256, oversampling: 4, regions: 4, inward_step_m: 0.0 };
         let cube = crate::procedural::box_mesh([1.0, 1.0, 1.0]);
         let plate = crate::procedural::box_mesh([1.0, 1.0, 0.01]);
         // A step of 2 % of the box fits the cube everywhere but the plate nowhere.
-        assert!(sample_with_faces(&cube, &params, 1, &[0.02], Deadline::none()).unwrap().2);
-        let (cloud, _, held) = sample_with_faces(&plate, &params, 1, &[0.02], Deadline::none()).unwrap();
-        assert!(!held);
-        assert_eq!(cloud.points.len(), 256, "the thin plate still gets its cloud");
-        // No step asked for: nothing to hold.
-        assert!(sample_with_faces(&plate, &params, 1, &[], Deadline::none()).unwrap().2);
+        assert!(sample_with_faces(&cube, &params, 1, &[0.02], Deadline::none()).unwrap().thin.is_empty());
+        let sampled = sample_with_faces(&plate, &params, 1, &[0.02], Deadline::none()).unwrap();
+        assert_eq!(sampled.cloud.points.len(), 256, "the thin plate still gets its cloud");
+        // Its faces are too thin for the step, its rim (stepping sideways, into the plate) is not.
+        for (n, thin) in sampled.cloud.normals.iter().zip(&sampled.thin) {
+            assert_eq!(*thin, u8::from(n[2].abs() > 0.5), "normal {n:?}");
+        }
+        assert!(sampled.thin.iter().filter(|&&t| t == 1).count() > 200, "the faces are most of the plate");
+        // No step asked for: nothing to mark.
+        assert!(sample_with_faces(&plate, &params, 1, &[], Deadline::none()).unwrap().thin.is_empty());
+    }
+
+    #[test]
+    fn preferring_nothing_or_everything_is_plain_farthest_point_sampling() {
+        let mut rng = seed::rng(7);
+        let points: Vec<Vec3> = (0..500).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+        let plain = farthest_points(&points, 100);
+        assert_eq!(farthest_points_preferring(&points, 100, &vec![false; 500], 0.05), plain);
+        // Unpreferred points all within `cover` of the preferred ones' cloud change nothing.
+        let preferred: Vec<bool> = (0..500).map(|i| i % 2 == 0).collect();
+        let evens: Vec<Vec3> = points.iter().step_by(2).copied().collect();
+        let of_evens: Vec<usize> = farthest_points(&evens, 100).into_iter().map(|i| 2 * i).collect();
+        assert_eq!(farthest_points_preferring(&points, 100, &preferred, 10.0), of_evens);
     }
 }

@@ -325,3 +325,87 @@ fn thin_solids_are_kept_and_sheets_dropped() {
         other => panic!("a 1 mm sheet in 1 m must be dropped as too thin, got {:?}", other.map(|p| p.mass_unit.volume)),
     }
 }
+
+/// A block with a fin on top (an inverted T extruded along x, in the unit box): the base is
+/// 0.3 thick, the fin 0.01, so at 5 cm the fin is half a millimetre thick, too thin for the
+/// 1 mm inward step, and it carries about 30 % of the surface.
+fn block_with_fin() -> TriMesh {
+    let profile = [(-0.5, -0.5), (0.5, -0.5), (0.5, -0.2), (0.005, -0.2), (0.005, 0.5), (-0.005, 0.5), (-0.005, -0.2), (-0.5, -0.2)];
+    let n = profile.len() as u32;
+    let mut vertices = Vec::new();
+    for x in [-0.5, 0.5] {
+        vertices.extend(profile.iter().map(|&(y, z)| [x, y, z]));
+        vertices.push([x, 0.0, -0.35]); // sees every profile vertex: the caps are fans from it
+    }
+    let (near, far) = (0, n + 1);
+    let mut faces = Vec::new();
+    for i in 0..n {
+        let j = (i + 1) % n;
+        faces.push([far + n, far + i, far + j]);
+        faces.push([near + n, near + j, near + i]);
+        faces.push([near + i, near + j, far + j]);
+        faces.push([near + i, far + j, far + i]);
+    }
+    let mut mesh = TriMesh { vertices, faces };
+    if volume(&mesh) < 0.0 {
+        mesh.faces.iter_mut().for_each(|f| f.swap(1, 2));
+    }
+    mesh
+}
+
+fn inside_block_with_fin(p: [f64; 3]) -> bool {
+    let within = |v: f64, lo: f64, hi: f64| v > lo && v < hi;
+    within(p[0], -0.5, 0.5)
+        && ((within(p[1], -0.5, 0.5) && within(p[2], -0.5, -0.2)) || (within(p[1], -0.005, 0.005) && within(p[2], -0.2001, 0.5)))
+}
+
+/// The cloud covers a fin too thin for the inward step (no surface farther than 5 % of the
+/// object's size from a point), marks exactly the points whose step fails, and says so; every
+/// unmarked point's step holds at every size, by the shape's own inside test.
+#[test]
+fn a_fin_too_thin_for_the_inward_step_keeps_points_and_is_marked() {
+    use contactforge_stages::object::{checked_cloud, inward_steps, prepare, ObjectParams, ObjectSeeds};
+    use contactforge_stages::surface::CloudParams;
+    python();
+    let prepared = prepare(block_with_fin(), None, &ObjectParams::default(), &RemeshParams::default(), Deadline::none()).unwrap();
+    assert_eq!(prepared.route, Route::Kept, "a closed prism is kept as it is");
+    let com = prepared.com_unit;
+    let original = |p: [f64; 3]| [p[0] + com[0], p[1] + com[1], p[2] + com[2]];
+    let params = CloudParams::default();
+    let sizes = [0.05, 0.1, 0.2, 0.4];
+    let (cloud, note) = checked_cloud(&prepared, &params, &ObjectSeeds::new(3, "fin"), &sizes, Deadline::none()).unwrap();
+    let points = &cloud.cloud.points;
+    assert_eq!(points.len(), params.points);
+    assert_eq!(cloud.thin.len(), points.len(), "one mark per point");
+    let marked = cloud.thin.iter().filter(|&&t| t == 1).count();
+    let note = note.expect("the object says it is too thin for the step");
+    assert!(note.contains("too thin for the 1.0 mm inward step") && note.contains(&format!("{marked} of 2048")), "{note}");
+
+    let steps = inward_steps(&params, &sizes);
+    let holds = |i: usize| {
+        let (p, n) = (points[i], cloud.cloud.normals[i]);
+        steps.iter().all(|&s| inside_block_with_fin(original([p[0] + s * n[0], p[1] + s * n[1], p[2] + s * n[2]])))
+    };
+    let wrongly_unmarked = (0..points.len()).filter(|&i| cloud.thin[i] == 0 && !holds(i)).count();
+    let needlessly_marked = (0..points.len()).filter(|&i| cloud.thin[i] == 1 && holds(i)).count();
+    assert_eq!(wrongly_unmarked, 0, "an unmarked point's step must hold at every size");
+    assert_eq!(needlessly_marked, 0, "a marked point's step must fail at some size");
+
+    // Coverage, from points of our own on the whole surface.
+    let nearest = |q: [f64; 3], only_unmarked: bool| {
+        (0..points.len())
+            .filter(|&i| !only_unmarked || cloud.thin[i] == 0)
+            .map(|i| {
+                let d = [q[0] - points[i][0], q[1] - points[i][1], q[2] - points[i][2]];
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let probes = samples(&prepared.mesh, 40_000);
+    let worst = probes.iter().map(|&q| nearest(q, false)).fold(0.0, f64::max);
+    let worst_unmarked = probes.iter().map(|&q| nearest(q, true)).fold(0.0, f64::max);
+    println!("fin: {marked} of 2048 points marked; farthest surface from a point {worst:.4} (from an unmarked one {worst_unmarked:.4})");
+    assert!(worst <= 0.05, "surface {worst:.4} of the size from the nearest point");
+    // Without the marked points the fin's tip would be bare: the case the test is about.
+    assert!(worst_unmarked > 0.3, "{worst_unmarked}");
+}

@@ -369,6 +369,7 @@ pub fn object_records(recipe: &Recipe, spec: &ObjectSpec, f: &Finished) -> Vec<O
                 points: f32s(&f.cloud.cloud.points),
                 normals: f.cloud.cloud.normals.iter().map(|n| n.map(|c| c as f32)).collect(),
                 region_ids: f.cloud.regions.clone(),
+                thin_points: f.cloud.thin.clone(),
                 mesh_vertices: f32s(&p.mesh.vertices),
                 mesh_faces: p.mesh.faces.clone(),
                 piece_vertices: f.pieces.iter().flat_map(|m| f32s(&m.vertices)).collect(),

@@ -32,7 +32,7 @@ pub fn status(run_dir: &Path) -> anyhow::Result<()> {
     }
     // Objects made with a fallback, which a user should know about without reading run.json.
     for (what, marker) in [
-        ("too thin for the inward step (their clouds keep samples on thin features)", "too thin for the"),
+        ("too thin for the inward step in places (their clouds mark those points in thin_points)", "too thin for the"),
         ("without CoACD's decomposition (convex hull of each piece)", "convex hull of each"),
     ] {
         let ids: Vec<&str> =
