@@ -178,11 +178,15 @@ fn unsigned_band_aligned(mesh: &TriMesh, h: f64, band: f64, step: usize) -> Grid
                 if off_row.sqrt() - radius >= band {
                     continue;
                 }
+                // Along the row the plane distance is linear in x.
+                let plane_at = |x: f64| n[0] * (x - a[0]) + n[1] * (y - a[1]) + n[2] * (z - a[2]);
                 for i in r0..=r1 {
                     let p = [origin[0] + i as f64 * h, y, z];
                     let v = &mut slab[j * nx + i];
-                    let lower = (off_row + (p[0] - centre[0]).powi(2)).sqrt() - radius;
-                    if lower >= *v as f64 {
+                    // Two lower bounds on the distance, from the sphere (squared, so without a
+                    // root: sqrt(D) - r >= v <=> D >= (v + r)^2) and from the plane.
+                    let reach = *v as f64 + radius;
+                    if off_row + (p[0] - centre[0]).powi(2) >= reach * reach || plane_at(p[0]).abs() >= *v as f64 {
                         continue;
                     }
                     let d = point_triangle_distance(p, a, b, c) as f32;
@@ -267,6 +271,10 @@ pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid
     (grid, interior)
 }
 
+/// A sample is interpolated from coarser corners when the triangle-free ball around it is this
+/// much larger than the distance to its farthest corner (a margin for the f32 distances).
+const BALL_MARGIN: f32 = 1.05;
+
 /// The solid field of an arbitrary mesh from its generalized winding number: a sample is inside
 /// where `|w| > 1/2`, and the field is its distance to the input, negative inside, minus
 /// `offset`. Unlike the flood fill this does not leak through holes, so an open scan is closed
@@ -278,8 +286,11 @@ pub(crate) fn solid_field_counting(mesh: &TriMesh, h: f64, offset: f64) -> (Grid
 /// other sample, takes the mean of the corners of its cell on the coarser grid when every corner
 /// is farther from the input than half the cell's diagonal. Such a cell holds no surface (each
 /// of its points is within half a diagonal of a corner), and off the surface the winding number
-/// is harmonic (smooth), so interpolation cannot flip a sign there; near the input it is exact.
-/// Far from the input, that is most of the grid, this costs a small fraction of the queries.
+/// is harmonic (smooth), so interpolation cannot flip a sign there. The same holds for a sample
+/// whose own distance to the input exceeds its distance to the farthest corner it averages: the
+/// triangle-free ball around it holds all of them. Only the samples within about a cell of the
+/// input are exact. Far from the input, that is most of the grid, this costs a small fraction
+/// of the queries.
 ///
 /// Returns the field and how many samples lie inside deeper than one cell: zero means the input
 /// encloses nothing (a sheet or a soup of sheets), which needs the shell route.
@@ -326,6 +337,12 @@ pub(crate) fn winding_field(mesh: &TriMesh, h: f64, offset: f64, deadline: Deadl
                         }
                     }
                 }
+                // Also smooth there: the ball around the sample that holds no triangle (its
+                // radius is the sample's own distance) reaches every corner averaged. Those lie
+                // half a coarse cell away along each axis where the sample is between corners.
+                let axes = [&si, &sj, &sk].iter().filter(|s| s.len() == 2).count() as f32;
+                let reach = axes.sqrt() * (coarse as f32) * (h as f32) / 2.0;
+                clear |= distances[idx] > reach * BALL_MARGIN;
                 let w = if clear || deadline.passed() { sum / count } else { tree.winding_number(point((i, j, k))) as f32 };
                 (idx, w)
             })

@@ -208,18 +208,51 @@ pub fn remesh(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Resu
 /// and without eating thin walls; beyond it the grid is coarsened instead.
 const MAX_OVERSHOOT: f64 = 4.0;
 
+/// Extracted faces per unit of input area and squared resolution, an upper bound: 5.5 to 9.5
+/// over the shared meshes with holes punched in them (the output's area differs from the
+/// input's where pieces overlap or holes are capped).
+const MAX_FACES_PER_AREA: f64 = 10.0;
+
 /// [`rebuild_surface`] at the recipe's resolution, or at a coarser one when that would make far
-/// more faces than the budget (large-area inputs such as triangle soups): triangle count grows
-/// with the square of the resolution, so one re-extraction lands near the target.
+/// more faces than the budget (large-area inputs such as triangle soups and most scans at the
+/// default resolution): triangle count grows with the square of the resolution, so one
+/// extraction at the right resolution lands near the target.
+///
+/// Where the input's area cannot rule that out, the count is first measured on a probe at half
+/// the resolution (about a quarter of the work), so that an input over budget is rebuilt once at
+/// the resolution that fits instead of twice. Should the rebuild still overshoot, or fall far
+/// short, it is redone once more from its own count.
 pub(crate) fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Result<TriMesh, TimedOut> {
-    let surface = rebuild_surface(mesh, params, deadline)?;
     let target = MAX_OVERSHOOT * params.face_budget as f64;
-    if (surface.faces.len() as f64) <= target {
+    let at = |resolution: usize| RemeshParams { resolution, ..params.clone() };
+    // The resolution at which `faces` at `resolution` would have become `target`.
+    let fitting = |resolution: usize, faces: usize| ((resolution as f64 * (target / faces as f64).sqrt()) as usize).max(16);
+    let mut resolution = params.resolution;
+    let surely_within = MAX_FACES_PER_AREA * mesh.surface_area() * (resolution as f64).powi(2) <= target;
+    let probe_resolution = resolution / 2;
+    if !surely_within && probe_resolution >= 16 {
+        let probe = rebuild_surface(mesh, &at(probe_resolution), deadline)?;
+        let predicted = probe.faces.len() as f64 * (resolution as f64 / probe_resolution as f64).powi(2);
+        if predicted > target {
+            resolution = fitting(probe_resolution, probe.faces.len());
+        }
+    }
+    let surface = rebuild_surface(mesh, &at(resolution), deadline)?;
+    // One correction from the count just made: coarser when it overshoots, finer (up to the
+    // recipe's) when a probe's prediction left it far under (a soup's count grows slower than
+    // the square of the resolution).
+    let faces = surface.faces.len();
+    let corrected = if faces as f64 > target {
+        fitting(resolution, faces)
+    } else if resolution < params.resolution && (faces as f64) < target / 2.0 {
+        fitting(resolution, faces).min(params.resolution)
+    } else {
+        resolution
+    };
+    if corrected == resolution {
         return Ok(surface);
     }
-    let ratio = (target / surface.faces.len() as f64).sqrt();
-    let coarser = RemeshParams { resolution: ((params.resolution as f64 * ratio) as usize).max(16), ..params.clone() };
-    rebuild_surface(mesh, &coarser, deadline)
+    rebuild_surface(mesh, &at(corrected), deadline)
 }
 
 /// The rebuilt route without the Python finishing steps: a closed surface from a field.

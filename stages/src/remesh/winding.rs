@@ -50,7 +50,31 @@ fn triangle_winding(a: Vec3, b: Vec3, c: Vec3) -> f64 {
     let (la, lb, lc) = (norm(a), norm(b), norm(c));
     let numerator = dot(a, cross(b, c));
     let denominator = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb;
-    2.0 * numerator.atan2(denominator) / FOUR_PI
+    2.0 * atan2(numerator, denominator) / FOUR_PI
+}
+
+/// `y.atan2(x)` within 5e-8 rad, several times faster than libm's (it took a fifth of the
+/// rebuilt route's time): an odd polynomial for atan on [0, 1] (least-squares fit on Chebyshev
+/// nodes), then the octant. Signs, zeros included, follow `f64::atan2`.
+fn atan2(y: f64, x: f64) -> f64 {
+    const C: [f64; 8] = [0.99999944, -0.33330107, 0.19948509, -0.13915802, 0.09656256, -0.05606318, 0.02194661, -0.00407331];
+    let (ax, ay) = (x.abs(), y.abs());
+    let (small, large) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    if large == 0.0 {
+        // Both zero: 0 or pi by the sign of x, with the sign of y (as atan2 does).
+        let a = if x.is_sign_negative() { std::f64::consts::PI } else { 0.0 };
+        return a.copysign(y);
+    }
+    let t = small / large;
+    let t2 = t * t;
+    let mut a = t * (C[0] + t2 * (C[1] + t2 * (C[2] + t2 * (C[3] + t2 * (C[4] + t2 * (C[5] + t2 * (C[6] + t2 * C[7])))))));
+    if ay > ax {
+        a = std::f64::consts::FRAC_PI_2 - a;
+    }
+    if x.is_sign_negative() {
+        a = std::f64::consts::PI - a;
+    }
+    a.copysign(y)
 }
 
 impl WindingTree {
@@ -209,6 +233,26 @@ pub(crate) mod tests {
                 [((t * 0.618).fract() - 0.5) * 2.4, ((t * 0.414).fract() - 0.5) * 2.4, ((t * 0.732).fract() - 0.5) * 2.4]
             })
             .collect()
+    }
+
+    #[test]
+    fn the_fast_atan2_matches_the_library_s() {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut worst = 0.0_f64;
+        for _ in 0..200_000 {
+            let (y, x) = (next() * 10f64.powf(3.0 * next()), next() * 10f64.powf(3.0 * next()));
+            worst = worst.max((atan2(y, x) - y.atan2(x)).abs());
+        }
+        assert!(worst < 1e-7, "{worst}");
+        for (y, x) in [(0.0, 0.0), (-0.0, 0.0), (0.0, -0.0), (-0.0, -0.0), (0.0, -1.0), (-0.0, -1.0), (1.0, 0.0), (-1.0, -0.0), (2.0, 2.0)]
+        {
+            let (ours, libm): (f64, f64) = (atan2(y, x), y.atan2(x));
+            assert!((ours - libm).abs() < 1e-7 && ours.is_sign_negative() == libm.is_sign_negative(), "atan2({y}, {x}): {ours} vs {libm}");
+        }
     }
 
     #[test]
