@@ -225,8 +225,10 @@ const MAX_FACES_PER_AREA: f64 = 10.0;
 pub(crate) fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Result<TriMesh, TimedOut> {
     let target = MAX_OVERSHOOT * params.face_budget as f64;
     let at = |resolution: usize| RemeshParams { resolution, ..params.clone() };
-    // The resolution at which `faces` at `resolution` would have become `target`.
-    let fitting = |resolution: usize, faces: usize| ((resolution as f64 * (target / faces as f64).sqrt()) as usize).max(16);
+    // The resolution at which `faces` at `resolution` would have become 95 % of `target` (the
+    // count does not grow exactly with the square: aiming at the target itself overshot it about
+    // half the time, and each overshoot costs one more rebuild).
+    let fitting = |resolution: usize, faces: usize| ((resolution as f64 * (0.95 * target / faces as f64).sqrt()) as usize).max(16);
     let mut resolution = params.resolution;
     let surely_within = MAX_FACES_PER_AREA * mesh.surface_area() * (resolution as f64).powi(2) <= target;
     let probe_resolution = resolution / 2;
@@ -368,6 +370,24 @@ mod tests {
             let (dv, dh) = holed_sphere_error(fraction);
             eprintln!("hole {fraction}: volume {:.3} %, worst distance {:.3} % of the diagonal", 100.0 * dv, 100.0 * dh);
             assert!(dv.abs() < 0.03, "hole {fraction}: volume off by {dv}");
+        }
+    }
+
+    #[test]
+    fn an_input_over_budget_is_rebuilt_near_the_budget_not_far_under_or_over() {
+        // Budgets that the sphere at the recipe's resolution overshoots by about 4x and 16x.
+        let sphere = winding::tests::sphere(0.4, 48).transformed(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 0.5]);
+        let open = sphere.with_hole([0.5, 0.5, 0.9], 0.01);
+        let full = rebuild_surface(&open, &RemeshParams::default(), Deadline::none()).unwrap().faces.len();
+        for overshoot in [4.0, 16.0] {
+            let budget = (full as f64 / overshoot / MAX_OVERSHOOT) as usize;
+            let params = RemeshParams { face_budget: budget, ..RemeshParams::default() };
+            let out = rebuild_within_budget(&open, &params, Deadline::none()).unwrap();
+            let target = MAX_OVERSHOOT * budget as f64;
+            let ratio = out.faces.len() as f64 / target;
+            eprintln!("{full} faces at full resolution, target {target}: {} faces ({ratio:.2} of it)", out.faces.len());
+            assert!((0.5..=1.0).contains(&ratio), "{} faces for a target of {target}", out.faces.len());
+            assert!(tetra::tests::closed_and_oriented(&out));
         }
     }
 }
