@@ -80,7 +80,8 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
 
     let intact: Vec<(&str, &TriMesh)> =
         originals.iter().zip(&routes).filter(|(_, r)| **r == Route::Kept).map(|((name, m), _)| (name.as_str(), m)).collect();
-    holes(&intact)?;
+    holes(&intact, HolePlace::Top)?;
+    holes(&intact, HolePlace::BottomCentre)?;
 
     if coacd_objects == 0 {
         // Remesh figures only: CoACD and the end-to-end run need at least one object.
@@ -125,17 +126,17 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Scan-like holes punched in the top of every closed mesh (1 % and 5 % of its area), rebuilt
+/// Scan-like holes punched at `place` in every closed mesh (1 % and 5 % of its area), rebuilt
 /// with the winding-number route (the default) and with the first route's flood fill, against
 /// the intact mesh.
 /// Besides the whole Hausdorff distance it prints the distance away from the hole (points
 /// farther than twice the hole's radius from its centre): a closed surface over a hole cannot
 /// know what the scan missed, so where a hole takes a corner or the top of a dome the cap cuts
 /// across it, while the rest of the surface must stay where it was.
-fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
+fn holes(intact: &[(&str, &TriMesh)], place: HolePlace) -> anyhow::Result<()> {
     let winding = RemeshParams::default();
     let flood = RemeshParams::flood_fill();
-    println!("\nrebuilt inputs: holes punched in the top of the {} closed meshes, against the intact mesh", intact.len());
+    println!("\nrebuilt inputs: holes punched {} of the {} closed meshes, against the intact mesh", place.describe(), intact.len());
     println!("{:>5} {:>35} {:>35}", "hole", "winding number (default)", "flood fill (first route)");
     let head = format!("{:>8} {:>8} {:>8} {:>8}", "haus %", "away %", "vol %", "cpu s");
     println!("{:>5} {head} {head}", "area");
@@ -145,10 +146,10 @@ fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
             // Faces small enough that the hole can have the asked size (the shared meshes
             // include boxes of a dozen faces).
             let fine = original.subdivided(diag(original) / 25.0, 40_000);
-            let top = fine.vertices.iter().copied().max_by(|a, b| a[2].total_cmp(&b[2])).unwrap_or([0.0; 3]);
-            let open = fine.with_hole(top, fraction);
+            let centre = place.point(&fine);
+            let open = fine.with_hole(centre, fraction);
             let volume = mass_properties(original).volume;
-            let away = Some((top, 2.0 * (fraction * original.surface_area() / std::f64::consts::PI).sqrt()));
+            let away = Some((centre, 2.0 * (fraction * original.surface_area() / std::f64::consts::PI).sqrt()));
             for (row, params) in rows.iter_mut().zip([&winding, &flood]) {
                 let t0 = cpu_seconds(libc::RUSAGE_SELF);
                 let out = remesh(&open, params, Deadline::none())?;
@@ -203,6 +204,39 @@ fn holes(intact: &[(&str, &TriMesh)]) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Where [`holes`] punches its hole.
+#[derive(Clone, Copy)]
+enum HolePlace {
+    /// At the highest vertex: a dome's top or a box's corner, which no cap can give back.
+    Top,
+    /// At the face nearest the middle of the bottom: where a scanned object stood on its
+    /// turntable or table, the commonest hole in real scans.
+    BottomCentre,
+}
+
+impl HolePlace {
+    fn describe(self) -> &'static str {
+        match self {
+            HolePlace::Top => "at the highest vertex",
+            HolePlace::BottomCentre => "in the middle of the bottom",
+        }
+    }
+
+    fn point(self, m: &TriMesh) -> [f64; 3] {
+        match self {
+            HolePlace::Top => m.vertices.iter().copied().max_by(|a, b| a[2].total_cmp(&b[2])).unwrap_or([0.0; 3]),
+            HolePlace::BottomCentre => {
+                // The vertex nearest the middle of the bounding box's bottom (on a torus or a
+                // bottle with a hollow base that middle is off the surface).
+                let (lo, hi) = m.bounds().unwrap_or(([0.0; 3], [0.0; 3]));
+                let aim = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]];
+                let d2 = |v: &[f64; 3]| (0..3).map(|k| (v[k] - aim[k]).powi(2)).sum::<f64>();
+                m.vertices.iter().copied().min_by(|a, b| d2(a).total_cmp(&d2(b))).unwrap_or(aim)
+            }
+        }
+    }
 }
 
 /// Connected pieces of the welded mesh.
