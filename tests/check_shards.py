@@ -298,6 +298,7 @@ def main():
 
     import manifold3d as m3d
     import trimesh
+    from scipy.spatial import cKDTree
 
     failures = []
     hands = {}
@@ -403,8 +404,6 @@ def main():
             # mesh, a k-d tree of scipy). A surface too large for N points at 5 % is allowed
             # twice the radius N discs of its area would need: what greedy farthest points
             # guarantee against the best possible N-centre covering.
-            from scipy.spatial import cKDTree
-
             surface = trimesh.Trimesh(v, f, process=False)
             probes, _ = trimesh.sample.sample_surface(surface, 20000, seed=1)
             gap = cKDTree(pts).query(probes)[0].max() / scale
