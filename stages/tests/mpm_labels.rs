@@ -1,7 +1,7 @@
 //! The 3D deformable label stage: bodies, pushes, recorded failures, determinism.
 
 use contactforge_stages::hand::shapes;
-use contactforge_stages::mpm::labels::{body, generate, rope_mesh, MpmParams};
+use contactforge_stages::mpm::labels::{body, generate, rope_mesh, MpmParams, MAX_PUSH_SPEED_LIMIT};
 use contactforge_stages::mpm::{Material, MpmError, Settings, Simulation, Vec3};
 
 fn small() -> MpmParams {
@@ -59,7 +59,7 @@ fn thread_count_does_not_change_labels() {
 
 #[test]
 fn violent_push_ends_the_example_with_a_reason() {
-    let params = MpmParams { examples: 2, materials: 1, push_strain: [1e6, 1e6], ..small() };
+    let params = MpmParams { examples: 2, materials: 1, push_strain: [1e6, 1e6], max_push_speed: MAX_PUSH_SPEED_LIMIT, ..small() };
     let b = body(&shapes::sphere(0.5), &params, 3).unwrap();
     let labels = generate(&b, &params, 2);
     assert_eq!(labels.failures.len(), 2, "{:?}", labels.failures);
@@ -82,4 +82,32 @@ fn time_step_beyond_cfl_is_refused() {
     let bad = Material { poisson: 0.5, ..material };
     let err = Simulation::new(&[Vec3::new(0.5, 0.5, 0.5)], 1e-6, bad, Settings::default()).err().expect("refused");
     assert!(matches!(err, MpmError::Param(ref p) if p.key == "poisson"), "{err}");
+}
+
+#[test]
+fn a_stiff_body_is_pushed_no_faster_than_the_speed_cap() {
+    // E 5000: the strain-proportional force alone would give the body several m/s.
+    let stiff = MpmParams { examples: 2, materials: 1, youngs: [5e3, 5e3], plastic_fraction: 0.0, ..small() };
+    let b = body(&shapes::sphere(0.5), &stiff, 3).unwrap();
+    let mass = b.positions.len() as f64 * b.particle_volume * stiff.density;
+    let capped = generate(&b, &stiff, 4);
+    let free = generate(&b, &MpmParams { max_push_speed: MAX_PUSH_SPEED_LIMIT, ..stiff.clone() }, 4);
+    assert!(capped.failures.is_empty() && free.failures.is_empty(), "{:?} {:?}", capped.failures, free.failures);
+    let norm = |f: [f64; 3]| f.iter().map(|c| c * c).sum::<f64>().sqrt();
+    let centroid_shift = |x: &contactforge_stages::mpm::labels::MpmExample| {
+        let n = x.initial.len() as f64;
+        let d: [f64; 3] = std::array::from_fn(|a| x.target.iter().zip(&x.initial).map(|(t, i)| (t[a] - i[a]) as f64).sum::<f64>() / n);
+        norm(d)
+    };
+    for (c, f) in capped.examples.iter().zip(&free.examples) {
+        // A half sine of peak F over T carries the impulse 2 F T / pi.
+        let speed = 2.0 * norm(c.force) * c.push_duration / std::f64::consts::PI / mass;
+        assert!(speed <= stiff.max_push_speed * (1.0 + 1e-9), "the push gives the body {speed} m/s");
+        let uncapped = 2.0 * norm(f.force) * f.push_duration / std::f64::consts::PI / mass;
+        assert!(uncapped > 2.0 * stiff.max_push_speed, "the uncapped push gives only {uncapped} m/s: the test does not reach the cap");
+        // Same draws, so the same direction; only the magnitude is scaled down.
+        let cos = (0..3).map(|a| c.force[a] * f.force[a]).sum::<f64>() / (norm(c.force) * norm(f.force));
+        assert!(cos > 1.0 - 1e-9, "the cap turned the push (cos {cos})");
+        assert!(centroid_shift(c) < centroid_shift(f), "capped {} vs free {}", centroid_shift(c), centroid_shift(f));
+    }
 }

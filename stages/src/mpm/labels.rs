@@ -54,6 +54,11 @@ pub struct MpmParams {
     pub push_strain: [f64; 2],
     /// Largest angle between the push and the cluster's inward normal.
     pub push_cone_deg: f64,
+    /// Largest speed (m/s) the push's impulse may give the whole body. A hand pushes, it does
+    /// not strike: `push_strain` sets a force proportional to Young's modulus, which would
+    /// fling a stiff body across the table (E 5000 at 0.1 strain: about 15 m/s), so the force
+    /// is scaled down where its impulse, divided by the body's mass, exceeds this.
+    pub max_push_speed: f64,
     /// How long the push lasts (s).
     pub push_duration: [f64; 2],
     /// Longest settling under gravity before the pushes (s).
@@ -102,6 +107,7 @@ impl Default for MpmParams {
             clusters: 100,
             push_strain: [0.03, 0.15],
             push_cone_deg: 30.0,
+            max_push_speed: 0.5,
             push_duration: [0.05, 0.15],
             settle_time: 0.3,
             horizon: 0.4,
@@ -129,6 +135,7 @@ impl MpmParams {
             rolling_resistance: 0.0,
             rest_time: 0.0,
             settle_damping: 2.0,
+            max_push_speed: MAX_PUSH_SPEED_LIMIT,
             ..MpmParams::default()
         }
     }
@@ -167,6 +174,7 @@ impl MpmParams {
             format!("must be in [0, 1000] 1/s, got {}", self.settle_damping)
         })?;
         positive("cfl", self.cfl, 1.0)?;
+        positive("max_push_speed", self.max_push_speed, MAX_PUSH_SPEED_LIMIT)?;
         positive("max_dt", self.max_dt, 0.1)?;
         require((0.0..=1e3).contains(&self.damping), "damping", || format!("must be in [0, 1000] 1/s, got {}", self.damping))?;
         require((0.0..=1e3).contains(&self.relax_damping), "relax_damping", || {
@@ -187,6 +195,9 @@ impl MpmParams {
         (super::sim::WALL_CELLS + 1) as f64 * self.dx()
     }
 }
+
+/// The largest `max_push_speed` a recipe may set (m/s): in effect no cap.
+pub const MAX_PUSH_SPEED_LIMIT: f64 = 1e6;
 
 /// Gravity in the domain (y is up), m/s^2.
 pub const GRAVITY: [f64; 3] = [0.0, -9.8, 0.0];
@@ -482,9 +493,12 @@ fn push_example(
     let cluster = candidates[rng.random_range(0..candidates.len())];
     let inward = crate::mesh::normalized(normal[cluster]);
     let direction = tilt(inward, params.push_cone_deg.to_radians(), &mut rng);
-    let magnitude = draw(params.push_strain, &mut rng) * settled.material.youngs * body.cluster_area[cluster];
-    let force: [f64; 3] = direction.map(|d| d * magnitude);
+    let strain_force = draw(params.push_strain, &mut rng) * settled.material.youngs * body.cluster_area[cluster];
     let push_duration = draw(params.push_duration, &mut rng);
+    // A half sine of peak F over T carries the impulse 2 F T / pi.
+    let speed_force = params.max_push_speed * sim.total_mass() * std::f64::consts::PI / (2.0 * push_duration);
+    let magnitude = strain_force.min(speed_force);
+    let force: [f64; 3] = direction.map(|d| d * magnitude);
 
     // Pushed particles: those within 2.5 particle spacings of the cluster's points (a thin layer
     // would take the whole force on a few particles and tear off).
