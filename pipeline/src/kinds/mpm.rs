@@ -72,18 +72,25 @@ impl Simulated for Bodies<'_> {
         (examples, line)
     }
     fn plan_cost(&self, proxy: &Prepared) -> anyhow::Result<(f64, String)> {
-        // Three materials, each settled and pushed once on the proxy, scaled to the recipe's
-        // counts: a push's cost grows with the square root of Young's modulus (the CFL step),
-        // so a single draw could be off by 3x either way.
+        // A push's cost grows with the square root of Young's modulus (the CFL step), so a few
+        // random draws could be off by 2x either way: the proxy is settled and pushed once at
+        // the middle of each of PLAN_STRATA equal slices of the modulus range (log-uniform,
+        // as the run draws it), and the mean of those stands for the run's.
         let d = &self.section.params;
-        let probe = MpmParams { examples: PLAN_DRAWS, materials: PLAN_DRAWS, ..d.clone() };
-        let t = cpu_seconds(libc::RUSAGE_SELF);
-        let body = body(&proxy.mesh, &probe, 5).map_err(|e| anyhow::anyhow!("deformable proxy: {e}"))?;
-        let out = one_thread_pool()?.install(|| labels::generate(&body, &probe, 6));
-        let (settle_s, push_s) = split_by_work(cpu_seconds(libc::RUSAGE_SELF) - t, out.settle_particle_steps, out.push_particle_steps);
-        let per_body = (settle_s * d.materials as f64 + push_s * d.examples as f64) / PLAN_DRAWS as f64;
+        let body = body(&proxy.mesh, d, 5).map_err(|e| anyhow::anyhow!("deformable proxy: {e}"))?;
+        let (lo, hi) = (d.youngs[0].ln(), d.youngs[1].ln());
+        let (mut per_body, mut at_rest) = (0.0, 0);
+        for stratum in 0..PLAN_STRATA {
+            let youngs = (lo + (hi - lo) * (stratum as f64 + 0.5) / PLAN_STRATA as f64).exp();
+            let probe = MpmParams { examples: 1, materials: 1, youngs: [youngs, youngs], ..d.clone() };
+            let t = cpu_seconds(libc::RUSAGE_SELF);
+            let out = one_thread_pool()?.install(|| labels::generate(&body, &probe, 6 + stratum as u64));
+            let (settle_s, push_s) = split_by_work(cpu_seconds(libc::RUSAGE_SELF) - t, out.settle_particle_steps, out.push_particle_steps);
+            per_body += (settle_s * d.materials as f64 + push_s * d.examples as f64) / PLAN_STRATA as f64;
+            at_rest += out.examples.iter().filter(|x| x.at_rest).count();
+        }
         let line = format!(
-            "deformables (MLS-MPM):        {:.1} CPU-s per push example, {per_body:.0} CPU-s per body ({} materials settled, {} pushes)",
+            "deformables (MLS-MPM):        {:.1} CPU-s per push example, {per_body:.0} CPU-s per body ({} materials settled, {} pushes; timed at {PLAN_STRATA} moduli across the range, {at_rest} of them at rest before the horizon)",
             per_body / d.examples.max(1) as f64,
             d.materials,
             d.examples
@@ -92,8 +99,8 @@ impl Simulated for Bodies<'_> {
     }
 }
 
-/// Materials (one push each) that `plan` times on its proxy.
-const PLAN_DRAWS: usize = 3;
+/// Slices of the modulus range that `plan` times on its proxy, one settle and one push each.
+const PLAN_STRATA: usize = 4;
 
 /// One deformable body of a run.
 struct BodySpec {
