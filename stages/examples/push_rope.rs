@@ -15,6 +15,10 @@ fn main() -> anyhow::Result<()> {
         clusters: 24,
         horizon: 0.15,
         settle_time: 0.1,
+        // A soft rope, so that each push visibly dents or drags it: a stiff one pressed down
+        // into the table barely dents, since the push's strength is bounded by the speed its
+        // sideways part may give the body (`max_push_speed`).
+        youngs: [50.0, 500.0],
         ..MpmParams::default()
     };
     let rope = body(&rope_mesh(1.6, 0.12), &params, 5).map_err(|e| anyhow::anyhow!("rope: {e}"))?;

@@ -99,15 +99,27 @@ fn a_stiff_body_is_pushed_no_faster_than_the_speed_cap() {
         let d: [f64; 3] = std::array::from_fn(|a| x.target.iter().zip(&x.initial).map(|(t, i)| (t[a] - i[a]) as f64).sum::<f64>() / n);
         norm(d)
     };
+    let mut capped_pushes = 0;
     for (c, f) in capped.examples.iter().zip(&free.examples) {
-        // A half sine of peak F over T carries the impulse 2 F T / pi.
-        let speed = 2.0 * norm(c.force) * c.push_duration / std::f64::consts::PI / mass;
-        assert!(speed <= stiff.max_push_speed * (1.0 + 1e-9), "the push gives the body {speed} m/s");
-        let uncapped = 2.0 * norm(f.force) * f.push_duration / std::f64::consts::PI / mass;
-        assert!(uncapped > 2.0 * stiff.max_push_speed, "the uncapped push gives only {uncapped} m/s: the test does not reach the cap");
-        // Same draws, so the same direction; only the magnitude is scaled down.
+        // A half sine of peak F over T carries the impulse 2 F T / pi; the table holds the
+        // downward part of it.
+        let movable = |x: &contactforge_stages::mpm::labels::MpmExample| {
+            let f = x.force;
+            let part = (f[0] * f[0] + f[1].max(0.0).powi(2) + f[2] * f[2]).sqrt();
+            2.0 * part * x.push_duration / std::f64::consts::PI / mass
+        };
+        assert!(movable(c) <= stiff.max_push_speed * (1.0 + 1e-9), "the push gives the body {} m/s", movable(c));
+        // Same draws, so the same direction; only the magnitude is scaled down, and only
+        // where the uncapped push would exceed the cap.
         let cos = (0..3).map(|a| c.force[a] * f.force[a]).sum::<f64>() / (norm(c.force) * norm(f.force));
         assert!(cos > 1.0 - 1e-9, "the cap turned the push (cos {cos})");
-        assert!(centroid_shift(c) < centroid_shift(f), "capped {} vs free {}", centroid_shift(c), centroid_shift(f));
+        if movable(f) > stiff.max_push_speed * (1.0 + 1e-9) {
+            capped_pushes += 1;
+            assert!((movable(c) / stiff.max_push_speed - 1.0).abs() < 1e-6, "capped at {} m/s", movable(c));
+            assert!(centroid_shift(c) < centroid_shift(f), "capped {} vs free {}", centroid_shift(c), centroid_shift(f));
+        } else {
+            assert!((norm(c.force) / norm(f.force) - 1.0).abs() < 1e-9, "a push under the cap was scaled");
+        }
     }
+    assert!(capped_pushes > 0, "no push reached the cap: the test does not test it");
 }

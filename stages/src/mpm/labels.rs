@@ -57,7 +57,8 @@ pub struct MpmParams {
     /// Largest speed (m/s) the push's impulse may give the whole body. A hand pushes, it does
     /// not strike: `push_strain` sets a force proportional to Young's modulus, which would
     /// fling a stiff body across the table (E 5000 at 0.1 strain: about 15 m/s), so the force
-    /// is scaled down where its impulse, divided by the body's mass, exceeds this.
+    /// is scaled down where the impulse of its part the table does not hold (all but a downward
+    /// component), divided by the body's mass, exceeds this.
     pub max_push_speed: f64,
     /// How long the push lasts (s).
     pub push_duration: [f64; 2],
@@ -495,9 +496,10 @@ fn push_example(
     let direction = tilt(inward, params.push_cone_deg.to_radians(), &mut rng);
     let strain_force = draw(params.push_strain, &mut rng) * settled.material.youngs * body.cluster_area[cluster];
     let push_duration = draw(params.push_duration, &mut rng);
-    // A half sine of peak F over T carries the impulse 2 F T / pi.
+    // A half sine of peak F over T carries the impulse 2 F T / pi. Only the part the table
+    // does not hold (horizontal and upward) can set the body moving; pressing down only dents it.
     let speed_force = params.max_push_speed * sim.total_mass() * std::f64::consts::PI / (2.0 * push_duration);
-    let magnitude = strain_force.min(speed_force);
+    let magnitude = strain_force.min(speed_force / movable_fraction(direction).max(1e-12));
     let force: [f64; 3] = direction.map(|d| d * magnitude);
 
     // Pushed particles: those within 2.5 particle spacings of the cluster's points (a thin layer
@@ -555,6 +557,12 @@ fn push_example(
         heatmap,
         force_map,
     })
+}
+
+/// The length of the part of unit `direction` that the ground does not hold: all but a downward
+/// (-y) component. A push's impulse along it is what `max_push_speed` bounds.
+pub fn movable_fraction(direction: Vec3) -> f64 {
+    (direction[0] * direction[0] + direction[1].max(0.0).powi(2) + direction[2] * direction[2]).sqrt()
 }
 
 /// A direction within `cone` of `axis`, uniform over the spherical cap.
