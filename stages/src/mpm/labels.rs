@@ -561,7 +561,7 @@ fn push_example(
 
 /// The length of the part of unit `direction` that the ground does not hold: all but a downward
 /// (-y) component. A push's impulse along it is what `max_push_speed` bounds.
-pub fn movable_fraction(direction: Vec3) -> f64 {
+fn movable_fraction(direction: Vec3) -> f64 {
     (direction[0] * direction[0] + direction[1].max(0.0).powi(2) + direction[2] * direction[2]).sqrt()
 }
 
