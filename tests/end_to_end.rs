@@ -123,7 +123,7 @@ spacing = 1.0
 examples = 2
 materials = 1
 points = 256
-settle_time = 0.6
+settle_time = 3.0
 release_time = 0.3
 "#,
         repo().join("manifests/hands/forge_hand.toml").display()
@@ -1319,7 +1319,7 @@ fn a_recipe_of_garments_alone_runs() {
     std::fs::write(
         &recipe,
         "name = \"cloth-only\"\nshard_size = 8\n[cloth]\noutlines = [\"rectangle\"]\nspacing = 1.0\n\
-         [cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 0.3\nrelease_time = 0.2\n",
+         [cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 1.5\nrelease_time = 0.2\n",
     )
     .unwrap();
     let out = dir.join("run");

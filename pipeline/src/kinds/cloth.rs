@@ -95,10 +95,14 @@ impl Simulated for Garments<'_> {
         let out = one_thread_pool()?.install(|| generate(&garment, &probe, 8));
         let (settle_s, examples_s) = split_by_work(cpu_seconds(libc::RUSAGE_SELF) - t, out.settle_vertex_steps, out.example_vertex_steps);
         let per_garment = settle_s * c.params.materials as f64 + examples_s * c.params.examples as f64 / probe.examples as f64;
-        let line = format!(
+        let mut line = format!(
             "cloth:                        {:.1} CPU-s per example, {per_garment:.0} CPU-s per garment ({what}; {vertices} vertices)",
             per_garment / c.params.examples.max(1) as f64
         );
+        // A probe that failed cost less than a labelled example: say so, with the reason.
+        if let Some((_, reason)) = out.failures.first() {
+            line += &format!("\n  (an underestimate: {} of {} probe examples failed: {reason})", out.failures.len(), probe.examples);
+        }
         Ok((per_garment, line))
     }
 }

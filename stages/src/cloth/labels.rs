@@ -47,7 +47,8 @@ pub struct ClothParams {
     pub grasp_speed: [f64; 2],
     /// Height of the garment's lowest point above the ground when it is dropped (du).
     pub drop_height: f64,
-    /// Longest fall before the examples (s), and longest time after the release (s).
+    /// Longest fall before the examples (s): a fabric whose garment is still moving by then gets
+    /// no examples (each is a failure saying so), since they would start from a moving garment.
     pub settle_time: f64,
     /// Longest time after the release (s).
     pub release_time: f64,
@@ -61,6 +62,13 @@ pub struct ClothParams {
     pub rest_window: f64,
     /// Velocity damping after the release (1/s), replacing the simulator's own; 0 keeps it.
     pub relax_damping: f64,
+    /// Velocity damping while the garment falls flat before its examples (1/s), replacing the
+    /// simulator's own; 0 keeps it. The fall only prepares the initial state, so damping it
+    /// changes no label's motion. Undamped, a 3D garment collapsing onto the ground keeps
+    /// bouncing and creeping for seconds (the real T-shirt: 3 of 6 fabrics still moving after
+    /// 8 s); at 3/s all six lay still within 3.3 s. Much more damping slows the fall itself
+    /// (at 10/s the fall's terminal speed is about 1 du/s and settles took twice as long).
+    pub settle_damping: f64,
     /// Surface points tracked (the label cloud).
     pub points: usize,
     /// Width of the contact heatmap around a grasp point, as a fraction of the garment size.
@@ -84,11 +92,12 @@ impl Default for ClothParams {
             lift: [0.05, 0.2],
             grasp_speed: [2.0, 4.0],
             drop_height: 0.5,
-            settle_time: 3.0,
+            settle_time: 6.0,
             release_time: 1.5,
             rest_speed: 0.05,
             rest_window: 0.0,
             relax_damping: 0.0,
+            settle_damping: 3.0,
             points: 2048,
             heat_radius: 0.03,
             settings: Settings::default(),
@@ -129,6 +138,9 @@ impl ClothParams {
         require((0.0..=10.0).contains(&self.rest_window), "rest_window", || format!("must be in [0, 10] s, got {}", self.rest_window))?;
         require((0.0..=1e3).contains(&self.relax_damping), "relax_damping", || {
             format!("must be in [0, 1000] 1/s, got {}", self.relax_damping)
+        })?;
+        require((0.0..=1e3).contains(&self.settle_damping), "settle_damping", || {
+            format!("must be in [0, 1000] 1/s, got {}", self.settle_damping)
         })?;
 
         bounded("heat_radius", self.heat_radius, 1.0)?;
@@ -384,21 +396,36 @@ pub(crate) struct ClothError {
     pub source: Unstable,
 }
 
-/// Drops the garment flat: lifted `drop_height` above the ground, falling until at rest.
+/// Drops the garment flat: lifted `drop_height` above the ground, falling until at rest. A
+/// garment still moving after `settle_time` is an error: its examples would start from a
+/// snapshot of a moving garment (their initial cloud not where the cloth lies).
 fn settle(garment: &Garment, params: &ClothParams, fabric: Fabric) -> Result<(Vec<V3>, u64), ClothError> {
     let (lo, _) = bounds(&garment.mesh.rest);
     let ground = params.settings.ground.map(|g| g.offset).unwrap_or(0.0);
     let lift = V3::new(0.0, ground + params.drop_height - lo.y, 0.0);
     let start = garment.mesh.rest.iter().map(|p| p + lift).collect();
     let mut sim = ClothSim::new(garment.mesh.clone(), fabric, params.settings.clone(), Some(start));
+    if params.settle_damping > 0.0 {
+        sim.settings.damping = params.settle_damping;
+    }
     let max_steps = (params.settle_time / params.settings.dt).ceil() as usize;
     let min_steps = (0.3 / params.settings.dt).ceil() as usize;
     let mut rest = RestTest::new(params);
+    let mut at_rest = false;
+    // Still in the air counts as not yet settled, however slow the fall (a damped fall, or a
+    // rest speed above any fall's speed).
+    let mut landed = params.settings.ground.is_none();
     for step in 0..max_steps {
-        sim.step().map_err(|source| ClothError { phase: "settling".into(), source })?;
-        if rest.at_rest(&sim) && step >= min_steps {
+        let stats = sim.step().map_err(|source| ClothError { phase: "settling".into(), source })?;
+        landed |= stats.ground_contacts > 0;
+        if rest.at_rest(&sim) && landed && step >= min_steps {
+            at_rest = true;
             break;
         }
+    }
+    if !at_rest {
+        let source = Unstable::StillMoving { seconds: params.settle_time, speed: rms_speed(&sim), limit: params.rest_speed };
+        return Err(ClothError { phase: "settling".into(), source });
     }
     let steps = sim.steps as u64 * sim.x.len() as u64;
     Ok((sim.x, steps))
@@ -484,7 +511,7 @@ fn plan_example(garment: &Garment, params: &ClothParams, x: &[V3], motion: Motio
             }
             let ground = params.settings.ground.map(|g| g.offset).unwrap_or(0.0);
             let origin = V3::new(centre.x, ground, centre.z) + n * offset + V3::y() * params.settings.thickness;
-            let axis = V3::y().cross(&n).normalize();
+            let axis = n.cross(&V3::y()).normalize();
             // The swing mirrors a grasp's height about the fold line's, which would put it
             // inside the layers lying where it lands (with the layers pressing on a pinned
             // vertex until the step blows up), or into the ground: it lands one thickness above
@@ -713,4 +740,46 @@ pub fn convergence_pairs(garment: &Garment, params: &ClothParams, reference: &Se
             Some(ExamplePair { example, reference })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cloth::garment::grid_sheet;
+
+    /// A fold lifts its grasps over the fold line: along the whole swing they stay above the
+    /// ground, rise well above where they started half-way, and land on the other side. (The
+    /// swing once turned the wrong way about the fold line: the grasps went through the ground,
+    /// dragging the cloth under it, and only the end points were right.)
+    #[test]
+    fn folds_swing_their_grasps_over_the_top_never_through_the_ground() {
+        let (v, f) = grid_sheet(10.0, 6.0, 20, 12);
+        let params = ClothParams::default();
+        let lying = V3::new(0.0, 0.5 * params.settings.thickness, 0.0);
+        let mesh = ClothMesh::new(v.iter().map(|p| p + lying).collect(), f).unwrap();
+        let garment = Garment::new("sheet", mesh, 64, 1);
+        let x = garment.mesh.rest.clone();
+        let ground = params.settings.ground.unwrap().offset;
+        for seed_value in 0..24 {
+            let mut rng = seed::rng(seed_value);
+            let (grasps, plan) = plan_example(&garment, &params, &x, Motion::Fold, &mut rng);
+            let Plan::Fold { origin, axis, .. } = &plan else { panic!("a fold plans a fold") };
+            for (k, &g) in grasps.iter().enumerate() {
+                let p0 = x[g];
+                let lowest = (0..=64).map(|i| plan.at(k, p0, i as f64 / 64.0).y).fold(f64::INFINITY, f64::min);
+                assert!(lowest >= ground, "seed {seed_value} grasp {k}: the swing goes down to {lowest}, below the ground");
+                // Distance of the grasp from the fold line, in the ground plane.
+                let off_line = (p0 - origin) - axis * axis.dot(&(p0 - origin));
+                let middle = plan.at(k, p0, 0.5);
+                assert!(
+                    middle.y > p0.y + 0.5 * off_line.norm(),
+                    "seed {seed_value} grasp {k}: half-way at {:.2}, not over the top",
+                    middle.y
+                );
+                let end = plan.at(k, p0, 1.0);
+                let across = |p: V3| (p - origin).dot(&V3::y().cross(axis));
+                assert!(across(p0) * across(end) < 0.0, "seed {seed_value} grasp {k}: does not land across the fold line");
+            }
+        }
+    }
 }
