@@ -489,7 +489,7 @@ fn bad_inputs_get_one_clear_line_and_the_run_goes_on() {
                                                          // procedural one is labelled.
     std::fs::create_dir_all(dir.join("garments")).unwrap();
     std::fs::write(dir.join("garments/book.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nv 0 -1 0\nf 1 2 3\nf 2 1 4\nf 1 2 5\n").unwrap();
-    let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[scales]\nvalues = [0.05, 0.2]\n[decompose]\nenabled = false\n[cloth]\nfiles = [\"garments/book.obj\"]\noutlines = [\"rectangle\"]\nspacing = 1.2\n[cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 0.3\nrelease_time = 0.2\n";
+    let recipe = "name = \"bad\"\n[[sources]]\nglob = \"in/*\"\n[[sources]]\nfiles = [\"in/missing.obj\"]\n[[sources]]\nprocedural = { count = 1 }\n[scales]\nvalues = [0.05, 0.2]\n[decompose]\nenabled = false\n[cloth]\nfiles = [\"garments/book.obj\"]\noutlines = [\"rectangle\"]\nspacing = 1.2\n[cloth.params]\nexamples = 1\nmaterials = 1\npoints = 128\nsettle_time = 1.5\nrelease_time = 0.2\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
     let out = dir.join("run");
     let o = run(&["run", dir.join("recipe.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
@@ -668,7 +668,7 @@ spacing = 1.5
 examples = 2
 materials = 1
 points = 128
-settle_time = 0.3
+settle_time = 1.5
 release_time = 0.2
 "#,
         repo().join("manifests/hands/forge_hand.toml").display()
@@ -967,7 +967,7 @@ spacing = 1.5
 examples = 1
 materials = 1
 points = 128
-settle_time = 0.3
+settle_time = 1.5
 release_time = 0.2
 "#,
         repo().join("manifests/hands/forge_hand.toml").display()

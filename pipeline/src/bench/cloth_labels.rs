@@ -7,7 +7,8 @@ use crate::measure::{distance, mean_and_p95, one_thread_pool, percent, split_by_
 use contactforge_stages::cloth::labels::{convergence_pairs, generate, ClothLabels, ClothParams, Garment};
 use contactforge_stages::cloth::{ClothMesh, Settings};
 
-/// Examples per garment (all from one fabric, as the recipe shares one per ten examples).
+/// Examples per garment, each with its own fabric (the recipe shares one per ten examples; a
+/// fabric per example samples the fabric ranges instead of one draw).
 pub const EXAMPLES: usize = 4;
 
 pub struct Cost {
@@ -17,17 +18,18 @@ pub struct Cost {
     pub failures: usize,
 }
 
-/// One garment's labels at `params` on one thread, with the CPU-s per example (settles counted
-/// at the recipe's one per `examples / materials`).
+/// One garment's labels at `params` on one thread, one fabric per example, with the CPU-s per
+/// example (settles counted at the recipe's one per `examples / materials`).
 fn label(garment: &Garment, params: &ClothParams, recipe: &ClothParams, examples: usize, seed: u64) -> anyhow::Result<(ClothLabels, f64)> {
-    let probe = ClothParams { examples, materials: 1, ..params.clone() };
+    let probe = ClothParams { examples, materials: examples, ..params.clone() };
     let (out, seconds) = one_thread_pool()?.install(|| {
         let t = thread_cpu_seconds();
         let out = generate(garment, &probe, seed);
         (out, thread_cpu_seconds() - t)
     });
     let (settle_s, examples_s) = split_by_work(seconds, out.settle_vertex_steps, out.example_vertex_steps);
-    let per_example = settle_s * recipe.materials as f64 / recipe.examples as f64 + examples_s / examples as f64;
+    let per_settle = settle_s / examples.max(1) as f64;
+    let per_example = per_settle * recipe.materials as f64 / recipe.examples as f64 + examples_s / examples.max(1) as f64;
     Ok((out, per_example))
 }
 
@@ -75,7 +77,7 @@ pub fn label_cost(garments: &[(String, ClothMesh)], examples: usize, convergence
     let defaults = ClothParams::default();
     let list: Vec<Garment> = garments.iter().map(|(name, mesh)| Garment::new(name, mesh.clone(), defaults.points, 1)).collect();
     println!(
-        "\nlabels: {} garment(s) x {examples} drags and folds, one thread; settles counted at the recipe's one fabric per {} examples",
+        "\nlabels: {} garment(s) x {examples} drags and folds, a fabric each, one thread; settles counted at the recipe's one fabric per {} examples",
         list.len(),
         defaults.examples / defaults.materials
     );

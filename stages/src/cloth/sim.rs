@@ -74,7 +74,7 @@ pub enum Unstable {
     #[error("projective dynamics did not converge at step {step}: a vertex still moved {moved:.4} du in the last iteration")]
     /// The solver's iterations did not converge.
     NotConverged { step: usize, moved: f64 },
-    #[error("still moving after {seconds:.1} s (RMS speed {speed:.3} du/s, at rest below {limit})")]
+    #[error("not lying at rest on the ground after {seconds:.1} s (RMS speed {speed:.3} du/s, at rest below {limit}): raise settle_time")]
     /// The cloth was to come to rest within a time (the labels' fall before the examples) and
     /// did not.
     StillMoving { seconds: f64, speed: f64, limit: f64 },
