@@ -370,6 +370,8 @@ mod tests {
             ("[mpm]\nropes=1\n[mpm.params]\nhorizon=inf\n", "mpm.params.horizon"),
             ("[mpm]\nropes=1\n[mpm.params]\nmax_dt=0\n", "mpm.params.max_dt"),
             ("[cloth]\noutlines=['tshirt']\n[cloth.params]\nsettle_time=inf\n", "cloth.params.settle_time"),
+            ("[cloth]\noutlines=['tshirt']\n[cloth.params]\nsettle_damping=nan\n", "cloth.params.settle_damping"),
+            ("[cloth]\noutlines=['tshirt']\n[cloth.params]\nsettle_damping=-3\n", "cloth.params.settle_damping"),
             ("[cloth]\noutlines=['tshirt']\nspacing=inf\n", "cloth"),
         ];
         for (section, key) in cases {
