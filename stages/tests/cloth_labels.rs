@@ -2,7 +2,7 @@
 //! label fields agree with each other, and a seed gives the same bytes on any thread count.
 
 use contactforge_stages::cloth::garment::{layered_mesh, outline_mesh, prepare, GarmentParams, Outline};
-use contactforge_stages::cloth::labels::{generate, ClothLabels, ClothParams, Garment, Motion};
+use contactforge_stages::cloth::labels::{generate, ClothExample, ClothLabels, ClothParams, Garment, Motion};
 use contactforge_stages::cloth::V3;
 
 fn small_params() -> ClothParams {
@@ -24,6 +24,20 @@ fn tshirt() -> Garment {
     let (v, f) = outline_mesh(Outline::Tshirt, 10.0, 0.6);
     let mesh = prepare(&v, &f, &GarmentParams::default()).unwrap();
     Garment::new("tshirt", mesh, 256, 7)
+}
+
+/// How far, horizontally, each grasp point of `e` ended from where its grasp motion put it.
+fn landing_misses(e: &ClothExample) -> Vec<f64> {
+    let v = |p: [f32; 3]| V3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    e.grasp_points
+        .iter()
+        .enumerate()
+        .map(|(k, &g)| {
+            let moved = v(e.target[g as usize]) - v(e.initial[g as usize]);
+            let planned = v(e.grasp_motion[k]);
+            V3::new(moved.x - planned.x, 0.0, moved.z - planned.z).norm()
+        })
+        .collect()
 }
 
 fn labels(threads: usize, garment: &Garment) -> ClothLabels {
@@ -62,11 +76,8 @@ fn drags_and_folds_move_the_cloth_as_planned() {
             assert!(v(e.grasp_motion[0]).norm() > 0.1 * garment.size);
             continue;
         }
-        for (k, &g) in e.grasp_points.iter().enumerate() {
-            let moved = v(e.target[g as usize]) - v(e.initial[g as usize]);
-            let planned = v(e.grasp_motion[k]);
-            let miss = V3::new(moved.x - planned.x, 0.0, moved.z - planned.z).norm();
-            println!("example {} {:?}: grasp moved {:.2}, planned {:.2}, miss {miss:.2}", e.index, e.motion, moved.norm(), planned.norm());
+        for miss in landing_misses(e) {
+            println!("example {} {:?}: grasp point missed by {miss:.2}", e.index, e.motion);
             assert!(miss < 0.2 * garment.size, "example {}: grasp point missed by {miss}", e.index);
             misses.push(miss);
         }
@@ -88,13 +99,9 @@ fn drags_and_folds_move_the_cloth_as_planned() {
 fn folded_flaps_stay_folded() {
     let garment = tshirt();
     let out = labels(2, &garment);
-    let v = |p: [f32; 3]| V3::new(p[0] as f64, p[1] as f64, p[2] as f64);
     let mut misses = Vec::new();
     for e in &out.examples {
-        for (k, &g) in e.grasp_points.iter().enumerate() {
-            let moved = v(e.target[g as usize]) - v(e.initial[g as usize]);
-            let planned = v(e.grasp_motion[k]);
-            let miss = V3::new(moved.x - planned.x, 0.0, moved.z - planned.z).norm();
+        for miss in landing_misses(e) {
             println!("example {} {:?}: grasp point landed {miss:.2} du from where it was put", e.index, e.motion);
             misses.push(miss);
         }
