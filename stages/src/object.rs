@@ -145,7 +145,7 @@ pub struct Prepared {
     pub com_unit: [f64; 3],
     /// Mass properties at unit density in this frame.
     pub mass_unit: MassProperties,
-    /// Whether the input was kept or rebuilt.
+    /// Whether the input was kept, filled or rebuilt.
     pub route: Route,
     pub(crate) input_faces: usize,
     /// What the remesh and checks changed or noticed.
@@ -219,8 +219,14 @@ pub fn prepare(
     if remeshed.pieces_out < remeshed.pieces_in {
         notes.push(format!("kept {} of {} disjoint pieces (dropped the negligible ones)", remeshed.pieces_out, remeshed.pieces_in));
     }
-    if remeshed.route == Route::Rebuilt {
-        notes.push("not a closed manifold: rebuilt from a distance field".into());
+    let (filled, open) = remeshed.holes;
+    match remeshed.route {
+        Route::Rebuilt if filled > 0 => notes.push(format!(
+            "not a closed manifold: {filled} holes closed with faired patches ({open} left open), then rebuilt from a distance field"
+        )),
+        Route::Rebuilt => notes.push("not a closed manifold: rebuilt from a distance field".into()),
+        Route::Filled => notes.push(format!("open: {filled} holes closed with faired patches, the rest of the surface kept")),
+        Route::Kept => {}
     }
     if remeshed.reoriented_faces > 0 {
         notes.push(format!("{} faces wound the wrong way: turned, geometry kept", remeshed.reoriented_faces));

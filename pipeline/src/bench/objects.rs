@@ -126,22 +126,25 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Scan-like holes punched at `place` in every closed mesh (1 % and 5 % of its area), rebuilt
-/// with the winding-number route (the default) and with the first route's flood fill, against
-/// the intact mesh.
+/// Scan-like holes punched at `place` in every closed mesh (1 % and 5 % of its area), closed by
+/// the default route (faired patches, then the winding number where they do not close the mesh),
+/// by the winding-number rebuild alone (the route before hole filling) and by the first route's
+/// flood fill, against the intact mesh.
 /// Besides the whole Hausdorff distance it prints the distance away from the hole (points
 /// farther than twice the hole's radius from its centre): a closed surface over a hole cannot
 /// know what the scan missed, so where a hole takes a corner or the top of a dome the cap cuts
 /// across it, while the rest of the surface must stay where it was.
 fn holes(intact: &[(&str, &TriMesh)], place: HolePlace) -> anyhow::Result<()> {
-    let winding = RemeshParams::default();
-    let flood = RemeshParams::flood_fill();
+    let filled = RemeshParams::default();
+    let winding = RemeshParams { fill_holes_up_to: 0.0, ..RemeshParams::default() };
+    let flood = RemeshParams { fill_holes_up_to: 0.0, ..RemeshParams::flood_fill() };
+    let routes = [("faired fill (default)", &filled), ("winding number, no fill", &winding), ("flood fill (first route)", &flood)];
     println!("\nrebuilt inputs: holes punched {} of the {} closed meshes, against the intact mesh", place.describe(), intact.len());
-    println!("{:>5} {:>35} {:>35}", "hole", "winding number (default)", "flood fill (first route)");
+    println!("{:>5} {:>35} {:>35} {:>35}", "hole", routes[0].0, routes[1].0, routes[2].0);
     let head = format!("{:>8} {:>8} {:>8} {:>8}", "haus %", "away %", "vol %", "cpu s");
-    println!("{:>5} {head} {head}", "area");
+    println!("{:>5} {head} {head} {head}", "area");
     for fraction in [0.01, 0.05] {
-        let mut rows: [Vec<[f64; 4]>; 2] = [Vec::new(), Vec::new()];
+        let mut rows: [Vec<[f64; 4]>; 3] = [Vec::new(), Vec::new(), Vec::new()];
         for &(name, original) in intact {
             // Faces small enough that the hole can have the asked size (the shared meshes
             // include boxes of a dozen faces).
@@ -150,24 +153,29 @@ fn holes(intact: &[(&str, &TriMesh)], place: HolePlace) -> anyhow::Result<()> {
             let open = fine.with_hole(centre, fraction);
             let volume = mass_properties(original).volume;
             let away = Some((centre, 2.0 * (fraction * original.surface_area() / std::f64::consts::PI).sqrt()));
-            for (row, params) in rows.iter_mut().zip([&winding, &flood]) {
+            let mut default_route = Route::Kept;
+            for (row, (route, params)) in rows.iter_mut().zip(routes) {
                 let t0 = cpu_seconds(libc::RUSAGE_SELF);
                 let out = remesh(&open, params, Deadline::none())?;
                 let dt = cpu_seconds(libc::RUSAGE_SELF) - t0;
+                if std::ptr::eq(params, &filled) {
+                    default_route = out.route;
+                }
                 let h = hausdorff(original, &out.mesh) / diag(original);
                 let h_away = one_way(original, &out.mesh, away).max(one_way(&out.mesh, original, away)) / diag(original);
                 let dv = (mass_properties(&out.mesh).volume - volume) / volume;
                 row.push([h, h_away, dv, dt]);
                 if let Some(dir) = std::env::var_os("CONTACTFORGE_BENCH_DUMP") {
-                    let tag = format!("{name}-{fraction}-{:?}", params.inside);
+                    let tag = format!("{name}-{fraction}-{}", route.split(' ').next().unwrap_or(route));
+                    write_obj(&Path::new(&dir).join(format!("{name}-{fraction}-intact.obj")), original)?;
                     write_obj(&Path::new(&dir).join(format!("{tag}-open.obj")), &open)?;
                     write_obj(&Path::new(&dir).join(format!("{tag}-out.obj")), &out.mesh)?;
                 }
             }
             if std::env::var_os("CONTACTFORGE_BENCH_VERBOSE").is_some() {
                 let cells = |r: &[f64; 4]| format!("{:>8.3} {:>8.3} {:>8.2} {:>8.3}", 100.0 * r[0], 100.0 * r[1], 100.0 * r[2], r[3]);
-                let (w, f) = (rows[0].last().unwrap(), rows[1].last().unwrap());
-                println!("      {} {}  {name} ({} faces)", cells(w), cells(f), original.faces.len());
+                let [a, b, c] = rows.each_ref().map(|r| cells(r.last().unwrap()));
+                println!("      {a} {b} {c}  {name} ({} faces; {})", original.faces.len(), default_route.as_str());
             }
         }
         let single: Vec<bool> = intact.iter().map(|(_, m)| pieces(m) == 1).collect();
@@ -182,10 +190,11 @@ fn holes(intact: &[(&str, &TriMesh)], place: HolePlace) -> anyhow::Result<()> {
             )
         };
         println!(
-            "{:>4.0}% {} {}   (worst of each, Hausdorff over single-piece meshes; median CPU-s)",
+            "{:>4.0}% {} {} {}   (worst of each, Hausdorff over single-piece meshes; median CPU-s)",
             100.0 * fraction,
             summary(&rows[0]),
-            summary(&rows[1])
+            summary(&rows[1]),
+            summary(&rows[2])
         );
         // Meshes made of several touching closed pieces keep their shared inner faces in the
         // kept route; a rebuilt surface has none, so their Hausdorff distance measures those
@@ -193,13 +202,19 @@ fn holes(intact: &[(&str, &TriMesh)], place: HolePlace) -> anyhow::Result<()> {
         for (label, k) in [("whole Hausdorff", 0), ("away from the hole", 1)] {
             let ok = |rows: &[[f64; 4]]| rows.iter().zip(&single).filter(|(r, one)| **one && r[k] <= 0.01 && r[2].abs() <= 0.03).count();
             let n = single.iter().filter(|s| **s).count();
-            println!("       single-piece meshes within Hausdorff <= 1 % ({label}) and volume within 3 %: winding {} of {n}, flood fill {} of {n}", ok(&rows[0]), ok(&rows[1]));
+            println!(
+                "       single-piece meshes within Hausdorff <= 1 % ({label}) and volume within 3 %: faired fill {} of {n}, winding {} of {n}, flood fill {} of {n}",
+                ok(&rows[0]),
+                ok(&rows[1]),
+                ok(&rows[2])
+            );
         }
         let volume_ok = |rows: &[[f64; 4]]| rows.iter().filter(|r| r[2].abs() <= 0.03).count();
         println!(
-            "       volume within 3 %: winding {} of {n}, flood fill {} of {n}",
+            "       volume within 3 %: faired fill {} of {n}, winding {} of {n}, flood fill {} of {n}",
             volume_ok(&rows[0]),
             volume_ok(&rows[1]),
+            volume_ok(&rows[2]),
             n = rows[0].len()
         );
     }

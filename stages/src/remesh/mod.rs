@@ -1,9 +1,11 @@
 //! Watertight manifold remesh: any input mesh in the unit box becomes one closed, oriented
 //! 2-manifold within a face budget.
 //!
-//! Two routes, chosen per mesh:
+//! Three routes, chosen per mesh:
 //! - the input already is an oriented closed manifold (manifold3d accepts it): keep its exact
 //!   geometry, union overlapping pieces, drop negligible ones, simplify to the budget;
+//! - the input is such a manifold but for holes (an open scan): close each hole with a faired
+//!   patch ([`holes`]) and keep the rest of its geometry the same way;
 //! - anything else (open, soup, non-manifold, self-intersecting): rebuild it from its distance
 //!   field signed by the generalized winding number (`winding`, [`field`]), which closes holes
 //!   instead of leaking through them, with marching tetrahedra (`tetra`), then the same union /
@@ -11,6 +13,7 @@
 //!   plate from a flood-filled distance field instead.
 
 pub mod field;
+mod holes;
 mod orient;
 pub(crate) mod tetra;
 pub(crate) mod winding;
@@ -41,6 +44,10 @@ pub struct RemeshParams {
     pub simplify_tolerance: f64,
     /// How a rebuilt mesh tells inside from outside.
     pub inside: InsideTest,
+    /// Holes whose least-area cap covers at most this fraction of the mesh's area are closed
+    /// with a faired patch before anything else (0: never); larger openings are left to the
+    /// rebuilt route's cap.
+    pub fill_holes_up_to: f64,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,6 +82,9 @@ impl RemeshParams {
         require((0.0..1.0).contains(&self.min_piece_volume_fraction), "min_piece_volume_fraction", || {
             format!("must be in [0, 1), got {}", self.min_piece_volume_fraction)
         })?;
+        require((0.0..=0.5).contains(&self.fill_holes_up_to), "fill_holes_up_to", || {
+            format!("must be in [0, 0.5] (a fraction of the mesh's area), got {}", self.fill_holes_up_to)
+        })?;
         // Simplification doubles its tolerance until the budget is met: from 0 it never would.
         require(self.simplify_tolerance > 0.0 && self.simplify_tolerance <= 0.05, "simplify_tolerance", || {
             format!("must be in (0, 0.05] (unit-box units), got {}", self.simplify_tolerance)
@@ -100,6 +110,7 @@ impl Default for RemeshParams {
             min_piece_volume_fraction: 0.0,
             simplify_tolerance: 2e-4,
             inside: InsideTest::Winding,
+            fill_holes_up_to: 0.1,
         }
     }
 }
@@ -110,6 +121,9 @@ impl Default for RemeshParams {
 pub enum Route {
     /// The input was already a closed oriented manifold; its geometry is kept.
     Kept,
+    /// The input was a closed oriented manifold but for holes: they were closed with faired
+    /// patches and the rest of its geometry is kept.
+    Filled,
     /// The input was rebuilt from a distance field.
     Rebuilt,
 }
@@ -119,6 +133,7 @@ impl Route {
     pub fn as_str(self) -> &'static str {
         match self {
             Route::Kept => "kept",
+            Route::Filled => "filled",
             Route::Rebuilt => "rebuilt",
         }
     }
@@ -139,6 +154,8 @@ pub struct Remeshed {
     pub(crate) simplify_tolerance: f64,
     /// Faces whose winding was turned to make the input consistently oriented (kept route).
     pub(crate) reoriented_faces: usize,
+    /// Holes closed with a faired patch, and holes left open (to the rebuilt route's cap).
+    pub(crate) holes: (usize, usize),
 }
 
 type Finished = (Vec<u8>, Vec<u8>, usize, usize, f64);
@@ -196,12 +213,28 @@ pub fn remesh(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Resu
             _ => None,
         },
     };
+    let mut holes = (0, 0);
     let (route, finished) = match kept {
         Some(done) => (Route::Kept, done),
-        None => (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(mesh, params, deadline)?, params)?),
+        None => {
+            // Closed holes help either way: a mesh that then is a closed manifold is kept, and
+            // one that still is not gives the winding number a cap that follows the surface.
+            let filled = holes::fill(&orient::orient_loosely(&mesh.welded()), params.fill_holes_up_to);
+            deadline.check()?;
+            holes = (filled.filled, filled.left_open);
+            let closed =
+                if filled.filled > 0 && filled.left_open == 0 { finish("repair_if_manifold", &filled.mesh, params)? } else { None };
+            match closed {
+                Some(done) => (Route::Filled, done),
+                None => {
+                    let input = if filled.filled > 0 { &filled.mesh } else { mesh };
+                    (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(input, params, deadline)?, params)?)
+                }
+            }
+        }
     };
     let (vb, fb, pieces_in, pieces_out, simplify_tolerance) = finished;
-    Ok(Remeshed { mesh: TriMesh::from_bytes(&vb, &fb), route, pieces_in, pieces_out, simplify_tolerance, reoriented_faces })
+    Ok(Remeshed { mesh: TriMesh::from_bytes(&vb, &fb), route, pieces_in, pieces_out, simplify_tolerance, reoriented_faces, holes })
 }
 
 /// Extraction makes about this many times more faces than simplification can remove cheaply
