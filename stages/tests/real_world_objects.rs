@@ -204,7 +204,7 @@ fn a_hole_in_a_dome_keeps_the_volume_and_the_rest_of_the_surface() {
         report(&format!("sphere, {:.0} % hole at the top", 100.0 * fraction), &e);
         assert_eq!(e.route, Route::Filled, "a hole in a closed surface is patched, the rest kept");
         assert!(e.volume.abs() <= 0.03, "volume within 3 %");
-        // Measured: 0.09 % and 0.44 % of the diagonal (the winding rebuild alone: about 2.8 %
+        // Measured: 0.01 % and 0.13 % of the diagonal (the winding rebuild alone: about 2.8 %
         // at 5 %); the faired patch follows the dome.
         assert!(e.hausdorff <= 0.01, "Hausdorff within 1 % of the diagonal");
         assert!(e.away <= 1e-4, "the surface away from the hole is the input's own");
@@ -242,15 +242,15 @@ fn shared_scans_with_holes_are_not_inflated_or_hollowed() {
             assert!(e.volume.abs() <= 0.03, "{name}: volume within 3 %");
             assert!(e.away <= 1e-4, "{name}: the surface away from the hole is the input's own");
             assert_eq!(e.deep_outside, 0, "{name}: no hollow shell");
-            // Measured (whole Hausdorff, of the diagonal): duck 0.23 % at the top, 2.85 % at
-            // the bottom; bunny 1.10 % at the top (the patch cuts across an ear's tip), 3.51 %
-            // at the bottom. A 5 % hole under a belly is wider than its curvature: the thin
-            // plate meets the rim with its slope but stays flatter than the belly was, so these
-            // bounds record today's numbers rather than the 1 % target.
+            // Measured (whole Hausdorff, of the diagonal): duck 0.15 % at the top, 1.50 % at
+            // the bottom; bunny 0.93 % at the top (the patch cuts across an ear's tip), 3.98 %
+            // at the bottom, where the hole takes the edge between its flat base and its side:
+            // a smooth patch cannot bring back an edge the scan missed, so the bottom bounds
+            // record today's numbers rather than the 1 % target.
             let bound = match (name, place) {
-                ("pybullet_duck.obj", "top") => 0.01,
-                (_, "top") => 0.015,
-                _ => 0.04,
+                (_, "top") => 0.01,
+                ("pybullet_duck.obj", _) => 0.02,
+                _ => 0.045,
             };
             assert!(e.hausdorff <= bound, "{name}: Hausdorff {:.2} % of the diagonal", 100.0 * e.hausdorff);
         }
