@@ -1198,11 +1198,12 @@ fn write_open_box(path: &Path) {
 
 #[test]
 fn an_open_box_still_gets_convex_pieces() {
-    // An open cube (its top missing) is rebuilt watertight; CoACD has aborted on such a box,
-    // and then the run retries with preprocessing forced on, then takes the piece's hull.
+    // An open cube (its top missing) is rebuilt watertight (hole filling is off here, so that
+    // the rebuilt route is what runs whatever its limit); CoACD has aborted on such a box, and
+    // then the run retries with preprocessing forced on, then takes the piece's hull.
     let dir = scratch("open-box");
     write_open_box(&dir.join("open_box.obj"));
-    let recipe = "name = \"open\"\n[[sources]]\nfiles = [\"open_box.obj\"]\n[scales]\ncount = 1\n\
+    let recipe = "name = \"open\"\n[[sources]]\nfiles = [\"open_box.obj\"]\n[scales]\ncount = 1\n[remesh]\nfill_holes_up_to = 0\n\
                   [decompose.coacd]\nthreshold = 0.1\npreprocess_resolution = 30\nmcts_iterations = 60\nmcts_nodes = 10\n";
     std::fs::write(dir.join("recipe.toml"), recipe).unwrap();
     let out = dir.join("run");

@@ -220,12 +220,14 @@ pub fn prepare(
         notes.push(format!("kept {} of {} disjoint pieces (dropped the negligible ones)", remeshed.pieces_out, remeshed.pieces_in));
     }
     let (filled, open) = remeshed.holes;
+    let holes = |n: usize| if n == 1 { "1 hole".to_string() } else { format!("{n} holes") };
     match remeshed.route {
         Route::Rebuilt if filled > 0 => notes.push(format!(
-            "not a closed manifold: {filled} holes closed with faired patches ({open} left open), then rebuilt from a distance field"
+            "not a closed manifold: {} closed with faired patches ({open} left open: too large, pinched or unpatchable), then rebuilt from a distance field",
+            holes(filled)
         )),
         Route::Rebuilt => notes.push("not a closed manifold: rebuilt from a distance field".into()),
-        Route::Filled => notes.push(format!("open: {filled} holes closed with faired patches, the rest of the surface kept")),
+        Route::Filled => notes.push(format!("open: {} closed with faired patches, the rest of the surface kept", holes(filled))),
         Route::Kept => {}
     }
     if remeshed.reoriented_faces > 0 {

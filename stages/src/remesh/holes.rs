@@ -50,7 +50,7 @@ const MAX_BULGE: f64 = 0.6;
 const MAX_COTANGENT: f64 = 100.0;
 
 /// Close the boundary loops of `mesh` (welded, wound consistently where it can be) whose
-/// least-area cap covers at most `max_fraction` of the mesh's area.
+/// least-area cap covers at most `max_fraction` of the closed mesh's area (cap included).
 pub(crate) fn fill(mesh: &TriMesh, max_fraction: f64) -> Filled {
     let mut out = Filled { mesh: mesh.clone(), filled: 0, left_open: 0 };
     let edges = Edges::of(&mesh.faces);
@@ -59,7 +59,9 @@ pub(crate) fn fill(mesh: &TriMesh, max_fraction: f64) -> Filled {
         out.left_open = loops.len();
         return out;
     }
-    let budget = max_fraction * mesh.surface_area();
+    // The fraction is of the closed object's area, cap included: a cap of area c over a mesh of
+    // area m covers c / (m + c) of it.
+    let budget = max_fraction / (1.0 - max_fraction).max(1e-9) * mesh.surface_area();
     let rims = Rims::of(mesh, &loops);
     for hole in &loops {
         let Some(rim) = hole else {
@@ -615,6 +617,24 @@ mod tests {
         let new = &out.mesh.vertices[holed.vertices.len()..];
         assert!(new.len() > 10);
         assert!(new.iter().all(|v| (v[2] - 0.2).abs() < 1e-9), "every new vertex in the top face's plane");
+    }
+
+    #[test]
+    fn a_box_without_its_lid_gets_a_flat_lid() {
+        // The open top is 18 % of the closed box's area: two triangles across the rim, nothing to refine or
+        // fair, and the box is the closed box again.
+        let closed = crate::procedural::box_mesh([0.8, 0.6, 0.6]);
+        let faces = closed.faces.iter().filter(|t| !t.iter().all(|&i| closed.vertices[i as usize][2] > 0.29)).copied().collect();
+        let open = TriMesh { vertices: closed.vertices.clone(), faces };
+        assert_eq!(open.faces.len(), closed.faces.len() - 2);
+        let out = fill(&open, 0.2);
+        assert_eq!((out.filled, out.left_open), (1, 0));
+        assert_eq!(out.mesh.vertices.len(), closed.vertices.len(), "no new vertices");
+        assert!(closed_and_oriented(&out.mesh));
+        let volume = crate::mass::mass_properties(&out.mesh).volume;
+        assert!((volume - 0.8 * 0.6 * 0.6).abs() < 1e-12, "{volume}");
+        // Below the limit it stays open.
+        assert_eq!(fill(&open, 0.15).left_open, 1);
     }
 
     #[test]

@@ -44,7 +44,7 @@ pub struct RemeshParams {
     pub simplify_tolerance: f64,
     /// How a rebuilt mesh tells inside from outside.
     pub inside: InsideTest,
-    /// Holes whose least-area cap covers at most this fraction of the mesh's area are closed
+    /// Holes whose least-area cap covers at most this fraction of the closed area are closed
     /// with a faired patch before anything else (0: never); larger openings are left to the
     /// rebuilt route's cap.
     pub fill_holes_up_to: f64,
