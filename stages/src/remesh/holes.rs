@@ -17,6 +17,7 @@
 //! with 5 % of its area open they were 3.6 % and 2.9 % of the diagonal off, the cotangent rows
 //! 1.5 %.)
 
+use crate::deadline::{Deadline, TimedOut};
 use crate::mesh::{add, cross, dot, norm, scale, sub, TriMesh, Vec3};
 use std::collections::{HashMap, HashSet};
 
@@ -51,19 +52,22 @@ const MAX_COTANGENT: f64 = 100.0;
 
 /// Close the boundary loops of `mesh` (welded, wound consistently where it can be) whose
 /// least-area cap covers at most `max_fraction` of the closed mesh's area (cap included).
-pub(crate) fn fill(mesh: &TriMesh, max_fraction: f64) -> Filled {
+/// Gives up with [`TimedOut`] once `deadline` has passed (checked between holes: a scan may
+/// have thousands).
+pub(crate) fn fill(mesh: &TriMesh, max_fraction: f64, deadline: Deadline) -> Result<Filled, TimedOut> {
     let mut out = Filled { mesh: mesh.clone(), filled: 0, left_open: 0 };
     let edges = Edges::of(&mesh.faces);
     let loops = boundary_loops(&mesh.faces, &edges);
     if loops.is_empty() || max_fraction <= 0.0 {
         out.left_open = loops.len();
-        return out;
+        return Ok(out);
     }
     // The fraction is of the closed object's area, cap included: a cap of area c over a mesh of
     // area m covers c / (m + c) of it.
     let budget = max_fraction / (1.0 - max_fraction).max(1e-9) * mesh.surface_area();
     let rims = Rims::of(mesh, &loops);
     for hole in &loops {
+        deadline.check()?;
         let Some(rim) = hole else {
             out.left_open += 1;
             continue;
@@ -77,7 +81,7 @@ pub(crate) fn fill(mesh: &TriMesh, max_fraction: f64) -> Filled {
             None => out.left_open += 1,
         }
     }
-    out
+    Ok(out)
 }
 
 /// The undirected edges of a face list, with how many faces use each.
@@ -566,7 +570,7 @@ mod tests {
             let dir = crate::mesh::normalized(std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
             let fraction = [0.005, 0.01, 0.03, 0.05][case % 4];
             let holed = open(&ball, scale(dir, r), fraction);
-            let out = fill(&holed, 0.1);
+            let out = fill(&holed, 0.1, Deadline::none()).unwrap();
             assert_eq!((out.filled, out.left_open), (1, 0), "case {case}");
             assert!(closed_and_oriented(&out.mesh), "case {case}: the filled sphere is closed and oriented");
             let new = &out.mesh.vertices[holed.vertices.len()..];
@@ -598,7 +602,7 @@ mod tests {
             holed = holed.with_hole(at, 0.02);
         }
         let holed = crate::remesh::orient::orient_loosely(&holed);
-        let out = fill(&holed, 0.1);
+        let out = fill(&holed, 0.1, Deadline::none()).unwrap();
         assert_eq!((out.filled, out.left_open), (4, 0));
         assert!(closed_and_oriented(&out.mesh));
         // The input's faces come through unchanged, first and in order.
@@ -608,10 +612,16 @@ mod tests {
     }
 
     #[test]
+    fn filling_stops_at_its_deadline() {
+        let holed = open(&sphere(0.4, 24), [0.0, 0.0, 0.4], 0.02);
+        assert!(fill(&holed, 0.1, Deadline::after_seconds(0.0)).is_err());
+    }
+
+    #[test]
     fn a_hole_in_a_flat_face_is_closed_in_its_plane() {
         let slab = crate::procedural::box_mesh([0.9, 0.6, 0.4]).subdivided(0.03, 200_000);
         let holed = open(&slab, [0.1, 0.05, 0.2], 0.04);
-        let out = fill(&holed, 0.1);
+        let out = fill(&holed, 0.1, Deadline::none()).unwrap();
         assert_eq!((out.filled, out.left_open), (1, 0));
         assert!(closed_and_oriented(&out.mesh));
         let new = &out.mesh.vertices[holed.vertices.len()..];
@@ -627,14 +637,14 @@ mod tests {
         let faces = closed.faces.iter().filter(|t| !t.iter().all(|&i| closed.vertices[i as usize][2] > 0.29)).copied().collect();
         let open = TriMesh { vertices: closed.vertices.clone(), faces };
         assert_eq!(open.faces.len(), closed.faces.len() - 2);
-        let out = fill(&open, 0.2);
+        let out = fill(&open, 0.2, Deadline::none()).unwrap();
         assert_eq!((out.filled, out.left_open), (1, 0));
         assert_eq!(out.mesh.vertices.len(), closed.vertices.len(), "no new vertices");
         assert!(closed_and_oriented(&out.mesh));
         let volume = crate::mass::mass_properties(&out.mesh).volume;
         assert!((volume - 0.8 * 0.6 * 0.6).abs() < 1e-12, "{volume}");
         // Below the limit it stays open.
-        assert_eq!(fill(&open, 0.15).left_open, 1);
+        assert_eq!(fill(&open, 0.15, Deadline::none()).unwrap().left_open, 1);
     }
 
     #[test]
@@ -645,12 +655,12 @@ mod tests {
             vertices: ball.vertices.clone(),
             faces: ball.faces.iter().filter(|t| t.iter().all(|&i| ball.vertices[i as usize][2] > -1e-9)).copied().collect(),
         };
-        let out = fill(&bowl, 0.1);
+        let out = fill(&bowl, 0.1, Deadline::none()).unwrap();
         assert_eq!((out.filled, out.left_open), (0, 1));
         assert_eq!(out.mesh.faces.len(), bowl.faces.len());
         // Off: nothing is filled.
         let holed = open(&ball, [0.0, 0.0, 0.4], 0.02);
-        let out = fill(&holed, 0.0);
+        let out = fill(&holed, 0.0, Deadline::none()).unwrap();
         assert_eq!((out.filled, out.left_open), (0, 1));
     }
 
@@ -668,7 +678,7 @@ mod tests {
             .unwrap();
         let faces = ball.faces.iter().enumerate().filter(|&(f, _)| f != 500 && f != second).map(|(_, t)| *t).collect();
         let pinched = TriMesh { vertices: ball.vertices.clone(), faces };
-        let out = fill(&pinched, 0.1);
+        let out = fill(&pinched, 0.1, Deadline::none()).unwrap();
         assert_eq!(out.filled, 0);
         assert!(out.left_open >= 1);
     }

@@ -219,8 +219,7 @@ pub fn remesh(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Resu
         None => {
             // Closed holes help either way: a mesh that then is a closed manifold is kept, and
             // one that still is not gives the winding number a cap that follows the surface.
-            let filled = holes::fill(&orient::orient_loosely(&mesh.welded()), params.fill_holes_up_to);
-            deadline.check()?;
+            let filled = holes::fill(&orient::orient_loosely(&mesh.welded()), params.fill_holes_up_to, deadline)?;
             holes = (filled.filled, filled.left_open);
             let closed =
                 if filled.filled > 0 && filled.left_open == 0 { finish("repair_if_manifold", &filled.mesh, params)? } else { None };
