@@ -135,10 +135,12 @@ pub fn bench(meshes: &Path, coacd_objects: usize) -> anyhow::Result<()> {
 /// know what the scan missed, so where a hole takes a corner or the top of a dome the cap cuts
 /// across it, while the rest of the surface must stay where it was.
 fn holes(intact: &[(&str, &TriMesh)], place: HolePlace) -> anyhow::Result<()> {
-    let filled = RemeshParams::default();
+    let default = RemeshParams::default();
     let winding = RemeshParams { fill_holes_up_to: 0.0, ..RemeshParams::default() };
     let flood = RemeshParams { fill_holes_up_to: 0.0, ..RemeshParams::flood_fill() };
-    let routes = [("faired fill (default)", &filled), ("winding number, no fill", &winding), ("flood fill (first route)", &flood)];
+    // Every input and output as OBJ files in this folder, to look at.
+    let dump = std::env::var_os("CONTACTFORGE_BENCH_DUMP");
+    let routes = [("faired fill (default)", &default), ("winding number, no fill", &winding), ("flood fill (first route)", &flood)];
     println!("\nrebuilt inputs: holes punched {} of the {} closed meshes, against the intact mesh", place.describe(), intact.len());
     println!("{:>5} {:>35} {:>35} {:>35}", "hole", routes[0].0, routes[1].0, routes[2].0);
     let head = format!("{:>8} {:>8} {:>8} {:>8}", "haus %", "away %", "vol %", "cpu s");
@@ -153,23 +155,25 @@ fn holes(intact: &[(&str, &TriMesh)], place: HolePlace) -> anyhow::Result<()> {
             let open = fine.with_hole(centre, fraction);
             let volume = mass_properties(original).volume;
             let away = Some((centre, 2.0 * (fraction * original.surface_area() / std::f64::consts::PI).sqrt()));
+            if let Some(dir) = &dump {
+                write_obj(&Path::new(dir).join(format!("{name}-{fraction}-intact.obj")), original)?;
+                write_obj(&Path::new(dir).join(format!("{name}-{fraction}-open.obj")), &open)?;
+            }
             let mut default_route = Route::Kept;
-            for (row, (route, params)) in rows.iter_mut().zip(routes) {
+            for (i, (row, (route, params))) in rows.iter_mut().zip(routes).enumerate() {
                 let t0 = cpu_seconds(libc::RUSAGE_SELF);
                 let out = remesh(&open, params, Deadline::none())?;
                 let dt = cpu_seconds(libc::RUSAGE_SELF) - t0;
-                if std::ptr::eq(params, &filled) {
+                if i == 0 {
                     default_route = out.route;
                 }
                 let h = hausdorff(original, &out.mesh) / diag(original);
                 let h_away = one_way(original, &out.mesh, away).max(one_way(&out.mesh, original, away)) / diag(original);
                 let dv = (mass_properties(&out.mesh).volume - volume) / volume;
                 row.push([h, h_away, dv, dt]);
-                if let Some(dir) = std::env::var_os("CONTACTFORGE_BENCH_DUMP") {
+                if let Some(dir) = &dump {
                     let tag = format!("{name}-{fraction}-{}", route.split(' ').next().unwrap_or(route));
-                    write_obj(&Path::new(&dir).join(format!("{name}-{fraction}-intact.obj")), original)?;
-                    write_obj(&Path::new(&dir).join(format!("{tag}-open.obj")), &open)?;
-                    write_obj(&Path::new(&dir).join(format!("{tag}-out.obj")), &out.mesh)?;
+                    write_obj(&Path::new(dir).join(format!("{tag}-out.obj")), &out.mesh)?;
                 }
             }
             if std::env::var_os("CONTACTFORGE_BENCH_VERBOSE").is_some() {

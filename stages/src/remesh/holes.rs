@@ -641,7 +641,16 @@ mod tests {
         assert_eq!((out.filled, out.left_open), (1, 0));
         assert_eq!(out.mesh.vertices.len(), closed.vertices.len(), "no new vertices");
         assert!(closed_and_oriented(&out.mesh));
-        let volume = crate::mass::mass_properties(&out.mesh).volume;
+        // Its volume by the divergence theorem, summed here rather than by the mass stage.
+        let volume: f64 = out
+            .mesh
+            .faces
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| out.mesh.vertices[i as usize]);
+                dot(a, cross(b, c)) / 6.0
+            })
+            .sum();
         assert!((volume - 0.8 * 0.6 * 0.6).abs() < 1e-12, "{volume}");
         // Below the limit it stays open.
         assert_eq!(fill(&open, 0.15, Deadline::none()).unwrap().left_open, 1);

@@ -83,7 +83,7 @@ impl RemeshParams {
             format!("must be in [0, 1), got {}", self.min_piece_volume_fraction)
         })?;
         require((0.0..=0.5).contains(&self.fill_holes_up_to), "fill_holes_up_to", || {
-            format!("must be in [0, 0.5] (a fraction of the mesh's area), got {}", self.fill_holes_up_to)
+            format!("must be in [0, 0.5] (a fraction of the closed area), got {}", self.fill_holes_up_to)
         })?;
         // Simplification doubles its tolerance until the budget is met: from 0 it never would.
         require(self.simplify_tolerance > 0.0 && self.simplify_tolerance <= 0.05, "simplify_tolerance", || {
@@ -213,22 +213,21 @@ pub fn remesh(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Resu
             _ => None,
         },
     };
-    let mut holes = (0, 0);
-    let (route, finished) = match kept {
-        Some(done) => (Route::Kept, done),
+    let (route, finished, holes) = match kept {
+        Some(done) => (Route::Kept, done, (0, 0)),
         None => {
-            // Closed holes help either way: a mesh that then is a closed manifold is kept, and
-            // one that still is not gives the winding number a cap that follows the surface.
-            let filled = holes::fill(&orient::orient_loosely(&mesh.welded()), params.fill_holes_up_to, deadline)?;
-            holes = (filled.filled, filled.left_open);
+            // Welded and wound like its neighbours once, for both the hole filling and the
+            // winding field. Closed holes help either way: a mesh that then is a closed
+            // manifold is kept, and one that still is not gives the winding number a cap that
+            // follows the surface.
+            let loose = orient::orient_loosely(&mesh.welded());
+            let filled = holes::fill(&loose, params.fill_holes_up_to, deadline)?;
+            let counts = (filled.filled, filled.left_open);
             let closed =
                 if filled.filled > 0 && filled.left_open == 0 { finish("repair_if_manifold", &filled.mesh, params)? } else { None };
             match closed {
-                Some(done) => (Route::Filled, done),
-                None => {
-                    let input = if filled.filled > 0 { &filled.mesh } else { mesh };
-                    (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(input, params, deadline)?, params)?)
-                }
+                Some(done) => (Route::Filled, done, counts),
+                None => (Route::Rebuilt, finish_rebuilt(&rebuild_within_budget(&filled.mesh, params, deadline)?, params)?, counts),
             }
         }
     };
@@ -289,11 +288,13 @@ pub(crate) fn rebuild_within_budget(mesh: &TriMesh, params: &RemeshParams, deadl
     rebuild_surface(mesh, &at(corrected), deadline)
 }
 
-/// The rebuilt route without the Python finishing steps: a closed surface from a field.
+/// The rebuilt route without the Python finishing steps: a closed surface from a field of
+/// `mesh`, which the winding number wants welded and wound like its neighbours
+/// (`orient_loosely`; [`remesh`] does that once for all its attempts).
 pub(crate) fn rebuild_surface(mesh: &TriMesh, params: &RemeshParams, deadline: Deadline) -> Result<TriMesh, TimedOut> {
     let h = 1.0 / params.resolution as f64;
     let (grid, interior) = match params.inside {
-        InsideTest::Winding => field::winding_field(&orient::orient_loosely(&mesh.welded()), h, params.offset_cells * h, deadline)?,
+        InsideTest::Winding => field::winding_field(mesh, h, params.offset_cells * h, deadline)?,
         InsideTest::FloodFill => field::solid_field_counting(mesh, h, params.offset_cells * h),
     };
     deadline.check()?;
@@ -365,11 +366,16 @@ mod tests {
     use crate::mesh::norm;
     use rand::Rng;
 
+    /// What [`remesh`] hands the rebuild: welded, wound like its neighbours.
+    fn loose(mesh: &TriMesh) -> TriMesh {
+        orient::orient_loosely(&mesh.welded())
+    }
+
     /// A sphere of radius 0.4 in the unit box with a scan-like hole in its top, rebuilt without
     /// the Python finishing steps: the hole is capped, not leaked through.
     fn holed_sphere_error(fraction: f64) -> (f64, f64) {
         let sphere = winding::tests::sphere(0.4, 48).transformed(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 0.5]);
-        let open = sphere.with_hole([0.5, 0.5, 0.9], fraction);
+        let open = loose(&sphere.with_hole([0.5, 0.5, 0.9], fraction));
         assert_eq!(open.faces.len() < sphere.faces.len(), fraction > 0.0);
         let out = rebuild_surface(&open, &RemeshParams::default(), Deadline::none()).unwrap();
         let exact = crate::mass::mass_properties(&sphere).volume;
@@ -391,7 +397,7 @@ mod tests {
             }
             soup.faces.push([3 * t, 3 * t + 1, 3 * t + 2]);
         }
-        let out = rebuild_surface(&soup, &RemeshParams { resolution: 48, ..RemeshParams::default() }, Deadline::none()).unwrap();
+        let out = rebuild_surface(&loose(&soup), &RemeshParams { resolution: 48, ..RemeshParams::default() }, Deadline::none()).unwrap();
         assert!(!out.faces.is_empty());
         assert!(tetra::tests::closed_and_oriented(&out));
     }
@@ -409,7 +415,7 @@ mod tests {
     fn an_input_over_budget_is_rebuilt_near_the_budget_not_far_under_or_over() {
         // Budgets that the sphere at the recipe's resolution overshoots by about 4x and 16x.
         let sphere = winding::tests::sphere(0.4, 48).transformed(|p| [p[0] + 0.5, p[1] + 0.5, p[2] + 0.5]);
-        let open = sphere.with_hole([0.5, 0.5, 0.9], 0.01);
+        let open = loose(&sphere.with_hole([0.5, 0.5, 0.9], 0.01));
         let full = rebuild_surface(&open, &RemeshParams::default(), Deadline::none()).unwrap().faces.len();
         for overshoot in [4.0, 16.0] {
             let budget = (full as f64 / overshoot / MAX_OVERSHOOT) as usize;
