@@ -153,8 +153,10 @@ fn folded_sheet_never_passes_through_itself() {
         crossed += crossings(&mesh, &before, &sim.x);
     }
     // The folded half lies above the bottom half, at least half a thickness up.
-    // (Away from the crease, where the sheet bends from one layer into the other.)
-    let top: Vec<usize> = (0..start.len()).filter(|&i| start[i].x < -0.5).collect();
+    // (Away from the crease, where the sheet bends from one layer into the other, and from the
+    // outline: the grasped edge lands exactly over the bottom half's edge, and "over" a layer's
+    // edge is decided by a hair.)
+    let top: Vec<usize> = (0..start.len()).filter(|&i| start[i].x < -0.5 && start[i].x > -1.9 && start[i].z.abs() < 1.4).collect();
     let bottom: Vec<[u32; 3]> = mesh.triangles.iter().copied().filter(|t| t.iter().all(|&v| start[v as usize].x > 0.2)).collect();
     // Height of the bottom layer under a point, where the point lies over it.
     let under = |p: V3| -> Option<f64> {
@@ -169,6 +171,7 @@ fn folded_sheet_never_passes_through_itself() {
     };
     let layered: Vec<f64> = top.iter().filter_map(|&i| under(sim.x[i]).map(|h| sim.x[i].y - h)).collect();
     let over_bottom = layered.len();
+
     let lowest_top = layered.iter().copied().fold(f64::INFINITY, f64::min);
     println!("crossings {crossed}, smallest gap between the layers {lowest_top:.5}, {over_bottom}/{} over the bottom half", top.len());
     assert_eq!(crossed, 0, "vertices passed through the sheet");
@@ -229,4 +232,49 @@ fn inelastic_self_contact_separates_overlapping_layers_without_launching_them() 
     assert!(kept < 1e-3 * overlap_speed, "the inelastic contact left {kept} du/s");
     // The positions are pushed apart all the same.
     assert!((apart - apart_elastic).abs() < 1e-9 && apart > 0.9 * settings.thickness, "layers {apart} apart");
+}
+
+/// A fold laid on the ground and let go only loses energy (kinetic, gravitational and elastic
+/// together) from step to step. The ground used to be clamped after every solve, which left the
+/// solve's fixed point off the constrained one: this fold gained 108 energy units over the 3 s
+/// after its release (from 122) and sprang back open, though the same fold in the air never
+/// gained any. Now the gains over single steps (self-contact pushes) sum to 0.3 % of it.
+#[test]
+fn a_released_fold_on_the_ground_only_loses_energy() {
+    let (v, t) = grid_sheet(10.0, 6.0, 30, 18);
+    let settings = Settings::default();
+    let lying: Vec<V3> = v.iter().map(|p| p + V3::new(0.0, 0.5 * settings.thickness, 0.0)).collect();
+    let mesh = ClothMesh::new(lying, t).unwrap();
+    // (The mesh may renumber its vertices: positions come from it.)
+    let lying = mesh.rest.clone();
+    let fabric = Fabric { density: 0.2, stretch: 1000.0, bend: 1.0, friction: 0.5 };
+    let mut sim = ClothSim::new(mesh, fabric, settings, None);
+    // The two corners of the edge x = +5 swing over the line x = 0.
+    let grasped: Vec<usize> = (0..lying.len()).filter(|&i| lying[i].x > 4.99 && lying[i].z.abs() > 2.99).collect();
+    sim.attach(&grasped.iter().map(|&i| (i, lying[i])).collect::<Vec<_>>());
+    let steps = (3.0 / sim.settings.dt) as usize;
+    for k in 1..=steps {
+        let a = std::f64::consts::PI * (0.5 - 0.5 * (std::f64::consts::PI * k as f64 / steps as f64).cos());
+        let targets: Vec<(usize, V3)> =
+            grasped.iter().map(|&i| (i, V3::new(lying[i].x * a.cos(), 0.1 + lying[i].x * a.sin(), lying[i].z))).collect();
+        sim.move_attachments(&targets);
+        sim.step().unwrap();
+    }
+    sim.attach(&[]);
+    let energy = |s: &ClothSim| s.kinetic_energy() + s.potential_energy() + s.elastic_energy();
+    let released = energy(&sim);
+    let (mut last, mut gained) = (released, 0.0);
+    for _ in 0..steps {
+        sim.step().unwrap();
+        let now = energy(&sim);
+        gained += (now - last).max(0.0);
+        last = now;
+    }
+    println!("energy at the release {released:.3}, after 3 s {last:.3}, gained over single steps {gained:.5}");
+    assert!(gained < 1e-2 * released, "the released fold gained {gained:.4} of {released:.3} over single steps");
+    assert!(last < released);
+    // It stays folded: the flap's corners still lie across the fold line.
+    for &i in &grasped {
+        assert!(sim.x[i].x < 0.0, "grasped corner {i} sprang back to x = {:.2}", sim.x[i].x);
+    }
 }

@@ -71,7 +71,7 @@ fn drags_and_folds_move_the_cloth_as_planned() {
         // Where a drag took the grasp, the cloth went: after the release it lands below the
         // released grasp, so horizontally the grasp point moved by the grasp motion (within a
         // fraction of the size: the cloth slides a little and the grasped vertex is near, not
-        // on, the point). Folds do not yet keep to this: see `folded_flaps_stay_folded`.
+        // on, the point). Folds are checked by `folded_flaps_stay_folded`.
         if e.motion == Motion::Fold {
             assert!(v(e.grasp_motion[0]).norm() > 0.1 * garment.size);
             continue;
@@ -83,19 +83,15 @@ fn drags_and_folds_move_the_cloth_as_planned() {
         }
     }
     // (Within 8 % of the size on average is checked by `folded_flaps_stay_folded`: these
-    // drags land 0.99 du off on average, one of them sliding 1.5 du back after the release.)
+    // drags land 0.15-0.54 du off.)
     assert!(!misses.is_empty(), "no drag to check");
 }
 
-/// A grasped point should stay where the motion put it, folds included: within 20 % of the
-/// size each and 8 % on average. Folds do not yet: once the fold's swing went over the top (it
-/// used to go through the ground, so the flap was dragged across, not folded), soft flaps on
-/// this sheet spring back after the release and land 0.7-5.5 du from where they were put; the
-/// garment's kinetic plus potential energy grows from 35 to 165 (the sim's units) in the 100
-/// steps after one release, with self-collision off as well, so a ground contact or friction
-/// step adds energy. Run by hand while that is fixed (issue 19's at-rest point).
+/// A grasped point stays where the motion put it, folds included: within 20 % of the size each
+/// and 8 % on average. Folds used to spring back after the release (landing 0.7-5.5 du from
+/// where they were put): the ground, clamped after every solve, added energy (see the cloth
+/// test `a_released_fold_on_the_ground_only_loses_energy`).
 #[test]
-#[ignore = "folded flaps spring back after the release (energy gain after release, issue 19)"]
 fn folded_flaps_stay_folded() {
     let garment = tshirt();
     let out = labels(2, &garment);

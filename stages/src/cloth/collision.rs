@@ -219,37 +219,48 @@ pub(crate) struct Contact {
     triangle: bool,
 }
 
-/// Finds pairs closer than the thickness (or crossed since `start`) and pushes them apart with
-/// inverse-mass weighted position corrections, `passes` Gauss-Seidel sweeps in a fixed order.
-/// After each sweep the ground (if any) pushes back what the sweep pushed into it, so a layer
-/// lying on the ground holds still and the layer above it is the one that moves.
-/// Returns the contacts found.
-pub(crate) fn resolve_self_collisions(
-    mesh: &ClothMesh,
-    start: &[V3],
-    x: &mut [V3],
-    inv_mass: &[f64],
-    pinned: &[bool],
-    cell: f64,
-    thickness: f64,
-    passes: usize,
-    ground: Option<(&Plane, f64)>,
-) -> Vec<Contact> {
-    let contacts = find_contacts(mesh, start, x, inv_mass, cell, thickness);
-    let mut pushed = vec![0.0; x.len()];
-    for _ in 0..passes {
+/// The self-contacts of one step, found after the solve: pairs closer than the thickness, or
+/// crossed since the start of the step.
+pub(crate) struct SelfContacts {
+    contacts: Vec<Contact>,
+    /// Total gap correction of each contact this step (the budget of its friction).
+    corrected: Vec<f64>,
+}
+
+impl SelfContacts {
+    pub(crate) fn find(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cell: f64, thickness: f64) -> SelfContacts {
+        let contacts = find_contacts(mesh, start, x, inv_mass, cell, thickness);
+        let corrected = vec![0.0; contacts.len()];
+        SelfContacts { contacts, corrected }
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.contacts.len()
+    }
+
+    /// One Gauss-Seidel sweep in a fixed order, pushing each pair to the thickness; returns the
+    /// largest correction.
+    pub(crate) fn project(&mut self, x: &mut [V3], inv_mass: &[f64], thickness: f64) -> f64 {
         let mut worst: f64 = 0.0;
-        for contact in &contacts {
-            worst = worst.max(project_contact(contact, x, inv_mass, thickness));
+        for (contact, total) in self.contacts.iter().zip(&mut self.corrected) {
+            let correction = project_contact(contact, x, inv_mass, thickness);
+            *total += correction;
+            worst = worst.max(correction);
         }
-        if let Some((plane, margin)) = ground {
-            clamp_to_plane(plane, margin, x, pinned, &mut pushed);
+        worst
+    }
+
+    /// Coulomb friction `mu` on each pushed pair's relative tangential motion since `start`.
+    pub(crate) fn apply_friction(&self, start: &[V3], x: &mut [V3], inv_mass: &[f64], mu: f64) {
+        if mu <= 0.0 {
+            return;
         }
-        if worst < 1e-3 * thickness {
-            break;
+        for (contact, &total) in self.contacts.iter().zip(&self.corrected) {
+            if total > 0.0 {
+                apply_contact_friction(contact, start, x, inv_mass, mu, total);
+            }
         }
     }
-    contacts
 }
 
 fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cell: f64, thickness: f64) -> Vec<Contact> {
@@ -363,29 +374,33 @@ fn touching_at_rest_ee(mesh: &ClothMesh, ids: [u32; 4], thickness: f64) -> bool 
     ((p0 + (p1 - p0) * s) - (q0 + (q1 - q0) * t)).norm() < thickness
 }
 
+/// The contact's current normal (vertex-triangle: re-derived from the triangle, on the side the
+/// pair started on) and the sign of each of its four vertices in the gap.
+fn normal_and_signs(contact: &Contact, x: &[V3]) -> Option<(V3, [f64; 4])> {
+    let [_, i1, i2, i3] = contact.v.map(|v| v as usize);
+    if contact.triangle {
+        let cur = (x[i2] - x[i1]).cross(&(x[i3] - x[i1]));
+        if cur.norm_squared() < 1e-30 {
+            return None;
+        }
+        let cur = cur.normalize();
+        Some((if cur.dot(&contact.n) >= 0.0 { cur } else { -cur }, [1.0, -1.0, -1.0, -1.0]))
+    } else {
+        Some((contact.n, [1.0, 1.0, -1.0, -1.0]))
+    }
+}
+
 /// Moves the four vertices of one contact so its gap reaches the thickness; returns the
 /// correction made (0 when already apart).
 fn project_contact(contact: &Contact, x: &mut [V3], inv_mass: &[f64], thickness: f64) -> f64 {
-    let [i0, i1, i2, i3] = contact.v.map(|v| v as usize);
-    let (n, sign) = if contact.triangle {
-        let cur = (x[i2] - x[i1]).cross(&(x[i3] - x[i1]));
-        if cur.norm_squared() < 1e-30 {
-            return 0.0;
-        }
-        let cur = cur.normalize();
-        (if cur.dot(&contact.n) >= 0.0 { cur } else { -cur }, [1.0, -1.0, -1.0, -1.0])
-    } else {
-        (contact.n, [1.0, 1.0, -1.0, -1.0])
-    };
+    let Some((n, sign)) = normal_and_signs(contact, x) else { return 0.0 };
+    let ids = contact.v.map(|v| v as usize);
     let c = contact.c;
-    let first = if contact.triangle { x[i0] * c[0] } else { x[i0] * c[0] + x[i1] * c[1] };
-    let second = if contact.triangle { x[i1] * c[1] + x[i2] * c[2] + x[i3] * c[3] } else { x[i2] * c[2] + x[i3] * c[3] };
-    let gap = (first - second).dot(&n);
+    let gap: f64 = (0..4).map(|k| x[ids[k]].dot(&n) * (sign[k] * c[k])).sum();
     let violation = thickness - gap;
     if violation <= 0.0 {
         return 0.0;
     }
-    let ids = [i0, i1, i2, i3];
     let weight: f64 = (0..4).map(|k| c[k] * c[k] * inv_mass[ids[k]]).sum();
     if weight <= 0.0 {
         return 0.0;
@@ -395,4 +410,25 @@ fn project_contact(contact: &Contact, x: &mut [V3], inv_mass: &[f64], thickness:
         x[ids[k]] += n * (sign[k] * c[k] * inv_mass[ids[k]] * lambda);
     }
     violation
+}
+
+/// Coulomb friction between the two sides of a contact, on this step's relative tangential
+/// motion: a contact whose gap was corrected by `pushed` may lose up to `mu · pushed` of it,
+/// and sticks when that covers all of it (as the ground does). Without it, layers slide on
+/// each other freely: a folded flap glides back and a garment on itself never stops creeping.
+fn apply_contact_friction(contact: &Contact, start: &[V3], x: &mut [V3], inv_mass: &[f64], mu: f64, pushed: f64) {
+    let Some((n, sign)) = normal_and_signs(contact, x) else { return };
+    let ids = contact.v.map(|v| v as usize);
+    let c = contact.c;
+    let relative: V3 = (0..4).map(|k| (x[ids[k]] - start[ids[k]]) * (sign[k] * c[k])).sum();
+    let tangential = relative - n * n.dot(&relative);
+    let len = tangential.norm();
+    let weight: f64 = (0..4).map(|k| c[k] * c[k] * inv_mass[ids[k]]).sum();
+    if len <= 1e-15 || weight <= 0.0 {
+        return;
+    }
+    let removed = tangential * ((mu * pushed).min(len) / len);
+    for k in 0..4 {
+        x[ids[k]] -= removed * (sign[k] * c[k] * inv_mass[ids[k]] / weight);
+    }
 }

@@ -1,7 +1,9 @@
-//! The cloth time step: projective dynamics with the ground inside the iterations, then ground
-//! friction, self-collision, and the guards that end an example instead of a run.
+//! The cloth time step: projective dynamics with the ground and its friction inside the
+//! iterations (vertices the first solve takes to the ground are held for the rest), then
+//! self-collision with cloth-on-cloth friction, and the guards that end an example instead of
+//! a run.
 
-use super::collision::{apply_friction, clamp_to_plane, resolve_self_collisions, Contact, Plane};
+use super::collision::{apply_friction, clamp_to_plane, Plane, SelfContacts};
 use super::mesh::ClothMesh;
 use super::solver::{Fabric, PdSystem};
 use super::V3;
@@ -28,6 +30,9 @@ pub struct Settings {
     pub self_collision: bool,
     /// Gauss-Seidel sweeps over the self-collision contacts per step (each followed by the ground).
     pub collision_passes: usize,
+    /// Coulomb friction between layers of the cloth where they touch (cloth on cloth; woven
+    /// fabrics measure about 0.3-0.6). 0 lets layers slide on each other freely.
+    pub self_friction: f64,
     /// Velocity damping rate (1/s).
     pub damping: f64,
     /// Whether pushing layers apart stops their approach without launching them: the position
@@ -52,6 +57,7 @@ impl Default for Settings {
             thickness: 0.05,
             self_collision: true,
             collision_passes: 4,
+            self_friction: 0.4,
             damping: 0.0,
             inelastic_self_contact: false,
             max_speed: 100.0,
@@ -109,6 +115,9 @@ pub struct ClothSim {
     /// Seconds spent in the projective-dynamics solve and in self-collision (for benches).
     pub phase_seconds: [f64; 2],
     system: PdSystem,
+    /// The same system with the vertices lying on the ground held too (built on first contact;
+    /// refactored only when that set changes).
+    grounded: Option<PdSystem>,
     mass: Vec<f64>,
     /// 1 / mass, 0 for attached vertices (they do not yield to contacts); set by `attach`.
     inv_mass: Vec<f64>,
@@ -137,6 +146,7 @@ impl ClothSim {
             steps: 0,
             phase_seconds: [0.0; 2],
             system,
+            grounded: None,
             mass,
             inv_mass,
             collision_cell,
@@ -176,6 +186,17 @@ impl ClothSim {
         self.v.iter().zip(&self.mass).map(|(v, m)| 0.5 * m * v.norm_squared()).sum()
     }
 
+    /// Elastic (stretch and bending) energy of the current positions.
+    pub fn elastic_energy(&self) -> f64 {
+        self.system.elastic_energy(&self.x)
+    }
+
+    /// Gravitational potential energy, from the ground (or zero height).
+    pub fn potential_energy(&self) -> f64 {
+        let g = V3::from(self.settings.gravity);
+        -self.x.iter().zip(&self.mass).map(|(p, m)| m * g.dot(p)).sum::<f64>()
+    }
+
     /// Fastest vertex speed.
     pub fn max_speed(&self) -> f64 {
         self.v.iter().map(|v| v.norm()).fold(0.0, f64::max)
@@ -185,7 +206,7 @@ impl ClothSim {
     pub fn step(&mut self) -> Result<StepStats, Unstable> {
         let dt = self.settings.dt;
         let n = self.x.len();
-        let clock = std::time::Instant::now();
+        let solve_clock = std::time::Instant::now();
         let gravity = V3::from(self.settings.gravity);
         let start = self.x.clone();
         let pinned = self.system.pinned().to_vec();
@@ -198,49 +219,88 @@ impl ClothSim {
         }
         let constant = self.system.constant_rhs(&predicted, &x);
         let mut stats = StepStats::default();
-        let mut moved = f64::INFINITY;
         let mut previous = x.clone();
-        for _ in 0..self.settings.iterations {
-            self.system.iterate(&constant, &mut x);
-            if let Some(plane) = &self.settings.ground {
+        // The first solve is free (only the attachments held). Where it ends below the ground,
+        // the ground holds the vertex: on the plane, its slide along it cut by friction. The
+        // rest of the iterations solve with those vertices held there, so the cloth around them
+        // relaxes against where they really are. (Clamping them after every solve instead left
+        // the solve's fixed point off the constrained one, and that slip added energy: a
+        // released fold on the ground gained up to 40 % and sprang back open; in the air, with
+        // no ground, the same fold's energy never grew.)
+        self.system.iterate(&constant, &mut x);
+        stats.iterations = 1;
+        let held = match &self.settings.ground {
+            Some(plane) => {
                 clamp_to_plane(plane, margin, &mut x, &pinned, &mut pushed);
+                apply_friction(plane, self.fabric.friction, &start, &mut x, &pushed);
+                pushed.iter().any(|&p| p > 0.0)
             }
-            // Converged once the iterate (after contact) stops moving: a vertex held by the
-            // ground against a large force moves each solve but ends where it was.
-            moved = x.iter().zip(&previous).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
-            previous.copy_from_slice(&x);
-            stats.iterations += 1;
+            None => false,
+        };
+        let mut moved = x.iter().zip(&previous).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+        previous.copy_from_slice(&x);
+        let system = if held {
+            let grounded = self.grounded.get_or_insert_with(|| PdSystem::new(&self.mesh, &self.fabric, dt));
+            let holds: Vec<bool> = (0..n).map(|i| pinned[i] || pushed[i] > 0.0).collect();
+            grounded.set_pinned(&holds);
+            grounded
+        } else {
+            &mut self.system
+        };
+        let constant = if held { system.constant_rhs(&predicted, &x) } else { constant };
+        let mut late = vec![0.0; n];
+        for _ in 1..self.settings.iterations {
             if moved < self.settings.tolerance {
                 stats.converged = true;
                 break;
             }
+            system.iterate(&constant, &mut x);
+            if let Some(plane) = &self.settings.ground {
+                // Vertices the later iterations bring to the ground are clamped (few: the
+                // first solve makes most of the step's motion).
+                clamp_to_plane(plane, margin, &mut x, system.pinned(), &mut late);
+                apply_friction(plane, self.fabric.friction, &start, &mut x, &late);
+                for (p, l) in pushed.iter_mut().zip(&late) {
+                    *p = p.max(*l);
+                }
+            }
+            // Converged once the iterate (after contact) stops moving.
+            moved = x.iter().zip(&previous).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
+            previous.copy_from_slice(&x);
+            stats.iterations += 1;
         }
+        stats.converged |= moved < self.settings.tolerance;
         if !moved.is_finite() || x.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(Unstable::NotFinite { step: self.steps });
         }
         if moved > self.settings.divergence {
             return Err(Unstable::NotConverged { step: self.steps, moved });
         }
-        if let Some(plane) = &self.settings.ground {
-            apply_friction(plane, self.fabric.friction, &start, &mut x, &pushed);
-            stats.ground_contacts = pushed.iter().filter(|&&p| p > 0.0).count();
-        }
-        self.phase_seconds[0] += clock.elapsed().as_secs_f64();
+        stats.ground_contacts = pushed.iter().filter(|&&p| p > 0.0).count();
+        self.phase_seconds[0] += solve_clock.elapsed().as_secs_f64();
         let clock = std::time::Instant::now();
         let before_contact = (self.settings.self_collision && self.settings.inelastic_self_contact).then(|| x.clone());
         if self.settings.self_collision {
-            let contacts: Vec<Contact> = resolve_self_collisions(
-                &self.mesh,
-                &start,
-                &mut x,
-                &self.inv_mass,
-                &pinned,
-                self.collision_cell,
-                self.settings.thickness,
-                self.settings.collision_passes,
-                self.settings.ground.as_ref().map(|p| (p, margin)),
-            );
-            stats.self_contacts = contacts.len();
+            let thickness = self.settings.thickness;
+            let mut found = SelfContacts::find(&self.mesh, &start, &x, &self.inv_mass, self.collision_cell, thickness);
+            // Gauss-Seidel sweeps, each followed by the ground, so a layer lying on it holds
+            // still and the layer above it is the one that moves; then friction on what was
+            // pushed.
+            let mut held = vec![0.0; n];
+            for _ in 0..self.settings.collision_passes {
+                let worst = found.project(&mut x, &self.inv_mass, thickness);
+                if let Some(plane) = &self.settings.ground {
+                    clamp_to_plane(plane, margin, &mut x, &pinned, &mut held);
+                }
+                if worst < 1e-3 * thickness {
+                    break;
+                }
+            }
+            found.apply_friction(&start, &mut x, &self.inv_mass, self.settings.self_friction);
+            if let Some(plane) = &self.settings.ground {
+                clamp_to_plane(plane, margin, &mut x, &pinned, &mut held);
+            }
+            stats.self_contacts = found.len();
         }
         self.phase_seconds[1] += clock.elapsed().as_secs_f64();
         // As in position-based dynamics, velocity is the step's displacement, contact pushes

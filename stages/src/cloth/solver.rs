@@ -222,6 +222,26 @@ impl PdSystem {
         rhs
     }
 
+    /// The elastic energy at `x`: each element's weighted squared distance to its projection
+    /// (the quantity the local-global iterations minimize, less inertia).
+    pub(crate) fn elastic_energy(&self, x: &[V3]) -> f64 {
+        let mut energy = 0.0;
+        for e in &self.stretch {
+            let xs = e.v.map(|i| x[i as usize]);
+            let col = |j: usize| xs[0] * e.coeff[j][0] + xs[1] * e.coeff[j][1] + xs[2] * e.coeff[j][2];
+            let (c0, c1) = (col(0), col(1));
+            let (r0, r1) = nearest_rotation(c0, c1);
+            energy += 0.5 * e.weight * ((c0 - r0).norm_squared() + (c1 - r1).norm_squared());
+        }
+        for e in &self.bend {
+            let s: V3 = (0..4).map(|k| x[e.v[k] as usize] * e.w[k]).sum();
+            let len = s.norm();
+            let target = if len > 1e-12 { s * (e.rest_norm / len) } else { V3::zeros() };
+            energy += 0.5 * e.weight * (s - target).norm_squared();
+        }
+        energy
+    }
+
     /// One local-global iteration from `x` in place.
     pub(crate) fn iterate(&mut self, constant: &[V3], x: &mut [V3]) {
         let mut rhs = Mat::<f64>::zeros(self.n, 3);
