@@ -220,48 +220,54 @@ pub(crate) struct Contact {
     triangle: bool,
 }
 
-/// The self-contacts of one step, found after the solve: pairs closer than the thickness, or
-/// crossed since the start of the step.
-pub(crate) struct SelfContacts {
-    contacts: Vec<Contact>,
-    /// Total gap correction of each contact this step (the budget of its friction).
-    corrected: Vec<f64>,
-}
-
-impl SelfContacts {
-    pub(crate) fn find(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cell: f64, thickness: f64) -> SelfContacts {
-        let contacts = find_contacts(mesh, start, x, inv_mass, cell, thickness);
-        let corrected = vec![0.0; contacts.len()];
-        SelfContacts { contacts, corrected }
-    }
-
-    pub(crate) fn len(&self) -> usize {
-        self.contacts.len()
-    }
-
-    /// One Gauss-Seidel sweep in a fixed order, pushing each pair to the thickness; returns the
-    /// largest correction.
-    pub(crate) fn project(&mut self, x: &mut [V3], inv_mass: &[f64], thickness: f64) -> f64 {
+/// Finds pairs closer than the thickness (or crossed since `start`) and pushes them apart with
+/// inverse-mass weighted position corrections, `passes` Gauss-Seidel sweeps in a fixed order.
+/// After each sweep the ground (if any) pushes back what the sweep pushed into it, so a layer
+/// lying on the ground holds still and the layer above it is the one that moves. Then Coulomb
+/// friction `friction` acts on each pushed pair's relative tangential motion since `start`, and
+/// the ground once more. Returns the number of contacts found.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn resolve_self_collisions(
+    mesh: &ClothMesh,
+    start: &[V3],
+    x: &mut [V3],
+    inv_mass: &[f64],
+    pinned: &[bool],
+    cell: f64,
+    thickness: f64,
+    passes: usize,
+    friction: f64,
+    ground: Option<(&Plane, f64)>,
+) -> usize {
+    let contacts = find_contacts(mesh, start, x, inv_mass, cell, thickness);
+    let mut pushed = vec![0.0; x.len()];
+    // Total gap correction of each contact this step: the budget of its friction.
+    let mut corrected = vec![0.0; contacts.len()];
+    for _ in 0..passes {
         let mut worst: f64 = 0.0;
-        for (contact, total) in self.contacts.iter().zip(&mut self.corrected) {
+        for (contact, total) in contacts.iter().zip(&mut corrected) {
             let correction = project_contact(contact, x, inv_mass, thickness);
             *total += correction;
             worst = worst.max(correction);
         }
-        worst
-    }
-
-    /// Coulomb friction `mu` on each pushed pair's relative tangential motion since `start`.
-    pub(crate) fn apply_friction(&self, start: &[V3], x: &mut [V3], inv_mass: &[f64], mu: f64) {
-        if mu <= 0.0 {
-            return;
+        if let Some((plane, margin)) = ground {
+            clamp_to_plane(plane, margin, x, pinned, &mut pushed);
         }
-        for (contact, &total) in self.contacts.iter().zip(&self.corrected) {
+        if worst < 1e-3 * thickness {
+            break;
+        }
+    }
+    if friction > 0.0 {
+        for (contact, &total) in contacts.iter().zip(&corrected) {
             if total > 0.0 {
-                apply_contact_friction(contact, start, x, inv_mass, mu, total);
+                apply_contact_friction(contact, start, x, inv_mass, friction, total);
             }
         }
     }
+    if let Some((plane, margin)) = ground {
+        clamp_to_plane(plane, margin, x, pinned, &mut pushed);
+    }
+    contacts.len()
 }
 
 fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cell: f64, thickness: f64) -> Vec<Contact> {

@@ -3,7 +3,7 @@
 //! self-collision with cloth-on-cloth friction, and the guards that end an example instead of
 //! a run.
 
-use super::collision::{apply_friction, clamp_to_plane, Plane, SelfContacts};
+use super::collision::{apply_friction, clamp_to_plane, resolve_self_collisions, Plane};
 use super::mesh::ClothMesh;
 use super::solver::{Fabric, PdSystem};
 use super::V3;
@@ -191,7 +191,7 @@ impl ClothSim {
         self.system.elastic_energy(&self.x)
     }
 
-    /// Gravitational potential energy, from the ground (or zero height).
+    /// Gravitational potential energy, measured from the origin along gravity.
     pub fn potential_energy(&self) -> f64 {
         let g = V3::from(self.settings.gravity);
         -self.x.iter().zip(&self.mass).map(|(p, m)| m * g.dot(p)).sum::<f64>()
@@ -229,7 +229,7 @@ impl ClothSim {
         // no ground, the same fold's energy never grew.)
         self.system.iterate(&constant, &mut x);
         stats.iterations = 1;
-        let held = match &self.settings.ground {
+        let on_ground = match &self.settings.ground {
             Some(plane) => {
                 clamp_to_plane(plane, margin, &mut x, &pinned, &mut pushed);
                 apply_friction(plane, self.fabric.friction, &start, &mut x, &pushed);
@@ -239,7 +239,7 @@ impl ClothSim {
         };
         let mut moved = x.iter().zip(&previous).map(|(a, b)| (a - b).amax()).fold(0.0, f64::max);
         previous.copy_from_slice(&x);
-        let system = if held {
+        let system = if on_ground {
             let grounded = self.grounded.get_or_insert_with(|| PdSystem::new(&self.mesh, &self.fabric, dt));
             let holds: Vec<bool> = (0..n).map(|i| pinned[i] || pushed[i] > 0.0).collect();
             grounded.set_pinned(&holds);
@@ -247,7 +247,7 @@ impl ClothSim {
         } else {
             &mut self.system
         };
-        let constant = if held { system.constant_rhs(&predicted, &x) } else { constant };
+        let constant = if on_ground { system.constant_rhs(&predicted, &x) } else { constant };
         let mut late = vec![0.0; n];
         for _ in 1..self.settings.iterations {
             if moved < self.settings.tolerance {
@@ -281,26 +281,18 @@ impl ClothSim {
         let clock = std::time::Instant::now();
         let before_contact = (self.settings.self_collision && self.settings.inelastic_self_contact).then(|| x.clone());
         if self.settings.self_collision {
-            let thickness = self.settings.thickness;
-            let mut found = SelfContacts::find(&self.mesh, &start, &x, &self.inv_mass, self.collision_cell, thickness);
-            // Gauss-Seidel sweeps, each followed by the ground, so a layer lying on it holds
-            // still and the layer above it is the one that moves; then friction on what was
-            // pushed.
-            let mut held = vec![0.0; n];
-            for _ in 0..self.settings.collision_passes {
-                let worst = found.project(&mut x, &self.inv_mass, thickness);
-                if let Some(plane) = &self.settings.ground {
-                    clamp_to_plane(plane, margin, &mut x, &pinned, &mut held);
-                }
-                if worst < 1e-3 * thickness {
-                    break;
-                }
-            }
-            found.apply_friction(&start, &mut x, &self.inv_mass, self.settings.self_friction);
-            if let Some(plane) = &self.settings.ground {
-                clamp_to_plane(plane, margin, &mut x, &pinned, &mut held);
-            }
-            stats.self_contacts = found.len();
+            stats.self_contacts = resolve_self_collisions(
+                &self.mesh,
+                &start,
+                &mut x,
+                &self.inv_mass,
+                &pinned,
+                self.collision_cell,
+                self.settings.thickness,
+                self.settings.collision_passes,
+                self.settings.self_friction,
+                self.settings.ground.as_ref().map(|p| (p, margin)),
+            );
         }
         self.phase_seconds[1] += clock.elapsed().as_secs_f64();
         // As in position-based dynamics, velocity is the step's displacement, contact pushes

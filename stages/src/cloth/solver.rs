@@ -52,12 +52,28 @@ struct StretchElement {
     weight: f64,
 }
 
+impl StretchElement {
+    /// The deformation gradient's two columns at `x`.
+    fn columns(&self, x: &[V3]) -> (V3, V3) {
+        let xs = self.v.map(|i| x[i as usize]);
+        let col = |j: usize| xs[0] * self.coeff[j][0] + xs[1] * self.coeff[j][1] + xs[2] * self.coeff[j][2];
+        (col(0), col(1))
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 struct BendElement {
     v: [u32; 4],
     w: [f64; 4],
     rest_norm: f64,
     weight: f64,
+}
+
+impl BendElement {
+    /// The discrete mean-curvature vector `Σ wᵢ xᵢ` at `x`.
+    fn curvature(&self, x: &[V3]) -> V3 {
+        (0..4).map(|k| x[self.v[k] as usize] * self.w[k]).sum()
+    }
 }
 
 /// The nearest 3×2 matrix with orthonormal columns to `[c0 c1]` (the polar factor), in closed
@@ -227,14 +243,12 @@ impl PdSystem {
     pub(crate) fn elastic_energy(&self, x: &[V3]) -> f64 {
         let mut energy = 0.0;
         for e in &self.stretch {
-            let xs = e.v.map(|i| x[i as usize]);
-            let col = |j: usize| xs[0] * e.coeff[j][0] + xs[1] * e.coeff[j][1] + xs[2] * e.coeff[j][2];
-            let (c0, c1) = (col(0), col(1));
+            let (c0, c1) = e.columns(x);
             let (r0, r1) = nearest_rotation(c0, c1);
             energy += 0.5 * e.weight * ((c0 - r0).norm_squared() + (c1 - r1).norm_squared());
         }
         for e in &self.bend {
-            let s: V3 = (0..4).map(|k| x[e.v[k] as usize] * e.w[k]).sum();
+            let s = e.curvature(x);
             let len = s.norm();
             let target = if len > 1e-12 { s * (e.rest_norm / len) } else { V3::zeros() };
             energy += 0.5 * e.weight * (s - target).norm_squared();
@@ -252,9 +266,8 @@ impl PdSystem {
             rhs[(i, 2)] += p.z;
         };
         for e in &self.stretch {
-            let xs = e.v.map(|i| x[i as usize]);
-            let col = |j: usize| xs[0] * e.coeff[j][0] + xs[1] * e.coeff[j][1] + xs[2] * e.coeff[j][2];
-            let (r0, r1) = nearest_rotation(col(0), col(1));
+            let (c0, c1) = e.columns(x);
+            let (r0, r1) = nearest_rotation(c0, c1);
             for k in 0..3 {
                 add(e.v[k], (r0 * e.coeff[0][k] + r1 * e.coeff[1][k]) * e.weight);
             }
@@ -263,7 +276,7 @@ impl PdSystem {
             if e.rest_norm <= 1e-12 {
                 continue; // flat at rest: the projection is the zero vector
             }
-            let s: V3 = (0..4).map(|k| x[e.v[k] as usize] * e.w[k]).sum();
+            let s = e.curvature(x);
             let len = s.norm();
             if len <= 1e-12 {
                 continue;
