@@ -226,7 +226,7 @@ fn rest_over_a_window_and_release_damping_are_checked_and_act_after_the_release_
     // A rest speed every motion is below: judged per step, an example ends one step after the
     // release; judged over a window, once the window has filled after it.
     let dt = base.settings.dt;
-    let per_step = generate(&garment, &ClothParams { rest_speed: 1e3, ..base.clone() }, 11);
+    let per_step = generate(&garment, &ClothParams { rest_speed: 1e3, rest_window: 0.0, ..base.clone() }, 11);
     let windowed = generate(&garment, &ClothParams { rest_speed: 1e3, rest_window: 10.0 * dt, ..base.clone() }, 11);
     let damped = generate(&garment, &ClothParams { relax_damping: 20.0, ..base.clone() }, 11);
     assert_eq!(per_step.examples.len(), 2, "{:?}", per_step.failures);

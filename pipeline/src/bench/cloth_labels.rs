@@ -1,7 +1,7 @@
 //! The cost and accuracy of labelled cloth examples (part of `bench-cloth`): CPU-s per labelled
-//! drag or fold at the recipe's defaults and with the rest judged over a window and the release
-//! damped, the share that ends at rest, and a convergence check of the defaults against a reference
-//! with a quarter of the time step and three times the solver iterations, on the same examples.
+//! drag or fold at the recipe's defaults and at the legacy settings, the share that ends at
+//! rest, and a convergence check of the defaults against a reference with a quarter of the time
+//! step and three times the solver iterations, on the same examples.
 
 use crate::measure::{distance, mean_and_p95, one_thread_pool, percent, split_by_work, thread_cpu_seconds};
 use contactforge_stages::cloth::labels::{convergence_pairs, generate, ClothLabels, ClothParams, Garment};
@@ -85,15 +85,7 @@ pub fn label_cost(garments: &[(String, ClothMesh)], examples: usize, convergence
         println!("  {name}");
     }
     let (new, labelled) = cost(&list, &defaults, examples)?;
-    // The options of ClothParams and Settings that address rest and blow-ups, alone and together.
-    let windowed = ClothParams { rest_window: 0.1, relax_damping: 3.0, ..defaults.clone() };
-    let inelastic =
-        |p: &ClothParams| ClothParams { settings: Settings { inelastic_self_contact: true, ..p.settings.clone() }, ..p.clone() };
-    let variants = [
-        ("rest over 0.1 s, release damped 3/s", windowed.clone()),
-        ("inelastic self-contact", inelastic(&defaults)),
-        ("both", inelastic(&windowed)),
-    ];
+    let (old, _) = cost(&list, &ClothParams::legacy(), examples)?;
     let line = |name: &str, c: &Cost| {
         println!(
             "  {name}: {:.2} CPU-s per labelled example; at rest {}/{} ({:.0} %); {} ended early",
@@ -104,10 +96,9 @@ pub fn label_cost(garments: &[(String, ClothMesh)], examples: usize, convergence
             c.failures
         )
     };
-    line("defaults", &new);
-    for (name, params) in &variants {
-        line(name, &cost(&list, params, examples)?.0);
-    }
+    line("defaults (target <= 1.5 CPU-s, >= 95 % at rest)", &new);
+    line("legacy (1.5 s after the release, rest judged per step, undamped release, elastic self-contact)", &old);
+    println!("  ratio legacy / defaults: {:.2}x per labelled example", old.per_example / new.per_example);
     println!("  (an example that ends early is cheap: compare costs where as many finish)");
     for (g, out) in list.iter().zip(&labelled) {
         for x in out.examples.iter().filter(|x| !x.at_rest) {

@@ -12,12 +12,12 @@ use std::path::PathBuf;
 /// Code version of each cached stage. Bump a stage's number whenever its output can differ for
 /// the same inputs; only that stage and the stages downstream of it are recomputed.
 pub const STAGE_VERSIONS: [(&str, u32); 7] =
-    [("load", 1), ("prepare", 5), ("decompose", 1), ("cloud", 5), ("labels", 4), ("mpm", 3), ("cloth", 4)];
+    [("load", 1), ("prepare", 5), ("decompose", 1), ("cloud", 5), ("labels", 4), ("mpm", 3), ("cloth", 5)];
 
 /// The code version written into shards and run manifests: the package version plus every
 /// stage version that differs from 1, so a shard says which stage code made it (and a shard
 /// of older code is rewritten on resume).
-pub const CODE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+prepare.5.cloud.5.labels.4.mpm.3.cloth.4");
+pub const CODE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+prepare.5.cloud.5.labels.4.mpm.3.cloth.5");
 
 /// The version of `stage`'s code (panics on a stage not in [`STAGE_VERSIONS`]: a new stage
 /// must be listed there).

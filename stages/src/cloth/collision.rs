@@ -287,21 +287,28 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cel
             if inv_mass[v] == 0.0 && tri.iter().all(|&i| inv_mass[i as usize] == 0.0) {
                 continue;
             }
+            let [a, b, c] = tri.map(|i| x[i as usize]);
+            let w = closest_on_triangle(x[v], a, b, c);
+            let q = a * w[0] + b * w[1] + c * w[2];
+            let relative: V3 = (x[v] - start[v]) - (0..3).map(|k| (x[tri[k] as usize] - start[tri[k] as usize]) * w[k]).sum::<V3>();
+            // Most candidates are neighbours in the same sheet, farther than a contact or a
+            // crossing can be (a crossing lies over the triangle, so its depth is this
+            // distance): drop them before the tests below. The margin keeps rounding from
+            // dropping a pair those tests would take.
+            if (x[v] - q).norm() > (thickness + relative.norm()) * (1.0 + 1e-9) {
+                continue;
+            }
             let [a0, b0, c0] = tri.map(|i| start[i as usize]);
             let n0 = (b0 - a0).cross(&(c0 - a0));
-            let [a, b, c] = tri.map(|i| x[i as usize]);
             let n = (b - a).cross(&(c - a));
             if n0.norm_squared() < 1e-30 || n.norm_squared() < 1e-30 {
                 continue;
             }
             let (n0, n) = (n0.normalize(), n.normalize());
-            let w = closest_on_triangle(x[v], a, b, c);
-            let q = a * w[0] + b * w[1] + c * w[2];
             // The side comes from the start of the step when the vertex was then clearly off the
             // triangle's plane (its offset mostly along the normal) and near enough to reach it
             // within the step. Otherwise — arriving edge-on or around an edge — only a vertex over
             // the triangle now is a contact, on the side it is on now.
-            let relative: V3 = (x[v] - start[v]) - (0..3).map(|k| (x[tri[k] as usize] - start[tri[k] as usize]) * w[k]).sum::<V3>();
             let w0 = closest_on_triangle(start[v], a0, b0, c0);
             let offset0 = start[v] - (a0 * w0[0] + b0 * w0[1] + c0 * w0[2]);
             let before = offset0.dot(&n0);

@@ -50,7 +50,10 @@ pub struct ClothParams {
     /// Longest fall before the examples (s): a fabric whose garment is still moving by then gets
     /// no examples (each is a failure saying so), since they would start from a moving garment.
     pub settle_time: f64,
-    /// Longest time after the release (s).
+    /// Longest time after the release (s). A 3D garment that a drag or fold left heaped or
+    /// with a flap standing takes seconds to come down: on the shared garments (5 garments x 4
+    /// examples, a fabric each) 13 of 20 were at rest within 3 s, 15 within 4.5 s at 20 % more
+    /// CPU, 2 of 18 within the 1.5 s of before (with the rest then judged per step).
     pub release_time: f64,
     /// The cloth counts as at rest once its RMS speed is below this (du/s): the speed of the
     /// last step, or with `rest_window` > 0 the speed over that window (how far the vertices
@@ -61,6 +64,12 @@ pub struct ClothParams {
     /// do on layered garments) no longer count as motion; the garment's drift still does.
     pub rest_window: f64,
     /// Velocity damping after the release (1/s), replacing the simulator's own; 0 keeps it.
+    /// It stands in for the air the simulation lacks: undamped, a heap or a standing flap keeps
+    /// swinging on the elastic energy the motion stored in it (friction only acts where cloth
+    /// touches the ground or itself). The grasp's own motion is not damped, so the motion
+    /// labels are not; the target is where the garment then comes to rest. Much more damping
+    /// slows the collapse itself: at 6/s 10 of the 20 examples above were at rest within 3 s,
+    /// at 3/s 13.
     pub relax_damping: f64,
     /// Velocity damping while the garment falls flat before its examples (1/s), replacing the
     /// simulator's own; 0 keeps it. The fall only prepares the initial state, so damping it
@@ -93,10 +102,10 @@ impl Default for ClothParams {
             grasp_speed: [2.0, 4.0],
             drop_height: 0.5,
             settle_time: 6.0,
-            release_time: 1.5,
+            release_time: 3.0,
             rest_speed: 0.05,
-            rest_window: 0.0,
-            relax_damping: 0.0,
+            rest_window: 0.1,
+            relax_damping: 3.0,
             settle_damping: 3.0,
             points: 2048,
             heat_radius: 0.03,
@@ -106,6 +115,20 @@ impl Default for ClothParams {
 }
 
 impl ClothParams {
+    /// The settings before the rest work of issue 19: 1.5 s after the release, rest judged on
+    /// each step's speed, the release undamped, self-contact pushes that launch layers apart.
+    /// Kept for the benchmarks, which print today's cost and at-rest share next to this one.
+    pub fn legacy() -> ClothParams {
+        let defaults = ClothParams::default();
+        ClothParams {
+            release_time: 1.5,
+            rest_window: 0.0,
+            relax_damping: 0.0,
+            settings: Settings { inelastic_self_contact: false, ..defaults.settings.clone() },
+            ..defaults
+        }
+    }
+
     /// Checks ranges and settings; the error names the key.
     pub fn validate(&self) -> Result<(), ParamError> {
         range("density", self.density, 1e-6)?;

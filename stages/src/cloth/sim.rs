@@ -38,7 +38,8 @@ pub struct Settings {
     /// Whether pushing layers apart stops their approach without launching them: the position
     /// correction of self-collision is kept in full, but along it a vertex keeps only the
     /// larger of its own separating speed and rest. Off, a pair overlapping at the start of a
-    /// step flies apart at overlap / dt.
+    /// step flies apart at overlap / dt, and in a stack of layers a vertex pressed from both
+    /// sides flickers at 1-3 du/s from step to step for as long as the stack lies there.
     pub inelastic_self_contact: bool,
     /// A vertex faster than this (du/s) means the step blew up.
     pub max_speed: f64,
@@ -59,7 +60,7 @@ impl Default for Settings {
             collision_passes: 4,
             self_friction: 0.4,
             damping: 0.0,
-            inelastic_self_contact: false,
+            inelastic_self_contact: true,
             max_speed: 100.0,
             divergence: 0.5,
         }
