@@ -181,7 +181,7 @@ enum Command {
         /// Labelled examples per garment and setting.
         #[arg(long, default_value_t = contactforge::bench::cloth_labels::EXAMPLES)]
         examples: usize,
-        /// Skip the convergence check (the reference costs about 10x the defaults).
+        /// Skip the convergence check and its sensitivity floor (together about 11x the defaults).
         #[arg(long)]
         no_convergence: bool,
     },

@@ -4,7 +4,7 @@
 //! step and three times the solver iterations, on the same examples.
 
 use crate::measure::{distance, mean_and_p95, one_thread_pool, percent, split_by_work, thread_cpu_seconds};
-use contactforge_stages::cloth::labels::{convergence_pairs, generate, ClothLabels, ClothParams, Garment};
+use contactforge_stages::cloth::labels::{convergence_pairs, generate, ClothLabels, ClothParams, Garment, Motion};
 use contactforge_stages::cloth::{ClothMesh, Settings};
 
 /// Examples per garment, each with its own fabric (the recipe shares one per ten examples; a
@@ -51,25 +51,52 @@ pub fn cost(garments: &[Garment], params: &ClothParams, examples: usize) -> anyh
 }
 
 /// Target-cloud differences (per point, as a fraction of the garment's size) between each
-/// example and its reference run: the mean and 95th percentile over all points, the examples
-/// compared, and the references that ended early.
-fn differences(garments: &[Garment], params: &ClothParams, reference: &Settings) -> anyhow::Result<(f64, f64, usize, Vec<String>)> {
-    let mut d: Vec<f64> = Vec::new();
-    let (mut compared, mut failed) = (0, Vec::new());
+/// example and its run at the simulator settings `other`, all together and by motion.
+struct Differences {
+    /// Per point, over every example compared, then over drags and over folds.
+    all: Vec<f64>,
+    drags: Vec<f64>,
+    folds: Vec<f64>,
+    compared: usize,
+    /// The runs at `other` that ended early.
+    failed: Vec<String>,
+}
+
+fn differences(garments: &[Garment], params: &ClothParams, other: &Settings) -> anyhow::Result<Differences> {
+    let mut d = Differences { all: Vec::new(), drags: Vec::new(), folds: Vec::new(), compared: 0, failed: Vec::new() };
     for (i, g) in garments.iter().enumerate() {
-        let pairs = one_thread_pool()?.install(|| convergence_pairs(g, params, reference, 2 + i as u64));
+        let pairs = one_thread_pool()?.install(|| convergence_pairs(g, params, other, 2 + i as u64));
         for pair in pairs {
             match pair.reference {
                 Ok(fine) => {
-                    compared += 1;
-                    d.extend(pair.example.target.iter().zip(&fine.target).map(|(p, q)| distance(p, q) / g.size));
+                    d.compared += 1;
+                    let points: Vec<f64> = pair.example.target.iter().zip(&fine.target).map(|(p, q)| distance(p, q) / g.size).collect();
+                    match pair.example.motion {
+                        Motion::Drag => d.drags.extend(&points),
+                        Motion::Fold => d.folds.extend(&points),
+                    }
+                    d.all.extend(points);
                 }
-                Err(reason) => failed.push(format!("{} example {}: {reason}", g.name, pair.example.index)),
+                Err(reason) => d.failed.push(format!("{} example {}: {reason}", g.name, pair.example.index)),
             }
         }
     }
-    let (mean, p95) = mean_and_p95(&mut d);
-    Ok((mean, p95, compared, failed))
+    Ok(d)
+}
+
+impl Differences {
+    /// "mean %, p95 %" of all points, then of drags and folds.
+    fn summary(&mut self) -> String {
+        let part = |v: &mut Vec<f64>| {
+            if v.is_empty() {
+                return "none".to_string();
+            }
+            let (mean, p95) = mean_and_p95(v);
+            format!("{:.2} % mean, {:.2} % p95", 100.0 * mean, 100.0 * p95)
+        };
+        let (all, drags, folds) = (part(&mut self.all), part(&mut self.drags), part(&mut self.folds));
+        format!("{all} (drags {drags}; folds {folds})")
+    }
 }
 
 /// Prints the cost, at-rest share and convergence of the cloth labels on `garments` (name, mesh).
@@ -112,15 +139,21 @@ pub fn label_cost(garments: &[(String, ClothMesh)], examples: usize, convergence
         let reference =
             Settings { dt: defaults.settings.dt / 4.0, iterations: defaults.settings.iterations * 3, ..defaults.settings.clone() };
         let probe = ClothParams { examples, materials: 1, ..defaults.clone() };
-        let (mean, p95, n, failed) = differences(&list, &probe, &reference)?;
+        let mut fine = differences(&list, &probe, &reference)?;
+        let (n, summary) = (fine.compared, fine.summary());
         println!(
-            "  convergence against dt/4 and 3x iterations ({n} examples, each from the same settled garment): target clouds differ by {:.2} % of the garment's size on average, {:.2} % at the 95th percentile",
-            100.0 * mean,
-            100.0 * p95
+            "  convergence against dt/4 and 3x iterations ({n} examples, each from the same settled garment): target clouds differ by {summary} of the garment's size"
         );
-        for f in failed {
+        for f in &fine.failed {
             println!("    reference ended early: {f}");
         }
+        // The same examples with one more iteration per step: no setting anyone would call less
+        // accurate, so what it changes is how far the labels' motion amplifies a perturbation
+        // of the solve (folds swing and drop a flap, and where it lands is sensitive).
+        let nudged = Settings { iterations: defaults.settings.iterations + 1, ..defaults.settings.clone() };
+        let mut floor = differences(&list, &probe, &nudged)?;
+        let (n, summary) = (floor.compared, floor.summary());
+        println!("  sensitivity floor, one more iteration per step ({n} examples): {summary}");
     }
     Ok(())
 }
