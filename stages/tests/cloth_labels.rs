@@ -240,3 +240,25 @@ fn rest_over_a_window_and_release_damping_are_checked_and_act_after_the_release_
         assert_eq!(a.grasp_motion, c.grasp_motion);
     }
 }
+
+/// A garment a drag or fold leaves heaped keeps moving for seconds after the release. On the
+/// layered T-shirt proxy (front sewn to back, as garment files lie) and the full fabric ranges,
+/// the defaults — rest judged over 0.1 s, the release damped, inelastic self-contact, 3 s —
+/// bring most examples to rest before the horizon, where the legacy settings brought few.
+/// (The seed makes the counts exact: 5 of 6 and 1 of 6 when this was written.)
+#[test]
+fn released_garments_come_to_rest_before_the_horizon() {
+    let (v, f) = layered_mesh(Outline::Tshirt, 10.0, 0.6, 1.0).unwrap();
+    let garment = Garment::new("layered tshirt", prepare(&v, &f, &GarmentParams::default()).unwrap(), 256, 7);
+    let sized = |p: ClothParams| ClothParams { examples: 6, materials: 2, points: 256, ..p };
+    let now = generate(&garment, &sized(ClothParams::default()), 5);
+    let legacy = generate(&garment, &sized(ClothParams::legacy()), 5);
+    let resting = |l: &ClothLabels| l.examples.iter().filter(|e| e.at_rest).count();
+    for l in [&now, &legacy] {
+        let motions: Vec<_> = l.examples.iter().map(|e| (e.motion.name(), e.at_rest, (e.duration * 100.0).round() / 100.0)).collect();
+        println!("{} of {} at rest, failures {:?}: {motions:?}", resting(l), l.examples.len(), l.failures);
+    }
+    assert!(now.failures.is_empty(), "{:?}", now.failures);
+    assert!(resting(&now) >= 5, "{} of 6 at rest at the defaults", resting(&now));
+    assert!(resting(&now) > resting(&legacy), "defaults {} at rest, legacy {}", resting(&now), resting(&legacy));
+}
