@@ -290,12 +290,13 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cel
             let [a, b, c] = tri.map(|i| x[i as usize]);
             let w = closest_on_triangle(x[v], a, b, c);
             let q = a * w[0] + b * w[1] + c * w[2];
-            let relative: V3 = (x[v] - start[v]) - (0..3).map(|k| (x[tri[k] as usize] - start[tri[k] as usize]) * w[k]).sum::<V3>();
+            // How far the vertex moved against the triangle this step.
+            let relative = ((x[v] - start[v]) - (0..3).map(|k| (x[tri[k] as usize] - start[tri[k] as usize]) * w[k]).sum::<V3>()).norm();
             // Most candidates are neighbours in the same sheet, farther than a contact or a
             // crossing can be (a crossing lies over the triangle, so its depth is this
             // distance): drop them before the tests below. The margin keeps rounding from
             // dropping a pair those tests would take.
-            if (x[v] - q).norm() > (thickness + relative.norm()) * (1.0 + 1e-9) {
+            if (x[v] - q).norm() > (thickness + relative) * (1.0 + 1e-9) {
                 continue;
             }
             let [a0, b0, c0] = tri.map(|i| start[i as usize]);
@@ -312,9 +313,8 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cel
             let w0 = closest_on_triangle(start[v], a0, b0, c0);
             let offset0 = start[v] - (a0 * w0[0] + b0 * w0[1] + c0 * w0[2]);
             let before = offset0.dot(&n0);
-            let remembered = before.abs() > 0.25 * thickness
-                && before.abs() >= 0.5 * offset0.norm()
-                && offset0.norm() < 2.0 * thickness + relative.norm();
+            let remembered =
+                before.abs() > 0.25 * thickness && before.abs() >= 0.5 * offset0.norm() && offset0.norm() < 2.0 * thickness + relative;
             let interior = w.iter().all(|&wi| wi > 1e-9);
             let side = if remembered {
                 before.signum()
@@ -331,7 +331,7 @@ fn find_contacts(mesh: &ClothMesh, start: &[V3], x: &[V3], inv_mass: &[f64], cel
             let gap = (x[v] - q).dot(&n);
             // A crossing this step can be at most as deep as the pair's relative motion; a deeper
             // "crossing" is a triangle that turned over, not a vertex that went through.
-            let crossed = remembered && gap < 0.0 && interior && -gap < thickness + relative.norm();
+            let crossed = remembered && gap < 0.0 && interior && -gap < thickness + relative;
             if ((x[v] - q).norm() < thickness || crossed) && !touching_at_rest_vt(mesh, v, tri, thickness) {
                 contacts.push(Contact { v: [v as u32, tri[0], tri[1], tri[2]], c: [1.0, w[0], w[1], w[2]], n, triangle: true });
             }

@@ -53,11 +53,14 @@ struct StretchElement {
 }
 
 impl StretchElement {
-    /// The deformation gradient's two columns at `x`.
-    fn columns(&self, x: &[V3]) -> (V3, V3) {
+    /// The deformation gradient's two columns at `x` and their projection (the nearest
+    /// orthonormal pair): what the energy measures and the local step aims at.
+    fn projection(&self, x: &[V3]) -> ([V3; 2], [V3; 2]) {
         let xs = self.v.map(|i| x[i as usize]);
         let col = |j: usize| xs[0] * self.coeff[j][0] + xs[1] * self.coeff[j][1] + xs[2] * self.coeff[j][2];
-        (col(0), col(1))
+        let (c0, c1) = (col(0), col(1));
+        let (r0, r1) = nearest_rotation(c0, c1);
+        ([c0, c1], [r0, r1])
     }
 }
 
@@ -70,9 +73,12 @@ struct BendElement {
 }
 
 impl BendElement {
-    /// The discrete mean-curvature vector `Σ wᵢ xᵢ` at `x`.
-    fn curvature(&self, x: &[V3]) -> V3 {
-        (0..4).map(|k| x[self.v[k] as usize] * self.w[k]).sum()
+    /// The discrete mean-curvature vector `Σ wᵢ xᵢ` at `x` and its projection (the same
+    /// direction at the rest length; None where the vector vanishes and has no direction).
+    fn projection(&self, x: &[V3]) -> (V3, Option<V3>) {
+        let s: V3 = (0..4).map(|k| x[self.v[k] as usize] * self.w[k]).sum();
+        let len = s.norm();
+        (s, (len > 1e-12).then(|| s * (self.rest_norm / len)))
     }
 }
 
@@ -243,15 +249,12 @@ impl PdSystem {
     pub(crate) fn elastic_energy(&self, x: &[V3]) -> f64 {
         let mut energy = 0.0;
         for e in &self.stretch {
-            let (c0, c1) = e.columns(x);
-            let (r0, r1) = nearest_rotation(c0, c1);
+            let ([c0, c1], [r0, r1]) = e.projection(x);
             energy += 0.5 * e.weight * ((c0 - r0).norm_squared() + (c1 - r1).norm_squared());
         }
         for e in &self.bend {
-            let s = e.curvature(x);
-            let len = s.norm();
-            let target = if len > 1e-12 { s * (e.rest_norm / len) } else { V3::zeros() };
-            energy += 0.5 * e.weight * (s - target).norm_squared();
+            let (s, target) = e.projection(x);
+            energy += 0.5 * e.weight * (s - target.unwrap_or_else(V3::zeros)).norm_squared();
         }
         energy
     }
@@ -266,8 +269,7 @@ impl PdSystem {
             rhs[(i, 2)] += p.z;
         };
         for e in &self.stretch {
-            let (c0, c1) = e.columns(x);
-            let (r0, r1) = nearest_rotation(c0, c1);
+            let (_, [r0, r1]) = e.projection(x);
             for k in 0..3 {
                 add(e.v[k], (r0 * e.coeff[0][k] + r1 * e.coeff[1][k]) * e.weight);
             }
@@ -276,12 +278,7 @@ impl PdSystem {
             if e.rest_norm <= 1e-12 {
                 continue; // flat at rest: the projection is the zero vector
             }
-            let s = e.curvature(x);
-            let len = s.norm();
-            if len <= 1e-12 {
-                continue;
-            }
-            let target = s * (e.rest_norm / len);
+            let (_, Some(target)) = e.projection(x) else { continue };
             for k in 0..4 {
                 add(e.v[k], target * (e.w[k] * e.weight));
             }
